@@ -1,0 +1,17 @@
+# The two commands of the README; both run the set-up first (scripts/setup.sh).
+.PHONY: run test setup bench
+
+setup:
+	@scripts/setup.sh
+
+# the main job on its default
+run: setup
+	.venv/bin/riplmi synth --system example-a --method di
+
+# the whole test suite: cargo tests, the maturin build (in setup), pytest
+test: setup
+	cargo test --release
+	.venv/bin/python -m pytest -q
+
+bench: setup
+	.venv/bin/riplmi bench synth

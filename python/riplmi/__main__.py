@@ -1,0 +1,7 @@
+"""``python -m riplmi``."""
+
+import sys
+
+from riplmi.cli import main
+
+sys.exit(main())

@@ -1,0 +1,210 @@
+"""The ``riplmi`` command: a thin layer over the library.
+
+Exit codes: 0 success (a feasible, verified synthesis), 1 a negative result (infeasible or
+unverified; the JSON is still printed), 2 bad input (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any, Sequence
+
+import numpy as np
+
+from riplmi import systems
+from riplmi._native import RiplmiError
+from riplmi.synthesis import METHODS, synthesize
+
+__all__ = ["main", "synth", "system_show", "system_check"]
+
+
+class UsageError(RiplmiError):
+    """Bad command-line input."""
+
+
+def _finite(name: str, kind: type = float, positive: bool = False, nonneg: bool = False):
+    def parse(text: str) -> Any:
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: not a number: {text!r}") from None
+        if isinstance(v, float) and not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{name}: must be finite, got {text}")
+        if positive and v <= 0:
+            raise argparse.ArgumentTypeError(f"{name}: must be > 0, got {text}")
+        if nonneg and v < 0:
+            raise argparse.ArgumentTypeError(f"{name}: must be >= 0, got {text}")
+        return v
+
+    return parse
+
+
+def _system(args: argparse.Namespace):
+    opts: dict[str, Any] = {}
+    for key in ("uncertainty_scale", "lipschitz", "tau"):
+        v = getattr(args, key, None)
+        if v is not None:
+            opts[key] = v
+    return systems.resolve(args.system, **opts)
+
+
+def _fmt_matrix(M: np.ndarray | None) -> str:
+    if M is None:
+        return "  (none)"
+    return "\n".join("  [" + "  ".join(f"{v:11.5g}" for v in row) + " ]" for row in np.atleast_2d(M))
+
+
+def synth(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi synth``: synthesise, verify, print; returns the exit code."""
+    sys_ = _system(args)
+    check = systems.lipschitz_check(sys_)
+    warnings = []
+    if check["checked"] and not check["holds"]:
+        warnings.append(
+            f"L is not a bound for f on the box {_box(check['region'])}: "
+            f"sup |psi(x)|/|Lx| = {check['sector_ratio']:.4g} > 1 at x = {_vec(check['sector_worst_x'])} "
+            f"(incremental ratio {check['incremental_ratio']:.4g}, {check['samples']} samples)"
+        )
+    result = synthesize(sys_, args.method)
+    if args.json:
+        d = result.to_dict()
+        d["system_notes"] = sys_.notes
+        d["region"] = sys_.region
+        d["lipschitz_check"] = check
+        d["warnings"] = warnings
+        out.write(json.dumps(d, allow_nan=False, default=_json_default) + "\n")
+    else:
+        for w in warnings:
+            print(f"warning: {w}", file=sys.stderr)
+        v = result.verification or {}
+        lines = [
+            f"system   {sys_.name} (n={sys_.nstates}, m={sys_.ninputs}, tau={sys_.tau})",
+            f"method   {result.method}",
+            f"status   {result.status}",
+            f"reason   {result.reason}",
+        ]
+        if result.F is not None:
+            lines += ["F =", _fmt_matrix(result.F), f"B+ f(0) = {_vec(result.feedforward.tolist())}"]
+        if v:
+            lines.append(
+                "verify   lmi_max_eig={lmi_max_eig:.3e}  P_min_eig={P_min_eig:.3e}  "
+                "P1_min_eig={P1_min_eig:.3e}  spectral_abscissa={spectral_abscissa:.4f}  "
+                "verified={verified}".format(**v)
+            )
+        lines += [
+            f"claim    {result.claim}: {result.claim_reason}",
+            f"time     {result.solve_time_s * 1e3:.1f} ms, {result.iterations} solver iterations",
+        ]
+        for note in sys_.notes:
+            lines.append(f"note     {note}")
+        out.write("\n".join(lines) + "\n")
+    return 0 if result.feasible else 1
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def _vec(v: list[float | None]) -> str:
+    return "[" + ", ".join("free" if x is None else f"{x:.4g}" for x in v) + "]"
+
+
+def _box(h: list[float | None]) -> str:
+    return " x ".join("free" if x is None or not math.isfinite(x) else f"[-{x:.4g}, {x:.4g}]" for x in h)
+
+
+def system_show(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi system show NAME``: the system as a TOML system file."""
+    out.write(_system(args).to_toml())
+    return 0
+
+
+def system_check(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi system check NAME|FILE``: the numerical Lipschitz check; 1 when L is no bound."""
+    sys_ = _system(args)
+    c = systems.lipschitz_check(sys_, samples=args.samples)
+    if args.json:
+        out.write(json.dumps(c, allow_nan=False) + "\n")
+    elif not c["checked"]:
+        out.write(f"{sys_.name}: f is not known (only L and f(0)), nothing to check\n")
+    else:
+        verdict = "holds" if c["holds"] else "FAILS"
+        out.write(
+            f"{sys_.name}: L {verdict} on {_box(c['region'])}: sup |psi(x)|/|Lx| = {c['sector_ratio']:.4g} "
+            f"at x = {_vec(c['sector_worst_x'])}; incremental {c['incremental_ratio']:.4g}; "
+            f"{c['samples']} samples\n"
+        )
+    return 0 if (not c["checked"] or c["holds"]) else 1
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="riplmi",
+        description="Synthesise, verify and validate delay-robust LMI controllers.",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def system_args(q: argparse.ArgumentParser) -> None:
+        q.add_argument("--uncertainty-scale", type=_finite("--uncertainty-scale", nonneg=True),
+                       help="multiply the uncertainty of example-a (10: the paper's 2nd scenario)")
+        q.add_argument("--lipschitz", type=_finite("--lipschitz", positive=True),
+                       help="ell of rip-linearized (L = ell I)")
+        q.add_argument("--tau", type=_finite("--tau", nonneg=True), help="override the delay (s)")
+
+    s = sub.add_parser("synth", help="synthesise and verify a controller")
+    s.add_argument("--system", default="example-a",
+                   help=f"built-in system ({', '.join(systems.names())}) or a TOML file")
+    s.add_argument("--method", default="di", choices=METHODS)
+    system_args(s)
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=synth)
+
+    sy = sub.add_parser("system", help="inspect systems")
+    sysub = sy.add_subparsers(dest="system_command", required=True, metavar="ACTION")
+    show = sysub.add_parser("show", help="print a system as a TOML system file")
+    show.add_argument("system")
+    system_args(show)
+    show.set_defaults(func=system_show)
+    chk = sysub.add_parser("check", help="check L against f numerically")
+    chk.add_argument("system")
+    system_args(chk)
+    chk.add_argument("--samples", type=_finite("--samples", kind=int, positive=True), default=20000)
+    chk.add_argument("--json", action="store_true")
+    chk.set_defaults(func=system_check)
+    lst = sysub.add_parser("list", help="list the built-in systems")
+    lst.set_defaults(func=lambda a, out=sys.stdout: (out.write("\n".join(systems.names()) + "\n"), 0)[1])
+
+    b = sub.add_parser("bench", help="benchmarks (print figures; not tests)")
+    b.add_argument("what", choices=["synth"])
+    b.add_argument("--repeat", type=_finite("--repeat", kind=int, positive=True), default=20)
+    b.set_defaults(func=_bench)
+    return p
+
+
+def _bench(args: argparse.Namespace, out=sys.stdout) -> int:
+    from riplmi import bench
+
+    return bench.synth(repeat=args.repeat, out=out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``riplmi`` command."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except RiplmiError as e:
+        print(f"riplmi {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"riplmi {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

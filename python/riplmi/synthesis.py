@@ -1,0 +1,134 @@
+"""Synthesis of ``u = F x − B⁺ f(0)`` by LMI (``paper``, ``di``, ``dd``), verified independently.
+
+The solver runs in Rust (Clarabel's PSD cone); see the crate's ``synthesis`` module for the LMIs
+and ``certificate`` for the verification in ``x`` coordinates.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from riplmi import _native
+from riplmi._native import System
+
+__all__ = ["Synthesis", "synthesize", "METHODS"]
+
+METHODS = ("paper", "di", "dd")
+
+
+def _arr(v: Any) -> np.ndarray | None:
+    return None if v is None else np.array(v, dtype=float)
+
+
+@dataclass(frozen=True)
+class Synthesis:
+    """Result of :func:`synthesize`.
+
+    Attributes
+    ----------
+    status : {"feasible", "infeasible", "inaccurate"}
+        ``feasible`` only when the certificate was verified.
+    F : ndarray, shape (ninputs, nstates) or None
+        The gain; None unless feasible.
+    P, P1, H : ndarray, shape (nstates, nstates) or None
+        Lyapunov–Krasovskii matrices (``P1`` is ``S`` and ``H`` is ``S̄`` for ``dd``).
+    R : ndarray or None
+        The double-integral matrix of ``dd``.
+    feedforward : ndarray, shape (ninputs,)
+        ``B⁺ f(0)``.
+    verification : dict or None
+        ``lmi_max_eig``, ``P_min_eig``, ``P1_min_eig``, ``spectral_abscissa``, ``verified``,
+        ``failures``.
+    claim : {"asymptotic", "ultimately_bounded", "none"}
+    """
+
+    system: str
+    method: str
+    status: str
+    reason: str
+    F: np.ndarray | None
+    P: np.ndarray | None
+    P1: np.ndarray | None
+    H: np.ndarray | None
+    R: np.ndarray | None
+    feedforward: np.ndarray
+    multipliers: dict[str, float]
+    verification: dict[str, Any] | None
+    claim: str
+    claim_reason: str
+    solve_time_s: float
+    iterations: int
+    solves: list[str] = field(default_factory=list)
+
+    @property
+    def feasible(self) -> bool:
+        """True when a verified certificate was found."""
+        return self.status == "feasible"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (lists for matrices), as printed by ``riplmi synth --json``."""
+        out: dict[str, Any] = {}
+        for k, v in self.__dict__.items():
+            out[k] = v.tolist() if isinstance(v, np.ndarray) else v
+        return out
+
+
+def synthesize(
+    system: System,
+    method: str = "di",
+    *,
+    margin: float | None = None,
+    moderate_gain: bool = True,
+    gamma_grid: list[float] | None = None,
+    dd_deltas: list[float] | None = None,
+    max_iter: int | None = None,
+    tol: float | None = None,
+) -> Synthesis:
+    """Synthesise and verify a controller for ``system``.
+
+    Parameters
+    ----------
+    system : System
+        From :func:`riplmi.systems.get` or :func:`riplmi.systems.load`.
+    method : {"paper", "di", "dd"}
+        LMI (7) as printed, the corrected delay-independent LMI, or the delay-dependent
+        descriptor LMI.
+    margin : float, optional
+        Strict margin ``δ`` of ``LMI ⪯ −δ I`` (normalised variables), default ``1e-3``.
+    moderate_gain : bool
+        Run the second stage that minimises a bound on ``‖F‖``.
+    gamma_grid : list of float, optional
+        Grid of each ``γ`` of ``paper``.
+    dd_deltas : list of float, optional
+        Values of ``δ`` (``P3 = δ P2``) scanned by ``dd``.
+    max_iter, tol : optional
+        Solver iteration limit and tolerance.
+    """
+    r = _native.synthesize(
+        system, method, margin=margin, moderate_gain=moderate_gain, gamma_grid=gamma_grid,
+        dd_deltas=dd_deltas, max_iter=max_iter, tol=tol,
+    )
+    d = json.loads(r.to_json())
+    return Synthesis(
+        system=d["system"],
+        method=d["method"],
+        status=d["status"],
+        reason=d["reason"],
+        F=_arr(d["F"]),
+        P=_arr(d["P"]),
+        P1=_arr(d["P1"]),
+        H=_arr(d["H"]),
+        R=_arr(d["R"]),
+        feedforward=np.array(d["feedforward"], dtype=float),
+        multipliers=d["multipliers"],
+        verification=d["verification"],
+        claim=d["claim"],
+        claim_reason=d["claim_reason"],
+        solve_time_s=d["solve_time_s"],
+        iterations=d["iterations"],
+        solves=d["solves"],
+    )

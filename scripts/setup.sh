@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Set-up for a fresh Debian/Ubuntu machine with Rust and Python 3.10+: system packages, .venv/,
+# and the riplmi package built into it (which puts `riplmi` on .venv/bin). Safe to re-run: each
+# step is skipped when already done.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+say() { printf 'setup: %s\n' "$*" >&2; }
+
+# system packages: OpenBLAS (clarabel's PSD cone), pkg-config, the venv module
+need=()
+pkg-config --exists openblas 2>/dev/null || [ -e /usr/lib/x86_64-linux-gnu/libopenblas.so ] || need+=(libopenblas-dev)
+command -v pkg-config >/dev/null || need+=(pkg-config)
+python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)
+if [ ${#need[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ]; then apt=(apt-get); elif command -v sudo >/dev/null; then apt=(sudo apt-get); else apt=(); fi
+  if [ ${#apt[@]} -eq 0 ] || ! command -v apt-get >/dev/null; then
+    say "missing system packages: ${need[*]}; install them (e.g. 'sudo apt-get install ${need[*]}') and re-run"
+    exit 1
+  fi
+  say "installing ${need[*]} with apt-get"
+  if ! { "${apt[@]}" update -qq && DEBIAN_FRONTEND=noninteractive "${apt[@]}" install -y -qq "${need[@]}"; } >&2; then
+    say "apt-get could not install ${need[*]}; install them by hand and re-run"
+    exit 1
+  fi
+fi
+
+command -v cargo >/dev/null || { say "cargo not found: install Rust (rustup) first"; exit 1; }
+python3 -c 'import sys; sys.exit(sys.version_info < (3, 10))' || { say "Python 3.10+ needed, found $(python3 -V)"; exit 1; }
+
+# the virtual environment and the Python dependencies (re-installed when pyproject.toml changes)
+[ -x .venv/bin/python ] || { say "creating .venv"; python3 -m venv .venv; }
+stamp=.venv/.riplmi-deps
+want=$(sha256sum pyproject.toml | cut -d' ' -f1)
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  say "installing Python dependencies into .venv"
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q "maturin>=1.5,<2" patchelf "numpy>=1.24" "pytest>=7" "cvxpy>=1.4" "clarabel>=0.9"
+  echo "$want" > "$stamp"
+fi
+
+# build the extension module (release) and install the package into .venv
+say "building riplmi (cargo, release; the first build takes a few minutes)"
+VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release --quiet >&2

@@ -1,0 +1,209 @@
+//! Independent verification of a synthesised certificate, in the original `x` coordinates.
+//!
+//! Nothing here reads the solver's variables: the inequalities are rebuilt from the gain `F`, the
+//! Lyapunov–Krasovskii matrices and the multipliers. With `A0 = A + BF`, `ε = 1/η` the S-procedure
+//! multiplier and `μ_A, μ_B` the Young multipliers of the uncertainty:
+//!
+//! Delay independent (`V = xᵀPx + ∫ xᵀ(s) P1 x(s) ds`), on `ζ = [x, x(t−τ), ψ]`:
+//! ```text
+//! N = [ PA0 + A0ᵀP + P1 + εLᵀL + U    P A1   P G ]
+//!     [ *                             −P1    0   ]  ≺ 0,
+//!     [ *                             *      −εI ]
+//! U = μ_A P D_A D_Aᵀ P + μ_A⁻¹ E_AᵀE_A + μ_B P D_B D_Bᵀ P + μ_B⁻¹ FᵀE_BᵀE_B F,
+//! ```
+//! which is `V̇ + ε(xᵀLᵀLx − ψᵀψ) ≤ ζᵀ N ζ` after Young's inequality on `2xᵀP ΔA x` and
+//! `2xᵀP ΔB F x`.
+//!
+//! Delay dependent (descriptor form, see [`crate::synthesis`]), on `ξ = [x, ẋ, x(t−τ), ψ]`: the
+//! matrix `Ψ` written there, with `P2 = X⁻¹`, `P3 = δ P2`.
+//!
+//! Both also need `P ≻ 0`, `P1 ≻ 0` (and `R ≻ 0`), and the linearised closed loop
+//! `ẋ = (A + BF + Df(0)) x + A1 x(t − τ)` must have a negative spectral abscissa.
+#![allow(non_snake_case)]
+
+use nalgebra::DMatrix;
+use serde::Serialize;
+
+use crate::linalg::{max_eig, min_eig, norm2};
+use crate::spectrum::spectral_abscissa;
+use crate::system::System;
+
+/// Relative tolerance of the verification: eigenvalues must clear zero by this fraction of the
+/// matrix's norm (Clarabel solves to `1e-8`; round-off of the rebuilt matrices is far smaller).
+pub const VERIFY_RTOL: f64 = 1e-9;
+
+/// The certificate's matrices in `x` coordinates.
+#[derive(Debug, Clone)]
+pub struct Certificate {
+    /// Gain `F`.
+    pub F: DMatrix<f64>,
+    /// `P`.
+    pub P: DMatrix<f64>,
+    /// `P1` (delay-independent) or `S` (delay-dependent).
+    pub P1: DMatrix<f64>,
+    /// `R` of the double integral (delay-dependent only).
+    pub R: Option<DMatrix<f64>>,
+    /// Descriptor multiplier `P2` (delay-dependent only); `P3 = δ P2`.
+    pub P2: Option<DMatrix<f64>>,
+    /// `δ` of `P3 = δ P2`.
+    pub delta: f64,
+    /// S-procedure multiplier `ε`.
+    pub epsilon: f64,
+    /// Young multiplier of `ΔA` (0 when absent).
+    pub mu_a: f64,
+    /// Young multiplier of `ΔB` (0 when absent).
+    pub mu_b: f64,
+}
+
+/// What the verification found.
+#[derive(Debug, Clone, Serialize)]
+pub struct Verification {
+    /// Largest eigenvalue of the rebuilt LMI.
+    pub lmi_max_eig: f64,
+    /// Smallest eigenvalue of `P`.
+    pub P_min_eig: f64,
+    /// Smallest eigenvalue of `P1` (`S` for `dd`).
+    pub P1_min_eig: f64,
+    /// Smallest eigenvalue of `R` (`dd` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub R_min_eig: Option<f64>,
+    /// Spectral abscissa of the linearised closed loop.
+    pub spectral_abscissa: f64,
+    /// All of the above hold.
+    pub verified: bool,
+    /// What failed, empty when verified.
+    pub failures: Vec<String>,
+}
+
+fn young(sys: &System, c: &Certificate, left: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
+    // left-factor terms μ left D Dᵀ leftᵀ and the E-side terms μ⁻¹ Eᵀ E (E_B F for ΔB)
+    let u = &sys.uncertainty;
+    let n = sys.nstates();
+    let mut DD = DMatrix::zeros(left.nrows(), left.nrows());
+    let mut EE = DMatrix::zeros(n, n);
+    if u.has_a() {
+        let LD = left * &u.DA;
+        DD += &LD * LD.transpose() * c.mu_a;
+        EE += u.EA.transpose() * &u.EA / c.mu_a;
+    }
+    if u.has_b() {
+        let LD = left * &u.DB;
+        let EF = &u.EB * &c.F;
+        DD += &LD * LD.transpose() * c.mu_b;
+        EE += EF.transpose() * EF / c.mu_b;
+    }
+    (DD, EE)
+}
+
+/// The delay-independent matrix `N` of the module doc.
+pub fn di_matrix(sys: &System, c: &Certificate) -> DMatrix<f64> {
+    let n = sys.nstates();
+    let q = sys.G.ncols();
+    let A0 = &sys.A + &sys.B * &c.F;
+    let P = &c.P;
+    let (DD, EE) = young(sys, c, P);
+    let N11 = P * &A0 + A0.transpose() * P + &c.P1 + sys.L.transpose() * &sys.L * c.epsilon + DD + EE;
+    let mut N = DMatrix::zeros(2 * n + q, 2 * n + q);
+    N.view_mut((0, 0), (n, n)).copy_from(&N11);
+    let PA1 = P * &sys.A1;
+    let PG = P * &sys.G;
+    N.view_mut((0, n), (n, n)).copy_from(&PA1);
+    N.view_mut((n, 0), (n, n)).copy_from(&PA1.transpose());
+    N.view_mut((0, 2 * n), (n, q)).copy_from(&PG);
+    N.view_mut((2 * n, 0), (q, n)).copy_from(&PG.transpose());
+    N.view_mut((n, n), (n, n)).copy_from(&(-&c.P1));
+    N.view_mut((2 * n, 2 * n), (q, q))
+        .copy_from(&(DMatrix::identity(q, q) * -c.epsilon));
+    N
+}
+
+/// The delay-dependent matrix `Ψ` (descriptor form) of [`crate::synthesis`].
+pub fn dd_matrix(sys: &System, c: &Certificate) -> Option<DMatrix<f64>> {
+    let n = sys.nstates();
+    let q = sys.G.ncols();
+    let P2 = c.P2.as_ref()?;
+    let R = c.R.as_ref()?;
+    let P3 = P2 * c.delta;
+    let S = &c.P1;
+    let A0 = &sys.A + &sys.B * &c.F;
+    let tau = sys.tau;
+    // Young terms: left factor [P2ᵀ; P3ᵀ] stacked over the x and ẋ rows
+    let mut left = DMatrix::zeros(2 * n, n);
+    left.view_mut((0, 0), (n, n)).copy_from(&P2.transpose());
+    left.view_mut((n, 0), (n, n)).copy_from(&P3.transpose());
+    let (DD, EE) = young(sys, c, &left);
+    let mut Psi = DMatrix::zeros(3 * n + q, 3 * n + q);
+    let mut put = |i: usize, j: usize, M: DMatrix<f64>| {
+        let (r, cc) = (M.nrows(), M.ncols());
+        let (ri, cj) = (i * n, j * n);
+        Psi.view_mut((ri, cj), (r, cc)).copy_from(&M);
+        if i != j {
+            Psi.view_mut((cj, ri), (cc, r)).copy_from(&M.transpose());
+        }
+    };
+    let P2t = P2.transpose();
+    let P3t = P3.transpose();
+    put(0, 0, &P2t * &A0 + A0.transpose() * P2 + S - R + sys.L.transpose() * &sys.L * c.epsilon + EE);
+    put(0, 1, &c.P - &P2t + A0.transpose() * &P3);
+    put(0, 2, &P2t * &sys.A1 + R);
+    put(0, 3, &P2t * &sys.G);
+    put(1, 1, -(&P3 + &P3t) + R * (tau * tau));
+    put(1, 2, &P3t * &sys.A1);
+    put(1, 3, &P3t * &sys.G);
+    put(2, 2, -(S + R));
+    put(3, 3, DMatrix::identity(q, q) * -c.epsilon);
+    let mut top = Psi.view_mut((0, 0), (2 * n, 2 * n));
+    top += DD;
+    Some(Psi)
+}
+
+/// Spectral abscissa of the linearised closed loop `ẋ = (A + BF + Df(0)) x + A1 x(t − τ)`.
+pub fn closed_loop_abscissa(sys: &System, F: &DMatrix<f64>) -> f64 {
+    let A0 = &sys.A + &sys.B * F + sys.nonlinearity.jacobian_at_zero(sys.nstates());
+    spectral_abscissa(&A0, &sys.A1, sys.tau)
+}
+
+/// Verify a certificate; `delay_dependent` selects `Ψ` over `N`.
+pub fn verify(sys: &System, c: &Certificate, delay_dependent: bool) -> Verification {
+    let M = if delay_dependent { dd_matrix(sys, c) } else { Some(di_matrix(sys, c)) };
+    let mut failures = Vec::new();
+    let lmi_max_eig = M.as_ref().map_or(f64::NAN, max_eig);
+    let scale = |X: &DMatrix<f64>| VERIFY_RTOL * norm2(X).max(1.0);
+    match &M {
+        Some(M) if lmi_max_eig < -scale(M) => {}
+        Some(M) => failures.push(format!(
+            "LMI not negative definite in x coordinates: largest eigenvalue {lmi_max_eig:.3e} (needs < {:.3e})",
+            -scale(M)
+        )),
+        None => failures.push("certificate lacks the delay-dependent matrices".into()),
+    }
+    let P_min_eig = min_eig(&c.P);
+    if !(P_min_eig > scale(&c.P)) {
+        failures.push(format!("P not positive definite: smallest eigenvalue {P_min_eig:.3e}"));
+    }
+    let P1_min_eig = min_eig(&c.P1);
+    if !(P1_min_eig > scale(&c.P1)) {
+        failures.push(format!("P1 not positive definite: smallest eigenvalue {P1_min_eig:.3e}"));
+    }
+    let R_min_eig = c.R.as_ref().map(min_eig);
+    if let (Some(r), Some(R)) = (R_min_eig, &c.R) {
+        if !(r > scale(R)) {
+            failures.push(format!("R not positive definite: smallest eigenvalue {r:.3e}"));
+        }
+    }
+    let spectral_abscissa = closed_loop_abscissa(sys, &c.F);
+    if !(spectral_abscissa < 0.0) {
+        failures.push(format!(
+            "linearised closed loop not stable: spectral abscissa {spectral_abscissa:.4}"
+        ));
+    }
+    Verification {
+        lmi_max_eig,
+        P_min_eig,
+        P1_min_eig,
+        R_min_eig,
+        spectral_abscissa,
+        verified: failures.is_empty(),
+        failures,
+    }
+}

@@ -1,0 +1,156 @@
+//! Numerical check of a system's Lipschitz matrix against its nonlinearity on a box.
+//!
+//! The LMIs use the sector form (4), `ψ(x)ᵀψ(x) ≤ xᵀLᵀLx` with `f(x) − f(0) = G ψ(x)`; the paper's
+//! Assumption (3) is the incremental form `‖ψ(x) − ψ(x̄)‖ ≤ ‖L (x − x̄)‖`. Both ratios,
+//! `‖ψ(x)‖ / ‖L x‖` and `‖ψ(x) − ψ(x̄)‖ / ‖L (x − x̄)‖`, are sampled over the box (a grid of its
+//! faces, uniform points, and points shrinking towards 0 to catch discontinuities there), and
+//! their suprema reported. `L` is a bound on the box when the sector ratio stays `≤ 1`.
+#![allow(non_snake_case)]
+
+use nalgebra::DVector;
+use serde::Serialize;
+
+use crate::system::{Region, System};
+
+/// Result of [`check`].
+#[derive(Debug, Clone, Serialize)]
+pub struct LipschitzCheck {
+    /// False when `f` is not known (a system read from a file).
+    pub checked: bool,
+    /// Sector ratio `≤ 1` at every sample.
+    pub holds: bool,
+    /// Supremum found of `‖ψ(x)‖ / ‖L x‖`.
+    pub sector_ratio: f64,
+    /// Where it was found.
+    pub sector_worst_x: Vec<f64>,
+    /// Supremum found of `‖ψ(x) − ψ(x̄)‖ / ‖L (x − x̄)‖`.
+    pub incremental_ratio: f64,
+    /// Box half-widths checked (`inf` coordinates were sampled on `[−1, 1]`).
+    pub region: Vec<f64>,
+    /// Number of samples.
+    pub samples: usize,
+}
+
+/// Deterministic SplitMix64 stream of uniforms in `[0, 1)`.
+pub struct SplitMix(u64);
+
+impl SplitMix {
+    /// Seeded stream.
+    pub fn new(seed: u64) -> Self {
+        SplitMix(seed)
+    }
+
+    /// Next uniform in `[0, 1)`.
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn ratio(num: f64, den: f64) -> f64 {
+    if num == 0.0 {
+        0.0
+    } else if den == 0.0 {
+        f64::INFINITY
+    } else {
+        num / den
+    }
+}
+
+/// Sample the sector and incremental ratios of `sys` on `region` (`samples` points).
+pub fn check(sys: &System, region: &Region, samples: usize) -> LipschitzCheck {
+    let n = sys.nstates();
+    let h: Vec<f64> = region
+        .half_widths
+        .iter()
+        .map(|&r| if r.is_finite() { r } else { 1.0 })
+        .collect();
+    let mut out = LipschitzCheck {
+        checked: false,
+        holds: false,
+        sector_ratio: f64::NAN,
+        sector_worst_x: vec![],
+        incremental_ratio: f64::NAN,
+        region: region.half_widths.clone(),
+        samples: 0,
+    };
+    if sys.psi(&vec![0.0; n]).is_none() || h.len() != n {
+        return out;
+    }
+    let mut rng = SplitMix::new(0x5eed);
+    let mut points: Vec<Vec<f64>> = Vec::with_capacity(samples);
+    // vertices of the box and the midpoints of its faces
+    for code in 0..3usize.pow(n as u32) {
+        let mut c = code;
+        let x: Vec<f64> = (0..n)
+            .map(|i| {
+                let d = c % 3;
+                c /= 3;
+                (d as f64 - 1.0) * h[i]
+            })
+            .collect();
+        if x.iter().any(|&v| v != 0.0) {
+            points.push(x);
+        }
+    }
+    // uniform points, then points shrinking towards the origin
+    let half = samples.saturating_sub(points.len()) / 2;
+    for _ in 0..half {
+        points.push((0..n).map(|i| (2.0 * rng.uniform() - 1.0) * h[i]).collect());
+    }
+    while points.len() < samples {
+        let scale = 10f64.powf(-8.0 * rng.uniform());
+        points.push((0..n).map(|i| (2.0 * rng.uniform() - 1.0) * h[i] * scale).collect());
+    }
+    let psi: Vec<DVector<f64>> = points.iter().filter_map(|x| sys.psi(x)).collect();
+    let (mut worst, mut worst_x) = (0.0f64, vec![0.0; n]);
+    for (x, p) in points.iter().zip(&psi) {
+        let Lx = &sys.L * DVector::from_column_slice(x);
+        let r = ratio(p.norm(), Lx.norm());
+        if r > worst {
+            worst = r;
+            worst_x = x.clone();
+        }
+    }
+    let mut incr = 0.0f64;
+    for k in 1..points.len() {
+        let j = (k * 7919) % points.len();
+        let dx = DVector::from_column_slice(&points[k]) - DVector::from_column_slice(&points[j]);
+        let r = ratio((&psi[k] - &psi[j]).norm(), (&sys.L * dx).norm());
+        incr = incr.max(r);
+    }
+    out.checked = true;
+    out.holds = worst <= 1.0;
+    out.sector_ratio = worst;
+    out.sector_worst_x = worst_x;
+    out.incremental_ratio = incr;
+    out.samples = points.len();
+    out
+}
+
+/// Largest `r ≤ r_max` (to `1e-4` relative) such that the sector bound holds on `region(r)`,
+/// by bisection (the boxes are nested, so the supremum grows with `r`); 0 when none was found.
+pub fn largest_region(
+    sys: &System,
+    region: impl Fn(f64) -> Region,
+    r_max: f64,
+    samples: usize,
+) -> f64 {
+    if check(sys, &region(r_max), samples).holds {
+        return r_max;
+    }
+    let (mut lo, mut hi) = (0.0, r_max);
+    while hi - lo > 1e-4 * hi {
+        let mid = 0.5 * (lo + hi);
+        if check(sys, &region(mid), samples).holds {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}

@@ -1,0 +1,398 @@
+//! PyO3 bindings: the compiled module `riplmi._native`.
+//!
+//! Wrapper classes hold an `inner` Rust value; every Rust [`Error`] becomes `RiplmiError`, a
+//! subclass of `ValueError`; long solves release the GIL.
+#![allow(non_snake_case)]
+
+use nalgebra::{DMatrix, DVector};
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyReadonlyArray1};
+use pyo3::create_exception;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+use crate::error::Error;
+use crate::lipschitz;
+use crate::lmi::SolverSettings;
+use crate::spectrum;
+use crate::synthesis::{self, Method, Synthesis, SynthesisSettings};
+use crate::system::{self, System, SystemOptions, Uncertainty};
+
+create_exception!(
+    _native,
+    RiplmiError,
+    PyValueError,
+    "Bad input to riplmi (a subclass of ValueError)."
+);
+
+impl From<Error> for PyErr {
+    fn from(e: Error) -> PyErr {
+        RiplmiError::new_err(e.to_string())
+    }
+}
+
+fn to_py2<'py>(py: Python<'py>, M: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_fn((M.nrows(), M.ncols()), |(i, j)| M[(i, j)]).into_pyarray(py)
+}
+
+fn to_py1<'py>(py: Python<'py>, v: &DVector<f64>) -> Bound<'py, PyArray1<f64>> {
+    Array1::from_iter(v.iter().copied()).into_pyarray(py)
+}
+
+fn from_py2(a: &PyReadonlyArray2<f64>) -> DMatrix<f64> {
+    let a = a.as_array();
+    DMatrix::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)])
+}
+
+/// A system of the form (1).
+#[pyclass(name = "System", module = "riplmi._native", frozen)]
+#[derive(Clone)]
+pub struct PySystem {
+    pub inner: System,
+}
+
+#[pymethods]
+impl PySystem {
+    /// A built-in system by name.
+    #[staticmethod]
+    #[pyo3(signature = (name, *, uncertainty_scale=1.0, lipschitz=1.0, tau=None))]
+    fn builtin(name: &str, uncertainty_scale: f64, lipschitz: f64, tau: Option<f64>) -> PyResult<Self> {
+        let opts = SystemOptions { uncertainty_scale, lipschitz, tau };
+        Ok(PySystem { inner: System::builtin(name, opts)? })
+    }
+
+    /// A system from the text of a TOML system file.
+    #[staticmethod]
+    #[pyo3(signature = (text, path="<string>"))]
+    fn from_toml(text: &str, path: &str) -> PyResult<Self> {
+        Ok(PySystem { inner: system::parse_system_toml(text, path)? })
+    }
+
+    /// A system from matrices (`f` known only through `L` and `f0`).
+    #[staticmethod]
+    #[pyo3(signature = (*, A, A1, B, C, L, tau, G=None, f0=None, DA=None, EA=None, DB=None, EB=None, disturbance_bound=0.0, name="custom"))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_matrices(
+        A: PyReadonlyArray2<f64>,
+        A1: PyReadonlyArray2<f64>,
+        B: PyReadonlyArray2<f64>,
+        C: PyReadonlyArray2<f64>,
+        L: PyReadonlyArray2<f64>,
+        tau: f64,
+        G: Option<PyReadonlyArray2<f64>>,
+        f0: Option<PyReadonlyArray1<f64>>,
+        DA: Option<PyReadonlyArray2<f64>>,
+        EA: Option<PyReadonlyArray2<f64>>,
+        DB: Option<PyReadonlyArray2<f64>>,
+        EB: Option<PyReadonlyArray2<f64>>,
+        disturbance_bound: f64,
+        name: &str,
+    ) -> PyResult<Self> {
+        let A = from_py2(&A);
+        let B = from_py2(&B);
+        let (n, m) = (A.nrows(), B.ncols());
+        let mut u = Uncertainty::none(n, m);
+        if let (Some(d), Some(e)) = (&DA, &EA) {
+            u.DA = from_py2(d);
+            u.EA = from_py2(e);
+        } else if DA.is_some() != EA.is_some() {
+            return Err(Error::invalid(if DA.is_some() { "EA" } else { "DA" }, "missing: give both DA and EA, or neither").into());
+        }
+        if let (Some(d), Some(e)) = (&DB, &EB) {
+            u.DB = from_py2(d);
+            u.EB = from_py2(e);
+        } else if DB.is_some() != EB.is_some() {
+            return Err(Error::invalid(if DB.is_some() { "EB" } else { "DB" }, "missing: give both DB and EB, or neither").into());
+        }
+        let sys = System {
+            name: name.to_string(),
+            A1: from_py2(&A1),
+            C: from_py2(&C),
+            L: from_py2(&L),
+            G: G.as_ref().map_or_else(|| DMatrix::identity(n, n), from_py2),
+            f0: f0.map_or_else(|| DVector::zeros(n), |v| DVector::from_iterator(v.len().unwrap_or(0), v.as_array().iter().copied())),
+            uncertainty: u,
+            A,
+            B,
+            tau,
+            nonlinearity: system::Nonlinearity::Unknown,
+            disturbance_bound,
+            region: None,
+            notes: vec!["given as matrices: f is known only through L and f(0)".into()],
+        };
+        sys.validate()?;
+        Ok(PySystem { inner: sys })
+    }
+
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+    #[getter]
+    fn A<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.A)
+    }
+    #[getter]
+    fn A1<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.A1)
+    }
+    #[getter]
+    fn B<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.B)
+    }
+    #[getter]
+    fn C<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.C)
+    }
+    #[getter]
+    fn L<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.L)
+    }
+    #[getter]
+    fn G<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.G)
+    }
+    #[getter]
+    fn f0<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        to_py1(py, &self.inner.f0)
+    }
+    #[getter]
+    fn DA<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.uncertainty.DA)
+    }
+    #[getter]
+    fn EA<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.uncertainty.EA)
+    }
+    #[getter]
+    fn DB<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.uncertainty.DB)
+    }
+    #[getter]
+    fn EB<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.uncertainty.EB)
+    }
+    #[getter]
+    fn tau(&self) -> f64 {
+        self.inner.tau
+    }
+    #[getter]
+    fn nstates(&self) -> usize {
+        self.inner.nstates()
+    }
+    #[getter]
+    fn ninputs(&self) -> usize {
+        self.inner.ninputs()
+    }
+    #[getter]
+    fn disturbance_bound(&self) -> f64 {
+        self.inner.disturbance_bound
+    }
+    /// Box half-widths on which `L` is claimed (None: global).
+    #[getter]
+    fn region(&self) -> Option<Vec<f64>> {
+        self.inner.region.as_ref().map(|r| r.half_widths.clone())
+    }
+    #[getter]
+    fn notes(&self) -> Vec<String> {
+        self.inner.notes.clone()
+    }
+    /// `f(x)` where it is known, else None.
+    fn f<'py>(&self, py: Python<'py>, x: Vec<f64>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+        if x.len() != self.inner.nstates() {
+            return Err(Error::Dimension { field: "x".into(), expected: format!("length {}", self.inner.nstates()), got: format!("length {}", x.len()) }.into());
+        }
+        Ok(self.inner.nonlinearity.eval(&x).map(|v| to_py1(py, &v)))
+    }
+    /// Jacobian of the smooth part of `f` at 0.
+    fn jacobian_at_zero<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.nonlinearity.jacobian_at_zero(self.inner.nstates()))
+    }
+    /// `B⁺` (right inverse where it exists, else Moore–Penrose).
+    fn b_inverse<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.b_inverse())
+    }
+    /// The system as a TOML system file.
+    fn to_toml(&self) -> String {
+        system::to_toml(&self.inner)
+    }
+    /// Check `L` against `f` on a box (default: the system's region, or ±10 where global);
+    /// returns a JSON object as a string.
+    #[pyo3(signature = (half_widths=None, samples=20000))]
+    fn lipschitz_check(&self, half_widths: Option<Vec<f64>>, samples: usize) -> PyResult<String> {
+        let n = self.inner.nstates();
+        let region = match half_widths {
+            Some(h) if h.len() != n => {
+                return Err(Error::Dimension { field: "half_widths".into(), expected: format!("length {n}"), got: format!("length {}", h.len()) }.into())
+            }
+            Some(h) => system::Region { half_widths: h },
+            None => self.inner.region.clone().unwrap_or(system::Region { half_widths: vec![10.0; n] }),
+        };
+        let c = lipschitz::check(&self.inner, &region, samples);
+        serde_json::to_string(&c).map_err(|e| Error::invalid("lipschitz_check", e.to_string()).into())
+    }
+    fn __repr__(&self) -> String {
+        format!("System(name={:?}, nstates={}, ninputs={}, tau={})", self.inner.name, self.inner.nstates(), self.inner.ninputs(), self.inner.tau)
+    }
+}
+
+/// Result of a synthesis.
+#[pyclass(name = "Synthesis", module = "riplmi._native", frozen)]
+pub struct PySynthesis {
+    pub inner: Synthesis,
+}
+
+fn opt2<'py>(py: Python<'py>, M: &Option<DMatrix<f64>>) -> Option<Bound<'py, PyArray2<f64>>> {
+    M.as_ref().map(|M| to_py2(py, M))
+}
+
+#[pymethods]
+impl PySynthesis {
+    #[getter]
+    fn F<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        opt2(py, &self.inner.F)
+    }
+    #[getter]
+    fn P<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        opt2(py, &self.inner.P)
+    }
+    #[getter]
+    fn P1<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        opt2(py, &self.inner.P1)
+    }
+    #[getter]
+    fn H<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        opt2(py, &self.inner.H)
+    }
+    #[getter]
+    fn R<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        opt2(py, &self.inner.R)
+    }
+    /// `B⁺ f(0)`, subtracted from `F x` by the controller.
+    #[getter]
+    fn feedforward<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        to_py1(py, &self.inner.feedforward)
+    }
+    #[getter]
+    fn status(&self) -> String {
+        format!("{:?}", self.inner.status).to_lowercase()
+    }
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.inner.method.name()
+    }
+    #[getter]
+    fn reason(&self) -> String {
+        self.inner.reason.clone()
+    }
+    #[getter]
+    fn claim(&self) -> String {
+        serde_json::to_value(self.inner.claim).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()
+    }
+    #[getter]
+    fn claim_reason(&self) -> String {
+        self.inner.claim_reason.clone()
+    }
+    #[getter]
+    fn solve_time_s(&self) -> f64 {
+        self.inner.solve_time_s
+    }
+    #[getter]
+    fn iterations(&self) -> u32 {
+        self.inner.iterations
+    }
+    #[getter]
+    fn solves(&self) -> Vec<String> {
+        self.inner.solves.clone()
+    }
+    /// The whole result (matrices as nested lists) as a JSON string.
+    fn to_json(&self) -> String {
+        synthesis_json(&self.inner)
+    }
+    fn __repr__(&self) -> String {
+        format!("Synthesis(method={:?}, status={:?})", self.inner.method.name(), self.status())
+    }
+}
+
+/// JSON of a synthesis, with the matrices.
+pub fn synthesis_json(s: &Synthesis) -> String {
+    let mut v = serde_json::to_value(s).unwrap_or(serde_json::Value::Null);
+    let rows = |M: &Option<DMatrix<f64>>| M.as_ref().map(crate::linalg::to_rows);
+    if let Some(o) = v.as_object_mut() {
+        o.insert("F".into(), serde_json::json!(rows(&s.F)));
+        o.insert("P".into(), serde_json::json!(rows(&s.P)));
+        o.insert("P1".into(), serde_json::json!(rows(&s.P1)));
+        o.insert("H".into(), serde_json::json!(rows(&s.H)));
+        o.insert("R".into(), serde_json::json!(rows(&s.R)));
+        o.insert("feedforward".into(), serde_json::json!(s.feedforward.iter().copied().collect::<Vec<_>>()));
+    }
+    v.to_string()
+}
+
+/// Synthesise `u = F x − B⁺ f(0)` for `system` by `method` (`paper`, `di`, `dd`).
+#[pyfunction]
+#[pyo3(signature = (system, method="di", *, margin=None, moderate_gain=true, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None))]
+#[allow(clippy::too_many_arguments)]
+fn synthesize(
+    py: Python<'_>,
+    system: &PySystem,
+    method: &str,
+    margin: Option<f64>,
+    moderate_gain: bool,
+    gamma_grid: Option<Vec<f64>>,
+    dd_deltas: Option<Vec<f64>>,
+    max_iter: Option<u32>,
+    tol: Option<f64>,
+) -> PyResult<PySynthesis> {
+    let method = Method::parse(method)?;
+    let d = SynthesisSettings::default();
+    let tol = tol.unwrap_or(d.solver.tol);
+    if !(tol.is_finite() && tol > 0.0) {
+        return Err(Error::invalid("tol", "must be finite and > 0").into());
+    }
+    let settings = SynthesisSettings {
+        margin: margin.unwrap_or(d.margin),
+        moderate_gain,
+        gamma_grid: gamma_grid.unwrap_or(d.gamma_grid),
+        dd_deltas: dd_deltas.unwrap_or(d.dd_deltas),
+        solver: SolverSettings { max_iter: max_iter.unwrap_or(d.solver.max_iter), tol },
+    };
+    let sys = system.inner.clone();
+    let r = py.detach(move || synthesis::synthesize(&sys, method, &settings))?;
+    Ok(PySynthesis { inner: r })
+}
+
+/// Spectral abscissa and rightmost roots of `ẋ = A0 x + A1 x(t − τ)`.
+#[pyfunction]
+#[pyo3(signature = (A0, A1, tau, *, nodes=spectrum::DEFAULT_NODES))]
+fn spectral_abscissa(A0: PyReadonlyArray2<f64>, A1: PyReadonlyArray2<f64>, tau: f64, nodes: usize) -> PyResult<(f64, Vec<(f64, f64)>)> {
+    let (A0, A1) = (from_py2(&A0), from_py2(&A1));
+    let n = A0.nrows();
+    if A0.ncols() != n || A1.shape() != (n, n) {
+        return Err(Error::Dimension { field: "A1".into(), expected: format!("{n} x {n} (as A0)"), got: format!("{} x {}", A1.nrows(), A1.ncols()) }.into());
+    }
+    if !(tau.is_finite() && tau >= 0.0) {
+        return Err(Error::invalid("tau", "must be finite and >= 0").into());
+    }
+    let s = spectrum::spectrum(&A0, &A1, tau, nodes);
+    Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
+}
+
+/// Names of the built-in systems.
+#[pyfunction]
+fn builtin_systems() -> Vec<&'static str> {
+    system::BUILTIN.to_vec()
+}
+
+/// The compiled module.
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("RiplmiError", m.py().get_type::<RiplmiError>())?;
+    m.add_class::<PySystem>()?;
+    m.add_class::<PySynthesis>()?;
+    m.add_function(wrap_pyfunction!(synthesize, m)?)?;
+    m.add_function(wrap_pyfunction!(spectral_abscissa, m)?)?;
+    m.add_function(wrap_pyfunction!(builtin_systems, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

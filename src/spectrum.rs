@@ -1,0 +1,140 @@
+//! Spectral abscissa of the linear delay system `ẋ = A0 x + A1 x(t − τ)`: the largest real part
+//! of the roots of `det(s I − A0 − A1 e^{−sτ}) = 0`.
+//!
+//! The infinitesimal generator of the solution semigroup on `C([−τ, 0], Rⁿ)` is discretised by
+//! Chebyshev collocation on `N + 1` nodes `θⱼ = (τ/2)(cos(jπ/N) − 1)` (Breda, Maset, Vermiglio):
+//! the first block row is the boundary condition `u'(0) = A0 u(0) + A1 u(−τ)`, the others are the
+//! Chebyshev differentiation matrix scaled by `2/τ`. Its rightmost eigenvalues approximate the
+//! rightmost roots; each is refined by Newton's method on `det Δ(s)`, with step
+//! `1 / tr(Δ(s)⁻¹ Δ'(s))`, `Δ'(s) = I + τ A1 e^{−sτ}`.
+#![allow(non_snake_case)]
+
+use nalgebra::{Complex, DMatrix};
+
+/// Rightmost characteristic roots and the spectral abscissa.
+#[derive(Debug, Clone)]
+pub struct Spectrum {
+    /// Largest real part over the roots found.
+    pub abscissa: f64,
+    /// Rightmost roots, refined, sorted by decreasing real part.
+    pub roots: Vec<Complex<f64>>,
+}
+
+/// Collocation nodes used by [`spectral_abscissa`].
+pub const DEFAULT_NODES: usize = 32;
+
+/// Chebyshev differentiation matrix on `x_j = cos(jπ/N)`, `j = 0..N`.
+pub fn cheb_diff(N: usize) -> DMatrix<f64> {
+    let x: Vec<f64> = (0..=N)
+        .map(|j| (std::f64::consts::PI * j as f64 / N as f64).cos())
+        .collect();
+    let c = |i: usize| {
+        let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+        if i == 0 || i == N {
+            2.0 * s
+        } else {
+            s
+        }
+    };
+    let mut D = DMatrix::zeros(N + 1, N + 1);
+    for i in 0..=N {
+        for j in 0..=N {
+            if i != j {
+                D[(i, j)] = c(i) / c(j) / (x[i] - x[j]);
+            }
+        }
+        let row: f64 = (0..=N).filter(|&j| j != i).map(|j| D[(i, j)]).sum();
+        D[(i, i)] = -row;
+    }
+    D
+}
+
+fn char_matrix(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, s: Complex<f64>) -> (DMatrix<Complex<f64>>, DMatrix<Complex<f64>>) {
+    let n = A0.nrows();
+    let e = (-s * tau).exp();
+    let mut D = DMatrix::<Complex<f64>>::zeros(n, n);
+    let mut Dp = DMatrix::<Complex<f64>>::zeros(n, n);
+    for i in 0..n {
+        for j in 0..n {
+            let id = if i == j { 1.0 } else { 0.0 };
+            D[(i, j)] = s * id - A0[(i, j)] - A1[(i, j)] * e;
+            Dp[(i, j)] = Complex::new(id, 0.0) + A1[(i, j)] * tau * e;
+        }
+    }
+    (D, Dp)
+}
+
+/// Newton refinement of a characteristic root; `None` if it does not converge.
+pub fn newton_root(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, s0: Complex<f64>) -> Option<Complex<f64>> {
+    let mut s = s0;
+    for _ in 0..50 {
+        let (D, Dp) = char_matrix(A0, A1, tau, s);
+        let X = D.lu().solve(&Dp)?;
+        let tr: Complex<f64> = (0..X.nrows()).map(|i| X[(i, i)]).sum();
+        if tr.norm() == 0.0 || !tr.is_finite() {
+            return None;
+        }
+        let step = Complex::new(1.0, 0.0) / tr;
+        s -= step;
+        if !s.is_finite() {
+            return None;
+        }
+        if step.norm() <= 1e-14 * (1.0 + s.norm()) {
+            return Some(s);
+        }
+    }
+    None
+}
+
+/// Rightmost roots of `ẋ = A0 x + A1 x(t − τ)` with `nodes` collocation nodes.
+pub fn spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize) -> Spectrum {
+    let n = A0.nrows();
+    if n == 0 {
+        return Spectrum { abscissa: f64::NEG_INFINITY, roots: vec![] };
+    }
+    let no_delay = tau == 0.0 || A1.iter().all(|&v| v == 0.0);
+    let eig = |M: DMatrix<f64>| -> Vec<Complex<f64>> { M.complex_eigenvalues().iter().copied().collect() };
+    let mut candidates = if no_delay {
+        eig(A0 + A1)
+    } else {
+        let N = nodes.max(4);
+        let D = cheb_diff(N) * (2.0 / tau);
+        let size = (N + 1) * n;
+        let mut M = DMatrix::zeros(size, size);
+        M.view_mut((0, 0), (n, n)).copy_from(A0);
+        M.view_mut((0, N * n), (n, n)).copy_from(A1);
+        for i in 1..=N {
+            for j in 0..=N {
+                for k in 0..n {
+                    M[(i * n + k, j * n + k)] = D[(i, j)];
+                }
+            }
+        }
+        eig(M)
+    };
+    candidates.retain(|z| z.is_finite());
+    candidates.sort_by(|a, b| b.re.total_cmp(&a.re));
+    // refine the rightmost few; spurious collocation eigenvalues lie far to the left
+    let keep = if no_delay { candidates.len() } else { (4 * n).min(candidates.len()) };
+    let mut roots: Vec<Complex<f64>> = candidates[..keep]
+        .iter()
+        .map(|&z| {
+            if no_delay {
+                z
+            } else {
+                match newton_root(A0, A1, tau, z) {
+                    Some(r) if (r - z).norm() <= 0.1 * (1.0 + z.norm()) => r,
+                    _ => z,
+                }
+            }
+        })
+        .collect();
+    roots.sort_by(|a, b| b.re.total_cmp(&a.re));
+    let abscissa = roots.first().map_or(f64::NEG_INFINITY, |r| r.re);
+    Spectrum { abscissa, roots }
+}
+
+/// Spectral abscissa with [`DEFAULT_NODES`] nodes.
+pub fn spectral_abscissa(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64) -> f64 {
+    spectrum(A0, A1, tau, DEFAULT_NODES).abscissa
+}
