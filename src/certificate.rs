@@ -29,8 +29,11 @@ use crate::spectrum::spectral_abscissa;
 use crate::system::System;
 
 /// Relative tolerance of the verification: eigenvalues must clear zero by this fraction of the
-/// matrix's norm (Clarabel solves to `1e-8`; round-off of the rebuilt matrices is far smaller).
-pub const VERIFY_RTOL: f64 = 1e-9;
+/// matrix's norm. The matrices are rebuilt in floating point from `F, P, P1` (one inversion of a
+/// normalised `Q`) and their eigenvalues computed by a backward-stable method, with an error of
+/// order `k ε ‖N‖ ≈ 1e-14 ‖N‖` for these sizes `k ≤ 40`; `1e-12` leaves a factor 100 for that
+/// round-off. The solver's own tolerance does not enter: the certificate is checked as given.
+pub const VERIFY_RTOL: f64 = 1e-12;
 
 /// The certificate's matrices in `x` coordinates.
 #[derive(Debug, Clone)]

@@ -1,0 +1,80 @@
+//! Spectral abscissa of delay systems against cases with known roots.
+#![allow(non_snake_case)]
+
+use nalgebra::{Complex, DMatrix};
+use riplmi::spectrum::{newton_root, spectral_abscissa, spectrum};
+
+/// Principal branch of Lambert's W at a complex point, by Newton from a series guess.
+fn lambert_w(z: Complex<f64>) -> Complex<f64> {
+    // near the branch point −1/e use its series, elsewhere ln(1 + z)
+    let p = ((z * std::f64::consts::E + 1.0) * 2.0).sqrt();
+    let mut w = if (z + 1.0).norm() > 0.5 { (z + 1.0).ln() } else { p - p * p / 3.0 - 1.0 };
+    for _ in 0..100 {
+        let ew = w.exp();
+        let f = w * ew - z;
+        let step = f / (ew * (w + 1.0));
+        w -= step;
+        if step.norm() < 1e-16 {
+            break;
+        }
+    }
+    w
+}
+
+#[test]
+fn x_dot_minus_x_delayed_matches_lambert_w() {
+    // ẋ = −x(t − 1): s = W_k(−1); the rightmost pair is W_0(−1) = −0.318131505 ± 1.337235701 i
+    let A0 = DMatrix::from_element(1, 1, 0.0);
+    let A1 = DMatrix::from_element(1, 1, -1.0);
+    let w = lambert_w(Complex::new(-1.0, 0.0));
+    assert!((w.re + 0.318_131_505_204_764_1).abs() < 1e-12, "W_0(-1) = {w}");
+    let s = spectrum(&A0, &A1, 1.0, 32);
+    assert!((s.abscissa - w.re).abs() < 1e-12, "{} vs {}", s.abscissa, w.re);
+    assert!((s.roots[0].im.abs() - w.im.abs()).abs() < 1e-12);
+}
+
+#[test]
+fn scalar_delay_system_real_root_by_lambert_w() {
+    // ẋ = a x + b x(t − τ), real rightmost root s = a + W(b τ e^{−a τ}) / τ for b > 0
+    let (a, b, tau): (f64, f64, f64) = (-1.0, 0.5, 1.3);
+    let want = a + lambert_w(Complex::new(b * tau * (-a * tau).exp(), 0.0)).re / tau;
+    let got = spectral_abscissa(&DMatrix::from_element(1, 1, a), &DMatrix::from_element(1, 1, b), tau);
+    assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+}
+
+#[test]
+fn stability_boundary_of_x_dot_minus_x_delayed_is_pi_over_two() {
+    let A0 = DMatrix::from_element(1, 1, 0.0);
+    let A1 = DMatrix::from_element(1, 1, -1.0);
+    let half_pi = std::f64::consts::FRAC_PI_2;
+    assert!(spectral_abscissa(&A0, &A1, half_pi).abs() < 1e-10);
+    assert!(spectral_abscissa(&A0, &A1, half_pi - 0.05) < 0.0);
+    assert!(spectral_abscissa(&A0, &A1, half_pi + 0.05) > 0.0);
+}
+
+#[test]
+fn no_delay_gives_eigenvalues_of_the_sum() {
+    let A0 = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -2.0, -3.0]);
+    let A1 = DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 1.0, 0.0]);
+    // A0 + A1 = [0 1; −1 −3]: eigenvalues (−3 ± √5)/2
+    let want = (-3.0 + 5f64.sqrt()) / 2.0;
+    assert!((spectral_abscissa(&A0, &A1, 0.0) - want).abs() < 1e-12);
+}
+
+#[test]
+fn newton_converges_to_a_characteristic_root() {
+    // a 2-state system: the refined root makes det Δ(s) vanish
+    let A0 = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -1.0, -0.2]);
+    let A1 = DMatrix::from_row_slice(2, 2, &[0.0, 0.0, -0.3, -0.1]);
+    let tau = 2.0;
+    let s = spectrum(&A0, &A1, tau, 40);
+    let r = newton_root(&A0, &A1, tau, s.roots[0]).unwrap();
+    let e = (-r * tau).exp();
+    let d = |i: usize, j: usize| {
+        let id = if i == j { 1.0 } else { 0.0 };
+        r * id - A0[(i, j)] - A1[(i, j)] * e
+    };
+    let det = d(0, 0) * d(1, 1) - d(0, 1) * d(1, 0);
+    assert!(det.norm() < 1e-12, "|det| = {}", det.norm());
+    assert!((r - s.roots[0]).norm() < 1e-10);
+}

@@ -1,0 +1,182 @@
+//! Systems: the built-ins against the paper's numbers, the TOML format, bad input one field at a
+//! time, and the numerical Lipschitz check.
+#![allow(non_snake_case)]
+
+use riplmi::lipschitz::check;
+use riplmi::system::{parse_system_toml, rip_region, to_toml, Region, System, SystemOptions};
+use riplmi::Error;
+
+fn example_a_data() -> System {
+    System::builtin("example-a", SystemOptions::default()).unwrap()
+}
+
+#[test]
+fn builtins_carry_the_printed_numbers() {
+    let a = example_a_data();
+    assert_eq!((a.nstates(), a.ninputs(), a.C.nrows()), (3, 4, 2));
+    assert_eq!(a.A[(1, 2)], -0.5);
+    assert_eq!(a.A1[(1, 0)], 0.05);
+    assert_eq!(a.B[(2, 2)], 0.018);
+    assert_eq!(a.tau, 2.0);
+    // dB = 0.2 B (ERRATA §5)
+    assert!((&a.uncertainty.DB - &a.B * 0.2).abs().max() < 1e-12);
+    assert!((a.f0[1] - 0.3 * 5f64.sqrt()).abs() < 1e-15);
+    let r = System::builtin("rip-paper", SystemOptions::default()).unwrap();
+    assert_eq!(r.A[(3, 3)], -4.34);
+    assert_eq!(r.A1.row(3).iter().copied().collect::<Vec<_>>(), vec![0.93; 4]);
+    assert_eq!(r.B[(3, 0)], 1.94);
+    let l = System::builtin("rip-linearized", SystemOptions::default()).unwrap();
+    assert_eq!(l.A[(1, 0)], 25.54);
+    assert_eq!((l.G.nrows(), l.G.ncols()), (4, 2));
+}
+
+#[test]
+fn options_scale_uncertainty_and_override_tau() {
+    let s = System::builtin(
+        "example-a",
+        SystemOptions { uncertainty_scale: 10.0, tau: Some(0.5), ..Default::default() },
+    )
+    .unwrap();
+    assert!((&s.uncertainty.DA - riplmi::system::example_a_dA() * 10.0).abs().max() < 1e-12);
+    assert_eq!(s.tau, 0.5);
+    let none = System::builtin("example-a", SystemOptions { uncertainty_scale: 0.0, ..Default::default() }).unwrap();
+    assert!(!none.uncertainty.has_a() && !none.uncertainty.has_b());
+}
+
+#[test]
+fn toml_round_trip_keeps_every_matrix() {
+    for name in ["example-a", "rip-paper", "rip-linearized"] {
+        let s = System::builtin(name, SystemOptions::default()).unwrap();
+        let t = parse_system_toml(&to_toml(&s), "rt.toml").unwrap();
+        assert_eq!(t.A, s.A, "{name}");
+        assert_eq!(t.A1, s.A1);
+        assert_eq!(t.B, s.B);
+        assert_eq!(t.C, s.C);
+        assert_eq!(t.L, s.L);
+        assert_eq!(t.G, s.G);
+        assert_eq!(t.f0, s.f0);
+        assert_eq!(t.tau, s.tau);
+        assert_eq!(t.uncertainty.DA, s.uncertainty.DA);
+        assert_eq!(t.uncertainty.EB, s.uncertainty.EB);
+        assert_eq!(t.disturbance_bound, s.disturbance_bound);
+    }
+}
+
+const GOOD: &str = r#"
+tau = 1.0
+A = [[0.0, 1.0], [-1.0, 0.5]]
+A1 = [[0.0, 0.0], [0.1, 0.0]]
+B = [[0.0], [1.0]]
+C = [[1.0, 0.0]]
+L = [[0.1, 0.0], [0.0, 0.1]]
+"#;
+
+fn parse_err(text: &str) -> Error {
+    parse_system_toml(text, "bad.toml").unwrap_err()
+}
+
+fn field_of(e: &Error) -> String {
+    match e {
+        Error::Dimension { field, .. } | Error::NonFinite { field } | Error::Invalid { field, .. } => field.clone(),
+        other => format!("{other}"),
+    }
+}
+
+#[test]
+fn a_good_file_parses() {
+    let s = parse_system_toml(GOOD, "good.toml").unwrap();
+    assert_eq!(s.nstates(), 2);
+    assert_eq!(s.name, "good.toml");
+    assert!(s.psi(&[0.0, 0.0]).is_none(), "f is unknown for a file");
+}
+
+#[test]
+fn bad_input_one_field_at_a_time() {
+    let cases = [
+        ("A = [[0.0, 1.0], [-1.0, 0.5]]", "A = [[0.0, 1.0], [-1.0, 0.5], [1.0, 1.0]]", "A"),
+        ("B = [[0.0], [1.0]]", "B = [[0.0], [1.0], [2.0]]", "B"),
+        ("C = [[1.0, 0.0]]", "C = [[1.0, 0.0, 3.0]]", "C"),
+        ("L = [[0.1, 0.0], [0.0, 0.1]]", "L = [[0.1, 0.0]]", "L"),
+        ("A1 = [[0.0, 0.0], [0.1, 0.0]]", "A1 = [[0.0, 0.0], [0.1]]", "A1"),
+        ("tau = 1.0", "tau = -1.0", "tau"),
+        ("tau = 1.0", "tau = nan", "tau"),
+        ("A = [[0.0, 1.0], [-1.0, 0.5]]", "A = [[0.0, inf], [-1.0, 0.5]]", "A"),
+    ];
+    for (from, to, field) in cases {
+        let e = parse_err(&GOOD.replace(from, to));
+        assert_eq!(field_of(&e), field, "{to}: {e}");
+    }
+}
+
+#[test]
+fn non_square_l_is_named() {
+    let e = parse_err(&GOOD.replace("L = [[0.1, 0.0], [0.0, 0.1]]", "L = [[0.1, 0.0, 0.0], [0.0, 0.1, 0.0]]"));
+    assert!(e.to_string().starts_with("L: expected a square matrix"), "{e}");
+}
+
+#[test]
+fn malformed_toml_names_file_and_line() {
+    let e = parse_err("tau = 1.0\nA = [[0.0, 1.0]\n");
+    let msg = e.to_string();
+    assert!(msg.starts_with("bad.toml: "), "{msg}");
+    assert!(msg.contains("line 2"), "{msg}");
+    assert!(!msg.contains('\n'), "one line");
+    let e = parse_err(&format!("{GOOD}\nAA = [[1.0]]\n"));
+    assert!(e.to_string().contains("unknown field `AA`"), "{e}");
+    let e = parse_err(&GOOD.replace("tau = 1.0", ""));
+    assert!(e.to_string().contains("missing field `tau`"), "{e}");
+}
+
+#[test]
+fn uncertainty_needs_both_factors() {
+    let e = parse_err(&format!("{GOOD}\n[uncertainty]\nDA = [[1.0], [0.0]]\n"));
+    assert_eq!(field_of(&e), "uncertainty.EA", "{e}");
+}
+
+#[test]
+fn unknown_builtin_lists_the_known_ones() {
+    let e = System::builtin("rip", SystemOptions::default()).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.starts_with("system: unknown system 'rip'") && msg.contains("example-a"), "{msg}");
+    let e = System::builtin("example-a", SystemOptions { tau: Some(-0.1), ..Default::default() }).unwrap_err();
+    assert_eq!(field_of(&e), "tau");
+}
+
+#[test]
+fn example_a_bound_holds_globally() {
+    let s = example_a_data();
+    let c = check(&s, &Region { half_widths: vec![10.0; 3] }, 20000);
+    assert!(c.checked && c.holds, "{c:?}");
+    // componentwise slopes reach their Lipschitz constants (sin x3 near 0): the supremum is 1
+    assert!(c.sector_ratio > 0.999 && c.sector_ratio <= 1.0, "{}", c.sector_ratio);
+    assert!(c.incremental_ratio <= 1.0 + 1e-12);
+}
+
+#[test]
+fn rip_paper_bound_fails_with_numbers() {
+    let s = System::rip_paper();
+    let c = check(&s, s.region.as_ref().unwrap(), 20000);
+    assert!(c.checked && !c.holds);
+    // 25.54 sin x1 alone has slope 25.54 against L11 = 0.2: at least 127 times the bound
+    assert!(c.sector_ratio > 25.54 / 0.2, "{}", c.sector_ratio);
+}
+
+#[test]
+fn rip_linearized_region_is_tight() {
+    for ell in [0.5, 1.0, 3.0] {
+        let s = System::builtin("rip-linearized", SystemOptions { lipschitz: ell, ..Default::default() }).unwrap();
+        let r = s.region.as_ref().unwrap().half_widths[0];
+        assert!(r > 0.0);
+        assert!(check(&s, &rip_region(r), 20000).holds, "ell {ell}: holds on its region r = {r}");
+        assert!(!check(&s, &rip_region(r * 1.05), 20000).holds, "ell {ell}: fails 5% outside");
+    }
+    // a larger ell is a bound on a larger box
+    let r = |ell: f64| {
+        System::builtin("rip-linearized", SystemOptions { lipschitz: ell, ..Default::default() })
+            .unwrap()
+            .region
+            .unwrap()
+            .half_widths[0]
+    };
+    assert!(r(2.0) > r(1.0));
+}
