@@ -147,3 +147,4 @@ pub fn to_rows(X: &DMatrix<f64>) -> Vec<Vec<f64>> {
         .map(|i| (0..X.ncols()).map(|j| X[(i, j)]).collect())
         .collect()
 }
+

@@ -21,7 +21,7 @@ pub struct Spectrum {
 }
 
 /// Collocation nodes used by [`spectral_abscissa`].
-pub const DEFAULT_NODES: usize = 32;
+pub const DEFAULT_NODES: usize = 24;
 
 /// Chebyshev differentiation matrix on `x_j = cos(jπ/N)`, `j = 0..N`.
 pub fn cheb_diff(N: usize) -> DMatrix<f64> {

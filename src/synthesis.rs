@@ -361,10 +361,7 @@ fn paper(sys: &System, settings: &SynthesisSettings, out: &mut Synthesis) -> Res
                 if sol.status.is_infeasible() {
                     infeasible += 1;
                 }
-                out.solves.push(format!(
-                    "paper gamma_A={ga} gamma_B={gb} gamma_C={gc}: {}",
-                    sol.solver_status
-                ));
+                out.solves.push(format!("paper gamma_A={ga} gamma_B={gb} gamma_C={gc}: {}", describe(&sol)));
             }
         }
     }
@@ -377,6 +374,11 @@ fn paper(sys: &System, settings: &SynthesisSettings, out: &mut Synthesis) -> Res
         max_eig(&block44).max(0.0)
     );
     Ok(())
+}
+
+/// One line on a solve: Clarabel's status, iterations and time.
+fn describe(sol: &Solution) -> String {
+    format!("{} ({} iterations, {:.2} ms)", sol.solver_status, sol.iterations, sol.solve_time * 1e3)
 }
 
 /// Variables of the corrected LMIs.
@@ -506,7 +508,7 @@ fn dd_lmi(sys: &System, md: &mut Model, delta: f64) -> (Vars, Expr) {
 struct Candidate {
     cert: Certificate,
     H: DMatrix<f64>,
-    verification: Verification,
+    dd: bool,
     kappa: f64,
     delta: f64,
     eta: f64,
@@ -540,7 +542,7 @@ fn build_model(sys: &System, method: Method, delta: f64, settings: &SynthesisSet
     (md, vars, kappa)
 }
 
-fn candidate(sys: &System, method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Option<&Var>) -> Option<Candidate> {
+fn candidate(_sys: &System, method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Option<&Var>) -> Option<Candidate> {
     let eta = sol.scalar(&vars.eta);
     let mu_a = vars.mu_a.as_ref().map_or(0.0, |v| sol.scalar(v));
     let mu_b = vars.mu_b.as_ref().map_or(0.0, |v| sol.scalar(v));
@@ -591,12 +593,11 @@ fn candidate(sys: &System, method: Method, delta: f64, vars: &Vars, sol: &Soluti
     if !cert.F.iter().all(|v| v.is_finite()) {
         return None;
     }
-    let verification = verify(sys, &cert, dd);
     Some(Candidate {
         kappa: kappa.map_or(norm2(&Y), |k| sol.scalar(k)),
         cert,
         H,
-        verification,
+        dd,
         delta,
         eta,
     })
@@ -604,8 +605,8 @@ fn candidate(sys: &System, method: Method, delta: f64, vars: &Vars, sol: &Soluti
 
 fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &mut Synthesis) -> Result<()> {
     let deltas: Vec<f64> = if method == Method::Dd { settings.dd_deltas.clone() } else { vec![0.0] };
-    let mut best: Option<Candidate> = None;
-    let mut unverified: Option<Candidate> = None;
+    // every solved stage gives a candidate; they are verified in order of gain bound κ
+    let mut candidates: Vec<Candidate> = Vec::new();
     let mut any_inaccurate = false;
     let mut reduced = 0;
     for &delta in &deltas {
@@ -614,7 +615,7 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
         let (md, vars, _) = build_model(sys, method, delta, settings, false);
         let sol = md.solve(settings.solver)?;
         out.iterations += sol.iterations;
-        out.solves.push(format!("{} stage 1{tag}: {}", method.name(), sol.solver_status));
+        out.solves.push(format!("{} stage 1{tag}: {}", method.name(), describe(&sol)));
         if sol.status.is_infeasible() {
             reduced += usize::from(sol.status == SolveStatus::AlmostInfeasible);
             continue;
@@ -623,39 +624,36 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
             any_inaccurate = true;
             continue;
         }
-        let mut cand = candidate(sys, method, delta, &vars, &sol, None);
+        candidates.extend(candidate(sys, method, delta, &vars, &sol, None));
         // stage 2: moderate gain
         if settings.moderate_gain {
             let (md2, vars2, kappa) = build_model(sys, method, delta, settings, true);
             let sol2 = md2.solve(settings.solver)?;
             out.iterations += sol2.iterations;
-            out.solves.push(format!("{} stage 2{tag}: {}", method.name(), sol2.solver_status));
+            out.solves.push(format!("{} stage 2{tag}: {}", method.name(), describe(&sol2)));
             if sol2.status.is_solved() {
-                if let Some(c2) = candidate(sys, method, delta, &vars2, &sol2, kappa.as_ref()) {
-                    if c2.verification.verified || !cand.as_ref().is_some_and(|c| c.verification.verified) {
-                        cand = Some(c2);
-                    }
-                }
+                candidates.extend(candidate(sys, method, delta, &vars2, &sol2, kappa.as_ref()));
             }
         }
-        if let Some(c) = cand {
-            if c.verification.verified {
-                if best.as_ref().is_none_or(|b| c.kappa < b.kappa) {
-                    best = Some(c);
-                }
-            } else if unverified.is_none() {
-                unverified = Some(c);
-            }
+    }
+    candidates.sort_by(|a, b| a.kappa.total_cmp(&b.kappa));
+    let mut chosen: Option<(Candidate, Verification)> = None;
+    for c in candidates {
+        let v = verify(sys, &c.cert, c.dd);
+        let ok = v.verified;
+        if chosen.is_none() || ok {
+            chosen = Some((c, v));
+        }
+        if ok {
+            break;
         }
     }
     let label = match method {
         Method::Dd => "delay-dependent descriptor LMI",
         _ => "corrected delay-independent LMI",
     };
-    let chosen = best.or(unverified);
     match chosen {
-        Some(c) => {
-            let v = c.verification.clone();
+        Some((c, v)) => {
             out.status = if v.verified { Status::Feasible } else { Status::Inaccurate };
             out.reason = if v.verified {
                 format!(

@@ -170,5 +170,7 @@ fn results_are_deterministic() {
     let b = run(&s, Method::Dd);
     assert_eq!(a.F, b.F);
     assert_eq!(a.P, b.P);
-    assert_eq!(a.solves, b.solves);
+    assert_eq!(a.H, b.H);
+    assert_eq!(a.multipliers, b.multipliers);
+    assert_eq!(a.iterations, b.iterations);
 }

@@ -75,7 +75,7 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
         d["region"] = sys_.region
         d["lipschitz_check"] = check
         d["warnings"] = warnings
-        out.write(json.dumps(d, allow_nan=False, default=_json_default) + "\n")
+        out.write(json.dumps(_jsonable(d), allow_nan=False) + "\n")
     else:
         for w in warnings:
             print(f"warning: {w}", file=sys.stderr)
@@ -104,10 +104,17 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
     return 0 if result.feasible else 1
 
 
-def _json_default(o: Any) -> Any:
+def _jsonable(o: Any) -> Any:
+    """Plain JSON data: arrays as lists, non-finite floats (a free coordinate) as null."""
     if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
+        return _jsonable(o.tolist())
+    if isinstance(o, dict):
+        return {k: _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
 
 
 def _vec(v: list[float | None]) -> str:
@@ -129,7 +136,7 @@ def system_check(args: argparse.Namespace, out=sys.stdout) -> int:
     sys_ = _system(args)
     c = systems.lipschitz_check(sys_, samples=args.samples)
     if args.json:
-        out.write(json.dumps(c, allow_nan=False) + "\n")
+        out.write(json.dumps(_jsonable(c), allow_nan=False) + "\n")
     elif not c["checked"]:
         out.write(f"{sys_.name}: f is not known (only L and f(0)), nothing to check\n")
     else:

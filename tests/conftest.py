@@ -1,0 +1,34 @@
+"""Shared fixtures: the riplmi command as installed in the environment running pytest."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def _riplmi(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "riplmi", *args], capture_output=True, text=True, timeout=120,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
+
+
+@pytest.fixture
+def riplmi_cli():
+    """Run ``riplmi ARGS...`` and return the completed process."""
+    return _riplmi
+
+
+@pytest.fixture
+def synth_json(riplmi_cli):
+    """Run ``riplmi synth --json ARGS...``; return (exit code, parsed JSON)."""
+
+    def run(*args: str):
+        p = riplmi_cli("synth", "--json", *args)
+        return p.returncode, json.loads(p.stdout)
+
+    return run
