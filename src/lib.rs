@@ -18,3 +18,7 @@ pub mod synthesis;
 /// The PyO3 bindings (`riplmi._native`), behind the `python` feature.
 #[cfg(feature = "python")]
 pub mod python;
+pub mod controller;
+pub mod paper;
+pub mod plant;
+pub mod trajectory;

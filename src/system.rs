@@ -75,6 +75,41 @@ impl Nonlinearity {
         }
     }
 
+    /// The plant's whole nonlinearity in this system's coordinates, into `out`, for simulation:
+    /// `f` of (8), `f` of (12), or for `rip-linearized` the residual plus the Coulomb term
+    /// `−0.43 sgn(x4)` (so both RIP systems simulate the same plant). `sgn(0) = 0`; with
+    /// `smoothing = Some(ε)` it is `tanh(v/ε)`. Where `f` is unknown it is the constant `f(0)`.
+    pub fn eval_plant_into(&self, x: &[f64], f0: &[f64], smoothing: Option<f64>, out: &mut [f64]) {
+        let sgn = |v: f64| match smoothing {
+            Some(eps) => (v / eps).tanh(),
+            None => {
+                if v > 0.0 {
+                    1.0
+                } else if v < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                }
+            }
+        };
+        match self {
+            Nonlinearity::ExampleA => {
+                out[0] = 0.2 * x[0].cos();
+                out[1] = 0.3 * (x[1] * x[1] + 5.0).sqrt();
+                out[2] = 0.4 * x[2].sin();
+            }
+            Nonlinearity::RipPaper | Nonlinearity::RipResidual => {
+                let (s1, c1) = x[0].sin_cos();
+                let lin = if *self == Nonlinearity::RipResidual { x[0] } else { 0.0 };
+                out[0] = 0.0;
+                out[1] = s1 * c1 * x[3] * x[3] + 25.54 * (s1 - lin);
+                out[2] = 0.0;
+                out[3] = 0.072 * s1 * x[1] * x[1] - 0.072 * (2.0 * x[0]).sin() * x[1] * x[3] - 0.43 * sgn(x[3]);
+            }
+            Nonlinearity::Unknown => out.copy_from_slice(f0),
+        }
+    }
+
     /// Jacobian of the smooth part of `f` at `x = 0` (the Coulomb term's is taken as 0), used
     /// for the linearisation; zero where `f` is unknown.
     pub fn jacobian_at_zero(&self, n: usize) -> DMatrix<f64> {

@@ -378,6 +378,109 @@ fn spectral_abscissa(A0: PyReadonlyArray2<f64>, A1: PyReadonlyArray2<f64>, tau: 
     Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }
 
+/// Simulate `system` under `u = sat(F x − feedforward)` (see the crate's `plant` module).
+/// Returns `(time, states, inputs, outputs, lyapunov or None, summary JSON)`.
+#[pyfunction]
+#[pyo3(signature = (system, F, feedforward, x0, *, dt, t_end, history=None, uncertainty=true, omega_a=3.0, omega_b=2.0, sgn_smoothing=None, divergence_bound=1e6, record_every=1, saturation=None, P=None, P1=None, R=None, tol=0.01))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn simulate<'py>(
+    py: Python<'py>,
+    system: &PySystem,
+    F: PyReadonlyArray2<f64>,
+    feedforward: PyReadonlyArray1<f64>,
+    x0: Vec<f64>,
+    dt: f64,
+    t_end: f64,
+    history: Option<PyReadonlyArray2<f64>>,
+    uncertainty: bool,
+    omega_a: f64,
+    omega_b: f64,
+    sgn_smoothing: Option<f64>,
+    divergence_bound: f64,
+    record_every: usize,
+    saturation: Option<f64>,
+    P: Option<PyReadonlyArray2<f64>>,
+    P1: Option<PyReadonlyArray2<f64>>,
+    R: Option<PyReadonlyArray2<f64>>,
+    tol: f64,
+) -> PyResult<(
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Option<Bound<'py, PyArray1<f64>>>,
+    String,
+)> {
+    if let Some(e) = sgn_smoothing {
+        if !(e.is_finite() && e > 0.0) {
+            return Err(Error::invalid("sgn_smoothing", "must be finite and > 0").into());
+        }
+    }
+    let ff = DVector::from_iterator(feedforward.len().unwrap_or(0), feedforward.as_array().iter().copied());
+    let ctrl = crate::controller::Controller::new(from_py2(&F), ff, saturation)?;
+    let settings = crate::plant::SimSettings {
+        dt,
+        t_end,
+        x0,
+        history: history.as_ref().map(from_py2),
+        uncertainty,
+        omega_a,
+        omega_b,
+        sgn_smoothing,
+        divergence_bound,
+        record_every,
+    };
+    let functional = match (P, P1) {
+        (Some(P), Some(P1)) => Some(crate::plant::Functional { P: from_py2(&P), P1: from_py2(&P1), R: R.as_ref().map(from_py2) }),
+        (None, None) => None,
+        _ => return Err(Error::invalid("P1", "give P and P1 together").into()),
+    };
+    if let Some(f) = &functional {
+        let n = system.inner.nstates();
+        for (name, M) in [("P", Some(&f.P)), ("P1", Some(&f.P1)), ("R", f.R.as_ref())] {
+            if let Some(M) = M {
+                if M.shape() != (n, n) {
+                    return Err(Error::Dimension { field: name.into(), expected: format!("{n} x {n}"), got: format!("{} x {}", M.nrows(), M.ncols()) }.into());
+                }
+            }
+        }
+    }
+    let sys = system.inner.clone();
+    let tr = py.detach(move || crate::plant::simulate(&sys, &ctrl, &settings, functional.as_ref()))?;
+    let N = tr.len();
+    let arr = |v: &[f64], cols: usize| -> Bound<'py, PyArray2<f64>> {
+        Array2::from_shape_vec((N, cols), v.to_vec()).unwrap_or_else(|_| Array2::zeros((N, cols))).into_pyarray(py)
+    };
+    let summary = serde_json::to_string(&tr.summary(tol)).unwrap_or_default();
+    Ok((
+        Array1::from_vec(tr.time.clone()).into_pyarray(py),
+        arr(&tr.states, tr.nstates),
+        arr(&tr.inputs, tr.ninputs),
+        arr(&tr.outputs, tr.noutputs),
+        tr.lyapunov.as_ref().map(|l| Array1::from_vec(l.clone()).into_pyarray(py)),
+        summary,
+    ))
+}
+
+/// The matrices printed in the paper for a system (`H, P, P1, F`), or None.
+#[pyfunction]
+fn printed<'py>(py: Python<'py>, system: &str) -> Option<Vec<(&'static str, Bound<'py, PyArray2<f64>>)>> {
+    crate::paper::for_system(system).map(|p| {
+        vec![("H", to_py2(py, &p.H)), ("P", to_py2(py, &p.P)), ("P1", to_py2(py, &p.P1)), ("F", to_py2(py, &p.F))]
+    })
+}
+
+/// Spectral abscissa of the linearised closed loop `ẋ = (A + BF + Df(0)) x + A1 x(t − τ)`.
+#[pyfunction]
+fn closed_loop_abscissa(system: &PySystem, F: PyReadonlyArray2<f64>) -> PyResult<f64> {
+    let F = from_py2(&F);
+    let (m, n) = (system.inner.ninputs(), system.inner.nstates());
+    if F.shape() != (m, n) {
+        return Err(Error::Dimension { field: "F".into(), expected: format!("{m} x {n}"), got: format!("{} x {}", F.nrows(), F.ncols()) }.into());
+    }
+    Ok(crate::certificate::closed_loop_abscissa(&system.inner, &F))
+}
+
 /// Names of the built-in systems.
 #[pyfunction]
 fn builtin_systems() -> Vec<&'static str> {
@@ -393,6 +496,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(synthesize, m)?)?;
     m.add_function(wrap_pyfunction!(spectral_abscissa, m)?)?;
     m.add_function(wrap_pyfunction!(builtin_systems, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(printed, m)?)?;
+    m.add_function(wrap_pyfunction!(closed_loop_abscissa, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
