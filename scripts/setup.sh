@@ -35,10 +35,11 @@ want=$(sha256sum pyproject.toml | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   say "installing Python dependencies into .venv"
   .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q "maturin>=1.5,<2" patchelf "numpy>=1.24" "pytest>=7" "cvxpy>=1.4" "clarabel>=0.9"
+  .venv/bin/python -m pip install -q "maturin>=1.5,<2" patchelf
   echo "$want" > "$stamp"
 fi
 
 # build the extension module (release) and install the package into .venv
 say "building riplmi (cargo, release; the first build takes a few minutes)"
-VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release --quiet >&2
+# (maturin installs the package's dependencies and its `test` extra: pytest, cvxpy, scipy, ...)
+VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release --quiet --extras test >&2

@@ -18,11 +18,21 @@ from riplmi import systems
 from riplmi._native import RiplmiError
 from riplmi.synthesis import METHODS, synthesize
 
-__all__ = ["main", "synth", "system_show", "system_check"]
+__all__ = ["main", "synth", "simulate", "reproduce", "system_show", "system_check"]
+
+# the paper's initial states
+DEFAULT_X0 = {"example-a": [10.0, 4.0, -6.0], "rip-paper": [math.pi, -1.0, -4.0, 2.0], "rip-linearized": [math.pi, -1.0, -4.0, 2.0]}
 
 
 class UsageError(RiplmiError):
     """Bad command-line input."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block), exit code 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def _finite(name: str, kind: type = float, positive: bool = False, nonneg: bool = False):
@@ -30,13 +40,13 @@ def _finite(name: str, kind: type = float, positive: bool = False, nonneg: bool 
         try:
             v = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: not a number: {text!r}") from None
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
         if isinstance(v, float) and not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"{name}: must be finite, got {text}")
+            raise argparse.ArgumentTypeError(f"must be finite, got {text}")
         if positive and v <= 0:
-            raise argparse.ArgumentTypeError(f"{name}: must be > 0, got {text}")
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
         if nonneg and v < 0:
-            raise argparse.ArgumentTypeError(f"{name}: must be >= 0, got {text}")
+            raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
         return v
 
     return parse
@@ -125,6 +135,72 @@ def _box(h: list[float | None]) -> str:
     return " x ".join("free" if x is None or not math.isfinite(x) else f"[-{x:.4g}, {x:.4g}]" for x in h)
 
 
+def _x0(text: str) -> list[float]:
+    try:
+        v = [float(p) for p in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not all(math.isfinite(x) for x in v):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+    return v
+
+
+def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi simulate``: one DDE run; exit 0 when it converged, 1 when not."""
+    from riplmi import controller, recording
+    from riplmi.simulation import simulate as run
+
+    for path in (args.save, args.plot):
+        if path:
+            recording.check_writable(path)
+    sys_ = _system(args)
+    x0 = args.x0 or DEFAULT_X0.get(sys_.name)
+    if x0 is None:
+        raise UsageError("--x0: required for a system from a file")
+    if len(x0) != sys_.nstates:
+        raise UsageError(f"--x0: expected {sys_.nstates} values for {sys_.name}, got {len(x0)}")
+    design = systems.resolve(args.design_system, **{k: v for k, v in dict(
+        uncertainty_scale=args.uncertainty_scale, lipschitz=args.lipschitz, tau=args.tau).items() if v is not None}) \
+        if args.design_system else None
+    try:
+        gain = controller.resolve(args.controller, sys_, synthesis_system=design)
+    except controller.NoController as e:
+        print(f"riplmi simulate: {e}", file=sys.stderr)
+        if args.json:
+            out.write(json.dumps({"converged": False, "diverged": False, "error": str(e)}) + "\n")
+        return 1
+    tr = run(sys_, gain, x0, dt=args.dt, t_end=args.t_end, uncertainty=not args.no_uncertainty,
+             sgn_smoothing=args.sgn_smoothing)
+    title = f"{sys_.name}, controller {gain.source}, x0 = {x0}"
+    if args.save:
+        recording.record(tr, args.save, title=title)
+    if args.plot:
+        from riplmi.plots import plot_trajectory
+
+        plot_trajectory(tr, args.plot, title=title)
+    m = tr.metrics
+    if args.json:
+        out.write(json.dumps(_jsonable(m), allow_nan=False) + "\n")
+    else:
+        state = f"diverged at t = {m['t_diverged']:.4g} s" if m["diverged"] else (
+            "converged" if m["converged"] else "did not converge")
+        out.write(
+            f"{title}: {state}; |x(T)| = {m['norm_end']:.4g}, max |x| over the last quarter "
+            f"{m['max_norm_tail']:.4g} (tol {m['tol']:.3g}), max |u| = {m['max_abs_u']:.4g}, "
+            f"spectral abscissa of the linearisation {m['spectral_abscissa']:.4f}\n"
+        )
+    return 0 if m["converged"] else 1
+
+
+def reproduce(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi reproduce --out DIR``: the paper's examples, figures, recordings and report."""
+    from riplmi import report
+
+    summary = report.reproduce(args.out, progress=sys.stderr if sys.stderr.isatty() else None)
+    out.write(summary + "\n")
+    return 0
+
+
 def system_show(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi system show NAME``: the system as a TOML system file."""
     out.write(_system(args).to_toml())
@@ -150,7 +226,7 @@ def system_check(args: argparse.Namespace, out=sys.stdout) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="riplmi",
         description="Synthesise, verify and validate delay-robust LMI controllers.",
     )
@@ -186,8 +262,27 @@ def _parser() -> argparse.ArgumentParser:
     lst = sysub.add_parser("list", help="list the built-in systems")
     lst.set_defaults(func=lambda a, out=sys.stdout: (out.write("\n".join(systems.names()) + "\n"), 0)[1])
 
+    sim = sub.add_parser("simulate", help="simulate the paper's delay plant under a controller")
+    sim.add_argument("--system", default="example-a", help="built-in system or a TOML file")
+    sim.add_argument("--controller", default="paper", help="paper (printed gain), di, dd, or a TOML/JSON file with F")
+    sim.add_argument("--design-system", help="synthesise di/dd on this system instead (e.g. rip-linearized)")
+    sim.add_argument("--x0", type=_x0, help="initial state a,b,c (default: the paper's)")
+    system_args(sim)
+    sim.add_argument("--t-end", type=_finite("--t-end", nonneg=True), default=20.0)
+    sim.add_argument("--dt", type=_finite("--dt", positive=True), default=1e-3, help="step; must divide tau")
+    sim.add_argument("--no-uncertainty", action="store_true", help="simulate the nominal plant")
+    sim.add_argument("--sgn-smoothing", type=_finite("--sgn-smoothing", positive=True), help="sgn(v) -> tanh(v/eps)")
+    sim.add_argument("--json", action="store_true")
+    sim.add_argument("--save", metavar="FILE.rrd", help="write a Rerun recording")
+    sim.add_argument("--plot", metavar="FILE.png", help="write a figure")
+    sim.set_defaults(func=simulate)
+
+    rep = sub.add_parser("reproduce", help="reproduce the paper's examples: figures, recordings, report")
+    rep.add_argument("--out", default="out/reproduce", help="output directory")
+    rep.set_defaults(func=reproduce)
+
     b = sub.add_parser("bench", help="benchmarks (print figures; not tests)")
-    b.add_argument("what", choices=["synth"])
+    b.add_argument("what", choices=["synth", "simulate"])
     b.add_argument("--repeat", type=_finite("--repeat", kind=int, positive=True), default=20)
     b.set_defaults(func=_bench)
     return p
@@ -196,7 +291,7 @@ def _parser() -> argparse.ArgumentParser:
 def _bench(args: argparse.Namespace, out=sys.stdout) -> int:
     from riplmi import bench
 
-    return bench.synth(repeat=args.repeat, out=out)
+    return getattr(bench, args.what)(repeat=args.repeat, out=out)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

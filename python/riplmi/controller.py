@@ -1,0 +1,134 @@
+"""Controllers ``u = F x − B⁺ f(0)``: the paper's printed gain, a synthesised one, or a file.
+
+The compute path itself is Rust (the crate's ``controller`` module); this module resolves what
+the user asked for into a gain, its ``B⁺ f(0)`` term and, for a verified synthesis, the
+Lyapunov–Krasovskii matrices for ``V(t)``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from riplmi import _native
+from riplmi._native import RiplmiError, System
+from riplmi.synthesis import Synthesis, synthesize
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["Gain", "NoController", "printed", "resolve"]
+
+
+class NoController(RuntimeError):
+    """The requested synthesis gave no verified gain (a negative result, not bad input)."""
+
+    def __init__(self, synthesis: Synthesis):
+        super().__init__(f"no controller: {synthesis.method} is {synthesis.status}: {synthesis.reason}")
+        self.synthesis = synthesis
+
+
+@dataclass(frozen=True)
+class Gain:
+    """A gain ready to simulate.
+
+    Attributes
+    ----------
+    F : ndarray, shape (ninputs, nstates)
+    feedforward : ndarray, shape (ninputs,)
+        ``B⁺ f(0)`` of the system it is applied to.
+    source : str
+        ``paper``, ``di``, ``dd`` or the file it came from.
+    synthesis : Synthesis or None
+        The verified synthesis it came from (then ``P``, ``P1``, ``R`` give ``V(t)``).
+    """
+
+    F: np.ndarray
+    feedforward: np.ndarray
+    source: str
+    synthesis: Synthesis | None = None
+
+    @property
+    def functional(self) -> dict[str, np.ndarray] | None:
+        """``P``, ``P1`` (and ``R``) of a verified certificate, else None."""
+        s = self.synthesis
+        if s is None or not s.feasible:
+            return None
+        out = {"P": s.P, "P1": s.P1}
+        if s.R is not None:
+            out["R"] = s.R
+        return out
+
+
+def printed(system_name: str) -> dict[str, np.ndarray] | None:
+    """The matrices ``H, P, P1, F`` printed in the paper for a system, or None."""
+    p = _native.printed(system_name)
+    return None if p is None else {k: np.array(v) for k, v in p}
+
+
+def _from_file(path: str, system: System) -> Gain:
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as e:
+        raise RiplmiError(f"controller: cannot read {path}: {e.strerror}") from None
+    try:
+        data: dict[str, Any] = json.loads(raw) if path.endswith(".json") else tomllib.loads(raw.decode())
+    except (ValueError, UnicodeDecodeError) as e:
+        raise RiplmiError(f"controller: {path}: not valid {'JSON' if path.endswith('.json') else 'TOML'}: {e}") from None
+    if "F" not in data or data["F"] is None:
+        raise RiplmiError(f"controller: {path}: no gain 'F' in the file")
+    try:
+        F = np.array(data["F"], dtype=float, ndmin=2)
+    except (TypeError, ValueError):
+        raise RiplmiError(f"controller: {path}: F is not a numeric matrix") from None
+    if F.shape != (system.ninputs, system.nstates):
+        raise RiplmiError(
+            f"controller: {path}: F is {F.shape[0]} x {F.shape[1]}, the system needs "
+            f"{system.ninputs} x {system.nstates}"
+        )
+    if not np.all(np.isfinite(F)):
+        raise RiplmiError(f"controller: {path}: F contains a non-finite value")
+    return Gain(F=F, feedforward=system.b_inverse() @ system.f0, source=path)
+
+
+def resolve(spec: str | np.ndarray, system: System, *, synthesis_system: System | None = None) -> Gain:
+    """The gain named by ``spec`` for ``system``.
+
+    Parameters
+    ----------
+    spec : {"paper", "di", "dd"}, a path to a TOML/JSON file with ``F``, or an array
+    system : System
+        The plant the gain will drive.
+    synthesis_system : System, optional
+        The system to synthesise on (default ``system``), e.g. ``rip-linearized`` for the
+        ``rip-paper`` plant.
+    """
+    ff = system.b_inverse() @ system.f0
+    if isinstance(spec, np.ndarray):
+        F = np.array(spec, dtype=float, ndmin=2)
+        if F.shape != (system.ninputs, system.nstates):
+            raise RiplmiError(f"controller: F is {F.shape}, the system needs ({system.ninputs}, {system.nstates})")
+        return Gain(F=F, feedforward=ff, source="array")
+    if spec == "paper":
+        p = printed(system.name)
+        if p is None:
+            raise RiplmiError(f"controller: the paper prints no gain for system '{system.name}'")
+        return Gain(F=p["F"], feedforward=ff, source="paper")
+    if spec in ("di", "dd"):
+        syn = synthesize(synthesis_system or system, method=spec)
+        if not syn.feasible:
+            raise NoController(syn)
+        return Gain(F=syn.F, feedforward=ff, source=spec, synthesis=syn)
+    if spec == "paper-lmi":
+        raise RiplmiError("controller: LMI (7) as printed is infeasible; use 'paper' for the printed gain")
+    if os.path.exists(spec) or spec.endswith((".toml", ".json")):
+        return _from_file(spec, system)
+    raise RiplmiError(f"controller: unknown controller '{spec}' (paper, di, dd, or a .toml/.json file with F)")

@@ -1,0 +1,277 @@
+"""``riplmi reproduce``: the paper's Examples A and B, simulated as printed, with the printed gains
+and with our ``di``/``dd`` gains; figures in the manner of Figures 1–7, Rerun recordings, and
+``report.md`` + ``report.json`` with the results and the consistency checks of ERRATA §7.
+
+Everything is written to a temporary folder beside ``DIR`` and moved into place at the end, so
+an interrupted run leaves no half-written report.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from typing import Any, TextIO
+
+import numpy as np
+
+from riplmi import controller, systems
+from riplmi._native import RiplmiError
+from riplmi.plots import plot_comparison
+from riplmi.recording import record
+from riplmi.simulation import simulate
+from riplmi.synthesis import synthesize
+
+__all__ = ["reproduce", "consistency_checks", "SCENARIOS"]
+
+DT = 1e-3
+RECORD_EVERY = 10
+RIP_NAMES = ["alpha", "alpha_dot", "theta", "theta_dot"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One of the paper's simulations."""
+
+    key: str
+    example: str
+    plant: str
+    x0: tuple[float, ...]
+    uncertainty_scale: float
+    t_end: float
+    design: str
+    text: str
+
+
+SCENARIOS = [
+    Scenario("a1", "A", "example-a", (10.0, 4.0, -6.0), 1.0, 20.0, "example-a",
+             "Example A, x(0) = [10, 4, -6], uncertainty of (8) (Figures 1-2)"),
+    Scenario("a2", "A", "example-a", (-5.0, 8.0, 4.0), 10.0, 20.0, "example-a",
+             "Example A, x(0) = [-5, 8, 4], uncertainty x10 (Figures 3-4)"),
+    Scenario("b1", "B", "rip-paper", (math.pi, -1.0, -4.0, 2.0), 0.0, 20.0, "rip-linearized",
+             "RIP (12), x(0) = [pi, -1, -4, 2] (Figures 6-7)"),
+    Scenario("b2", "B", "rip-paper", (0.1, 0.0, 0.0, 0.0), 0.0, 20.0, "rip-linearized",
+             "RIP (12), small tilt x(0) = [0.1, 0, 0, 0]"),
+    Scenario("b3", "B", "rip-paper", (0.3, 0.0, 0.0, 0.0), 0.0, 20.0, "rip-linearized",
+             "RIP (12), tilt x(0) = [0.3, 0, 0, 0]"),
+]
+
+
+def _sym_err(M: np.ndarray) -> tuple[float, list[int]]:
+    D = np.abs(M - M.T)
+    i, j = np.unravel_index(int(np.argmax(D)), D.shape)
+    return float(D[i, j]), [int(i) + 1, int(j) + 1]
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+def consistency_checks() -> list[dict[str, Any]]:
+    """ERRATA §7: symmetry, definiteness and ``P1 = P H P`` of the printed matrices."""
+    checks: list[dict[str, Any]] = []
+    for example, name in (("A", "example-a"), ("B", "rip-paper")):
+        p = controller.printed(name)
+        assert p is not None
+        P, H, P1 = p["P"], p["H"], p["P1"]
+        err, where = _sym_err(P)
+        checks.append({"example": example, "check": "P symmetric", "holds": err == 0.0,
+                       "value": err, "detail": f"largest |P - P^T| = {err:.4g} at {where}"})
+        for label, M in (("H", H), ("P1", P1), ("P", (P + P.T) / 2)):
+            e = float(np.linalg.eigvalsh((M + M.T) / 2).min())
+            checks.append({"example": example, "check": f"{label} positive definite", "holds": e > 0,
+                           "value": e, "detail": f"smallest eigenvalue {e:.4g}"})
+        if err == 0.0:
+            r = _rel(P @ H @ P, P1)
+            checks.append({"example": example, "check": "P1 = P H P", "holds": r < 5e-3, "value": r,
+                           "detail": f"relative residual {r:.3g} (printed to 3-4 digits: below 5e-3 would be agreement)"})
+        else:
+            # which of the two asymmetric entries is the typo: try each symmetrisation
+            i, j = where[0] - 1, where[1] - 1
+            for v in (P[i, j], P[j, i]):
+                Ps = P.copy()
+                Ps[i, j] = Ps[j, i] = v
+                r = _rel(Ps @ H @ Ps, P1)
+                checks.append({"example": example, "check": f"P1 = P H P with P({i + 1},{j + 1}) = P({j + 1},{i + 1}) = {v}",
+                               "holds": r < 5e-3, "value": r, "detail": f"relative residual {r:.3g}"})
+    return checks
+
+
+def _lmi_rows(plant: str, design: str, scale: float) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    opts = {"uncertainty_scale": scale} if design == "example-a" else {}
+    sys_ = systems.get(design, **opts)
+    for method in ("paper", "di", "dd"):
+        s = synthesize(sys_, method)
+        out[method] = {"status": s.status, "reason": s.reason, "claim": s.claim,
+                       "verification": s.verification, "F": None if s.F is None else s.F.tolist()}
+    return out
+
+
+def _fmt(v: Any, spec: str = ".4g") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return format(v, spec)
+    return str(v)
+
+
+def reproduce(out_dir: str, *, progress: TextIO | None = None) -> str:
+    """Run every scenario with every controller; write the report to ``out_dir``.
+
+    Returns a one-paragraph summary.
+    """
+    parent = os.path.dirname(os.path.abspath(out_dir)) or "."
+    if not os.path.isdir(parent):
+        raise RiplmiError(f"--out: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise RiplmiError(f"--out: {parent} is not writable")
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise RiplmiError(f"--out: {out_dir} exists and is not a directory")
+    tmp = tempfile.mkdtemp(prefix=".riplmi-reproduce-", dir=parent)
+    try:
+        result = _reproduce_into(tmp, progress)
+        os.makedirs(out_dir, exist_ok=True)
+        for root, _, files in os.walk(tmp):
+            rel = os.path.relpath(root, tmp)
+            os.makedirs(os.path.join(out_dir, rel), exist_ok=True)
+            for f in files:
+                os.replace(os.path.join(root, f), os.path.join(out_dir, rel, f))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return result
+
+
+def _reproduce_into(d: str, progress: TextIO | None) -> str:
+    os.makedirs(os.path.join(d, "recordings"))
+    runs: list[dict[str, Any]] = []
+    figures: dict[str, list[str]] = {}
+    gains: dict[tuple[str, float, str], Any] = {}
+    for sc in SCENARIOS:
+        plant = systems.get(sc.plant, uncertainty_scale=sc.uncertainty_scale) if sc.plant == "example-a" else systems.get(sc.plant)
+        trajs, labels = [], []
+        for ctrl in ("paper", "di", "dd"):
+            if progress:
+                progress.write(f"reproduce: {sc.key} {ctrl}\n")
+            row: dict[str, Any] = {"scenario": sc.key, "text": sc.text, "controller": ctrl}
+            designs = [(sc.design, sc.uncertainty_scale)]
+            if sc.design == "example-a" and sc.uncertainty_scale != 1.0 and ctrl != "paper":
+                # no certificate exists at this scale: also try the design for the nominal scale
+                designs.append((sc.design, 1.0))
+            gain = None
+            for design, scale in ([(None, None)] if ctrl == "paper" else designs):
+                if ctrl == "paper":
+                    gain = controller.resolve("paper", plant)
+                    break
+                key = (design, scale, ctrl)
+                if key not in gains:
+                    dsys = systems.get(design, uncertainty_scale=scale) if design == "example-a" else systems.get(design)
+                    try:
+                        gains[key] = controller.resolve(ctrl, plant, synthesis_system=dsys)
+                    except controller.NoController as e:
+                        gains[key] = e
+                g = gains[key]
+                if isinstance(g, controller.NoController):
+                    row.setdefault("synthesis", []).append(
+                        {"design": design, "uncertainty_scale": scale, "status": g.synthesis.status, "reason": g.synthesis.reason})
+                    continue
+                gain = g
+                row["design"] = {"system": design, "uncertainty_scale": scale}
+                break
+            if gain is None:
+                row["simulated"] = False
+                runs.append(row)
+                continue
+            tr = simulate(plant, gain, sc.x0, dt=DT, t_end=sc.t_end, record_every=RECORD_EVERY, divergence_bound=1e4)
+            label = ctrl if ctrl == "paper" else f"{ctrl} (designed on {row['design']['system']}" + (f", uncertainty x{row['design']['uncertainty_scale']:g})" if row['design']['system'] == 'example-a' else ")")
+            row.update(simulated=True, label=label, metrics=tr.metrics)
+            name = f"{sc.key}_{ctrl}"
+            record(tr, os.path.join(d, "recordings", f"{name}.rrd"), title=f"{sc.text}: {label}",
+                   state_names=RIP_NAMES if sc.example == "B" else None)
+            row["recording"] = f"recordings/{name}.rrd"
+            trajs.append(tr)
+            labels.append(label)
+            runs.append(row)
+        names = RIP_NAMES if sc.example == "B" else None
+        figs = []
+        for what, title in (("states", "states"), ("outputs", "outputs"), ("inputs", "control")):
+            f = f"{sc.key}_{title}.png"
+            plot_comparison(trajs, labels, os.path.join(d, f), what=what, title=f"{sc.text}: {title}",
+                            names=names if what == "states" else None)
+            figs.append(f)
+        figures[sc.key] = figs
+    checks = consistency_checks()
+    lmi = {"A (x1)": _lmi_rows("example-a", "example-a", 1.0), "A (x10)": _lmi_rows("example-a", "example-a", 10.0),
+           "B (rip-paper)": _lmi_rows("rip-paper", "rip-paper", 0.0),
+           "B (rip-linearized)": _lmi_rows("rip-paper", "rip-linearized", 0.0)}
+    open_loop = {
+        name: controller.resolve(np.zeros((systems.get(name).ninputs, systems.get(name).nstates)), systems.get(name))
+        for name in ("example-a", "rip-paper")
+    }
+    from riplmi import _native
+
+    spectra = {name: _native.closed_loop_abscissa(systems.get(name), g.F) for name, g in open_loop.items()}
+    data = {"runs": runs, "consistency_checks": checks, "lmi": lmi, "figures": figures,
+            "open_loop_spectral_abscissa": spectra, "dt": DT}
+    with open(os.path.join(d, "report.json"), "w") as fh:
+        json.dump(_clean(data), fh, indent=1, allow_nan=False)
+    md = _markdown(data)
+    with open(os.path.join(d, "report.md"), "w") as fh:
+        fh.write(md)
+    ok = sum(1 for r in runs if r.get("simulated") and r["metrics"]["converged"])
+    return (f"reproduce: {len([r for r in runs if r.get('simulated')])} runs, {ok} converged; "
+            f"{sum(not c['holds'] for c in checks)} of {len(checks)} consistency checks of the printed matrices fail; "
+            f"report in report.md")
+
+
+def _clean(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _clean(o.tolist())
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def _markdown(data: dict[str, Any]) -> str:
+    L: list[str] = ["# Reproduction of the paper's examples", ""]
+    L += ["Simulated exactly as printed: RK4 by the method of steps, dt = %g s, Hermite interpolation of the "
+          "delayed state, constant history x(t) = x(0) for t < 0, time-varying uncertainty dA sin 3t, "
+          "dB cos 2t (scaled), sgn(0) = 0. `converged`: max ‖x‖ over the last quarter <= 1%% of max(1, ‖x(0)‖). "
+          "A run stops as `diverged` when ‖x‖ passes 1e4. The RIP runs simulate (12) as printed; our gains for it are "
+          "designed on rip-linearized (the same plant, 25.54 x1 in A)." % data["dt"], ""]
+    L += ["Open-loop spectral abscissae (F = 0): " + ", ".join(
+        f"{k} {v:.4f}" for k, v in data["open_loop_spectral_abscissa"].items()), ""]
+    for sc in SCENARIOS:
+        L += [f"## {sc.text}", "", "| controller | paper's claim | converged | diverged at (s) | ‖x(T)‖ | max ‖x‖, last quarter | max abs u | spectral abscissa | V(t) recorded |",
+              "|---|---|---|---|---|---|---|---|---|"]
+        for r in (r for r in data["runs"] if r["scenario"] == sc.key):
+            claim = "converges (figures)" if r["controller"] == "paper" else "-"
+            if not r.get("simulated"):
+                why = "; ".join(f"{s['status']} on {s['design']} x{s['uncertainty_scale']:g}" for s in r.get("synthesis", []))
+                L.append(f"| {r['controller']} | {claim} | no controller: {why} | - | - | - | - | - | - |")
+                continue
+            m = r["metrics"]
+            L.append(f"| {r['label']} | {claim} | {_fmt(m['converged'])} | {_fmt(m['t_diverged'])} | {_fmt(m['norm_end'])} | "
+                     f"{_fmt(m['max_norm_tail'])} | {_fmt(m['max_abs_u'])} | {_fmt(m['spectral_abscissa'])} | "
+                     f"{'yes' if r['controller'] != 'paper' else 'no (no valid certificate)'} |")
+        L.append("")
+        L.append(f"Recordings: " + ", ".join(f"`{r['recording']}`" for r in data["runs"] if r["scenario"] == sc.key and r.get("simulated")))
+        L += [""] + [f"![{f}]({f})" for f in data["figures"][sc.key]] + [""]
+    L += ["## LMI status", "", "| system | method | status | claim | reason |", "|---|---|---|---|---|"]
+    for sysname, rows in data["lmi"].items():
+        for method, r in rows.items():
+            L.append(f"| {sysname} | {method} | {r['status']} | {r['claim']} | {r['reason']} |")
+    L += ["", "## Consistency of the printed matrices (ERRATA §7)", "", "| example | check | holds | detail |", "|---|---|---|---|"]
+    for c in data["consistency_checks"]:
+        L.append(f"| {c['example']} | {c['check']} | {_fmt(c['holds'])} | {c['detail']} |")
+    L.append("")
+    return "\n".join(L)

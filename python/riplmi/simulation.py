@@ -1,0 +1,80 @@
+"""Simulation of the paper's delay-differential plants (8) and (12) by the Rust integrator.
+
+RK4 by the method of steps with Hermite interpolation of the delayed state; see the crate's
+``plant`` module. One call runs the whole trajectory in Rust (no per-step Python).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from riplmi import _native
+from riplmi._native import RiplmiError, System
+from riplmi.controller import Gain
+from riplmi.trajectory import Trajectory
+
+__all__ = ["simulate"]
+
+
+def simulate(
+    system: System,
+    gain: Gain,
+    x0: Any,
+    *,
+    dt: float = 1e-3,
+    t_end: float = 20.0,
+    history: Any = None,
+    uncertainty: bool = True,
+    sgn_smoothing: float | None = None,
+    divergence_bound: float = 1e6,
+    record_every: int = 1,
+    saturation: float | None = None,
+    tol: float | None = None,
+) -> Trajectory:
+    """Simulate ``system`` under ``gain`` from ``x0``.
+
+    Parameters
+    ----------
+    x0 : array_like, shape (nstates,)
+    dt : float
+        Step (s); must divide the delay ``τ``.
+    t_end : float
+        Final time (s), ``>= 0``.
+    history : array_like, shape (τ/dt + 1, nstates), optional
+        Initial function on ``[−τ, 0]``; default the constant ``x(0)``.
+    uncertainty : bool
+        Apply the time-varying ``ΔA(t) = D_A sin 3t E_A``, ``ΔB(t) = D_B cos 2t E_B``.
+    sgn_smoothing : float, optional
+        Replace ``sgn(v)`` by ``tanh(v/ε)``.
+    divergence_bound : float
+        Stop when ``‖x‖`` exceeds it; the metrics then say ``diverged`` and when.
+    tol : float, optional
+        ``converged`` means ``max ‖x‖ ≤ tol`` over the last quarter; default
+        ``0.01 · max(1, ‖x0‖)``.
+    """
+    x0 = np.asarray(x0, dtype=float).ravel()
+    for name, v in (("dt", dt), ("t_end", t_end)):
+        if not math.isfinite(v):
+            raise RiplmiError(f"{name}: must be finite, got {v}")
+    if tol is None:
+        tol = 0.01 * max(1.0, float(np.linalg.norm(x0)) if np.all(np.isfinite(x0)) else 1.0)
+    fun = gain.functional or {}
+    hist = None if history is None else np.ascontiguousarray(np.asarray(history, dtype=float))
+    if hist is not None and hist.ndim != 2:
+        raise RiplmiError("history: expected a 2-D array (tau/dt + 1, nstates)")
+    time, states, inputs, outputs, lyap, summary = _native.simulate(
+        system, np.ascontiguousarray(gain.F, dtype=float), np.ascontiguousarray(gain.feedforward, dtype=float),
+        x0.tolist(), dt=float(dt), t_end=float(t_end), history=hist, uncertainty=uncertainty,
+        sgn_smoothing=sgn_smoothing, divergence_bound=float(divergence_bound), record_every=int(record_every),
+        saturation=saturation, P=fun.get("P"), P1=fun.get("P1"), R=fun.get("R"), tol=float(tol),
+    )
+    import json
+
+    metrics = json.loads(summary)
+    metrics["spectral_abscissa"] = _native.closed_loop_abscissa(system, np.ascontiguousarray(gain.F, dtype=float))
+    metrics.update(system=system.name, controller=gain.source, tau=system.tau, dt=dt, t_end=t_end,
+                   x0=x0.tolist(), uncertainty=uncertainty and (system.DA.size > 0 or system.DB.size > 0))
+    return Trajectory(time=time, states=states, inputs=inputs, outputs=outputs, lyapunov=lyap, metrics=metrics)

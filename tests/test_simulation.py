@@ -1,0 +1,189 @@
+"""The DDE simulator from Python: against SciPy's solve_ivp over the method of steps, the CLI,
+Rerun recordings read back, and the reproduction report."""
+
+import json
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+from riplmi import controller, systems
+from riplmi.simulation import simulate
+
+
+def _scipy_reference(sys_, F, ff, x0, t_end, uncertainty=True):
+    """Method of steps with DOP853 at rtol 1e-12: on [kτ, (k+1)τ] the delayed state is the
+    previous segment's dense output (the constant x0 before 0)."""
+    from scipy.integrate import solve_ivp
+
+    tau = sys_.tau
+    MA = sys_.DA @ sys_.EA if uncertainty and sys_.DA.size else np.zeros_like(sys_.A)
+    MB = sys_.DB @ sys_.EB if uncertainty and sys_.DB.size else np.zeros_like(sys_.B)
+    segments = []
+
+    def delayed(t):
+        s = t - tau
+        if s <= 0:
+            return x0
+        k = min(int(s // tau), len(segments) - 1)
+        return segments[k].sol(s)
+
+    def rhs(t, x):
+        u = F @ x - ff
+        return (sys_.f(list(x)) + (sys_.A + np.sin(3 * t) * MA) @ x + sys_.A1 @ delayed(t)
+                + (sys_.B + np.cos(2 * t) * MB) @ u)
+
+    x = np.array(x0, dtype=float)
+    t0 = 0.0
+    while t0 < t_end - 1e-12:
+        t1 = min(t0 + tau, t_end)
+        seg = solve_ivp(rhs, (t0, t1), x, method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)
+        segments.append(seg)
+        x, t0 = seg.y[:, -1], t1
+    return lambda t: segments[min(int(t // tau), len(segments) - 1)].sol(t)
+
+
+def test_agrees_with_scipy_method_of_steps():
+    # RK4 at dt = 1e-3: global error O(dt^4) ≈ 1e-12 times the derivative bounds; DOP853 at
+    # 1e-12: the two agree to 1e-7 relative to the state's size
+    pytest.importorskip("scipy")
+    s = systems.get("example-a")
+    g = controller.resolve("paper", s)
+    x0 = [1.0, 0.4, -0.6]
+    tr = simulate(s, g, x0, dt=1e-3, t_end=6.0, record_every=100)
+    ref = _scipy_reference(s, g.F, g.feedforward, np.array(x0), 6.0)
+    scale = max(1.0, np.abs(tr.states).max())
+    for t, x in zip(tr.time, tr.states):
+        np.testing.assert_allclose(x, ref(t), atol=1e-7 * scale, rtol=0, err_msg=f"t = {t}")
+
+
+def test_metrics_and_lyapunov_of_a_synthesised_gain():
+    s = systems.get("example-a")
+    g = controller.resolve("di", s)
+    tr = simulate(s, g, [10, 4, -6], dt=1e-3, t_end=20.0, record_every=10)
+    m = tr.metrics
+    assert m["converged"] and not m["diverged"]
+    assert m["spectral_abscissa"] < 0
+    assert tr.lyapunov is not None and tr.lyapunov[0] > tr.lyapunov[-1] > 0
+    assert m["max_abs_u"] == pytest.approx(np.abs(tr.inputs).max())
+    assert tr.states.shape == (2001, 3) and tr.inputs.shape == (2001, 4) and tr.outputs.shape == (2001, 2)
+    np.testing.assert_allclose(tr.outputs, tr.states @ s.C.T, rtol=1e-12, atol=1e-12)
+
+
+def test_same_inputs_bit_identical():
+    s = systems.get("rip-paper")
+    g = controller.resolve("paper", s)
+    a = simulate(s, g, [0.1, 0, 0, 0], t_end=5.0)
+    b = simulate(s, g, [0.1, 0, 0, 0], t_end=5.0)
+    assert a.states.tobytes() == b.states.tobytes()
+
+
+def test_simulate_cli_json_and_divergence(riplmi_cli, tmp_path):
+    p = riplmi_cli("simulate", "--system", "example-a", "--controller", "di", "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    for k in ("x_end", "norm_end", "max_norm_tail", "converged", "diverged", "max_abs_u", "spectral_abscissa"):
+        assert k in d
+    assert d["converged"]
+    # a zero gain on the RIP: the open loop diverges, stops at the bound and says when
+    gain = tmp_path / "zero.toml"
+    gain.write_text("F = [[0.0, 0.0, 0.0, 0.0]]\n")
+    p = riplmi_cli("simulate", "--system", "rip-paper", "--controller", str(gain), "--x0", "0.1,0,0,0", "--json")
+    assert p.returncode == 1
+    d = json.loads(p.stdout)
+    assert d["diverged"] and 0 < d["t_diverged"] < 20 and not d["converged"]
+
+
+def test_gain_file_from_synth_json(riplmi_cli, tmp_path):
+    p = riplmi_cli("synth", "--system", "rip-linearized", "--json")
+    f = tmp_path / "gain.json"
+    f.write_text(p.stdout)
+    p = riplmi_cli("simulate", "--system", "rip-paper", "--controller", str(f), "--x0", "0.1,0,0,0", "--json")
+    assert p.returncode == 0 and json.loads(p.stdout)["converged"]
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--dt", "0.3"], "dt: must divide tau"),
+        (["--dt", "0"], "--dt: must be > 0"),
+        (["--t-end", "-1"], "--t-end: must be >= 0"),
+        (["--x0", "1,2"], "--x0: expected 3 values"),
+        (["--x0", "1,nan,2"], "--x0: must be finite"),
+        (["--controller", "lqr"], "unknown controller 'lqr'"),
+        (["--save", "/nonexistent/dir/run.rrd"], "does not exist"),
+        (["--plot", "/nonexistent/dir/run.png"], "does not exist"),
+    ],
+)
+def test_simulate_bad_input(riplmi_cli, args, needle):
+    p = riplmi_cli("simulate", "--system", "example-a", *args)
+    assert p.returncode == 2, p.stderr
+    assert needle in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) <= 2  # argparse adds its usage line
+
+
+def test_no_controller_is_a_negative_result(riplmi_cli):
+    p = riplmi_cli("simulate", "--system", "example-a", "--uncertainty-scale", "10", "--controller", "di")
+    assert p.returncode == 1 and "infeasible" in p.stderr
+
+
+def _rerun_cli():
+    import shutil
+    import sys
+
+    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
+    return exe if os.path.exists(exe) else shutil.which("rerun")
+
+
+def test_recording_verifies_and_reads_back(riplmi_cli, tmp_path):
+    rrd, png = tmp_path / "run.rrd", tmp_path / "run.png"
+    p = riplmi_cli("simulate", "--system", "example-a", "--controller", "di", "--t-end", "4", "--dt", "0.01",
+                   "--save", str(rrd), "--plot", str(png))
+    assert p.returncode in (0, 1), p.stderr
+    assert png.stat().st_size > 10_000
+    v = subprocess.run([_rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True, text=True)
+    assert v.returncode == 0, v.stderr
+    # read the series back and compare with the run's own arrays
+    pytest.importorskip("datafusion")
+    from rerun.experimental import RrdReader
+
+    s = systems.get("example-a")
+    tr = simulate(s, controller.resolve("di", s), [10, 4, -6], dt=0.01, t_end=4.0)
+    store = RrdReader(str(rrd)).stream().collect()
+    for path, values in (("/state/x2", tr.states[:, 1]), ("/control/u3", tr.inputs[:, 2]), ("/lyapunov/V", tr.lyapunov)):
+        t = store.reader(index="sim_time", contents=path).to_arrow_table()
+        got = np.array([v[0] for v in t.column(f"{path}:Scalars:scalars").to_pylist()])
+        ns = t.column("sim_time").cast("int64").to_numpy()
+        np.testing.assert_array_equal(ns, np.round(tr.time * 1e9).astype(np.int64))
+        np.testing.assert_array_equal(got, values)
+
+
+def test_reproduce_report(riplmi_cli, tmp_path):
+    out = tmp_path / "rep"
+    p = riplmi_cli("reproduce", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    rep = json.loads((out / "report.json").read_text())
+    md = (out / "report.md").read_text()
+    runs = {(r["scenario"], r["controller"]): r for r in rep["runs"]}
+    # the printed RIP gain: unstable linearisation, no convergence, against the paper's figures
+    b = runs[("b2", "paper")]["metrics"]
+    assert b["spectral_abscissa"] > 0 and not b["converged"]
+    # our gain, designed on rip-linearized, balances the printed plant from a small tilt
+    assert runs[("b2", "di")]["metrics"]["converged"]
+    # at 10x uncertainty no certificate exists; the x1 design is tried instead and reported
+    assert any(s["status"] == "infeasible" for s in runs[("a2", "di")]["synthesis"])
+    checks = {(c["example"], c["check"]): c for c in rep["consistency_checks"]}
+    assert not checks[("B", "P symmetric")]["holds"]
+    assert not checks[("B", "H positive definite")]["holds"]
+    assert checks[("B", "P1 = P H P with P(2,3) = P(3,2) = 0.1968")]["holds"]
+    assert not checks[("B", "P1 = P H P with P(2,3) = P(3,2) = 1.1968")]["holds"]
+    assert not checks[("A", "P1 = P H P")]["holds"]
+    for r in rep["runs"]:
+        if r.get("simulated"):
+            assert (out / r["recording"]).exists()
+    for figs in rep["figures"].values():
+        for f in figs:
+            assert (out / f).stat().st_size > 10_000
+            assert f in md
+    assert not [n for n in os.listdir(tmp_path) if n.startswith(".riplmi-reproduce-")]
