@@ -17,6 +17,8 @@ pub struct Controller {
     pub feedforward: DVector<f64>,
     /// Saturation `u_max` (None: unbounded).
     pub saturation: Option<f64>,
+    /// `F` row-major, for the compute path.
+    rows: Vec<f64>,
 }
 
 impl Controller {
@@ -40,7 +42,8 @@ impl Controller {
                 return Err(Error::invalid("saturation", "must be finite and > 0"));
             }
         }
-        Ok(Controller { F, feedforward, saturation })
+        let rows = F.transpose().as_slice().to_vec();
+        Ok(Controller { F, feedforward, saturation, rows })
     }
 
     /// Number of inputs.
@@ -56,15 +59,15 @@ impl Controller {
     /// `u = sat(F x − B⁺ f(0))` into `u`, without allocating.
     pub fn compute_into(&self, x: &[f64], u: &mut [f64]) {
         let (m, n) = self.F.shape();
-        for i in 0..m {
+        for (i, (row, ui)) in self.rows.chunks_exact(n).zip(u.iter_mut()).enumerate().take(m) {
             let mut s = -self.feedforward[i];
-            for j in 0..n {
-                s += self.F[(i, j)] * x[j];
+            for (f, xj) in row.iter().zip(x) {
+                s += f * xj;
             }
             if let Some(c) = self.saturation {
                 s = s.clamp(-c, c);
             }
-            u[i] = s;
+            *ui = s;
         }
     }
 }

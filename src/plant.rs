@@ -97,12 +97,9 @@ fn row_major(M: &DMatrix<f64>) -> Vec<f64> {
 }
 
 fn matvec_add(M: &[f64], rows: usize, cols: usize, x: &[f64], scale: f64, out: &mut [f64]) {
-    for i in 0..rows {
-        let mut s = 0.0;
-        for j in 0..cols {
-            s += M[i * cols + j] * x[j];
-        }
-        out[i] += scale * s;
+    for (row, o) in M.chunks_exact(cols).zip(out.iter_mut()).take(rows) {
+        let s: f64 = row.iter().zip(x).map(|(a, b)| a * b).sum();
+        *o += scale * s;
     }
 }
 
@@ -136,8 +133,16 @@ struct Rhs<'a> {
 }
 
 impl Rhs<'_> {
-    /// `out = ẋ(t)` given `x(t)` and `x(t − τ)`; leaves `u(t)` in `self.u`.
-    fn eval(&mut self, t: f64, x: &[f64], xd: &[f64], out: &mut [f64]) {
+    /// `(sin ω_A t, cos ω_B t)` of the uncertainty at time `t`.
+    fn phase(&self, t: f64) -> (f64, f64) {
+        (
+            if self.MA.is_some() { (self.omega_a * t).sin() } else { 0.0 },
+            if self.MB.is_some() { (self.omega_b * t).cos() } else { 0.0 },
+        )
+    }
+
+    /// `out = ẋ(t)` given `x(t)`, `x(t − τ)` and [`Rhs::phase`] at `t`; leaves `u(t)` in `self.u`.
+    fn eval(&mut self, (sa, cb): (f64, f64), x: &[f64], xd: &[f64], out: &mut [f64]) {
         let (n, m) = (self.n, self.m);
         self.ctrl.compute_into(x, &mut self.u);
         self.sys.nonlinearity.eval_plant_into(x, &self.f0, self.smoothing, &mut self.f);
@@ -146,10 +151,10 @@ impl Rhs<'_> {
         matvec_add(&self.A1, n, n, xd, 1.0, out);
         matvec_add(&self.B, n, m, &self.u, 1.0, out);
         if let Some(MA) = &self.MA {
-            matvec_add(MA, n, n, x, (self.omega_a * t).sin(), out);
+            matvec_add(MA, n, n, x, sa, out);
         }
         if let Some(MB) = &self.MB {
-            matvec_add(MB, n, m, &self.u, (self.omega_b * t).cos(), out);
+            matvec_add(MB, n, m, &self.u, cb, out);
         }
     }
 }
@@ -305,7 +310,8 @@ pub fn simulate(sys: &System, ctrl: &Controller, s: &SimSettings, functional: Op
         } else {
             hist(j0, &rx, &rdx, &mut xd0, &mut dxd0, false);
         }
-        rhs.eval(t, &x, &xd0, &mut k1);
+        let (ph0, ph_half, ph1) = (rhs.phase(t), rhs.phase(t + 0.5 * dt), rhs.phase(t + dt));
+        rhs.eval(ph0, &x, &xd0, &mut k1);
         let slot = k % len;
         rx[slot * n..(slot + 1) * n].copy_from_slice(&x);
         rdx[slot * n..(slot + 1) * n].copy_from_slice(&k1);
@@ -355,15 +361,15 @@ pub fn simulate(sys: &System, ctrl: &Controller, s: &SimSettings, functional: Op
             for i in 0..n {
                 xs[i] = x[i] + 0.5 * dt * k1[i];
             }
-            rhs.eval(t + 0.5 * dt, &xs, &xs, &mut k2);
+            rhs.eval(ph_half, &xs, &xs, &mut k2);
             for i in 0..n {
                 xs[i] = x[i] + 0.5 * dt * k2[i];
             }
-            rhs.eval(t + 0.5 * dt, &xs, &xs, &mut k3);
+            rhs.eval(ph_half, &xs, &xs, &mut k3);
             for i in 0..n {
                 xs[i] = x[i] + dt * k3[i];
             }
-            rhs.eval(t + dt, &xs, &xs, &mut k4);
+            rhs.eval(ph1, &xs, &xs, &mut k4);
         } else {
             // interval [j0, j0 + 1]: its left end seen from the right, its right end from the left
             hist(j0, &rx, &rdx, &mut xd0, &mut dxd0, false);
@@ -374,15 +380,15 @@ pub fn simulate(sys: &System, ctrl: &Controller, s: &SimSettings, functional: Op
             for i in 0..n {
                 xs[i] = x[i] + 0.5 * dt * k1[i];
             }
-            rhs.eval(t + 0.5 * dt, &xs, &xdm, &mut k2);
+            rhs.eval(ph_half, &xs, &xdm, &mut k2);
             for i in 0..n {
                 xs[i] = x[i] + 0.5 * dt * k2[i];
             }
-            rhs.eval(t + 0.5 * dt, &xs, &xdm, &mut k3);
+            rhs.eval(ph_half, &xs, &xdm, &mut k3);
             for i in 0..n {
                 xs[i] = x[i] + dt * k3[i];
             }
-            rhs.eval(t + dt, &xs, &xd1, &mut k4);
+            rhs.eval(ph1, &xs, &xd1, &mut k4);
         }
         for i in 0..n {
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);

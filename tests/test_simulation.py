@@ -86,13 +86,15 @@ def test_simulate_cli_json_and_divergence(riplmi_cli, tmp_path):
     for k in ("x_end", "norm_end", "max_norm_tail", "converged", "diverged", "max_abs_u", "spectral_abscissa"):
         assert k in d
     assert d["converged"]
-    # a zero gain on the RIP: the open loop diverges, stops at the bound and says when
+    # a zero gain on Example A: the open loop (spectral abscissa > 0) diverges, stops at the
+    # bound and says when
     gain = tmp_path / "zero.toml"
-    gain.write_text("F = [[0.0, 0.0, 0.0, 0.0]]\n")
-    p = riplmi_cli("simulate", "--system", "rip-paper", "--controller", str(gain), "--x0", "0.1,0,0,0", "--json")
+    gain.write_text("F = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]\n")
+    p = riplmi_cli("simulate", "--system", "example-a", "--controller", str(gain), "--t-end", "60", "--json")
     assert p.returncode == 1
     d = json.loads(p.stdout)
-    assert d["diverged"] and 0 < d["t_diverged"] < 20 and not d["converged"]
+    assert d["diverged"] and 0 < d["t_diverged"] < 60 and not d["converged"]
+    assert d["spectral_abscissa"] > 0 and d["norm_end"] > 1e6
 
 
 def test_gain_file_from_synth_json(riplmi_cli, tmp_path):

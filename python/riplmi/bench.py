@@ -114,3 +114,61 @@ def synth(*, repeat: int = 20, out: TextIO = sys.stdout) -> int:
         t_c = _median_time(lambda: di_cvxpy(s), max(3, repeat // 4))
         out.write(f"{name:<16}{t_r * 1e3:>12.2f}{t_c * 1e3:>12.1f}{t_c / t_r:>9.1f}x\n")
     return 0
+
+
+def dde_numpy(sys_: Any, F: np.ndarray, ff: np.ndarray, x0: Any, *, dt: float, t_end: float) -> np.ndarray:
+    """The Rust integrator's method in plain NumPy (RK4, method of steps, Hermite half steps,
+    constant history, the uncertainty of (8)); the baseline of ``bench simulate``."""
+    n = sys_.nstates
+    d = int(round(sys_.tau / dt))
+    MA = sys_.DA @ sys_.EA if sys_.DA.size else np.zeros((n, n))
+    MB = sys_.DB @ sys_.EB if sys_.DB.size else np.zeros_like(sys_.B)
+    A, A1, B = sys_.A, sys_.A1, sys_.B
+    f = sys_.f
+    steps = int(round(t_end / dt))
+    X = np.empty((steps + 1, n))
+    dX = np.empty((steps + 1, n))
+    x = np.array(x0, dtype=float)
+
+    def rhs(t, x, xd):
+        u = F @ x - ff
+        return f(x.tolist()) + (A + np.sin(3 * t) * MA) @ x + A1 @ xd + (B + np.cos(2 * t) * MB) @ u
+
+    x0a = x.copy()
+    zero = np.zeros(n)
+    for k in range(steps + 1):
+        t = k * dt
+        j = k - d
+        xd0, dxd0 = (X[j], dX[j]) if j >= 0 else (x0a, zero)
+        k1 = rhs(t, x, xd0)
+        X[k], dX[k] = x, k1
+        if k == steps:
+            break
+        xd1, dxd1 = (X[j + 1], dX[j + 1]) if j + 1 > 0 else (x0a, zero)
+        xdm = 0.5 * (xd0 + xd1) + dt / 8 * (dxd0 - dxd1)
+        k2 = rhs(t + dt / 2, x + dt / 2 * k1, xdm)
+        k3 = rhs(t + dt / 2, x + dt / 2 * k2, xdm)
+        k4 = rhs(t + dt, x + dt * k3, xd1)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return X
+
+
+def simulate(*, repeat: int = 20, out: TextIO = sys.stdout) -> int:
+    """Example A for 20 s at dt = 1e-3: the Rust integrator against the same method in NumPy."""
+    from riplmi import controller
+    from riplmi.simulation import simulate as run
+
+    s = systems.get("example-a")
+    g = controller.resolve("paper", s)
+    x0 = [10.0, 4.0, -6.0]
+    tr = run(s, g, x0, dt=1e-3, t_end=20.0)
+    t_rust = _median_time(lambda: run(s, g, x0, dt=1e-3, t_end=20.0), repeat)
+    t0 = time.perf_counter()
+    X = dde_numpy(s, g.F, g.feedforward, x0, dt=1e-3, t_end=20.0)
+    t_np = time.perf_counter() - t0
+    diff = float(np.abs(X - tr.states).max())
+    out.write("Example A, 20 s at dt = 1e-3 (20 000 RK4 steps), printed gain\n")
+    out.write(f"rust (riplmi.simulate, median of {repeat}): {t_rust * 1e3:8.2f} ms\n")
+    out.write(f"numpy (same method, one run):            {t_np * 1e3:8.1f} ms\n")
+    out.write(f"ratio: {t_np / t_rust:.0f}x; max |x_rust - x_numpy| = {diff:.2e}\n")
+    return 0
