@@ -17,9 +17,13 @@ from riplmi._native import RiplmiError, System, builtin_systems
 __all__ = ["names", "get", "load", "resolve", "from_matrices", "lipschitz_check"]
 
 
+#: Built-in systems made in Python (from the MuJoCo model) rather than in Rust.
+PYTHON_BUILTIN = ("rip-mujoco",)
+
+
 def names() -> list[str]:
     """Names of the built-in systems."""
-    return list(builtin_systems())
+    return list(builtin_systems()) + list(PYTHON_BUILTIN)
 
 
 def get(
@@ -41,6 +45,10 @@ def get(
     tau : float, optional
         Overrides the delay (seconds).
     """
+    if name == "rip-mujoco":
+        from riplmi.mujoco_system import rip_mujoco
+
+        return rip_mujoco(lipschitz=lipschitz, tau=tau)
     return System.builtin(name, uncertainty_scale=uncertainty_scale, lipschitz=lipschitz, tau=tau)
 
 
@@ -102,13 +110,16 @@ def from_matrices(
     EB: Any = None,
     disturbance_bound: float = 0.0,
     name: str = "custom",
+    notes: list[str] | None = None,
+    region: list[float] | None = None,
 ) -> System:
     """A system from matrices; ``f`` is then known only through ``L`` and ``f0``."""
     opt = {k: (None if v is None else _mat(k, v)) for k, v in dict(G=G, DA=DA, EA=EA, DB=DB, EB=EB).items()}
     f0a = None if f0 is None else np.ascontiguousarray(np.asarray(f0, dtype=float).ravel())
     return System.from_matrices(
         A=_mat("A", A), A1=_mat("A1", A1), B=_mat("B", B), C=_mat("C", C), L=_mat("L", L),
-        tau=float(tau), f0=f0a, disturbance_bound=float(disturbance_bound), name=name, **opt,
+        tau=float(tau), f0=f0a, disturbance_bound=float(disturbance_bound), name=name, notes=notes,
+        region=None if region is None else [float(r) for r in region], **opt,
     )
 
 
@@ -118,4 +129,8 @@ def lipschitz_check(sys: System, *, half_widths: list[float] | None = None, samp
     Returns a dict with ``checked``, ``holds``, ``sector_ratio``, ``sector_worst_x``,
     ``incremental_ratio``, ``region`` and ``samples``.
     """
+    if sys.name == "rip-mujoco":
+        from riplmi.mujoco_system import lipschitz_check as mj_check
+
+        return mj_check(sys, half_widths=half_widths, samples=samples)
     return json.loads(sys.lipschitz_check(half_widths, samples))

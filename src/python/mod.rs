@@ -70,7 +70,7 @@ impl PySystem {
 
     /// A system from matrices (`f` known only through `L` and `f0`).
     #[staticmethod]
-    #[pyo3(signature = (*, A, A1, B, C, L, tau, G=None, f0=None, DA=None, EA=None, DB=None, EB=None, disturbance_bound=0.0, name="custom"))]
+    #[pyo3(signature = (*, A, A1, B, C, L, tau, G=None, f0=None, DA=None, EA=None, DB=None, EB=None, disturbance_bound=0.0, name="custom", notes=None, region=None))]
     #[allow(clippy::too_many_arguments)]
     fn from_matrices(
         A: PyReadonlyArray2<f64>,
@@ -87,6 +87,8 @@ impl PySystem {
         EB: Option<PyReadonlyArray2<f64>>,
         disturbance_bound: f64,
         name: &str,
+        notes: Option<Vec<String>>,
+        region: Option<Vec<f64>>,
     ) -> PyResult<Self> {
         let A = from_py2(&A);
         let B = from_py2(&B);
@@ -117,10 +119,15 @@ impl PySystem {
             tau,
             nonlinearity: system::Nonlinearity::Unknown,
             disturbance_bound,
-            region: None,
-            notes: vec!["given as matrices: f is known only through L and f(0)".into()],
+            region: region.map(|half_widths| system::Region { half_widths }),
+            notes: notes.unwrap_or_else(|| vec!["given as matrices: f is known only through L and f(0)".into()]),
         };
         sys.validate()?;
+        if let Some(r) = &sys.region {
+            if r.half_widths.len() != sys.nstates() || r.half_widths.iter().any(|h| !(*h >= 0.0)) {
+                return Err(Error::invalid("region", format!("needs {} half-widths >= 0", sys.nstates())).into());
+            }
+        }
         Ok(PySystem { inner: sys })
     }
 

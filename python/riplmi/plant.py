@@ -1,0 +1,337 @@
+"""The MuJoCo rotary inverted pendulum (``mjcf/rip/``): variants in code, encoders, linearisation.
+
+The model is the full coupled rotary (Furuta) pendulum with the parameters that equation (11) and
+the printed constants imply (ERRATA §6), gear backlash by MuJoCo's two-hinge recipe, Coulomb
+friction (``frictionloss``), and the paper's input ``I_p u``. ``α = 0`` is upright. State order
+everywhere: ``x = [α, α̇, θ, θ̇]`` (pendulum angle and rate, arm angle and rate).
+
+Variants are made with ``mujoco.MjSpec`` from the one XML: :func:`load_rip` takes them as keyword
+arguments (see :class:`RipVariant`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from riplmi._native import RiplmiError
+
+__all__ = ["RipVariant", "Encoders", "load_rip", "linearize", "state", "set_state", "mjcf_path", "PARAMS"]
+
+#: Physical parameters implied by (11) and the printed constants (ERRATA §6); g = 9.81.
+_G = 9.81
+_Bp, _Cp, _Dp, _Ap = 0.237, 0.237, 6.052, 3.291
+_LP = 3 * _G * _Bp / (2 * _Dp)
+_MP = 3 * _Bp / _LP**2
+_RA = 2 * _Cp / (_MP * _LP)
+PARAMS = {
+    "A_p": _Ap, "B_p": _Bp, "C_p": _Cp, "D_p": _Dp, "E_p": 0.0132, "F_p": 14.283, "G_p": 1.428,
+    "H_p": 1.72, "I_p": 6.38, "m_p": _MP, "l_p": _LP, "r_a": _RA, "J_b": _Ap - _MP * _RA**2, "g": _G,
+}
+
+
+def mjcf_path(name: str = "scene.xml") -> str:
+    """Path of a file of the RIP model (``RIPLMI_MJCF`` overrides the folder)."""
+    root = os.environ.get("RIPLMI_MJCF") or str(Path(__file__).resolve().parents[2] / "mjcf" / "rip")
+    return os.path.join(root, name)
+
+
+@dataclass(frozen=True)
+class RipVariant:
+    """A variant of the RIP model; every field has the paper's (or a documented) default.
+
+    Attributes
+    ----------
+    play : float
+        Gear play (rad): the arm turns up to ``±play`` relative to the motor. 0 removes the play
+        hinge, which makes the model exactly the rigid one.
+    coulomb : float
+        Arm Coulomb friction ``G_p`` (N m), MuJoCo ``frictionloss`` on the motor hinge.
+    arm_damping, arm_stiffness : float
+        ``F_p`` (N m s) and ``H_p`` (N m) on the motor hinge.
+    pendulum_damping : float
+        ``E_p`` (N m s).
+    pendulum_mass_scale, arm_inertia_scale : float
+        Multiply ``m_p`` (with its inertia) and the arm-side inertia (uncertainty).
+    input_gain : float
+        ``I_p``: the motor torque is ``I_p u``.
+    u_max : float
+        Actuator limit ``|u| ≤ u_max``.
+    timestep : float
+        MuJoCo timestep (s).
+    encoder_counts_pendulum, encoder_counts_arm : int
+        Counts per revolution; 0 is an ideal (unquantised) angle.
+    arm_encoder : {"arm", "motor"}
+        Where the arm encoder sits: after the play (the arm) or before it (the motor).
+    velocity_filter : float
+        Time constant (s) of a first-order filter on the finite-difference velocities; 0: none.
+    ideal_velocity : bool
+        Velocities from MuJoCo's ``qvel`` instead of finite differences of the angles.
+    """
+
+    play: float = 0.005
+    coulomb: float = PARAMS["G_p"]
+    arm_damping: float = PARAMS["F_p"]
+    arm_stiffness: float = PARAMS["H_p"]
+    pendulum_damping: float = PARAMS["E_p"]
+    pendulum_mass_scale: float = 1.0
+    arm_inertia_scale: float = 1.0
+    input_gain: float = PARAMS["I_p"]
+    u_max: float = 20.0
+    timestep: float = 0.001
+    encoder_counts_pendulum: int = 4096
+    encoder_counts_arm: int = 4096
+    arm_encoder: str = "arm"
+    velocity_filter: float = 0.0
+    ideal_velocity: bool = False
+
+    @classmethod
+    def ideal(cls, **changes: Any) -> "RipVariant":
+        """No play, no Coulomb friction, ideal sensors (the cross-validation variant)."""
+        base = dict(play=0.0, coulomb=0.0, encoder_counts_pendulum=0, encoder_counts_arm=0, ideal_velocity=True)
+        base.update(changes)
+        return cls(**base)
+
+    def validate(self) -> None:
+        """Raise a :class:`RiplmiError` naming the first bad field."""
+        nonneg = ("play", "coulomb", "arm_damping", "arm_stiffness", "pendulum_damping", "velocity_filter")
+        positive = ("pendulum_mass_scale", "arm_inertia_scale", "input_gain", "u_max", "timestep")
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in nonneg + positive and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+                raise RiplmiError(f"{f.name}: must be a finite number, got {v!r}")
+        for name in nonneg:
+            if getattr(self, name) < 0:
+                raise RiplmiError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise RiplmiError(f"{name}: must be > 0, got {getattr(self, name)}")
+        for name in ("encoder_counts_pendulum", "encoder_counts_arm"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise RiplmiError(f"{name}: must be a whole number >= 0 (0 = ideal), got {v!r}")
+        if self.arm_encoder not in ("arm", "motor"):
+            raise RiplmiError(f"arm_encoder: must be 'arm' or 'motor', got {self.arm_encoder!r}")
+
+
+def _spec(path: str, v: RipVariant):
+    import mujoco
+
+    if not os.path.isfile(path):
+        raise RiplmiError(f"mjcf: no such file: {path}")
+    try:
+        spec = mujoco.MjSpec.from_file(path)
+    except Exception as e:  # MuJoCo's own message, passed on
+        raise RiplmiError(f"mjcf: {path}: {e}") from None
+    spec.option.timestep = v.timestep
+    motor, pend = spec.joint("motor"), spec.joint("pendulum")
+    if motor is None or pend is None:
+        raise RiplmiError(f"mjcf: {path}: needs hinges named 'motor' and 'pendulum'")
+    # MuJoCo 4: damping and stiffness are polynomial coefficients (a, b, c); only the linear one
+    motor.damping = [v.arm_damping, 0.0, 0.0]
+    motor.stiffness = [v.arm_stiffness, 0.0, 0.0]
+    motor.frictionloss = v.coulomb
+    pend.damping = [v.pendulum_damping, 0.0, 0.0]
+    act = spec.actuator("motor")
+    act.gear[0] = v.input_gain
+    act.ctrlrange = [-v.u_max, v.u_max]
+    # uncertainty in the masses: the pendulum's mass and inertia, the arm side of J_b
+    pb = spec.body("pendulum")
+    pb.mass *= v.pendulum_mass_scale
+    pb.inertia = [i * v.pendulum_mass_scale for i in pb.inertia]
+    ab = spec.body("arm")
+    ab.inertia = [i * v.arm_inertia_scale for i in ab.inertia]
+    play = spec.joint("play")
+    if v.play == 0.0:
+        # no play hinge at all: the tendon and sensor on it go with it; the arm angle is the motor's
+        if play is not None:
+            for el in (spec.sensor("arm_angle"), spec.tendon("arm_angle"), play):
+                if el is not None:
+                    spec.delete(el)
+        for key in spec.keys:
+            key.qpos = list(key.qpos)[:1] + list(key.qpos)[2:]
+        spec.add_sensor(name="arm_angle", type=mujoco.mjtSensor.mjSENS_JOINTPOS, objtype=mujoco.mjtObj.mjOBJ_JOINT, objname="motor")
+    else:
+        if play is None:
+            raise RiplmiError(f"mjcf: {path}: play > 0 needs a hinge named 'play'")
+        play.range = [-v.play, v.play]
+    # the sensor settings travel with the model, as numerics
+    for name, value in (("encoder_counts_pendulum", v.encoder_counts_pendulum), ("encoder_counts_arm", v.encoder_counts_arm),
+                        ("arm_encoder_on_motor", 1.0 if v.arm_encoder == "motor" else 0.0),
+                        ("velocity_filter", v.velocity_filter), ("ideal_velocity", 1.0 if v.ideal_velocity else 0.0),
+                        ("play", v.play)):
+        spec.add_numeric(name=f"rip_{name}", data=[float(value)], size=1)
+    return spec
+
+
+def load_rip(path: str | None = None, **variant: Any):
+    """Compile the RIP model with a variant; returns ``(MjModel, MjData)`` at the upright keyframe.
+
+    Parameters
+    ----------
+    path : str, optional
+        MJCF file (default ``mjcf/rip/scene.xml``).
+    **variant
+        Fields of :class:`RipVariant`; an unknown name or a bad value raises
+        :class:`~riplmi.RiplmiError` (a ``ValueError``) naming it.
+    """
+    import mujoco
+
+    known = {f.name for f in fields(RipVariant)}
+    for k in variant:
+        if k not in known:
+            raise RiplmiError(f"{k}: unknown RIP variant parameter (known: {', '.join(sorted(known))})")
+    v = RipVariant(**variant)
+    v.validate()
+    spec = _spec(path or mjcf_path(), v)
+    try:
+        model = spec.compile()
+    except Exception as e:
+        raise RiplmiError(f"mjcf: {e}") from None
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0) if model.nkey else None
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+def variant_of(model) -> RipVariant:
+    """The sensor part of the variant a model was loaded with (from its numerics)."""
+    def num(name: str, default: float) -> float:
+        import mujoco
+
+        i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, f"rip_{name}")
+        return float(model.numeric_data[model.numeric_adr[i]]) if i >= 0 else default
+
+    return RipVariant(
+        play=num("play", 0.0),
+        encoder_counts_pendulum=int(num("encoder_counts_pendulum", 0)),
+        encoder_counts_arm=int(num("encoder_counts_arm", 0)),
+        arm_encoder="motor" if num("arm_encoder_on_motor", 0) else "arm",
+        velocity_filter=num("velocity_filter", 0.0),
+        ideal_velocity=bool(num("ideal_velocity", 1.0)),
+    )
+
+
+def _dofs(model) -> tuple[int, int | None, int]:
+    import mujoco
+
+    j = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
+    motor, play, pend = j("motor"), j("play"), j("pendulum")
+    return int(model.jnt_dofadr[motor]), (int(model.jnt_dofadr[play]) if play >= 0 else None), int(model.jnt_dofadr[pend])
+
+
+def state(model, data) -> np.ndarray:
+    """The true state ``[α, α̇, θ, θ̇]`` (``θ`` the arm angle, motor + play)."""
+    m, p, a = _dofs(model)
+    th, thd = data.qpos[m], data.qvel[m]
+    if p is not None:
+        th, thd = th + data.qpos[p], thd + data.qvel[p]
+    return np.array([data.qpos[a], data.qvel[a], th, thd])
+
+
+def set_state(model, data, x: Any) -> None:
+    """Set ``[α, α̇, θ, θ̇]`` with the play hinge centred, then ``mj_forward``."""
+    import mujoco
+
+    m, p, a = _dofs(model)
+    x = np.asarray(x, dtype=float)
+    data.qpos[:] = 0.0
+    data.qvel[:] = 0.0
+    data.qpos[a], data.qvel[a], data.qpos[m], data.qvel[m] = x
+    mujoco.mj_forward(model, data)
+
+
+class Encoders:
+    """What a real rig measures: quantised angles (``counts`` per revolution), the arm encoder on
+    the arm or on the motor, and velocities as finite differences of the quantised angles between
+    control samples, optionally low-pass filtered; or ideal values.
+
+    Call :meth:`measure` once per control step, in order.
+    """
+
+    def __init__(self, model, *, dt_control: float):
+        v = variant_of(model)
+        self.v = v
+        self.dt = float(dt_control)
+        self._dofs = _dofs(model)
+        self._prev: np.ndarray | None = None
+        self._vel = np.zeros(2)
+
+    @staticmethod
+    def quantize(angle: float, counts: int) -> float:
+        """The angle an encoder of ``counts`` per revolution reports (0: ideal)."""
+        if counts == 0:
+            return angle
+        q = 2 * math.pi / counts
+        return math.floor(angle / q + 0.5) * q
+
+    def measure(self, data) -> np.ndarray:
+        """``[α, α̇, θ, θ̇]`` as measured now."""
+        m, p, a = self._dofs
+        alpha = data.qpos[a]
+        theta = data.qpos[m] + (data.qpos[p] if (p is not None and self.v.arm_encoder == "arm") else 0.0)
+        qa = self.quantize(alpha, self.v.encoder_counts_pendulum)
+        qt = self.quantize(theta, self.v.encoder_counts_arm)
+        if self.v.ideal_velocity:
+            thd = data.qvel[m] + (data.qvel[p] if (p is not None and self.v.arm_encoder == "arm") else 0.0)
+            return np.array([qa, data.qvel[a], qt, thd])
+        ang = np.array([qa, qt])
+        if self._prev is None:
+            raw = np.zeros(2)
+        else:
+            raw = (ang - self._prev) / self.dt
+        self._prev = ang
+        if self.v.velocity_filter > 0:
+            k = self.dt / (self.v.velocity_filter + self.dt)
+            self._vel = self._vel + k * (raw - self._vel)
+        else:
+            self._vel = raw
+        return np.array([qa, self._vel[0], qt, self._vel[1]])
+
+
+def linearize(model, data, *, eps: float = 1e-6, dt_lin: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time ``A, B`` at upright in ``[α, α̇, θ, θ̇]``, from ``mjd_transitionFD``.
+
+    ``mjd_transitionFD`` does not support RK4, so the transition is taken with the implicitfast
+    integrator over a short step ``dt_lin`` (default 1e-6 s); the discrete map ``(A_d, B_d)``
+    becomes continuous through the matrix logarithm of ``[[A_d, B_d], [0, I]]`` divided by
+    ``dt_lin`` (exact for a zero-order hold and far better than ``(A_d − I)/dt``; what remains is
+    the integrator's O(dt_lin) error). Coulomb friction is non-smooth and switched off for the
+    linearisation; the play hinge must be absent (``load_rip(play=0)``).
+    """
+    import mujoco
+    from scipy.linalg import logm
+
+    m_, p, a = _dofs(model)
+    if p is not None:
+        raise RiplmiError("linearize: the play hinge is a nonlinearity; linearise load_rip(play=0)")
+    saved = (model.dof_frictionloss.copy(), model.opt.integrator, model.opt.timestep)
+    try:
+        model.dof_frictionloss[:] = 0.0
+        model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        model.opt.timestep = dt_lin
+        d = mujoco.MjData(model)
+        d.qpos[:] = 0.0
+        d.qvel[:] = 0.0
+        d.ctrl[:] = 0.0
+        mujoco.mj_forward(model, d)
+        nx = 2 * model.nv + model.na
+        Ad = np.zeros((nx, nx))
+        Bd = np.zeros((nx, model.nu))
+        mujoco.mjd_transitionFD(model, d, eps, True, Ad, Bd, None, None)
+    finally:
+        model.dof_frictionloss[:], model.opt.integrator, model.opt.timestep = saved
+    nu = model.nu
+    Z = np.zeros((nx + nu, nx + nu))
+    Z[:nx, :nx], Z[:nx, nx:], Z[nx:, nx:] = Ad, Bd, np.eye(nu)
+    Lc = np.real(logm(Z)) / dt_lin
+    Ac, Bc = Lc[:nx, :nx], Lc[:nx, nx:]
+    nv = model.nv
+    # MuJoCo order [q_motor, q_pend, v_motor, v_pend] -> [α, α̇, θ, θ̇]
+    order = [a, nv + a, m_, nv + m_]
+    return Ac[np.ix_(order, order)], Bc[order, :]
