@@ -201,6 +201,60 @@ def reproduce(args: argparse.Namespace, out=sys.stdout) -> int:
     return 0
 
 
+def plant_linearize(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi plant linearize``: MuJoCo against the analytic model and against (12)."""
+    from riplmi import plant
+
+    c = plant.compare_with_paper()
+    if args.json:
+        out.write(json.dumps(c) + "\n")
+        return 0
+    for key, title in (("mujoco", "MuJoCo (mjd_transitionFD)"), ("analytic", "analytic coupled equations"), ("paper_12", "(12), 25.54 x1 in A")):
+        out.write(f"{title}:\nA =\n{_fmt_matrix(np.array(c[key]['A']))}\nB = {_vec(c[key]['B'])}\n")
+    out.write(f"max |MuJoCo - analytic| = {c['mujoco_vs_analytic_max_abs']:.2e}\n")
+    out.write("how (12) differs:\n" + "\n".join(f"  - {d}" for d in c["differences"]) + "\n")
+    return 0
+
+
+def parse_variant(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings to RipVariant keyword arguments (types from the dataclass)."""
+    from dataclasses import fields
+
+    from riplmi.plant import RipVariant
+
+    types = {f.name: f.type for f in fields(RipVariant)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"--variant: expected KEY=VALUE, got {item!r}")
+        if key not in types:
+            raise UsageError(f"--variant: unknown parameter '{key}' (known: {', '.join(sorted(types))})")
+        t = types[key]
+        try:
+            out[key] = (value.lower() in ("1", "true", "yes")) if t == "bool" else int(value) if t == "int" else (
+                value if t == "str" else float(value))
+        except ValueError:
+            raise UsageError(f"--variant: {key}: not a {t}: {value!r}") from None
+    return out
+
+
+def plant_check(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi plant check``: compile a variant and run it 1 s under random control."""
+    import mujoco
+
+    from riplmi import plant
+
+    model, data = plant.load_rip(args.mjcf, **parse_variant(args.variant))
+    rng = np.random.default_rng(0)
+    for _ in range(int(round(1.0 / model.opt.timestep))):
+        data.ctrl[:] = rng.uniform(model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1])
+        mujoco.mj_step(model, data)
+    warnings = {mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(data.warning) if w.number}
+    out.write(f"nq={model.nq} nv={model.nv} nu={model.nu}; 1 s under random control; warnings: {warnings or 'none'}\n")
+    return 1 if warnings else 0
+
+
 def system_show(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi system show NAME``: the system as a TOML system file."""
     out.write(_system(args).to_toml())
@@ -280,6 +334,17 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="reproduce the paper's examples: figures, recordings, report")
     rep.add_argument("--out", default="out/reproduce", help="output directory")
     rep.set_defaults(func=reproduce)
+
+    pl = sub.add_parser("plant", help="the MuJoCo pendulum")
+    plsub = pl.add_subparsers(dest="plant_command", required=True, metavar="ACTION")
+    lin = plsub.add_parser("linearize", help="MuJoCo linearisation at upright against the analytic one and (12)")
+    lin.add_argument("--json", action="store_true")
+    lin.set_defaults(func=plant_linearize)
+    chkp = plsub.add_parser("check", help="compile a variant and run it 1 s under random control")
+    chkp.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE",
+                      help="a RipVariant field, e.g. play=0.01 (repeatable)")
+    chkp.add_argument("--mjcf", help="MJCF file (default mjcf/rip/scene.xml)")
+    chkp.set_defaults(func=plant_check)
 
     b = sub.add_parser("bench", help="benchmarks (print figures; not tests)")
     b.add_argument("what", choices=["synth", "simulate"])

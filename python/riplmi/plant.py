@@ -127,7 +127,7 @@ def _spec(path: str, v: RipVariant):
     try:
         spec = mujoco.MjSpec.from_file(path)
     except Exception as e:  # MuJoCo's own message, passed on
-        raise RiplmiError(f"mjcf: {path}: {e}") from None
+        raise RiplmiError(f"mjcf: {path}: {' '.join(str(e).split())}") from None
     spec.option.timestep = v.timestep
     motor, pend = spec.joint("motor"), spec.joint("pendulum")
     if motor is None or pend is None:
@@ -192,7 +192,7 @@ def load_rip(path: str | None = None, **variant: Any):
     try:
         model = spec.compile()
     except Exception as e:
-        raise RiplmiError(f"mjcf: {e}") from None
+        raise RiplmiError(f"mjcf: {' '.join(str(e).split())}") from None
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0) if model.nkey else None
     mujoco.mj_forward(model, data)
@@ -335,3 +335,59 @@ def linearize(model, data, *, eps: float = 1e-6, dt_lin: float = 1e-6) -> tuple[
     # MuJoCo order [q_motor, q_pend, v_motor, v_pend] -> [α, α̇, θ, θ̇]
     order = [a, nv + a, m_, nv + m_]
     return Ac[np.ix_(order, order)], Bc[order, :]
+
+
+def analytic_linearization(v: RipVariant | None = None, *, axial_inertia: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+    """``A, B`` at upright of the coupled rotary-pendulum equations, written from the parameters
+    (independent of MuJoCo): with ``M = [[A_p + I_a, −C_p], [−C_p, B_p]]`` on ``(θ, α)``,
+    ``M q̈ = [I_p u − F_p θ̇ − H_p θ, D_p α − E_p α̇]``."""
+    v = v or RipVariant.ideal()
+    P = PARAMS
+    s = v.pendulum_mass_scale
+    Bp, Cp, Dp = P["B_p"] * s, P["C_p"] * s, P["D_p"] * s
+    Jb = 2.5 + (P["J_b"] - 2.5) * v.arm_inertia_scale
+    M = np.array([[Jb + P["m_p"] * s * P["r_a"] ** 2 + axial_inertia * s, -Cp], [-Cp, Bp]])
+    Mi = np.linalg.inv(M)
+    A = np.zeros((4, 4))
+    B = np.zeros((4, 1))
+    A[0, 1] = A[2, 3] = 1.0
+    for row, k in ((1, 1), (3, 0)):
+        A[row] = [Mi[k, 1] * Dp, -Mi[k, 1] * v.pendulum_damping, -Mi[k, 0] * v.arm_stiffness, -Mi[k, 0] * v.arm_damping]
+        B[row, 0] = Mi[k, 0] * v.input_gain
+    return A, B
+
+
+def paper_model() -> tuple[np.ndarray, np.ndarray]:
+    """``A`` with the ``25.54 x1`` of ``f`` moved in, and ``B``, of (12) as printed."""
+    A = np.array([[0, 1, 0, 0], [25.54, -0.056, 0, 0], [0, 0, 0, 1], [0, 0, -0.52, -4.34]], dtype=float)
+    B = np.array([[0.2], [0.1], [0.1], [1.94]])
+    return A, B
+
+
+def compare_with_paper() -> dict[str, Any]:
+    """The MuJoCo linearisation, the analytic one, and (12), with how they differ."""
+    m, d = load_rip(**RipVariant.ideal().__dict__)
+    A, B = linearize(m, d)
+    Aa, Ba = analytic_linearization()
+    Ap, Bp = paper_model()
+    ctrl = lambda A_, B_: int(np.linalg.matrix_rank(np.hstack([np.linalg.matrix_power(A_, k) @ B_ for k in range(4)])))  # noqa: E731
+    B_phys = np.array([[0], [0], [0], [PARAMS["I_p"] / PARAMS["A_p"]]])
+    return {
+        "mujoco": {"A": A.tolist(), "B": B.ravel().tolist()},
+        "analytic": {"A": Aa.tolist(), "B": Ba.ravel().tolist()},
+        "paper_12": {"A": Ap.tolist(), "B": Bp.ravel().tolist()},
+        "mujoco_vs_analytic_max_abs": float(max(np.abs(A - Aa).max(), np.abs(B - Ba).max())),
+        "controllability_rank": {"mujoco": ctrl(A, B), "paper_12": ctrl(Ap, Bp), "paper_12_physical_B": ctrl(Ap, B_phys)},
+        "differences": [
+            f"alpha_ddot from alpha: MuJoCo {A[1, 0]:.3f} against 25.54 in (12): (12) divides D_p by B_p "
+            f"alone; the coupled equations give D_p A_p / (A_p B_p - C_p^2)",
+            f"theta_ddot from alpha: MuJoCo {A[3, 0]:.3f} against 0 in (12): (9)-(10) omit the inertial "
+            "coupling -C_p cos(alpha) alpha_ddot / theta_ddot, which also puts the arm's damping and "
+            f"elasticity into the pendulum row ({A[1, 3]:.3f}, {A[1, 2]:.3f})",
+            f"B: MuJoCo [{', '.join(f'{b:.3f}' for b in B.ravel())}] against [0.2, 0.1, 0.1, 1.94]: "
+            "the input acts on accelerations only (rows 1 and 3 are 0), and through the coupling on "
+            "the pendulum too; (12)'s 0.2, 0.1, 0.1 have no basis in (9)-(10)",
+            f"with the physical input [0, 0, 0, I_p/A_p] the pair (A, B) of (12) has controllability "
+            f"rank {ctrl(Ap, B_phys)} < 4",
+        ],
+    }
