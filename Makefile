@@ -4,9 +4,9 @@
 setup:
 	@scripts/setup.sh
 
-# the main job on its default
+# the main job on its default: the MuJoCo pendulum balanced by the LMI controller, headless
 run: setup
-	.venv/bin/riplmi synth --system example-a --method di
+	.venv/bin/riplmi run --save out/balance.rrd
 
 # the whole test suite: cargo tests, the maturin build (in setup), pytest
 test: setup
@@ -15,3 +15,5 @@ test: setup
 
 bench: setup
 	.venv/bin/riplmi bench synth
+	.venv/bin/riplmi bench simulate
+	.venv/bin/riplmi bench closed_loop

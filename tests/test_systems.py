@@ -12,7 +12,7 @@ def example_a_data():
 
 
 def test_builtins_and_their_shapes():
-    assert systems.names() == ["example-a", "rip-paper", "rip-linearized"]
+    assert systems.names() == ["example-a", "rip-paper", "rip-linearized", "rip-mujoco"]
     a = example_a_data()
     assert (a.nstates, a.ninputs, a.tau) == (3, 4, 2.0)
     assert a.A.shape == (3, 3) and a.B.shape == (3, 4) and a.C.shape == (2, 3)

@@ -10,11 +10,19 @@ from riplmi._native import RiplmiError, System, spectral_abscissa
 from riplmi._native import __version__
 from riplmi.synthesis import Synthesis, synthesize
 
+
+def run(scenario="balance", **kwargs):
+    """Run a closed-loop scenario of the MuJoCo pendulum; see :func:`riplmi.closed_loop.run`."""
+    from riplmi.closed_loop import run as _run
+
+    return _run(scenario, **kwargs)
+
 __all__ = [
     "RiplmiError",
     "Synthesis",
     "System",
     "__version__",
+    "run",
     "spectral_abscissa",
     "synthesize",
     "systems",

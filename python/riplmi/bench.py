@@ -172,3 +172,67 @@ def simulate(*, repeat: int = 20, out: TextIO = sys.stdout) -> int:
     out.write(f"numpy (same method, one run):            {t_np * 1e3:8.1f} ms\n")
     out.write(f"ratio: {t_np / t_rust:.0f}x; max |x_rust - x_numpy| = {diff:.2e}\n")
     return 0
+
+
+def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
+    """Steps per second of the MuJoCo pendulum: open loop (``mj_step(nstep=N)``, the limit), this
+    closed loop (Rust controller + delay injection), the same loop with a NumPy controller, and
+    the closed loop recording to a file."""
+    import os
+    import tempfile
+
+    import mujoco
+
+    from riplmi import closed_loop as cl
+    from riplmi import plant
+
+    sc = cl.scenarios.get("balance").with_(duration=5.0)
+    model, data = plant.load_rip(**sc.variant)
+    n = int(round(sc.duration / model.opt.timestep))
+
+    def open_loop():
+        plant.set_state(model, data, sc.x0)
+        mujoco.mj_step(model, data, nstep=n)
+
+    def closed():
+        cl.run(sc)
+
+    F = np.array(cl.run(sc.with_(duration=0.01)).gain["F"])
+
+    class NumpyController:
+        """The same law in NumPy: u = clip(F x)."""
+
+        def __init__(self, *a, **k):
+            self.F = F
+
+        def step_into(self, x, u, i=0, seen=None):
+            u[:] = np.clip(self.F @ x, -20.0, 20.0)
+            if seen is not None:
+                seen[:] = x
+
+    def numpy_loop():
+        real = cl.Controller
+        cl.Controller = NumpyController
+        try:
+            cl.run(sc)
+        finally:
+            cl.Controller = real
+
+    tmp = tempfile.mkdtemp()
+
+    def recorded():
+        cl.run(sc, save=os.path.join(tmp, "b.rrd"))
+
+    closed()  # synthesis and region search cached, imports warm
+    rows = []
+    for name, f in (("open loop mj_step(nstep)", open_loop), ("closed loop, Rust controller", closed),
+                    ("closed loop, NumPy controller", numpy_loop), ("closed loop + recording", recorded)):
+        t = _median_time(f, repeat)
+        rows.append((name, n / t))
+    base = rows[0][1]
+    out.write(f"MuJoCo pendulum, {sc.duration:g} s at dt = {model.opt.timestep} ({n} steps), median of {repeat}\n")
+    for name, rate in rows:
+        out.write(f"{name:<32}{rate:>12.0f} steps/s{rate / base:>8.2f} of open loop\n")
+    out.write(f"Rust/NumPy controller loop: {rows[1][1] / rows[2][1]:.2f}x; "
+              f"recording overhead: {100 * (rows[1][1] / rows[3][1] - 1):.0f}%\n")
+    return 0

@@ -192,6 +192,48 @@ def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
     return 0 if m["converged"] else 1
 
 
+def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi run``: a closed-loop scenario of the MuJoCo pendulum; exit 0 when it passed."""
+    from riplmi import closed_loop
+
+    if args.spawn and args.connect:
+        raise UsageError("--spawn and --connect exclude each other")
+    for name in ("tau", "measurement_delay", "actuation_delay"):
+        v = getattr(args, name)
+        if v is not None and v < 0:
+            raise UsageError(f"--{name.replace('_', '-')}: must be >= 0, got {v}")
+    progress = sys.stderr if (sys.stderr.isatty() and not args.json) else None
+    r = closed_loop.run(args.scenario, tau=args.tau, measurement_delay=args.measurement_delay,
+                        actuation_delay=args.actuation_delay, duration=args.duration, save=args.save,
+                        spawn=args.spawn, connect=args.connect, gain_file=args.gain, progress=progress)
+    if args.json:
+        out.write(json.dumps(_jsonable(r.to_dict()), allow_nan=False) + "\n")
+    else:
+        m = r.metrics
+        st = "never" if m["settling_time"] is None else f"{m['settling_time']:.3g} s"
+        out.write(
+            f"scenario {r.scenario.name}: {'PASSED' if r.passed else 'FAILED'} ({r.reason})\n"
+            f"  {r.scenario.description}\n"
+            f"  controller {r.gain.get('source')} F = {_vec(np.ravel(r.gain.get('F')).tolist())}\n"
+            f"  settling {st}, max |alpha| {m['max_abs_alpha']:.4g} rad, max |theta| {m['max_abs_theta']:.4g} rad, "
+            f"ISE {m['ise']:.4g}, effort {m['control_effort']:.4g}, peak |u| {m['peak_abs_u']:.4g}\n"
+            f"  final state {_vec(m['final_state'])} at t = {m['t_final']:.4g} s\n"
+        )
+        if args.save:
+            out.write(f"  recording: {args.save} (open with: .venv/bin/rerun {args.save})\n")
+    return 0 if r.passed else 1
+
+
+def list_scenarios(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi scenarios``: the built-in scenarios."""
+    from riplmi import scenarios
+
+    for name, s in scenarios.load().items():
+        exp = "" if s.expect == "pass" else f"  [expected to fail: {s.reason}]"
+        out.write(f"{name:<20} {s.description}{exp}\n")
+    return 0
+
+
 def reproduce(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi reproduce --out DIR``: the paper's examples, figures, recordings and report."""
     from riplmi import report
@@ -331,6 +373,22 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--plot", metavar="FILE.png", help="write a figure")
     sim.set_defaults(func=simulate)
 
+    r = sub.add_parser("run", help="the main job: the MuJoCo pendulum in closed loop with the LMI controller")
+    r.add_argument("--scenario", default="balance", help="a scenario of 'riplmi scenarios' (default balance)")
+    r.add_argument("--tau", type=_finite("--tau"), help="the plant's delay (s), default the scenario's (2)")
+    r.add_argument("--measurement-delay", type=_finite("--measurement-delay"), help="loop measurement delay (s)")
+    r.add_argument("--actuation-delay", type=_finite("--actuation-delay"), help="loop actuation delay (s)")
+    r.add_argument("--duration", type=_finite("--duration", positive=True), help="seconds of simulated time")
+    r.add_argument("--gain", metavar="FILE", help="a TOML/JSON file with F instead of the scenario's controller")
+    r.add_argument("--save", metavar="FILE.rrd", help="write a Rerun recording")
+    r.add_argument("--spawn", action="store_true", help="stream to a new Rerun viewer")
+    r.add_argument("--connect", metavar="ADDR", help="stream to a running viewer (host:port or rerun+http URL)")
+    r.add_argument("--json", action="store_true", help="print the metrics and passed as JSON")
+    r.set_defaults(func=run_scenario)
+
+    sc = sub.add_parser("scenarios", help="list the closed-loop scenarios")
+    sc.set_defaults(func=list_scenarios)
+
     rep = sub.add_parser("reproduce", help="reproduce the paper's examples: figures, recordings, report")
     rep.add_argument("--out", default="out/reproduce", help="output directory")
     rep.set_defaults(func=reproduce)
@@ -347,7 +405,7 @@ def _parser() -> argparse.ArgumentParser:
     chkp.set_defaults(func=plant_check)
 
     b = sub.add_parser("bench", help="benchmarks (print figures; not tests)")
-    b.add_argument("what", choices=["synth", "simulate"])
+    b.add_argument("what", choices=["synth", "simulate", "closed_loop"])
     b.add_argument("--repeat", type=_finite("--repeat", kind=int, positive=True), default=20)
     b.set_defaults(func=_bench)
     return p
@@ -369,7 +427,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"riplmi {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"riplmi {args.command}: interrupted", file=sys.stderr)
+        print(f"riplmi {args.command}: interrupted (what was recorded is saved)", file=sys.stderr)
         return 130
 
 

@@ -259,8 +259,8 @@ class Encoders:
         self.v = v
         self.dt = float(dt_control)
         self._dofs = _dofs(model)
-        self._prev: np.ndarray | None = None
-        self._vel = np.zeros(2)
+        self._prev: tuple[float, float] | None = None
+        self._vel = (0.0, 0.0)
 
     @staticmethod
     def quantize(angle: float, counts: int) -> float:
@@ -272,26 +272,35 @@ class Encoders:
 
     def measure(self, data) -> np.ndarray:
         """``[α, α̇, θ, θ̇]`` as measured now."""
+        out = np.empty(4)
+        self.measure_into(data, out)
+        return out
+
+    def measure_into(self, data, out: np.ndarray) -> None:
+        """:meth:`measure` into ``out`` (shape ``(4,)``)."""
         m, p, a = self._dofs
-        alpha = data.qpos[a]
-        theta = data.qpos[m] + (data.qpos[p] if (p is not None and self.v.arm_encoder == "arm") else 0.0)
-        qa = self.quantize(alpha, self.v.encoder_counts_pendulum)
-        qt = self.quantize(theta, self.v.encoder_counts_arm)
-        if self.v.ideal_velocity:
-            thd = data.qvel[m] + (data.qvel[p] if (p is not None and self.v.arm_encoder == "arm") else 0.0)
-            return np.array([qa, data.qvel[a], qt, thd])
-        ang = np.array([qa, qt])
+        v = self.v
+        qpos = data.qpos
+        on_arm = p is not None and v.arm_encoder == "arm"
+        qa = self.quantize(qpos[a], v.encoder_counts_pendulum)
+        qt = self.quantize(qpos[m] + (qpos[p] if on_arm else 0.0), v.encoder_counts_arm)
+        out[0], out[2] = qa, qt
+        if v.ideal_velocity:
+            qvel = data.qvel
+            out[1] = qvel[a]
+            out[3] = qvel[m] + (qvel[p] if on_arm else 0.0)
+            return
         if self._prev is None:
-            raw = np.zeros(2)
+            ra = rt = 0.0
         else:
-            raw = (ang - self._prev) / self.dt
-        self._prev = ang
-        if self.v.velocity_filter > 0:
-            k = self.dt / (self.v.velocity_filter + self.dt)
-            self._vel = self._vel + k * (raw - self._vel)
+            ra, rt = (qa - self._prev[0]) / self.dt, (qt - self._prev[1]) / self.dt
+        self._prev = (qa, qt)
+        if v.velocity_filter > 0:
+            g = self.dt / (v.velocity_filter + self.dt)
+            self._vel = (self._vel[0] + g * (ra - self._vel[0]), self._vel[1] + g * (rt - self._vel[1]))
         else:
-            self._vel = raw
-        return np.array([qa, self._vel[0], qt, self._vel[1]])
+            self._vel = (ra, rt)
+        out[1], out[3] = self._vel
 
 
 def linearize(model, data, *, eps: float = 1e-6, dt_lin: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:

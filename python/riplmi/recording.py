@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -88,3 +88,120 @@ def record(
     rec.flush()
     rec.disconnect()
     os.replace(tmp, path)
+
+
+STATE_NAMES = ("alpha", "alpha_dot", "theta", "theta_dot")
+
+
+def rip_blueprint():
+    """3D view of the pendulum beside time-series panels."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/rip", name="pendulum"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/state", name="true state"),
+                rrb.TimeSeriesView(origin="/measured", name="measured (encoders, delay)"),
+                rrb.TimeSeriesView(origin="/control", name="control u"),
+                rrb.TimeSeriesView(contents=["/delay/**", "/backlash/**"], name="delayed coupling, play"),
+                rrb.TimeSeriesView(origin="/lyapunov", name="Lyapunov-Krasovskii V"),
+            ),
+            column_shares=[2, 3],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _ns(time: np.ndarray) -> np.ndarray:
+    return np.round(np.asarray(time, dtype=float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
+
+
+class RipStream:
+    """A Rerun recording of a closed-loop pendulum run, streamed in chunks while it runs.
+
+    Sinks: a file (written as ``FILE.partial`` and moved into place when closed, also after an
+    interruption, so what was recorded stays readable), a spawned viewer, or a viewer's URL.
+    """
+
+    def __init__(self, scenario: Any, *, save: str | None, spawn: bool, url: str | None, gain: dict):
+        import rerun as rr
+
+        from riplmi import plant
+
+        meta = json.dumps({"scenario": scenario.__dict__, "controller": gain}, sort_keys=True, default=str)
+        rid = hashlib.sha256(meta.encode()).hexdigest()[:32]
+        self.rec = rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False)
+        rec.set_log_time_enabled(False)
+        rec.set_log_tick_enabled(False)
+        self.save = save
+        self.tmp = save + ".partial" if save else None
+        sinks = []
+        if save:
+            sinks.append(rr.FileSink(self.tmp))
+        if url:
+            sinks.append(rr.GrpcSink(url))
+        bp = rip_blueprint()
+        if sinks:
+            rec.set_sinks(*sinks, default_blueprint=bp)
+        if spawn:
+            rec.spawn(default_blueprint=bp, connect=not sinks)
+            if sinks:
+                rec.set_sinks(*sinks, rr.GrpcSink(), default_blueprint=bp)
+        rec.log("run/scenario", rr.TextDocument(meta, media_type="application/json"), static=True)
+        rec.log("run/controller/F", rr.TextDocument(json.dumps(gain.get("F"))), static=True)
+        P = plant.PARAMS
+        rec.log("rip/arm", rr.Boxes3D(centers=[[P["r_a"] / 2, 0, 0]], half_sizes=[[P["r_a"] / 2, 0.015, 0.015]],
+                                      colors=[[170, 170, 190]]), static=True)
+        rec.log("rip/pendulum", rr.Boxes3D(centers=[[0, 0, P["l_p"] / 2]], half_sizes=[[0.012, 0.012, P["l_p"] / 2]],
+                                           colors=[[220, 80, 50]]), static=True)
+        for group in ("state", "measured"):
+            for nm in STATE_NAMES:
+                rec.log(f"{group}/{nm}", rr.SeriesLines(names=nm), static=True)
+        for path, nm in (("control/u", "u"), ("delay/coupling", "coupling torque"), ("backlash/play_angle", "play angle"),
+                         ("lyapunov/V", "V")):
+            rec.log(path, rr.SeriesLines(names=nm), static=True)
+        self.closed = False
+
+    def _col(self, path: str, time: np.ndarray, values: np.ndarray) -> None:
+        import rerun as rr
+
+        if len(time):
+            self.rec.send_columns(path, indexes=[rr.TimeColumn("sim_time", duration=_ns(time))],
+                                  columns=rr.Scalars.columns(scalars=np.ascontiguousarray(values, dtype=float)))
+
+    def send(self, T, X, Y, U, C, PL) -> None:
+        """Append a chunk of samples."""
+        for i, nm in enumerate(STATE_NAMES):
+            self._col(f"state/{nm}", T, X[:, i])
+            self._col(f"measured/{nm}", T, Y[:, i])
+        self._col("control/u", T, U[:, 0])
+        self._col("delay/coupling", T, C)
+        self._col("backlash/play_angle", T, PL)
+
+    def finish(self, result: Any) -> None:
+        """The 3D poses, ``V(t)`` and the metrics, then close."""
+        import rerun as rr
+
+        P = result.poses
+        if len(P.get("time", [])):
+            for body in ("arm", "pendulum"):
+                q = P[f"{body}_quat"]  # MuJoCo (w, x, y, z) -> Rerun (x, y, z, w)
+                self.rec.send_columns(
+                    f"rip/{body}", indexes=[rr.TimeColumn("sim_time", duration=_ns(P["time"]))],
+                    columns=rr.Transform3D.columns(translation=P[f"{body}_pos"], quaternion=q[:, [1, 2, 3, 0]]))
+        if result.lyapunov is not None:
+            self._col("lyapunov/V", result.time, result.lyapunov)
+        self.rec.log("run/result", rr.TextDocument(json.dumps(result.to_dict(), default=str), media_type="application/json"),
+                     static=True)
+        self.close()
+
+    def close(self) -> None:
+        """Flush and move the file into place."""
+        if self.closed:
+            return
+        self.closed = True
+        self.rec.flush()
+        self.rec.disconnect()
+        if self.tmp and os.path.exists(self.tmp):
+            os.replace(self.tmp, self.save)

@@ -488,6 +488,98 @@ fn closed_loop_abscissa(system: &PySystem, F: PyReadonlyArray2<f64>) -> PyResult
     Ok(crate::certificate::closed_loop_abscissa(&system.inner, &F))
 }
 
+/// `u = sat(F x − feedforward)` in a sampled loop with measurement and actuation delay lines
+/// (whole control steps), for `nsim` independent loops.
+#[pyclass(name = "Controller", module = "riplmi._native")]
+pub struct PyController {
+    inner: crate::controller::LoopController,
+}
+
+#[pymethods]
+impl PyController {
+    #[new]
+    #[pyo3(signature = (F, feedforward, *, saturation=None, measurement_delay_steps=0, actuation_delay_steps=0, nsim=1))]
+    fn new(
+        F: PyReadonlyArray2<f64>,
+        feedforward: PyReadonlyArray1<f64>,
+        saturation: Option<f64>,
+        measurement_delay_steps: usize,
+        actuation_delay_steps: usize,
+        nsim: usize,
+    ) -> PyResult<Self> {
+        let ff = DVector::from_iterator(feedforward.len().unwrap_or(0), feedforward.as_array().iter().copied());
+        let law = crate::controller::Controller::new(from_py2(&F), ff, saturation)?;
+        Ok(PyController { inner: crate::controller::LoopController::new(law, measurement_delay_steps, actuation_delay_steps, nsim)? })
+    }
+    #[getter]
+    fn nstates(&self) -> usize {
+        self.inner.law.nstates()
+    }
+    #[getter]
+    fn ninputs(&self) -> usize {
+        self.inner.law.ninputs()
+    }
+    #[getter]
+    fn nsim(&self) -> usize {
+        self.inner.nsim()
+    }
+    #[getter]
+    fn F<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, &self.inner.law.F)
+    }
+    #[getter]
+    fn feedforward<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        to_py1(py, &self.inner.law.feedforward)
+    }
+    /// Forget the delay lines' history.
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+    /// One control step of loop `i`: writes `u` into `out` (shape `(ninputs,)`) and, when
+    /// given, the delayed measurement the law saw into `seen`; no allocation.
+    #[pyo3(signature = (x, out, i=0, seen=None))]
+    fn step_into(&mut self, x: PyReadonlyArray1<f64>, mut out: numpy::PyReadwriteArray1<f64>, i: usize, seen: Option<numpy::PyReadwriteArray1<f64>>) -> PyResult<()> {
+        let (n, m) = (self.inner.law.nstates(), self.inner.law.ninputs());
+        let xs = x.as_slice().map_err(|_| Error::invalid("x", "must be a contiguous float64 array"))?;
+        let us = out.as_slice_mut().map_err(|_| Error::invalid("out", "must be a contiguous float64 array"))?;
+        if xs.len() != n || us.len() != m || i >= self.inner.nsim() {
+            return Err(Error::Dimension { field: "x".into(), expected: format!("x of length {n}, out of length {m}, i < {}", self.inner.nsim()), got: format!("{}, {}, i = {i}", xs.len(), us.len()) }.into());
+        }
+        self.inner.step_into(i, xs, us);
+        if let Some(mut seen) = seen {
+            let ss = seen.as_slice_mut().map_err(|_| Error::invalid("seen", "must be a contiguous float64 array"))?;
+            if ss.len() != n {
+                return Err(Error::Dimension { field: "seen".into(), expected: format!("length {n}"), got: format!("length {}", ss.len()) }.into());
+            }
+            ss.copy_from_slice(self.inner.last_seen());
+        }
+        Ok(())
+    }
+    /// One control step of loop `i`; returns `u` (shape `(ninputs,)`).
+    #[pyo3(signature = (x, i=0))]
+    fn step<'py>(&mut self, py: Python<'py>, x: Vec<f64>, i: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (n, m) = (self.inner.law.nstates(), self.inner.law.ninputs());
+        if x.len() != n || i >= self.inner.nsim() {
+            return Err(Error::Dimension { field: "x".into(), expected: format!("length {n}, i < {}", self.inner.nsim()), got: format!("length {}, i = {i}", x.len()) }.into());
+        }
+        let mut u = vec![0.0; m];
+        self.inner.step_into(i, &x, &mut u);
+        Ok(Array1::from_vec(u).into_pyarray(py))
+    }
+    /// One control step of every loop: `x` `(nsim, nstates)` in, `(nsim, ninputs)` out.
+    fn step_batch<'py>(&mut self, py: Python<'py>, x: PyReadonlyArray2<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (n, m, k) = (self.inner.law.nstates(), self.inner.law.ninputs(), self.inner.nsim());
+        let shape = x.as_array().shape().to_vec();
+        if shape != [k, n] {
+            return Err(Error::Dimension { field: "x".into(), expected: format!("({k}, {n})"), got: format!("{shape:?}") }.into());
+        }
+        let xs: Vec<f64> = x.as_array().iter().copied().collect();
+        let mut u = vec![0.0; k * m];
+        self.inner.step_batch(&xs, &mut u);
+        Ok(Array2::from_shape_vec((k, m), u).unwrap_or_else(|_| Array2::zeros((k, m))).into_pyarray(py))
+    }
+}
+
 /// Names of the built-in systems.
 #[pyfunction]
 fn builtin_systems() -> Vec<&'static str> {
@@ -500,6 +592,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("RiplmiError", m.py().get_type::<RiplmiError>())?;
     m.add_class::<PySystem>()?;
     m.add_class::<PySynthesis>()?;
+    m.add_class::<PyController>()?;
     m.add_function(wrap_pyfunction!(synthesize, m)?)?;
     m.add_function(wrap_pyfunction!(spectral_abscissa, m)?)?;
     m.add_function(wrap_pyfunction!(builtin_systems, m)?)?;

@@ -1,0 +1,159 @@
+"""The main job: the MuJoCo pendulum in closed loop, delays, recording, faults, metrics."""
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import riplmi
+from riplmi import closed_loop, metrics, plant, scenarios
+
+
+def test_default_scenario_balances():
+    r = riplmi.run("balance")
+    assert r.passed, r.reason
+    assert r.metrics["max_abs_alpha"] < 0.5 and r.metrics["final_abs_alpha"] < 0.05
+    assert r.gain["source"] == "di" and r.gain["design_system"] == "rip-mujoco"
+    assert r.states.shape == (10001, 4) and r.inputs.shape == (10001, 1)
+    assert r.lyapunov is not None and r.lyapunov[0] > 0
+
+
+def test_printed_gain_fails_as_expected():
+    r = riplmi.run("paper-gain")
+    assert not r.passed and "fell" in r.reason
+    assert r.scenario.expect == "fail"
+
+
+def test_same_inputs_bit_identical():
+    a = riplmi.run("balance", duration=2.0)
+    b = riplmi.run("balance", duration=2.0)
+    assert a.states.tobytes() == b.states.tobytes() and a.inputs.tobytes() == b.inputs.tobytes()
+
+
+def test_delayed_coupling_is_the_history_of_the_true_state():
+    r = riplmi.run("ideal", tau=0.05, duration=0.5)
+    c = closed_loop.coupling_gain(plant.load_rip(**r.scenario.variant)[0])
+    d = 50  # τ / dt
+    s = r.states.sum(axis=1)
+    np.testing.assert_allclose(r.coupling[d:], c * s[:-d], rtol=1e-12)
+    np.testing.assert_allclose(r.coupling[:d], c * sum(r.scenario.x0), rtol=1e-12)  # x(t) = x(0) before 0
+
+
+def test_loop_delays_shift_what_the_controller_sees_and_applies():
+    base = dict(duration=0.3)
+    r = riplmi.run("ideal", measurement_delay=0.02, **base)
+    h = 20
+    # ideal sensors: the controller saw the true state of 20 steps before (x(0) before that)
+    np.testing.assert_allclose(r.measured[h:], r.states[:-h], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.measured[:h], np.tile(r.scenario.x0, (h, 1)), atol=1e-12)
+    a = riplmi.run("ideal", actuation_delay=0.02, **base)
+    assert np.all(a.inputs[:h] == 0.0) and np.any(a.inputs[h:] != 0.0)
+
+
+def test_metrics_definitions():
+    t = np.linspace(0, 10, 1001)
+    alpha = np.where(t < 3, 0.2, 0.01)
+    X = np.column_stack([alpha, np.zeros_like(t), 0.5 * np.ones_like(t), np.zeros_like(t)])
+    U = np.ones((len(t), 1)) * 2.0
+    m = metrics.compute(t, X, U, settle_band=0.05)
+    assert m["settling_time"] == pytest.approx(3.0)
+    assert m["max_abs_alpha"] == 0.2 and m["max_abs_theta"] == 0.5
+    assert m["ise"] == pytest.approx(0.2**2 * 3 + 0.01**2 * 7, rel=1e-2)
+    assert m["control_effort"] == pytest.approx(40.0) and m["peak_abs_u"] == 2.0
+    assert metrics.check(m, {"max_abs_alpha": 0.1}) == ["max_abs_alpha = 0.2 > 0.1"]
+    X[-1, 0] = 0.2
+    assert metrics.compute(t, X, U, settle_band=0.05)["settling_time"] is None
+
+
+def test_recording_verifies_and_reads_back(tmp_path):
+    rrd = tmp_path / "bal.rrd"
+    r = riplmi.run("balance", duration=1.0, save=str(rrd))
+    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
+    v = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True)
+    assert v.returncode == 0, v.stderr
+    pytest.importorskip("datafusion")
+    from rerun.experimental import RrdReader
+
+    store = RrdReader(str(rrd)).stream().collect()
+    for path, values in (("/state/alpha", r.states[:, 0]), ("/measured/theta_dot", r.measured[:, 3]),
+                         ("/control/u", r.inputs[:, 0]), ("/delay/coupling", r.coupling),
+                         ("/backlash/play_angle", r.play_angle), ("/lyapunov/V", r.lyapunov)):
+        t = store.reader(index="sim_time", contents=path).to_arrow_table()
+        got = np.array([x[0] for x in t.column(f"{path}:Scalars:scalars").to_pylist()])
+        np.testing.assert_array_equal(got, values, err_msg=path)
+    t = store.reader(index="sim_time", contents="/rip/pendulum").to_arrow_table()
+    assert t.num_rows == len(r.poses["time"])
+
+
+def test_interrupt_leaves_a_readable_recording(tmp_path):
+    class Stop:
+        calls = 0
+
+        def write(self, s):
+            Stop.calls += 1
+            if Stop.calls > 3:
+                raise KeyboardInterrupt
+
+        def flush(self):
+            pass
+
+    rrd = tmp_path / "cut.rrd"
+    with pytest.raises(KeyboardInterrupt):
+        riplmi.run("balance", save=str(rrd), progress=Stop())
+    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
+    assert subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True).returncode == 0
+    assert not (tmp_path / "cut.rrd.partial").exists()
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--scenario", "nope"], "unknown scenario 'nope'"),
+        (["--tau", "-1"], "--tau: must be >= 0"),
+        (["--measurement-delay", "-0.1"], "--measurement-delay: must be >= 0"),
+        (["--actuation-delay", "0.0005"], "actuation_delay: 0.0005 s is not a whole number of control steps"),
+        (["--tau", "0.0015"], "tau: 0.0015 s is not a whole number of physics steps"),
+        (["--save", "/nonexistent/dir/x.rrd"], "does not exist"),
+        (["--connect", "127.0.0.1:PORT"], "--connect: no viewer at 127.0.0.1"),
+        (["--spawn", "--connect", "127.0.0.1:1"], "exclude each other"),
+        (["--gain", "/nonexistent.toml"], "cannot read"),
+    ],
+)
+def test_bad_input_exits_2_before_simulating(riplmi_cli, args, needle):
+    args = [a.replace("PORT", str(_free_port())) for a in args]
+    p = riplmi_cli("run", *args)
+    assert p.returncode == 2, p.stderr
+    assert needle in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_scenario_validation():
+    s = scenarios.get("balance")
+    with pytest.raises(ValueError, match="control_every: must be a whole number"):
+        s.with_(control_every=1.5)
+    with pytest.raises(ValueError, match="variant.play: must be >= 0"):
+        s.with_(variant={"play": -1.0})
+
+
+def test_cli_json_and_exit_codes(riplmi_cli):
+    p = riplmi_cli("run", "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["passed"] is True
+    for k in ("settling_time", "max_abs_alpha", "max_abs_theta", "ise", "control_effort", "peak_abs_u", "final_state"):
+        assert k in d
+    p = riplmi_cli("run", "--scenario", "paper-gain", "--json")
+    assert p.returncode == 1 and json.loads(p.stdout)["passed"] is False
+    p = riplmi_cli("scenarios")
+    assert p.returncode == 0 and "balance" in p.stdout and "expected to fail" in p.stdout
