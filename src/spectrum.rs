@@ -138,3 +138,113 @@ pub fn spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize) ->
 pub fn spectral_abscissa(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64) -> f64 {
     spectrum(A0, A1, tau, DEFAULT_NODES).abscissa
 }
+
+/// Rightmost roots of `ẋ = A0 x + Σₖ Aₖ x(t − τₖ)` (several delays), by the same collocation on
+/// `[−τ_max, 0]`: the delayed values `u(−τₖ)` are the barycentric Lagrange interpolants of the
+/// nodes, and Newton refines on `det(sI − A0 − Σ Aₖ e^{−sτₖ})`.
+pub fn spectrum_multi(A0: &DMatrix<f64>, delayed: &[(DMatrix<f64>, f64)], nodes: usize) -> Spectrum {
+    let n = A0.nrows();
+    let terms: Vec<&(DMatrix<f64>, f64)> = delayed.iter().filter(|(A, t)| *t > 0.0 && A.iter().any(|&v| v != 0.0)).collect();
+    // undelayed terms join A0
+    let mut A00 = A0.clone();
+    for (A, t) in delayed {
+        if *t == 0.0 {
+            A00 += A;
+        }
+    }
+    if terms.is_empty() || n == 0 {
+        return spectrum(&A00, &DMatrix::zeros(n, n), 0.0, nodes);
+    }
+    if terms.len() == 1 {
+        return spectrum(&A00, &terms[0].0, terms[0].1, nodes);
+    }
+    let tmax = terms.iter().map(|t| t.1).fold(0.0, f64::max);
+    let N = nodes.max(4);
+    let D = cheb_diff(N) * (2.0 / tmax);
+    let x: Vec<f64> = (0..=N).map(|j| (std::f64::consts::PI * j as f64 / N as f64).cos()).collect();
+    // barycentric weights of the Chebyshev points of the second kind
+    let w: Vec<f64> = (0..=N)
+        .map(|j| {
+            let s = if j % 2 == 0 { 1.0 } else { -1.0 };
+            if j == 0 || j == N { 0.5 * s } else { s }
+        })
+        .collect();
+    let lagrange = |theta: f64| -> Vec<f64> {
+        // θ ∈ [−τ_max, 0] ↦ ξ = 2θ/τ_max + 1 ∈ [−1, 1]
+        let xi = 2.0 * theta / tmax + 1.0;
+        if let Some(j) = x.iter().position(|&xj| (xi - xj).abs() < 1e-14) {
+            let mut e = vec![0.0; N + 1];
+            e[j] = 1.0;
+            return e;
+        }
+        let terms: Vec<f64> = (0..=N).map(|j| w[j] / (xi - x[j])).collect();
+        let sum: f64 = terms.iter().sum();
+        terms.into_iter().map(|t| t / sum).collect()
+    };
+    let size = (N + 1) * n;
+    let mut M = DMatrix::zeros(size, size);
+    M.view_mut((0, 0), (n, n)).copy_from(&A00);
+    for (A, t) in &terms {
+        let l = lagrange(-*t);
+        for (j, lj) in l.iter().enumerate() {
+            if *lj != 0.0 {
+                let mut blk = M.view_mut((0, j * n), (n, n));
+                blk += A * *lj;
+            }
+        }
+    }
+    for i in 1..=N {
+        for j in 0..=N {
+            for k in 0..n {
+                M[(i * n + k, j * n + k)] = D[(i, j)];
+            }
+        }
+    }
+    let mut cand: Vec<Complex<f64>> = M.complex_eigenvalues().iter().copied().filter(|z| z.is_finite()).collect();
+    cand.sort_by(|a, b| b.re.total_cmp(&a.re));
+    let keep = (4 * n).min(cand.len());
+    let mut roots: Vec<Complex<f64>> = cand[..keep]
+        .iter()
+        .map(|&z| match newton_multi(&A00, &terms, z) {
+            Some(r) if (r - z).norm() <= 0.1 * (1.0 + z.norm()) => r,
+            _ => z,
+        })
+        .collect();
+    roots.sort_by(|a, b| b.re.total_cmp(&a.re));
+    Spectrum { abscissa: roots.first().map_or(f64::NEG_INFINITY, |r| r.re), roots }
+}
+
+fn newton_multi(A0: &DMatrix<f64>, terms: &[&(DMatrix<f64>, f64)], s0: Complex<f64>) -> Option<Complex<f64>> {
+    let n = A0.nrows();
+    let mut s = s0;
+    for _ in 0..50 {
+        let mut D = DMatrix::<Complex<f64>>::from_fn(n, n, |i, j| {
+            let id = if i == j { 1.0 } else { 0.0 };
+            s * id - A0[(i, j)]
+        });
+        let mut Dp = DMatrix::<Complex<f64>>::identity(n, n);
+        for (A, t) in terms {
+            let e = (-s * *t).exp();
+            for i in 0..n {
+                for j in 0..n {
+                    D[(i, j)] -= A[(i, j)] * e;
+                    Dp[(i, j)] += A[(i, j)] * *t * e;
+                }
+            }
+        }
+        let X = D.lu().solve(&Dp)?;
+        let tr: Complex<f64> = (0..n).map(|i| X[(i, i)]).sum();
+        if tr.norm() == 0.0 || !tr.is_finite() {
+            return None;
+        }
+        let step = Complex::new(1.0, 0.0) / tr;
+        s -= step;
+        if !s.is_finite() {
+            return None;
+        }
+        if step.norm() <= 1e-14 * (1.0 + s.norm()) {
+            return Some(s);
+        }
+    }
+    None
+}

@@ -78,3 +78,22 @@ fn newton_converges_to_a_characteristic_root() {
     assert!(det.norm() < 1e-12, "|det| = {}", det.norm());
     assert!((r - s.roots[0]).norm() < 1e-10);
 }
+
+#[test]
+fn two_delays_reduce_to_one_and_match_the_single_delay_code() {
+    use riplmi::spectrum::spectrum_multi;
+    // ẋ = −0.5 x(t − 1) − 0.5 x(t − 1): the same as ẋ = −x(t − 1)
+    let A0 = DMatrix::from_element(1, 1, 0.0);
+    let h = DMatrix::from_element(1, 1, -0.5);
+    let s = spectrum_multi(&A0, &[(h.clone(), 1.0), (h.clone(), 1.0)], 32);
+    assert!((s.abscissa + 0.318_131_505_204_764_1).abs() < 1e-12, "{}", s.abscissa);
+    // genuinely two delays: ẋ = −x(t − 1) − 0.2 x(t − 0.3); the Newton-refined root solves the
+    // characteristic equation s + e^{−s} + 0.2 e^{−0.3 s} = 0
+    let s = spectrum_multi(&A0, &[(DMatrix::from_element(1, 1, -1.0), 1.0), (DMatrix::from_element(1, 1, -0.2), 0.3)], 32);
+    let r = s.roots[0];
+    let f = r + (-r).exp() + (-r * 0.3).exp() * 0.2;
+    assert!(f.norm() < 1e-12, "|f| = {}", f.norm());
+    // it is the rightmost: a finer collocation finds the same abscissa
+    let fine = spectrum_multi(&A0, &[(DMatrix::from_element(1, 1, -1.0), 1.0), (DMatrix::from_element(1, 1, -0.2), 0.3)], 64);
+    assert!((fine.abscissa - s.abscissa).abs() < 1e-10);
+}

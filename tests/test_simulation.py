@@ -188,4 +188,4 @@ def test_reproduce_report(riplmi_cli, tmp_path):
         for f in figs:
             assert (out / f).stat().st_size > 10_000
             assert f in md
-    assert not [n for n in os.listdir(tmp_path) if n.startswith(".riplmi-reproduce-")]
+    assert not [n for n in os.listdir(tmp_path) if n.startswith(".riplmi-partial-")]

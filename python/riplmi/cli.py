@@ -234,6 +234,28 @@ def list_scenarios(args: argparse.Namespace, out=sys.stdout) -> int:
     return 0
 
 
+def validate(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi validate``: the rollout suite; exit 0 when every required scenario passed."""
+    import os as _os
+
+    from riplmi import validate as v
+
+    matrix = v.load_matrix(args.matrix or v.DEFAULT_MATRIX, gain=args.gain)
+    if args.gain and not _os.path.exists(args.gain):
+        raise UsageError(f"--gain: no such file: {args.gain}")
+    quiet = not sys.stderr.isatty() or _os.environ.get("CI")
+    data = v.validate(matrix, args.out, jobs=args.jobs, seed=args.seed, record_all=args.record_all,
+                      progress=None if quiet else sys.stderr)
+    c = data["counts"]
+    out.write(f"validate: {'PASSED' if data['passed'] else 'FAILED'}: {c['pass']} passed, {c['fail']} failed, "
+              f"{c['xfail']} expected failures, {c['xpass']} unexpected passes, {c['error']} errors; "
+              f"report in {_os.path.join(args.out, 'report.md')}\n")
+    for r in data["scenarios"]:
+        if r["outcome"] in ("fail", "error", "xpass"):
+            out.write(f"  {r['outcome']:<6} {r['name']}: {r['reason']}\n")
+    return 0 if data["passed"] else 1
+
+
 def reproduce(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi reproduce --out DIR``: the paper's examples, figures, recordings and report."""
     from riplmi import report
@@ -388,6 +410,15 @@ def _parser() -> argparse.ArgumentParser:
 
     sc = sub.add_parser("scenarios", help="list the closed-loop scenarios")
     sc.set_defaults(func=list_scenarios)
+
+    va = sub.add_parser("validate", help="the headless rollout suite: scenario matrix, delay margins, sweep, reports")
+    va.add_argument("--matrix", metavar="FILE", help="a matrix TOML file (default: the built-in matrix)")
+    va.add_argument("--gain", metavar="FILE", help="a TOML/JSON file with F for every MuJoCo scenario")
+    va.add_argument("--out", default="out/validate", help="output directory")
+    va.add_argument("--jobs", type=_finite("--jobs", kind=int, positive=True), default=1, help="processes (and sweep threads)")
+    va.add_argument("--seed", type=_finite("--seed", kind=int, nonneg=True), help="override the sweep's seed")
+    va.add_argument("--record-all", action="store_true", help="keep a recording of every scenario, not only failures")
+    va.set_defaults(func=validate)
 
     rep = sub.add_parser("reproduce", help="reproduce the paper's examples: figures, recordings, report")
     rep.add_argument("--out", default="out/reproduce", help="output directory")

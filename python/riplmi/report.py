@@ -126,6 +126,12 @@ def reproduce(out_dir: str, *, progress: TextIO | None = None) -> str:
 
     Returns a one-paragraph summary.
     """
+    return write_atomically(out_dir, lambda d: _reproduce_into(d, progress))
+
+
+def write_atomically(out_dir: str, build: Any) -> Any:
+    """Run ``build(tmp)`` in a temporary folder beside ``out_dir`` and move what it wrote into
+    ``out_dir`` only when it returns, so that an interrupted run writes nothing half."""
     parent = os.path.dirname(os.path.abspath(out_dir)) or "."
     if not os.path.isdir(parent):
         raise RiplmiError(f"--out: directory {parent} does not exist")
@@ -133,9 +139,9 @@ def reproduce(out_dir: str, *, progress: TextIO | None = None) -> str:
         raise RiplmiError(f"--out: {parent} is not writable")
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise RiplmiError(f"--out: {out_dir} exists and is not a directory")
-    tmp = tempfile.mkdtemp(prefix=".riplmi-reproduce-", dir=parent)
+    tmp = tempfile.mkdtemp(prefix=".riplmi-partial-", dir=parent)
     try:
-        result = _reproduce_into(tmp, progress)
+        result = build(tmp)
         os.makedirs(out_dir, exist_ok=True)
         for root, _, files in os.walk(tmp):
             rel = os.path.relpath(root, tmp)

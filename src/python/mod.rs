@@ -580,6 +580,27 @@ impl PyController {
     }
 }
 
+/// Spectral abscissa and rightmost roots of `ẋ = A0 x + Σ Aₖ x(t − τₖ)`, `delayed = [(Aₖ, τₖ)]`.
+#[pyfunction]
+#[pyo3(signature = (A0, delayed, *, nodes=spectrum::DEFAULT_NODES))]
+fn spectral_abscissa_multi(A0: PyReadonlyArray2<f64>, delayed: Vec<(PyReadonlyArray2<f64>, f64)>, nodes: usize) -> PyResult<(f64, Vec<(f64, f64)>)> {
+    let A0 = from_py2(&A0);
+    let n = A0.nrows();
+    let mut terms = Vec::new();
+    for (k, (A, t)) in delayed.iter().enumerate() {
+        let A = from_py2(A);
+        if A.shape() != (n, n) || A0.ncols() != n {
+            return Err(Error::Dimension { field: format!("delayed[{k}]"), expected: format!("{n} x {n}"), got: format!("{} x {}", A.nrows(), A.ncols()) }.into());
+        }
+        if !(t.is_finite() && *t >= 0.0) {
+            return Err(Error::invalid(format!("delayed[{k}]"), "delay must be finite and >= 0").into());
+        }
+        terms.push((A, *t));
+    }
+    let s = spectrum::spectrum_multi(&A0, &terms, nodes);
+    Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
+}
+
 /// Names of the built-in systems.
 #[pyfunction]
 fn builtin_systems() -> Vec<&'static str> {
@@ -595,6 +616,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyController>()?;
     m.add_function(wrap_pyfunction!(synthesize, m)?)?;
     m.add_function(wrap_pyfunction!(spectral_abscissa, m)?)?;
+    m.add_function(wrap_pyfunction!(spectral_abscissa_multi, m)?)?;
     m.add_function(wrap_pyfunction!(builtin_systems, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(printed, m)?)?;

@@ -1,0 +1,486 @@
+"""``riplmi validate``: the headless rollout suite for CI.
+
+Runs a declarative matrix (TOML; ``matrix.toml`` beside this file is the default) of closed-loop
+scenarios, decides pass or fail per scenario by its criteria, measures and predicts delay margins,
+runs a robustness sweep, and writes ``report.md``, ``report.json``, ``junit.xml``, sweep plots and
+a Rerun recording of every failure (every run with ``record_all``) — all into a temporary folder
+moved into place at the end.
+
+Outcomes: ``pass``; ``fail`` (expected to pass); ``xfail`` (expected to fail, and did); ``xpass``
+(expected to fail, but passed: reported, not fatal); ``error`` (the run crashed; the rest still
+run). The suite passes when no required scenario ends ``fail`` or ``error``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import sys
+import traceback
+import xml.etree.ElementTree as ET
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, fields, replace
+from multiprocessing import get_context
+from typing import Any, TextIO
+
+import numpy as np
+
+from riplmi import scenarios as _scenarios
+from riplmi._native import RiplmiError
+from riplmi.scenarios import Scenario
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["Matrix", "load_matrix", "validate", "DEFAULT_MATRIX", "MatrixError"]
+
+DEFAULT_MATRIX = os.path.join(os.path.dirname(__file__), "matrix.toml")
+_DDE_KEYS = {"kind", "description", "system", "uncertainty_scale", "x0", "controller", "duration", "dt", "expect",
+             "reason", "required", "tol"}
+_SWEEP_KEYS = {"scenario", "method", "samples", "seed", "duration", "ranges", "grid"}
+_MARGIN_KEYS = {"scenario", "controllers", "duration", "max_delay"}
+
+
+class MatrixError(RiplmiError):
+    """A bad matrix file: the message names the file, the line and the key."""
+
+
+def _line_of(text: str, section: list[str], key: str | None) -> int:
+    """The line of ``key`` in table ``section`` (or of the table's header), 1-based; 0 if not found."""
+    header = None
+    want = ".".join(section)
+    lines = text.splitlines()
+    for i, raw in enumerate(lines, 1):
+        line = raw.strip()
+        m = re.match(r"^\[\s*([^\]]+?)\s*\]", line)
+        if m:
+            header = m.group(1).replace('"', "").replace(" ", "")
+            if key is None and header == want:
+                return i
+            continue
+        if key is not None and header == want and re.match(rf'^"?{re.escape(key)}"?\s*=', line):
+            return i
+    # a key inside an inline table or a dotted path: the first line that mentions it
+    if key is not None:
+        for i, raw in enumerate(lines, 1):
+            if re.search(rf"\b{re.escape(key)}\b", raw):
+                return i
+    return 0
+
+
+@dataclass
+class Matrix:
+    """A parsed matrix."""
+
+    path: str
+    scenarios: dict[str, Any]  # name -> Scenario or a dde dict
+    margins: dict[str, Any] | None
+    sweep: dict[str, Any] | None
+
+
+def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matrix:
+    """Parse and check a matrix file; a :class:`MatrixError` names the file, line and key."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as e:
+        raise MatrixError(f"{path}: cannot read: {e.strerror}") from None
+    text = raw.decode("utf-8", errors="replace")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise MatrixError(f"{path}: {e}") from None
+
+    def err(section: list[str], key: str | None, msg: str) -> MatrixError:
+        line = _line_of(text, section, key)
+        where = ".".join(section + ([key] if key else []))
+        return MatrixError(f"{path}:{line}: {where}: {msg}")
+
+    for top in data:
+        if top not in ("defaults", "scenario", "margins", "sweep"):
+            raise err([], top, "unknown key (known: defaults, scenario, margins, sweep)")
+    defaults = data.get("defaults", {})
+    sc_fields = {f.name for f in fields(Scenario)} - {"name"}
+    for k in defaults:
+        if k not in sc_fields:
+            raise err(["defaults"], k, "unknown key")
+    tables = data.get("scenario", {})
+    if not isinstance(tables, dict) or not tables:
+        raise err([], "scenario", "needs at least one [scenario.NAME] table")
+    out: dict[str, Any] = {}
+    builtin = _scenarios.load()
+    for name, t in tables.items():
+        sec = ["scenario", name]
+        if not isinstance(t, dict):
+            raise err(["scenario"], name, "must be a table")
+        if t.get("kind", "mujoco") == "dde":
+            for k in t:
+                if k not in _DDE_KEYS:
+                    raise err(sec, k, f"unknown key for a dde scenario (known: {', '.join(sorted(_DDE_KEYS))})")
+            d = {"kind": "dde", "name": name, "system": "example-a", "uncertainty_scale": 1.0, "controller": "paper",
+                 "duration": 20.0, "dt": 1e-3, "expect": "pass", "reason": "", "required": True, "tol": None, **t}
+            if not isinstance(d.get("x0"), list) or not all(isinstance(v, (int, float)) for v in d["x0"]):
+                raise err(sec, "x0", "must be a list of numbers")
+            for k in ("uncertainty_scale", "duration", "dt"):
+                if isinstance(d[k], bool) or not isinstance(d[k], (int, float)):
+                    raise err(sec, k, f"must be a number, got {type(d[k]).__name__}")
+            if d["expect"] not in ("pass", "fail"):
+                raise err(sec, "expect", "must be 'pass' or 'fail'")
+            if "description" not in d:
+                raise err(sec, None, "needs a description")
+            out[name] = d
+            continue
+        if t.get("kind", "mujoco") != "mujoco":
+            raise err(sec, "kind", "must be 'mujoco' or 'dde'")
+        base_name = t.get("base", "balance")
+        if base_name not in builtin:
+            raise err(sec, "base", f"unknown scenario '{base_name}' (known: {', '.join(builtin)})")
+        base = builtin[base_name]
+        kw: dict[str, Any] = {}
+        for k, v in {**defaults, **t}.items():
+            if k in ("base", "kind"):
+                continue
+            if k not in sc_fields:
+                raise err(sec, k, f"unknown key (known: base, kind, {', '.join(sorted(sc_fields))})")
+            want = type(getattr(base, k))
+            if k == "x0":
+                if not isinstance(v, list):
+                    raise err(sec, k, f"must be a list, got {type(v).__name__}")
+                v = tuple(v)
+            elif want is float and isinstance(v, int) and not isinstance(v, bool):
+                v = float(v)
+            elif k in ("variant", "criteria"):
+                if not isinstance(v, dict):
+                    raise err(sec, k, f"must be a table, got {type(v).__name__}")
+                if k == "criteria":
+                    for ck in v:
+                        if ck not in _scenarios.CRITERIA:
+                            raise err(sec, ck, f"criterion on an unknown metric (known: {', '.join(_scenarios.CRITERIA)})")
+                    v = {**base.criteria, **v}
+                else:
+                    v = {**base.variant, **v}
+            elif not isinstance(v, want) or isinstance(v, bool) != (want is bool):
+                raise err(sec, k, f"must be {want.__name__}, got {type(v).__name__}")
+            kw[k] = v
+        if gain:
+            kw["controller"] = gain
+        try:
+            s = replace(base, name=name, **kw)
+            s.validate()
+        except RiplmiError as e:
+            msg = str(e)
+            key = msg.split(":", 1)[0].split(".")[-1]
+            raise err(sec, key, msg.split(": ", 1)[-1]) from None
+        out[name] = s
+    margins = data.get("margins")
+    if margins is not None:
+        for k in margins:
+            if k not in _MARGIN_KEYS:
+                raise err(["margins"], k, f"unknown key (known: {', '.join(sorted(_MARGIN_KEYS))})")
+        if margins.get("scenario", "balance") not in {**builtin, **out}:
+            raise err(["margins"], "scenario", "unknown scenario")
+        if not isinstance(margins.get("controllers", ["di"]), list) or not margins.get("controllers", ["di"]):
+            raise err(["margins"], "controllers", "must be a non-empty list")
+    sweep = data.get("sweep")
+    if sweep is not None:
+        from riplmi.sweep import AXES
+
+        for k in sweep:
+            if k not in _SWEEP_KEYS:
+                raise err(["sweep"], k, f"unknown key (known: {', '.join(sorted(_SWEEP_KEYS))})")
+        method = sweep.get("method", "monte-carlo")
+        if method not in ("monte-carlo", "grid"):
+            raise err(["sweep"], "method", "must be 'monte-carlo' or 'grid'")
+        axes_key = "ranges" if method == "monte-carlo" else "grid"
+        axes = sweep.get(axes_key)
+        if not isinstance(axes, dict) or not axes:
+            raise err(["sweep"], axes_key, "empty: give at least one parameter")
+        for ax, vals in axes.items():
+            if ax not in AXES:
+                raise err(["sweep", axes_key], ax, f"unknown parameter (known: {', '.join(AXES)})")
+            if not isinstance(vals, list) or not vals or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+                raise err(["sweep", axes_key], ax, "empty or not a list of numbers")
+            if method == "monte-carlo" and (len(vals) != 2 or vals[0] > vals[1]):
+                raise err(["sweep", axes_key], ax, "must be [lo, hi] with lo <= hi")
+        n = sweep.get("samples", 64)
+        if method == "monte-carlo" and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+            raise err(["sweep"], "samples", "must be a whole number >= 1")
+        if sweep.get("scenario", "balance") not in {**builtin, **out}:
+            raise err(["sweep"], "scenario", "unknown scenario")
+    return Matrix(path=path, scenarios=out, margins=margins, sweep=sweep)
+
+
+def _outcome(expect: str, passed: bool) -> str:
+    if expect == "pass":
+        return "pass" if passed else "fail"
+    return "xpass" if passed else "xfail"
+
+
+def _run_one(item: tuple[str, Any, str | None, bool]) -> dict[str, Any]:
+    """One scenario (in a worker process): never raises; a crash is an ``error`` outcome."""
+    name, sc, rec_dir, record_all = item
+    try:
+        if isinstance(sc, dict):
+            return _run_dde(name, sc)
+        from riplmi import closed_loop
+
+        path = os.path.join(rec_dir, f"{name}.rrd") if rec_dir else None
+        r = closed_loop.run(sc, save=path)
+        outcome = _outcome(sc.expect, r.passed)
+        keep = record_all or outcome in ("fail", "xfail", "error")
+        if path and not keep and os.path.exists(path):
+            os.remove(path)
+        return {"name": name, "kind": "mujoco", "description": sc.description, "expect": sc.expect,
+                "expected_reason": sc.reason, "required": sc.required, "outcome": outcome, "passed": r.passed,
+                "reason": r.reason, "criteria": sc.criteria, "metrics": r.metrics, "controller": r.gain,
+                "recording": f"recordings/{name}.rrd" if keep and path else None}
+    except Exception as e:  # noqa: BLE001 - a crash is reported, the suite goes on
+        return {"name": name, "kind": "dde" if isinstance(sc, dict) else "mujoco",
+                "description": sc["description"] if isinstance(sc, dict) else sc.description,
+                "expect": sc["expect"] if isinstance(sc, dict) else sc.expect, "required": True, "outcome": "error",
+                "passed": False, "reason": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(limit=5),
+                "criteria": {}, "metrics": {}, "recording": None}
+
+
+def _run_dde(name: str, d: dict[str, Any]) -> dict[str, Any]:
+    from riplmi import controller, systems
+    from riplmi.simulation import simulate
+
+    s = systems.get(d["system"], uncertainty_scale=d["uncertainty_scale"]) if d["system"] == "example-a" else systems.resolve(d["system"])
+    g = controller.resolve(d["controller"], s)
+    tr = simulate(s, g, d["x0"], dt=d["dt"], t_end=d["duration"], record_every=10, tol=d["tol"])
+    m = tr.metrics
+    passed = bool(m["converged"])
+    return {"name": name, "kind": "dde", "description": d["description"], "expect": d["expect"],
+            "expected_reason": d["reason"], "required": d["required"], "outcome": _outcome(d["expect"], passed),
+            "passed": passed, "reason": "converged" if passed else (
+                f"diverged at t = {m['t_diverged']:.4g} s" if m["diverged"] else
+                f"max |x| over the last quarter {m['max_norm_tail']:.4g} > {m['tol']:.4g}"),
+            "criteria": {"max_norm_tail": m["tol"]}, "metrics": m, "recording": None}
+
+
+def _progress(stream: TextIO | None, text: str) -> None:
+    if stream is not None:
+        stream.write(f"\r{text:<70}")
+        stream.flush()
+
+
+def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = None, record_all: bool = False,
+             progress: TextIO | None = None) -> dict[str, Any]:
+    """Run the matrix and write the reports to ``out_dir``; returns the report data."""
+    from riplmi.report import write_atomically
+
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise RiplmiError(f"--jobs: must be a whole number >= 1, got {jobs!r}")
+
+    def build(d: str) -> dict[str, Any]:
+        rec_dir = os.path.join(d, "recordings")
+        os.makedirs(rec_dir)
+        items = [(n, s, rec_dir, record_all) for n, s in matrix.scenarios.items()]
+        results: list[dict[str, Any]] = []
+        if jobs == 1:
+            for i, it in enumerate(items):
+                _progress(progress, f"validate: scenario {i + 1}/{len(items)} {it[0]}")
+                results.append(_run_one(it))
+        else:
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("fork")) as pool:
+                for i, r in enumerate(pool.map(_run_one, items)):
+                    _progress(progress, f"validate: scenario {i + 1}/{len(items)} {r['name']}")
+                    results.append(r)
+        margins = _margins(matrix, progress) if matrix.margins is not None else []
+        sweep = _sweep(matrix, d, jobs, seed, progress) if matrix.sweep is not None else None
+        if progress is not None:
+            progress.write("\n")
+        failed = [r["name"] for r in results if r["required"] and r["outcome"] in ("fail", "error")]
+        if sweep is not None and "error" in sweep:
+            failed.append("sweep")
+        data = {"matrix": matrix.path, "passed": not failed, "failed": failed, "scenarios": results,
+                "delay_margins": margins, "sweep": sweep,
+                "counts": {o: sum(r["outcome"] == o for r in results) for o in ("pass", "fail", "xfail", "xpass", "error")}}
+        with open(os.path.join(d, "report.json"), "w") as fh:
+            json.dump(_clean(data), fh, indent=1, allow_nan=False)
+        with open(os.path.join(d, "report.md"), "w") as fh:
+            fh.write(_markdown(data))
+        _junit(data, os.path.join(d, "junit.xml"))
+        return data
+
+    return write_atomically(out_dir, build)
+
+
+def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
+    from riplmi import closed_loop, margins
+
+    cfg = matrix.margins or {}
+    name = cfg.get("scenario", "balance")
+    base = matrix.scenarios.get(name) if isinstance(matrix.scenarios.get(name), Scenario) else _scenarios.get(name)
+    if cfg.get("duration"):
+        base = base.with_(duration=float(cfg["duration"]))
+    rows = []
+    for ctrl in cfg.get("controllers", ["di"]):
+        _progress(progress, f"validate: delay margin of {ctrl}")
+        sc = base.with_(controller=ctrl)
+        try:
+            F = closed_loop._gain(sc, sc.tau)[0]
+            pred = margins.predicted(F, tau=sc.tau)
+            meas = margins.measured(sc, h_max=float(cfg.get("max_delay", 0.2)))
+            rows.append({"controller": ctrl, "scenario": name, "predicted": pred["margin"], "measured": meas["margin"],
+                         "predicted_note": pred.get("note", ""), "measured_note": meas.get("note", ""),
+                         "runs": meas["runs"], "F": np.ravel(F).tolist()})
+        except Exception as e:  # noqa: BLE001
+            rows.append({"controller": ctrl, "scenario": name, "error": f"{type(e).__name__}: {e}"})
+    return rows
+
+
+def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO | None) -> dict[str, Any]:
+    from riplmi import sweep as sw
+
+    cfg = dict(matrix.sweep or {})
+    name = cfg.get("scenario", "balance")
+    base = matrix.scenarios.get(name) if isinstance(matrix.scenarios.get(name), Scenario) else _scenarios.get(name)
+    if cfg.get("duration"):
+        base = base.with_(duration=float(cfg["duration"]))
+    spec = sw.SweepSpec(scenario=name, method=cfg.get("method", "monte-carlo"), samples=int(cfg.get("samples", 64)),
+                        seed=int(cfg.get("seed", 0)), ranges=cfg.get("ranges"), grid=cfg.get("grid"))
+    smp = sw.samples(spec, seed)
+    _progress(progress, f"validate: sweep of {len(smp)} samples")
+    try:
+        res = sw.run_batch(base, smp, nthread=jobs, progress=None)
+    except Exception as e:  # noqa: BLE001
+        return {"error": f"{type(e).__name__}: {e}", "samples": len(smp)}
+    axes = list((spec.ranges if spec.method == "monte-carlo" else spec.grid) or {})
+    frac = float(np.mean([r["passed"] for r in res]))
+    boundary = {}
+    for ax in axes:
+        v = np.array([r[ax] for r in res])
+        ok = np.array([r["passed"] for r in res])
+        edges = np.linspace(v.min(), v.max(), 6) if v.max() > v.min() else np.array([v.min(), v.min() + 1e-12])
+        bins = [{"lo": float(a), "hi": float(b), "n": int(((v >= a) & (v <= b)).sum()),
+                 "pass_fraction": float(ok[(v >= a) & (v <= b)].mean()) if ((v >= a) & (v <= b)).any() else None}
+                for a, b in zip(edges[:-1], edges[1:])]
+        boundary[ax] = {"bins": bins, "largest_passing": float(v[ok].max()) if ok.any() else None,
+                        "smallest_failing": float(v[~ok].min()) if (~ok).any() else None}
+    figs = _sweep_plots(res, axes, d)
+    return {"scenario": name, "method": spec.method, "seed": spec.seed if seed is None else seed, "samples": len(res),
+            "pass_fraction": frac, "axes": axes, "boundary": boundary, "figures": figs, "results": res}
+
+
+def _sweep_plots(res: list[dict[str, Any]], axes: list[str], d: str) -> list[str]:
+    from riplmi.plots import _pyplot, _save
+
+    plt = _pyplot()
+    figs = []
+    ok = np.array([r["passed"] for r in res])
+    pairs = [(axes[i], axes[j]) for i in range(len(axes)) for j in range(i + 1, len(axes))] or [(axes[0], None)]
+    fig, axs = plt.subplots(1, len(pairs), figsize=(4.5 * len(pairs), 4), squeeze=False)
+    for ax, (a, b) in zip(axs[0], pairs):
+        x = np.array([r[a] for r in res])
+        y = np.array([r[b] for r in res]) if b else np.zeros(len(res))
+        ax.scatter(x[ok], y[ok], c="tab:green", s=18, label="pass")
+        ax.scatter(x[~ok], y[~ok], c="tab:red", marker="x", s=24, label="fail")
+        ax.set_xlabel(a)
+        ax.set_ylabel(b or "")
+        ax.grid(True, alpha=0.3)
+    axs[0][0].legend(fontsize=8)
+    fig.suptitle(f"robustness sweep: {ok.mean():.0%} of {len(res)} samples pass", fontsize=10)
+    fig.tight_layout()
+    _save(fig, os.path.join(d, "sweep_scatter.png"))
+    plt.close(fig)
+    figs.append("sweep_scatter.png")
+    return figs
+
+
+def _clean(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _clean(o.tolist())
+    if isinstance(o, (np.floating, np.integer)):
+        return _clean(o.item())
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def _f(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _markdown(data: dict[str, Any]) -> str:
+    c = data["counts"]
+    L = ["# riplmi validation report", "",
+         f"**{'PASSED' if data['passed'] else 'FAILED'}**: {c['pass']} passed, {c['fail']} failed, "
+         f"{c['xfail']} expected failures, {c['xpass']} unexpected passes, {c['error']} errors "
+         f"(matrix `{os.path.basename(data['matrix'])}`).", ""]
+    if data["failed"]:
+        L += ["Failed (required): " + ", ".join(f"`{n}`" for n in data["failed"]), ""]
+    L += ["## Scenarios", "", "| scenario | outcome | criteria | measured | reason |", "|---|---|---|---|---|"]
+    for r in data["scenarios"]:
+        crit = ", ".join(f"{k} <= {_f(v)}" for k, v in r["criteria"].items())
+        meas = ", ".join(f"{k} = {_f(r['metrics'].get(k))}" for k in r["criteria"]) if r["metrics"] else "-"
+        why = r["reason"] + (f" (expected to fail: {r.get('expected_reason')})" if r["expect"] == "fail" else "")
+        if r.get("recording"):
+            why += f"; recording `{r['recording']}`"
+        L.append(f"| `{r['name']}` | **{r['outcome']}** | {crit} | {meas} | {why} |")
+    L += ["", "Per-scenario descriptions:", ""] + [f"- `{r['name']}`: {r['description']}" for r in data["scenarios"]]
+    if data["delay_margins"]:
+        L += ["", "## Delay margins (loop delay, s)", "",
+              "Predicted: the largest loop delay h with a negative spectral abscissa of the linearised "
+              "`rip-mujoco` delay system `x' = A x + A1 x(t - tau) + B F x(t - h)`. Measured: bisection on the "
+              "actuation delay in MuJoCo (backlash, friction, encoders, saturation) until the scenario fails.", "",
+              "| controller | predicted | measured | runs | note |", "|---|---|---|---|---|"]
+        for m in data["delay_margins"]:
+            if "error" in m:
+                L.append(f"| {m['controller']} | - | - | - | error: {m['error']} |")
+            else:
+                L.append(f"| {m['controller']} | {_f(m['predicted'])} | {_f(m['measured'])} | {m['runs']} | "
+                         f"{m['predicted_note']} {m['measured_note']} |")
+    s = data.get("sweep")
+    if s:
+        L += ["", "## Robustness sweep", ""]
+        if "error" in s:
+            L.append(f"error: {s['error']}")
+        else:
+            L += [f"{s['method']} over {', '.join(s['axes'])} (seed {s['seed']}), scenario `{s['scenario']}`: "
+                  f"**{s['pass_fraction']:.0%}** of {s['samples']} samples pass.", "",
+                  "| parameter | largest passing | smallest failing | pass fraction by bin |", "|---|---|---|---|"]
+            for ax, b in s["boundary"].items():
+                bins = "; ".join(f"[{x['lo']:.3g}, {x['hi']:.3g}]: {_f(x['pass_fraction'])}" for x in b["bins"])
+                L.append(f"| {ax} | {_f(b['largest_passing'])} | {_f(b['smallest_failing'])} | {bins} |")
+            L += [""] + [f"![{f}]({f})" for f in s["figures"]]
+    L.append("")
+    return "\n".join(L)
+
+
+def _junit(data: dict[str, Any], path: str) -> None:
+    rs = data["scenarios"]
+    suite = ET.Element("testsuite", name="riplmi.validate", tests=str(len(rs)),
+                       failures=str(sum(r["outcome"] == "fail" for r in rs)),
+                       errors=str(sum(r["outcome"] == "error" for r in rs)),
+                       skipped=str(sum(r["outcome"] == "xfail" for r in rs)))
+    for r in rs:
+        tc = ET.SubElement(suite, "testcase", classname="riplmi.validate", name=r["name"],
+                           time=f"{r['metrics'].get('wall_time_s', 0.0) if r['metrics'] else 0.0:.3f}")
+        if r["outcome"] == "fail":
+            ET.SubElement(tc, "failure", message=r["reason"]).text = json.dumps(_clean(r["metrics"]), default=str)
+        elif r["outcome"] == "error":
+            ET.SubElement(tc, "error", message=r["reason"]).text = r.get("traceback", "")
+        elif r["outcome"] == "xfail":
+            ET.SubElement(tc, "skipped", message=f"expected failure: {r.get('expected_reason', '')}: {r['reason']}")
+        elif r["outcome"] == "xpass":
+            ET.SubElement(tc, "system-out").text = f"unexpected pass (expected to fail: {r.get('expected_reason', '')})"
+    root = ET.Element("testsuites", name="riplmi")
+    root.append(suite)
+    ET.indent(root)
+    ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
