@@ -17,3 +17,4 @@ bench: setup
 	.venv/bin/riplmi bench synth
 	.venv/bin/riplmi bench simulate
 	.venv/bin/riplmi bench closed_loop
+	.venv/bin/riplmi bench validate

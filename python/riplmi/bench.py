@@ -236,3 +236,36 @@ def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
     out.write(f"Rust/NumPy controller loop: {rows[1][1] / rows[2][1]:.2f}x; "
               f"recording overhead: {100 * (rows[1][1] / rows[3][1] - 1):.0f}%\n")
     return 0
+
+
+def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
+    """The default matrix with --jobs 1 and --jobs 2, and a 256-sample sweep through
+    ``mujoco.batch.Batch`` against 256 single rollouts, in one run."""
+    import tempfile
+
+    from riplmi import scenarios as scs
+    from riplmi import sweep as sw
+    from riplmi import validate as v
+
+    m = v.load_matrix(v.DEFAULT_MATRIX)
+    times = {}
+    for jobs in (1, 2):
+        d = tempfile.mkdtemp()
+        t0 = time.perf_counter()
+        v.validate(m, d + "/out", jobs=jobs)
+        times[jobs] = time.perf_counter() - t0
+    out.write(f"default matrix ({len(m.scenarios)} scenarios, margins, {m.sweep.get('samples')}-sample sweep)\n")
+    out.write(f"  --jobs 1: {times[1]:7.1f} s\n  --jobs 2: {times[2]:7.1f} s   ({times[1] / times[2]:.2f}x)\n")
+    sc = scs.get("balance").with_(duration=2.0)
+    smp = sw.samples(sw.SweepSpec(samples=256, seed=0, ranges={"pendulum_mass_scale": [0.6, 1.4], "play": [0.001, 0.04]}))
+    sw.run_batch(sc, smp[:4])
+    t0 = time.perf_counter()
+    b = sw.run_batch(sc, smp, nthread=2)
+    tb = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    single = [sw.run_single(sc, s) for s in smp]
+    ts = time.perf_counter() - t0
+    same = sum(x["passed"] == y["passed"] and x["max_abs_alpha"] == y["max_abs_alpha"] for x, y in zip(b, single))
+    out.write(f"256-sample sweep, {sc.duration:g} s each\n  mujoco.batch.Batch (2 threads): {tb:7.2f} s\n"
+              f"  256 single rollouts:            {ts:7.2f} s   ({ts / tb:.2f}x); {same}/256 identical outcomes\n")
+    return 0

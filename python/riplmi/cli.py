@@ -436,7 +436,7 @@ def _parser() -> argparse.ArgumentParser:
     chkp.set_defaults(func=plant_check)
 
     b = sub.add_parser("bench", help="benchmarks (print figures; not tests)")
-    b.add_argument("what", choices=["synth", "simulate", "closed_loop"])
+    b.add_argument("what", choices=["synth", "simulate", "closed_loop", "validate"])
     b.add_argument("--repeat", type=_finite("--repeat", kind=int, positive=True), default=20)
     b.set_defaults(func=_bench)
     return p

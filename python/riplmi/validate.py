@@ -64,6 +64,13 @@ def _line_of(text: str, section: list[str], key: str | None) -> int:
             continue
         if key is not None and header == want and re.match(rf'^"?{re.escape(key)}"?\s*=', line):
             return i
+    # a key that is a table of its own: its header
+    if key is not None:
+        sub = ".".join(section + [key])
+        for i, raw in enumerate(lines, 1):
+            m = re.match(r"^\[\s*([^\]]+?)\s*\]", raw.strip())
+            if m and m.group(1).replace('"', "").replace(" ", "") == sub:
+                return i
     # a key inside an inline table or a dotted path: the first line that mentions it
     if key is not None:
         for i, raw in enumerate(lines, 1):
@@ -93,7 +100,11 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise MatrixError(f"{path}: {e}") from None
+        msg = str(e)
+        m = re.search(r"\(at line (\d+), column \d+\)", msg)
+        line = int(m.group(1)) if m else len(text.splitlines())
+        short = re.sub(r" \(at [^)]*\)", "", msg)
+        raise MatrixError(f"{path}:{line}: {short}") from None
 
     def err(section: list[str], key: str | None, msg: str) -> MatrixError:
         line = _line_of(text, section, key)

@@ -1,0 +1,166 @@
+"""The rollout suite: the matrix, outcomes, reports a CI system reads, the batched sweep."""
+
+import json
+import math
+import xml.etree.ElementTree as ET
+
+import pytest
+
+import riplmi
+from riplmi import scenarios, sweep, validate
+
+
+def _matrix(tmp_path, text, name="m.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+SMALL = """
+[defaults]
+duration = 3.0
+
+[scenario.ok]
+base = "balance"
+
+[scenario.expected-bad]
+base = "paper-gain"
+
+[scenario.crashes]
+controller = "/nonexistent/gain.toml"
+description = "a gain file that is not there"
+
+[scenario.dde-10x]
+kind = "dde"
+description = "Example A at 10x uncertainty, printed gain"
+uncertainty_scale = 10.0
+x0 = [-5.0, 8.0, 4.0]
+expect = "fail"
+reason = "no certificate exists at 10x"
+
+[sweep]
+method = "grid"
+duration = 4.0
+
+[sweep.grid]
+pendulum_mass_scale = [0.9, 1.2]
+play = [0.005, 0.06]
+"""
+
+
+def test_suite_reports_outcomes_and_keeps_going_after_a_crash(riplmi_cli, tmp_path):
+    out = tmp_path / "val"
+    p = riplmi_cli("validate", "--matrix", _matrix(tmp_path, SMALL), "--out", str(out))
+    # the crash is a required scenario ending in error: the suite fails, the rest still ran
+    assert p.returncode == 1, p.stderr
+    rep = json.loads((out / "report.json").read_text())
+    outcome = {r["name"]: r["outcome"] for r in rep["scenarios"]}
+    assert outcome == {"ok": "pass", "expected-bad": "xfail", "crashes": "error", "dde-10x": "xfail"}
+    assert rep["failed"] == ["crashes"]
+    # junit: one testcase per scenario, read back by a parser as a CI system would
+    suite = ET.parse(out / "junit.xml").getroot().find("testsuite")
+    cases = {c.get("name"): c for c in suite.findall("testcase")}
+    assert set(cases) == set(outcome)
+    assert cases["crashes"].find("error") is not None and "cannot read" in cases["crashes"].find("error").get("message")
+    assert cases["expected-bad"].find("skipped") is not None
+    assert cases["ok"].find("failure") is None and cases["ok"].find("error") is None
+    assert suite.get("errors") == "1" and suite.get("failures") == "0"
+    # recordings of failures only, readable by the viewer's tools
+    assert (out / "recordings" / "expected-bad.rrd").exists() and not (out / "recordings" / "ok.rrd").exists()
+    # the grid sweep: 4 samples, the boundary in play
+    s = rep["sweep"]
+    assert s["samples"] == 4 and s["method"] == "grid"
+    assert 0 < s["pass_fraction"] < 1
+    assert s["boundary"]["play"]["largest_passing"] == 0.005 and s["boundary"]["play"]["smallest_failing"] == 0.06
+    md = (out / "report.md").read_text()
+    assert "**error**" in md and "sweep_scatter.png" in md and (out / "sweep_scatter.png").exists()
+
+
+def test_a_failure_expected_to_pass_fails_the_run(riplmi_cli, tmp_path):
+    text = '[scenario.tight]\nbase = "balance"\nduration = 2.0\ncriteria = { max_abs_alpha = 0.01 }\n'
+    p = riplmi_cli("validate", "--matrix", _matrix(tmp_path, text), "--out", str(tmp_path / "o"))
+    assert p.returncode == 1 and "fail   tight: max_abs_alpha" in p.stdout
+    text = '[scenario.loose]\nbase = "balance"\nduration = 2.0\ncriteria = { settling_time = 2.0 }\n'
+    p = riplmi_cli("validate", "--matrix", _matrix(tmp_path, text), "--out", str(tmp_path / "o2"))
+    assert p.returncode == 0, p.stdout + p.stderr
+
+
+@pytest.mark.parametrize(
+    "text, where, needle",
+    [
+        ('[scenario.a]\nbase = "balance"\nfoo = 1\n', ":3: scenario.a.foo:", "unknown key"),
+        ('[scenario.a]\nbase = "balance"\nduration = "long"\n', ":3: scenario.a.duration:", "must be float, got str"),
+        ('[scenario.a]\nbase = "balance"\n[sweep]\nmethod = "grid"\n[sweep.grid]\n', ":5: sweep.grid:", "empty"),
+        ('[scenario.a]\nbase = "balance"\n[sweep]\nmethod = "grid"\n[sweep.grid]\nplay = []\n', ":6: sweep.grid.play:", "empty"),
+        ('[scenario.a]\nbase = "balance"\ncriteria = { overshoot = 0.1 }\n', ":3: scenario.a.overshoot:", "unknown metric"),
+        ('[scenario.a]\nbase = "nope"\n', ":2: scenario.a.base:", "unknown scenario 'nope'"),
+        ('[scenario.a]\nbase = "balance"\nvariant = { play = -1.0 }\n', ":3: scenario.a.play:", "must be >= 0"),
+        ('[scenario.a]\nbase = "balance"\nx0 = [1, 2\n', "m.toml:3:", "Unclosed array"),
+        ("", ":0: scenario:", "needs at least one"),
+    ],
+)
+def test_bad_matrix_exits_2_with_file_line_and_key(riplmi_cli, tmp_path, text, where, needle):
+    path = _matrix(tmp_path, text)
+    p = riplmi_cli("validate", "--matrix", path, "--out", str(tmp_path / "o"))
+    assert p.returncode == 2, p.stdout + p.stderr
+    msg = p.stderr.strip()
+    assert len(msg.splitlines()) == 1 and path in msg and where in msg and needle in msg, msg
+    assert not (tmp_path / "o").exists()
+
+
+def test_user_gain_for_every_scenario(riplmi_cli, tmp_path):
+    g = tmp_path / "gain.json"
+    g.write_text(riplmi_cli("synth", "--system", "rip-mujoco", "--method", "dd", "--json").stdout)
+    m = validate.load_matrix(_matrix(tmp_path, '[scenario.a]\nbase = "balance"\nduration = 2.0\n'), gain=str(g))
+    assert m.scenarios["a"].controller == str(g)
+    r = riplmi.run(m.scenarios["a"])
+    assert r.passed and r.gain["source"] == str(g)
+
+
+def test_batch_sweep_reproduces_single_runs():
+    sc = scenarios.get("balance").with_(duration=2.0)
+    smp = [{"pendulum_mass_scale": 1.25, "tau": 1.0}, {"play": 0.02, "coulomb": 2.0}, {"pendulum_mass_scale": 0.7}]
+    batch = sweep.run_batch(sc, smp)
+    for s, b in zip(smp, batch):
+        ref = sweep.run_single(sc, s)
+        assert b["passed"] == ref["passed"]
+        for k in ("settling_time", "max_abs_alpha", "max_abs_theta", "final_abs_alpha", "peak_abs_u"):
+            assert b[k] == ref[k], k  # the same trajectory, bit for bit
+        for k in ("ise", "control_effort"):  # sums in another order: round-off only
+            assert b[k] == pytest.approx(ref[k], rel=1e-12)
+
+
+def test_monte_carlo_samples_follow_the_seed():
+    spec = sweep.SweepSpec(samples=16, seed=3, ranges={"play": [0.001, 0.01], "tau": [0.0, 2.0]})
+    a, b = sweep.samples(spec), sweep.samples(spec)
+    assert a == b and len(a) == 16
+    assert sweep.samples(spec, seed=4) != a
+    assert all(0.001 <= s["play"] <= 0.01 and abs(s["tau"] * 1000 - round(s["tau"] * 1000)) < 1e-9 for s in a)
+
+
+def test_pytest_fixture_runs_a_scenario(rip_scenario):
+    r = rip_scenario("balance", duration=3.0)
+    assert r.passed and r.metrics["max_abs_alpha"] < 0.2
+
+
+@pytest.mark.slow
+def test_default_matrix_passes(riplmi_cli, tmp_path):
+    out = tmp_path / "val"
+    p = riplmi_cli("validate", "--out", str(out), "--jobs", "2")
+    assert p.returncode == 0, p.stdout + p.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["passed"] and rep["counts"]["error"] == 0
+    # every expected failure is in the matrix with its reason, and did fail
+    xf = [r for r in rep["scenarios"] if r["expect"] == "fail"]
+    assert {r["name"] for r in xf} >= {"paper-gain", "paper-example-a-10x"}
+    assert all(r["outcome"] == "xfail" and r["expected_reason"] for r in xf)
+    m = {row["controller"]: row for row in rep["delay_margins"]}
+    assert 0 < m["di"]["measured"] <= 0.2 and 0 < m["di"]["predicted"]
+    assert 0 < rep["sweep"]["pass_fraction"] <= 1
+
+
+@pytest.mark.slow
+def test_every_builtin_scenario_meets_its_expectation(rip_scenario):
+    for name, s in scenarios.load().items():
+        r = riplmi.run(name)
+        assert r.passed == (s.expect == "pass"), f"{name}: {r.reason}"
