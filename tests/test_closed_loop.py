@@ -157,3 +157,18 @@ def test_cli_json_and_exit_codes(riplmi_cli):
     assert p.returncode == 1 and json.loads(p.stdout)["passed"] is False
     p = riplmi_cli("scenarios")
     assert p.returncode == 0 and "balance" in p.stdout and "expected to fail" in p.stdout
+
+
+def test_loop_controller_from_a_synthesis_a_printed_and_a_user_gain():
+    from riplmi import controller, systems
+
+    syn = riplmi.synthesize(systems.get("rip-mujoco"), method="di")
+    c = controller.loop_controller(syn, measurement_delay_steps=2, nsim=2)
+    assert c.nsim == 2 and c.F.shape == (1, 4)
+    x = np.array([[0.1, 0, 0, 0], [0.0, 0.2, 0, 0]])
+    u1 = c.step_batch(x)
+    np.testing.assert_allclose(u1, x @ syn.F.T)  # the first step sees x itself (history = x(0))
+    p = controller.loop_controller(controller.printed("rip-paper")["F"])
+    np.testing.assert_allclose(p.step([1.0, 0, 0, 0]), [-3.514])
+    with pytest.raises(controller.NoController):
+        controller.loop_controller(riplmi.synthesize(systems.get("rip-mujoco"), method="paper"))

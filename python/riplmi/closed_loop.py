@@ -254,7 +254,7 @@ def run(
             U[k] = data.ctrl[0]
             Cp[k] = torque
             PL[k] = qpos[p] if p is not None else 0.0
-            if k % pose_every == 0:
+            if rec is not None and k % pose_every == 0:
                 poses["time"].append(k * dt)
                 poses["arm_pos"].append(data.xpos[arm_id].copy())
                 poses["arm_quat"].append(data.xquat[arm_id].copy())

@@ -24,7 +24,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Gain", "NoController", "printed", "resolve"]
+__all__ = ["Gain", "NoController", "printed", "resolve", "loop_controller"]
 
 
 class NoController(RuntimeError):
@@ -132,3 +132,31 @@ def resolve(spec: str | np.ndarray, system: System, *, synthesis_system: System 
     if os.path.exists(spec) or spec.endswith((".toml", ".json")):
         return _from_file(spec, system)
     raise RiplmiError(f"controller: unknown controller '{spec}' (paper, di, dd, or a .toml/.json file with F)")
+
+
+def loop_controller(
+    source: "Gain | Synthesis | np.ndarray",
+    *,
+    feedforward: Any = None,
+    saturation: float | None = None,
+    measurement_delay_steps: int = 0,
+    actuation_delay_steps: int = 0,
+    nsim: int = 1,
+) -> "_native.Controller":
+    """The Rust loop controller (``u = sat(F x − B⁺ f(0))`` with delay lines) from a
+    :class:`Gain`, a verified :class:`Synthesis` (``riplmi.synthesize(...)``), or a gain array
+    (the paper's printed one, or a user's)."""
+    if isinstance(source, Synthesis):
+        if not source.feasible:
+            raise NoController(source)
+        F, ff = source.F, source.feedforward
+    elif isinstance(source, Gain):
+        F, ff = source.F, source.feedforward
+    else:
+        F = np.array(source, dtype=float, ndmin=2)
+        ff = np.zeros(F.shape[0])
+    if feedforward is not None:
+        ff = np.asarray(feedforward, dtype=float).ravel()
+    return _native.Controller(np.ascontiguousarray(F, dtype=float), np.ascontiguousarray(ff, dtype=float),
+                              saturation=saturation, measurement_delay_steps=measurement_delay_steps,
+                              actuation_delay_steps=actuation_delay_steps, nsim=nsim)
