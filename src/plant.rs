@@ -355,40 +355,31 @@ pub fn simulate(sys: &System, ctrl: &Controller, s: &SimSettings, functional: Op
         if k == nsteps {
             break;
         }
-        // the delayed states at t + dt/2 and t + dt
-        if d == 0 {
-            // τ = 0: the delayed state is the stage state itself
-            for i in 0..n {
-                xs[i] = x[i] + 0.5 * dt * k1[i];
-            }
-            rhs.eval(ph_half, &xs, &xs, &mut k2);
-            for i in 0..n {
-                xs[i] = x[i] + 0.5 * dt * k2[i];
-            }
-            rhs.eval(ph_half, &xs, &xs, &mut k3);
-            for i in 0..n {
-                xs[i] = x[i] + dt * k3[i];
-            }
-            rhs.eval(ph1, &xs, &xs, &mut k4);
-        } else {
-            // interval [j0, j0 + 1]: its left end seen from the right, its right end from the left
+        // the delayed states at t + dt/2 (Hermite) and t + dt: interval [j0, j0 + 1], its left end
+        // seen from the right, its right end from the left; for τ = 0 the stage state itself
+        if d > 0 {
             hist(j0, &rx, &rdx, &mut xd0, &mut dxd0, false);
             hist(j0 + 1, &rx, &rdx, &mut xd1, &mut dxd1, true);
             for i in 0..n {
                 xdm[i] = 0.5 * (xd0[i] + xd1[i]) + dt / 8.0 * (dxd0[i] - dxd1[i]);
             }
+        }
+        for (stage, (h, ph)) in [(0.5 * dt, ph_half), (0.5 * dt, ph_half), (dt, ph1)].into_iter().enumerate() {
+            let prev: &[f64] = match stage {
+                0 => &k1,
+                1 => &k2,
+                _ => &k3,
+            };
             for i in 0..n {
-                xs[i] = x[i] + 0.5 * dt * k1[i];
+                xs[i] = x[i] + h * prev[i];
             }
-            rhs.eval(ph_half, &xs, &xdm, &mut k2);
-            for i in 0..n {
-                xs[i] = x[i] + 0.5 * dt * k2[i];
-            }
-            rhs.eval(ph_half, &xs, &xdm, &mut k3);
-            for i in 0..n {
-                xs[i] = x[i] + dt * k3[i];
-            }
-            rhs.eval(ph1, &xs, &xd1, &mut k4);
+            let delayed: &[f64] = if d == 0 { &xs } else if stage < 2 { &xdm } else { &xd1 };
+            let out = match stage {
+                0 => &mut k2,
+                1 => &mut k3,
+                _ => &mut k4,
+            };
+            rhs.eval(ph, &xs, delayed, out);
         }
         for i in 0..n {
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);

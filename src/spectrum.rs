@@ -49,41 +49,10 @@ pub fn cheb_diff(N: usize) -> DMatrix<f64> {
     D
 }
 
-fn char_matrix(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, s: Complex<f64>) -> (DMatrix<Complex<f64>>, DMatrix<Complex<f64>>) {
-    let n = A0.nrows();
-    let e = (-s * tau).exp();
-    let mut D = DMatrix::<Complex<f64>>::zeros(n, n);
-    let mut Dp = DMatrix::<Complex<f64>>::zeros(n, n);
-    for i in 0..n {
-        for j in 0..n {
-            let id = if i == j { 1.0 } else { 0.0 };
-            D[(i, j)] = s * id - A0[(i, j)] - A1[(i, j)] * e;
-            Dp[(i, j)] = Complex::new(id, 0.0) + A1[(i, j)] * tau * e;
-        }
-    }
-    (D, Dp)
-}
-
 /// Newton refinement of a characteristic root; `None` if it does not converge.
 pub fn newton_root(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, s0: Complex<f64>) -> Option<Complex<f64>> {
-    let mut s = s0;
-    for _ in 0..50 {
-        let (D, Dp) = char_matrix(A0, A1, tau, s);
-        let X = D.lu().solve(&Dp)?;
-        let tr: Complex<f64> = (0..X.nrows()).map(|i| X[(i, i)]).sum();
-        if tr.norm() == 0.0 || !tr.is_finite() {
-            return None;
-        }
-        let step = Complex::new(1.0, 0.0) / tr;
-        s -= step;
-        if !s.is_finite() {
-            return None;
-        }
-        if step.norm() <= 1e-14 * (1.0 + s.norm()) {
-            return Some(s);
-        }
-    }
-    None
+    let term = (A1.clone(), tau);
+    newton_multi(A0, &[&term], s0)
 }
 
 /// Rightmost roots of `ẋ = A0 x + A1 x(t − τ)` with `nodes` collocation nodes.

@@ -19,6 +19,17 @@ use crate::linalg::{all_finite, diag, mat, pinv, to_rows};
 /// Names of the built-in systems.
 pub const BUILTIN: [&str; 3] = ["example-a", "rip-paper", "rip-linearized"];
 
+/// `sgn` with `sgn(0) = 0`.
+pub fn sgn(v: f64) -> f64 {
+    if v > 0.0 {
+        1.0
+    } else if v < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
 /// The nonlinearity `f` of a system, where it is known in closed form.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -36,15 +47,6 @@ pub enum Nonlinearity {
 impl Nonlinearity {
     /// `f(x)`, or `None` where only `f(0)` is known.
     pub fn eval(&self, x: &[f64]) -> Option<DVector<f64>> {
-        let sgn = |v: f64| {
-            if v > 0.0 {
-                1.0
-            } else if v < 0.0 {
-                -1.0
-            } else {
-                0.0
-            }
-        };
         match self {
             Nonlinearity::ExampleA => Some(DVector::from_vec(vec![
                 0.2 * x[0].cos(),
@@ -82,15 +84,7 @@ impl Nonlinearity {
     pub fn eval_plant_into(&self, x: &[f64], f0: &[f64], smoothing: Option<f64>, out: &mut [f64]) {
         let sgn = |v: f64| match smoothing {
             Some(eps) => (v / eps).tanh(),
-            None => {
-                if v > 0.0 {
-                    1.0
-                } else if v < 0.0 {
-                    -1.0
-                } else {
-                    0.0
-                }
-            }
+            None => sgn(v),
         };
         match self {
             Nonlinearity::ExampleA => {

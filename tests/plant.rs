@@ -2,30 +2,17 @@
 //! about divergence and bad input, and `V(t)` of a verified certificate decreasing.
 #![allow(non_snake_case)]
 
+mod common;
+
 use nalgebra::{DMatrix, DVector};
 use riplmi::controller::Controller;
 use riplmi::plant::{simulate, Functional, SimSettings};
 use riplmi::synthesis::{synthesize, Method, SynthesisSettings};
-use riplmi::system::{Nonlinearity, System, SystemOptions, Uncertainty};
+use riplmi::system::{System, SystemOptions};
 
 /// `ẋ = −x(t − 1)`, `x(t) = 1` for `t ≤ 0`.
 fn delayed_decay() -> System {
-    System {
-        name: "x' = -x(t-1)".into(),
-        A: DMatrix::zeros(1, 1),
-        A1: DMatrix::from_element(1, 1, -1.0),
-        B: DMatrix::zeros(1, 1),
-        C: DMatrix::identity(1, 1),
-        tau: 1.0,
-        L: DMatrix::zeros(1, 1),
-        G: DMatrix::identity(1, 1),
-        f0: DVector::zeros(1),
-        uncertainty: Uncertainty::none(1, 1),
-        nonlinearity: Nonlinearity::Unknown,
-        disturbance_bound: 0.0,
-        region: None,
-        notes: vec![],
-    }
+    common::scalar_delay_system(-1.0, 1.0)
 }
 
 /// Method of steps in exact polynomial arithmetic: on `[k, k+1]`, `x = p_k(t − k)` with

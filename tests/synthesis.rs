@@ -2,11 +2,13 @@
 //! report infeasibility where none can exist; the verification is a real check.
 #![allow(non_snake_case)]
 
-use nalgebra::{DMatrix, DVector};
+mod common;
+
+use nalgebra::DMatrix;
 use riplmi::certificate::{verify, Certificate};
 use riplmi::linalg::norm2;
 use riplmi::synthesis::{synthesize, Claim, Method, Status, SynthesisSettings};
-use riplmi::system::{Nonlinearity, System, SystemOptions, Uncertainty};
+use riplmi::system::{System, SystemOptions};
 
 fn builtin(name: &str, scale: f64) -> System {
     System::builtin(name, SystemOptions { uncertainty_scale: scale, ..Default::default() }).unwrap()
@@ -14,22 +16,7 @@ fn builtin(name: &str, scale: f64) -> System {
 
 /// `ẋ = −x(t − τ)` with an input that cannot act (`B = 0`): stable exactly for `τ < π/2`.
 fn delayed_integrator(tau: f64) -> System {
-    System {
-        name: "x' = -x(t - tau)".into(),
-        A: DMatrix::zeros(1, 1),
-        A1: DMatrix::from_element(1, 1, -1.0),
-        B: DMatrix::zeros(1, 1),
-        C: DMatrix::identity(1, 1),
-        tau,
-        L: DMatrix::zeros(1, 1),
-        G: DMatrix::identity(1, 1),
-        f0: DVector::zeros(1),
-        uncertainty: Uncertainty::none(1, 1),
-        nonlinearity: Nonlinearity::Unknown,
-        disturbance_bound: 0.0,
-        region: None,
-        notes: vec![],
-    }
+    common::scalar_delay_system(-1.0, tau)
 }
 
 fn run(sys: &System, m: Method) -> riplmi::synthesis::Synthesis {

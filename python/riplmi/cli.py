@@ -16,6 +16,7 @@ import numpy as np
 
 from riplmi import systems
 from riplmi._native import RiplmiError
+from riplmi.report import jsonable
 from riplmi.synthesis import METHODS, synthesize
 
 __all__ = ["main", "synth", "simulate", "reproduce", "system_show", "system_check"]
@@ -85,7 +86,7 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
         d["region"] = sys_.region
         d["lipschitz_check"] = check
         d["warnings"] = warnings
-        out.write(json.dumps(_jsonable(d), allow_nan=False) + "\n")
+        out.write(json.dumps(jsonable(d), allow_nan=False) + "\n")
     else:
         for w in warnings:
             print(f"warning: {w}", file=sys.stderr)
@@ -112,19 +113,6 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
             lines.append(f"note     {note}")
         out.write("\n".join(lines) + "\n")
     return 0 if result.feasible else 1
-
-
-def _jsonable(o: Any) -> Any:
-    """Plain JSON data: arrays as lists, non-finite floats (a free coordinate) as null."""
-    if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
 
 
 def _vec(v: list[float | None]) -> str:
@@ -180,7 +168,7 @@ def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
         plot_trajectory(tr, args.plot, title=title)
     m = tr.metrics
     if args.json:
-        out.write(json.dumps(_jsonable(m), allow_nan=False) + "\n")
+        out.write(json.dumps(jsonable(m), allow_nan=False) + "\n")
     else:
         state = f"diverged at t = {m['t_diverged']:.4g} s" if m["diverged"] else (
             "converged" if m["converged"] else "did not converge")
@@ -207,7 +195,7 @@ def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:
                         actuation_delay=args.actuation_delay, duration=args.duration, save=args.save,
                         spawn=args.spawn, connect=args.connect, gain_file=args.gain, progress=progress)
     if args.json:
-        out.write(json.dumps(_jsonable(r.to_dict()), allow_nan=False) + "\n")
+        out.write(json.dumps(jsonable(r.to_dict()), allow_nan=False) + "\n")
     else:
         m = r.metrics
         st = "never" if m["settling_time"] is None else f"{m['settling_time']:.3g} s"
@@ -330,7 +318,7 @@ def system_check(args: argparse.Namespace, out=sys.stdout) -> int:
     sys_ = _system(args)
     c = systems.lipschitz_check(sys_, samples=args.samples)
     if args.json:
-        out.write(json.dumps(_jsonable(c), allow_nan=False) + "\n")
+        out.write(json.dumps(jsonable(c), allow_nan=False) + "\n")
     elif not c["checked"]:
         out.write(f"{sys_.name}: f is not known (only L and f(0)), nothing to check\n")
     else:

@@ -225,7 +225,7 @@ def _reproduce_into(d: str, progress: TextIO | None) -> str:
     data = {"runs": runs, "consistency_checks": checks, "lmi": lmi, "figures": figures,
             "open_loop_spectral_abscissa": spectra, "dt": DT}
     with open(os.path.join(d, "report.json"), "w") as fh:
-        json.dump(_clean(data), fh, indent=1, allow_nan=False)
+        json.dump(jsonable(data), fh, indent=1, allow_nan=False)
     md = _markdown(data)
     with open(os.path.join(d, "report.md"), "w") as fh:
         fh.write(md)
@@ -235,13 +235,16 @@ def _reproduce_into(d: str, progress: TextIO | None) -> str:
             f"report in report.md")
 
 
-def _clean(o: Any) -> Any:
+def jsonable(o: Any) -> Any:
+    """Plain JSON data: arrays and numpy scalars as Python values, non-finite floats as null."""
+    if isinstance(o, (np.floating, np.integer)):
+        return jsonable(o.item())
     if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
+        return {k: jsonable(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
+        return [jsonable(v) for v in o]
     if isinstance(o, np.ndarray):
-        return _clean(o.tolist())
+        return jsonable(o.tolist())
     if isinstance(o, float) and not math.isfinite(o):
         return None
     return o

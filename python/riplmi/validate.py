@@ -28,6 +28,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from riplmi import scenarios as _scenarios
+from riplmi.report import jsonable
 from riplmi._native import RiplmiError
 from riplmi.scenarios import Scenario
 
@@ -313,7 +314,7 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
                 "delay_margins": margins, "sweep": sweep,
                 "counts": {o: sum(r["outcome"] == o for r in results) for o in ("pass", "fail", "xfail", "xpass", "error")}}
         with open(os.path.join(d, "report.json"), "w") as fh:
-            json.dump(_clean(data), fh, indent=1, allow_nan=False)
+            json.dump(jsonable(data), fh, indent=1, allow_nan=False)
         with open(os.path.join(d, "report.md"), "w") as fh:
             fh.write(_markdown(data))
         _junit(data, os.path.join(d, "junit.xml"))
@@ -404,20 +405,6 @@ def _sweep_plots(res: list[dict[str, Any]], axes: list[str], d: str) -> list[str
     return figs
 
 
-def _clean(o: Any) -> Any:
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _clean(o.tolist())
-    if isinstance(o, (np.floating, np.integer)):
-        return _clean(o.item())
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
-
-
 def _f(v: Any) -> str:
     if v is None:
         return "-"
@@ -484,7 +471,7 @@ def _junit(data: dict[str, Any], path: str) -> None:
         tc = ET.SubElement(suite, "testcase", classname="riplmi.validate", name=r["name"],
                            time=f"{r['metrics'].get('wall_time_s', 0.0) if r['metrics'] else 0.0:.3f}")
         if r["outcome"] == "fail":
-            ET.SubElement(tc, "failure", message=r["reason"]).text = json.dumps(_clean(r["metrics"]), default=str)
+            ET.SubElement(tc, "failure", message=r["reason"]).text = json.dumps(jsonable(r["metrics"]), default=str)
         elif r["outcome"] == "error":
             ET.SubElement(tc, "error", message=r["reason"]).text = r.get("traceback", "")
         elif r["outcome"] == "xfail":
