@@ -6,6 +6,7 @@ setup:
 
 # the main job on its default: the MuJoCo pendulum balanced by the LMI controller, headless
 run: setup
+	@mkdir -p out
 	.venv/bin/riplmi run --save out/balance.rrd
 
 # the whole test suite: cargo tests, the maturin build (in setup), pytest

@@ -40,6 +40,10 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
 fi
 
 # build the extension module (release) and install the package into .venv
-say "building riplmi (cargo, release; the first build takes a few minutes)"
+say "building riplmi (cargo, release; the first build takes a few minutes; log in .venv/build.log)"
 # (maturin installs the package's dependencies and its `test` extra: pytest, cvxpy, scipy, ...)
-VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release --quiet --extras test >&2
+if ! VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release --quiet --extras test > .venv/build.log 2>&1; then
+  tail -n 40 .venv/build.log >&2
+  say "the build failed; the whole log is .venv/build.log"
+  exit 1
+fi

@@ -226,7 +226,8 @@ def run(
     reason = ""
     stop = n
     sent = 0
-    chunk = max(1, int(round(stream_every / dt)))
+    # a live viewer gets chunks while it runs; a file alone gets the run in one piece at the end
+    chunk = max(1, int(round(stream_every / dt))) if (spawn or url) else n + 2
     wall = _time.perf_counter()
     qpos, qvel, qfrc = data.qpos, data.qvel, data.qfrc_applied
     warn = data.warning.number  # a live view of the warning counters
