@@ -1,7 +1,6 @@
 """The main job: the MuJoCo pendulum in closed loop, delays, recording, faults, metrics."""
 
 import json
-import math
 import os
 import socket
 import subprocess

@@ -1,7 +1,6 @@
 """The rollout suite: the matrix, outcomes, reports a CI system reads, the batched sweep."""
 
 import json
-import math
 import xml.etree.ElementTree as ET
 
 import pytest

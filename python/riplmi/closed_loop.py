@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import socket
-import sys
 import time as _time
 from dataclasses import dataclass, field
 from typing import Any, TextIO
@@ -85,9 +84,9 @@ def coupling_gain(model) -> float:
     mujoco.mj_forward(model, d)
     M = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, d, M)
-    mo, p, a = plant._dofs(model)
-    Aa = M[mo, mo] if p is None else M[mo, mo]
-    return float((Aa * M[a, a] - M[mo, a] ** 2) / M[a, a])
+    # the motor dof turns the arm body (and the pendulum) with it: M[mo, mo] is A_p
+    mo, _, a = plant._dofs(model)
+    return float((M[mo, mo] * M[a, a] - M[mo, a] ** 2) / M[a, a])
 
 
 def check_connect(addr: str, timeout: float = 1.0) -> str:

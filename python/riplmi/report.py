@@ -273,7 +273,7 @@ def _markdown(data: dict[str, Any]) -> str:
                      f"{_fmt(m['max_norm_tail'])} | {_fmt(m['max_abs_u'])} | {_fmt(m['spectral_abscissa'])} | "
                      f"{'yes' if r['controller'] != 'paper' else 'no (no valid certificate)'} |")
         L.append("")
-        L.append(f"Recordings: " + ", ".join(f"`{r['recording']}`" for r in data["runs"] if r["scenario"] == sc.key and r.get("simulated")))
+        L.append("Recordings: " + ", ".join(f"`{r['recording']}`" for r in data["runs"] if r["scenario"] == sc.key and r.get("simulated")))
         L += [""] + [f"![{f}]({f})" for f in data["figures"][sc.key]] + [""]
     L += ["## LMI status", "", "| system | method | status | claim | reason |", "|---|---|---|---|---|"]
     for sysname, rows in data["lmi"].items():

@@ -76,7 +76,6 @@ def metrics_keys() -> tuple[str, ...]:
 def run_batch(sc: Scenario, sample_list: Sequence[dict[str, float]], *, nthread: int = 1,
               progress: TextIO | None = None) -> list[dict[str, Any]]:
     """Every sample of ``sample_list`` in one ``mujoco.batch.Batch`` (``nthread`` threads)."""
-    import mujoco
     from mujoco.batch import Batch
 
     nsim = len(sample_list)
@@ -130,7 +129,6 @@ def run_batch(sc: Scenario, sample_list: Sequence[dict[str, float]], *, nthread:
     max_a = np.zeros(nsim)
     max_t = np.zeros(nsim)
     last_out = np.full(nsim, -1)
-    tail_start = None
     tail_max = np.zeros(nsim)
     ise = np.zeros(nsim)
     effort = np.zeros(nsim)

@@ -14,14 +14,13 @@ run). The suite passes when no required scenario ends ``fail`` or ``error``.
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import sys
 import traceback
 import xml.etree.ElementTree as ET
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from multiprocessing import get_context
 from typing import Any, TextIO
 
