@@ -171,3 +171,25 @@ def test_loop_controller_from_a_synthesis_a_printed_and_a_user_gain():
     np.testing.assert_allclose(p.step([1.0, 0, 0, 0]), [-3.514])
     with pytest.raises(controller.NoController):
         controller.loop_controller(riplmi.synthesize(systems.get("rip-mujoco"), method="paper"))
+
+
+def test_connect_streams_to_a_running_server(riplmi_cli):
+    import time
+
+    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
+    port = _free_port()
+    server = subprocess.Popen([exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(100):  # wait until it listens
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                time.sleep(0.1)
+        p = riplmi_cli("run", "--duration", "1", "--connect", f"127.0.0.1:{port}")
+        assert p.returncode == 0, p.stderr
+        assert "PASSED" in p.stdout
+    finally:
+        server.terminate()
+        server.wait(timeout=10)

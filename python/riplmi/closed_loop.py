@@ -140,7 +140,8 @@ def _lyapunov(time: np.ndarray, X: np.ndarray, tau: float, fun: dict[str, np.nda
         for i in range(len(h)):  # τ ∫_{t−τ}^{t} (s − t + τ) h(s) ds, the history's ẋ = 0
             j0 = max(0, i - d)
             s = time[j0:i + 1] - (time[i] - tau)
-            w[i] = tau * np.trapezoid(s * h[j0:i + 1], dx=dt) if i > j0 else 0.0
+            y = s * h[j0:i + 1]
+            w[i] = tau * dt * (y.sum() - 0.5 * (y[0] + y[-1])) if i > j0 else 0.0
         V = V + w
     return V
 
