@@ -133,8 +133,10 @@ def write_atomically(out_dir: str, build: Any) -> Any:
     """Run ``build(tmp)`` in a temporary folder beside ``out_dir`` and move what it wrote into
     ``out_dir`` only when it returns, so that an interrupted run writes nothing half."""
     parent = os.path.dirname(os.path.abspath(out_dir)) or "."
-    if not os.path.isdir(parent):
-        raise RiplmiError(f"--out: directory {parent} does not exist")
+    try:
+        os.makedirs(parent, exist_ok=True)
+    except OSError as e:
+        raise RiplmiError(f"--out: cannot create {parent}: {e.strerror}") from None
     if not os.access(parent, os.W_OK):
         raise RiplmiError(f"--out: {parent} is not writable")
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
