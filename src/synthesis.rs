@@ -321,7 +321,6 @@ fn paper(sys: &System, settings: &SynthesisSettings, out: &mut Synthesis) -> Res
                     + if u.has_a() { u.EA.transpose() * &u.EA * ga } else { DMatrix::zeros(n, n) };
                 let M = spd_inverse(&Minv).unwrap_or_else(|| pinv(&Minv));
                 let I = Expr::identity(n, 1.0);
-                let mut rows: Vec<Vec<Option<Expr>>> = Vec::new();
                 let mut row0 = vec![
                     Some(Omega),
                     Some(q.lmul(&sys.A1)),
@@ -344,16 +343,7 @@ fn paper(sys: &System, settings: &SynthesisSettings, out: &mut Synthesis) -> Res
                     row0.push(Some(y.t().rmul(&EB.transpose())));
                     diag.push(Expr::identity(EB.nrows(), -1.0 / gb));
                 }
-                let k = row0.len();
-                rows.push(row0);
-                for (i, d) in diag.into_iter().enumerate() {
-                    let mut r = vec![None; k];
-                    r[i + 1] = Some(d);
-                    rows.push(r);
-                }
-                // the (1,4) block is zero but fixes the column width
-                rows[0][3] = Some(Expr::zeros(n, n));
-                md.neg_def(Expr::sym_blocks(&rows), settings.margin);
+                md.neg_def(bordered(row0, diag), settings.margin);
                 md.pos_def(q, settings.margin);
                 let sol = md.solve(settings.solver)?;
                 out.iterations += sol.iterations;

@@ -32,3 +32,12 @@ def synth_json(riplmi_cli):
         return p.returncode, json.loads(p.stdout)
 
     return run
+
+
+@pytest.fixture
+def rerun_exe():
+    """The ``rerun`` command of the environment running pytest (rerun-sdk's CLI)."""
+    import shutil
+
+    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
+    return exe if os.path.exists(exe) else shutil.which("rerun")

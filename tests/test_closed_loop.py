@@ -1,10 +1,8 @@
 """The main job: the MuJoCo pendulum in closed loop, delays, recording, faults, metrics."""
 
 import json
-import os
 import socket
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -69,11 +67,10 @@ def test_metrics_definitions():
     assert metrics.compute(t, X, U, settle_band=0.05)["settling_time"] is None
 
 
-def test_recording_verifies_and_reads_back(tmp_path):
+def test_recording_verifies_and_reads_back(rerun_exe, tmp_path):
     rrd = tmp_path / "bal.rrd"
     r = riplmi.run("balance", duration=1.0, save=str(rrd))
-    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
-    v = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True)
+    v = subprocess.run([rerun_exe, "rrd", "verify", str(rrd)], capture_output=True, text=True)
     assert v.returncode == 0, v.stderr
     pytest.importorskip("datafusion")
     from rerun.experimental import RrdReader
@@ -89,7 +86,7 @@ def test_recording_verifies_and_reads_back(tmp_path):
     assert t.num_rows == len(r.poses["time"])
 
 
-def test_interrupt_leaves_a_readable_recording(tmp_path):
+def test_interrupt_leaves_a_readable_recording(rerun_exe, tmp_path):
     class Stop:
         calls = 0
 
@@ -104,8 +101,7 @@ def test_interrupt_leaves_a_readable_recording(tmp_path):
     rrd = tmp_path / "cut.rrd"
     with pytest.raises(KeyboardInterrupt):
         riplmi.run("balance", save=str(rrd), progress=Stop())
-    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
-    assert subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True).returncode == 0
+    assert subprocess.run([rerun_exe, "rrd", "verify", str(rrd)], capture_output=True).returncode == 0
     assert not (tmp_path / "cut.rrd.partial").exists()
 
 
@@ -173,12 +169,11 @@ def test_loop_controller_from_a_synthesis_a_printed_and_a_user_gain():
         controller.loop_controller(riplmi.synthesize(systems.get("rip-mujoco"), method="paper"))
 
 
-def test_connect_streams_to_a_running_server(riplmi_cli):
+def test_connect_streams_to_a_running_server(riplmi_cli, rerun_exe):
     import time
 
-    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
     port = _free_port()
-    server = subprocess.Popen([exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
+    server = subprocess.Popen([rerun_exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         for _ in range(100):  # wait until it listens

@@ -130,21 +130,13 @@ def test_no_controller_is_a_negative_result(riplmi_cli):
     assert p.returncode == 1 and "infeasible" in p.stderr
 
 
-def _rerun_cli():
-    import shutil
-    import sys
-
-    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
-    return exe if os.path.exists(exe) else shutil.which("rerun")
-
-
-def test_recording_verifies_and_reads_back(riplmi_cli, tmp_path):
+def test_recording_verifies_and_reads_back(riplmi_cli, rerun_exe, tmp_path):
     rrd, png = tmp_path / "run.rrd", tmp_path / "run.png"
     p = riplmi_cli("simulate", "--system", "example-a", "--controller", "di", "--t-end", "4", "--dt", "0.01",
                    "--save", str(rrd), "--plot", str(png))
     assert p.returncode in (0, 1), p.stderr
     assert png.stat().st_size > 10_000
-    v = subprocess.run([_rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True, text=True)
+    v = subprocess.run([rerun_exe, "rrd", "verify", str(rrd)], capture_output=True, text=True)
     assert v.returncode == 0, v.stderr
     # read the series back and compare with the run's own arrays
     pytest.importorskip("datafusion")

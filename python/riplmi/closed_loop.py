@@ -105,7 +105,9 @@ def check_connect(addr: str, timeout: float = 1.0) -> str:
     return url
 
 
-def _gain(sc: Scenario, tau: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Any]:
+def resolve_gain(sc: Scenario, tau: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Any]:
+    """The scenario's gain ``F``, its ``B⁺ f(0)``, a description, and the certificate's matrices
+    (``P``, ``P1``, ``R``) when it was synthesised and verified."""
     from riplmi import controller, systems
 
     design = systems.get(sc.design_system, lipschitz=sc.lipschitz, tau=tau) if sc.design_system == "rip-mujoco" else systems.resolve(sc.design_system, tau=tau)
@@ -195,7 +197,7 @@ def run(
         if abs(k * period - value) > 1e-9 * max(1.0, value):
             raise RiplmiError(f"{name}: {value} s is not a whole number of {'physics' if name == 'tau' else 'control'} steps of {period} s")
         steps[name] = int(k)
-    F, ff, gain_info, fun = _gain(sc, sc.tau)
+    F, ff, gain_info, fun = resolve_gain(sc, sc.tau)
     ctrl = Controller(np.ascontiguousarray(F, dtype=float), np.ascontiguousarray(ff, dtype=float),
                       saturation=float(model.actuator_ctrlrange[0, 1]),
                       measurement_delay_steps=steps["measurement_delay"], actuation_delay_steps=steps["actuation_delay"])

@@ -96,7 +96,7 @@ def run_batch(sc: Scenario, sample_list: Sequence[dict[str, float]], *, nthread:
     d = np.array([int(round(t / dt)) for t in taus])
     if np.any(np.abs(d * dt - np.array(taus)) > 1e-9 * np.maximum(1.0, taus)):
         raise RiplmiError("sweep: tau must be a whole number of physics steps")
-    F, ff, gain, _ = closed_loop._gain(sc, sc.tau)
+    F, ff, gain, _ = closed_loop.resolve_gain(sc, sc.tau)
     steps_m = int(round(sc.measurement_delay / dt))
     steps_a = int(round(sc.actuation_delay / dt))
     ctrl = Controller(np.ascontiguousarray(F, dtype=float), np.ascontiguousarray(ff, dtype=float),

@@ -335,7 +335,7 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
         _progress(progress, f"validate: delay margin of {ctrl}")
         sc = base.with_(controller=ctrl)
         try:
-            F = closed_loop._gain(sc, sc.tau)[0]
+            F = closed_loop.resolve_gain(sc, sc.tau)[0]
             pred = margins.predicted(F, tau=sc.tau)
             meas = margins.measured(sc, h_max=float(cfg.get("max_delay", 0.2)))
             rows.append({"controller": ctrl, "scenario": name, "predicted": pred["margin"], "measured": meas["margin"],
