@@ -163,3 +163,15 @@ def test_every_builtin_scenario_meets_its_expectation(rip_scenario):
     for name, s in scenarios.load().items():
         r = riplmi.run(name)
         assert r.passed == (s.expect == "pass"), f"{name}: {r.reason}"
+
+
+def test_a_second_report_replaces_the_first(riplmi_cli, tmp_path):
+    out = tmp_path / "o"
+    text = '[scenario.a]\nbase = "paper-gain"\nduration = 1.0\n'
+    assert riplmi_cli("validate", "--matrix", _matrix(tmp_path, text), "--out", str(out)).returncode == 0
+    assert (out / "recordings" / "a.rrd").exists()
+    text = '[scenario.b]\nbase = "balance"\nduration = 1.0\ncriteria = { settling_time = 1.0 }\n'
+    assert riplmi_cli("validate", "--matrix", _matrix(tmp_path, text, "n.toml"), "--out", str(out)).returncode == 0
+    assert not (out / "recordings" / "a.rrd").exists()  # no stale recording of the earlier run
+    assert [r["name"] for r in json.loads((out / "report.json").read_text())["scenarios"]] == ["b"]
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".riplmi")) == []

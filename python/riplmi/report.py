@@ -144,6 +144,13 @@ def write_atomically(out_dir: str, build: Any) -> Any:
     tmp = tempfile.mkdtemp(prefix=".riplmi-partial-", dir=parent)
     try:
         result = build(tmp)
+        if os.path.isdir(out_dir) and (not os.listdir(out_dir) or os.path.exists(os.path.join(out_dir, "report.json"))):
+            # an earlier report of ours (or nothing): replace it whole, so no stale file survives
+            old = tempfile.mkdtemp(prefix=".riplmi-old-", dir=parent)
+            os.replace(out_dir, os.path.join(old, "report"))
+            os.replace(tmp, out_dir)
+            shutil.rmtree(old, ignore_errors=True)
+            return result
         os.makedirs(out_dir, exist_ok=True)
         for root, _, files in os.walk(tmp):
             rel = os.path.relpath(root, tmp)
