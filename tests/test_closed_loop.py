@@ -188,3 +188,20 @@ def test_connect_streams_to_a_running_server(riplmi_cli, rerun_exe):
     finally:
         server.terminate()
         server.wait(timeout=10)
+
+
+def test_spawn_without_a_display_is_a_one_line_error(riplmi_cli, monkeypatch):
+    # a viewer cannot open a window here: the run must say so and stop before simulating
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    port_busy = False
+    try:
+        socket.create_connection(("127.0.0.1", 9876), timeout=0.2).close()
+        port_busy = True
+    except OSError:
+        pass
+    if port_busy:
+        pytest.skip("a viewer already listens on 9876")
+    p = riplmi_cli("run", "--duration", "1", "--spawn")
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines()[-1].startswith("riplmi run: error: --spawn: the Rerun viewer did not start")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from typing import Any, Sequence
 
 import numpy as np
@@ -145,7 +146,23 @@ class RipStream:
         if sinks:
             rec.set_sinks(*sinks, default_blueprint=bp)
         if spawn:
-            rec.spawn(default_blueprint=bp, connect=not sinks)
+            # the viewer ships with rerun-sdk beside this interpreter, which need not be on PATH
+            bindir = os.path.dirname(sys.executable)
+            if bindir not in os.environ.get("PATH", "").split(os.pathsep):
+                os.environ["PATH"] = bindir + os.pathsep + os.environ.get("PATH", "")
+            try:
+                rec.spawn(default_blueprint=bp, connect=not sinks)
+            except RuntimeError as e:
+                first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                raise RiplmiError(f"--spawn: cannot start the Rerun viewer: {first}") from None
+            # a viewer without a display exits at once: say so before anything runs
+            from riplmi.closed_loop import check_connect
+
+            try:
+                check_connect("127.0.0.1:9876", timeout=2.0)
+            except RiplmiError:
+                raise RiplmiError("--spawn: the Rerun viewer did not start (no display?); use --save FILE.rrd "
+                                  "or --connect ADDR") from None
             if sinks:
                 rec.set_sinks(*sinks, rr.GrpcSink(), default_blueprint=bp)
         rec.log("run/scenario", rr.TextDocument(meta, media_type="application/json"), static=True)
@@ -201,7 +218,10 @@ class RipStream:
         if self.closed:
             return
         self.closed = True
-        self.rec.flush()
+        try:
+            self.rec.flush(timeout_sec=10.0)
+        except RuntimeError as e:  # a viewer that went away: the file (if any) is still written
+            print(f"riplmi: recording: {str(e).splitlines()[0]}", file=sys.stderr)
         self.rec.disconnect()
         if self.tmp and os.path.exists(self.tmp):
             os.replace(self.tmp, self.save)
