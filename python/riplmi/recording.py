@@ -151,11 +151,11 @@ class RipStream:
             if bindir not in os.environ.get("PATH", "").split(os.pathsep):
                 os.environ["PATH"] = bindir + os.pathsep + os.environ.get("PATH", "")
             try:
-                rec.spawn(default_blueprint=bp, connect=not sinks)
+                rec.spawn(default_blueprint=bp, connect=False)
             except RuntimeError as e:
                 first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
                 raise RiplmiError(f"--spawn: cannot start the Rerun viewer: {first}") from None
-            # a viewer without a display exits at once: say so before anything runs
+            # a viewer without a display exits at once: say so before anything runs or connects
             from riplmi.closed_loop import check_connect
 
             try:
@@ -163,8 +163,7 @@ class RipStream:
             except RiplmiError:
                 raise RiplmiError("--spawn: the Rerun viewer did not start (no display?); use --save FILE.rrd "
                                   "or --connect ADDR") from None
-            if sinks:
-                rec.set_sinks(*sinks, rr.GrpcSink(), default_blueprint=bp)
+            rec.set_sinks(*sinks, rr.GrpcSink(), default_blueprint=bp)
         rec.log("run/scenario", rr.TextDocument(meta, media_type="application/json"), static=True)
         rec.log("run/controller/F", rr.TextDocument(json.dumps(gain.get("F"))), static=True)
         P = plant.PARAMS
