@@ -70,11 +70,12 @@ def plot_comparison(
     for i in range(k):
         axes[i, 0].set_ylabel(names[i] if names else f"{default}{i + 1}")
         axes[i, 0].grid(True, alpha=0.3)
-        # diverging runs would flatten the others: clip the view to the finite, moderate range
-        vals = np.concatenate([getattr(t, what)[:, i] for t in trajs])
+        # a diverging run would flatten the others: scale to the runs that stayed bounded
+        bounded = [t for t in trajs if not t.metrics.get("diverged")] or list(trajs)
+        vals = np.concatenate([getattr(t, what)[:, i] for t in bounded])
         vals = vals[np.isfinite(vals)]
-        if vals.size:
-            lo, hi = np.percentile(vals, [1, 99])
+        if vals.size and len(bounded) < len(trajs):
+            lo, hi = vals.min(), vals.max()
             pad = 0.1 * (hi - lo + 1e-9)
             axes[i, 0].set_ylim(lo - pad, hi + pad)
     axes[0, 0].legend(loc="upper right", fontsize=8)
