@@ -214,3 +214,24 @@ def test_rip_mujoco_system_synthesises(synth_json):
     assert not systems.lipschitz_check(s, half_widths=grown)["holds"]
     code, d = synth_json("--system", "rip-mujoco", "--method", "di")
     assert code == 0 and d["status"] == "feasible" and d["claim"] == "ultimately_bounded"
+
+
+def test_dcmotor_variant_has_the_stall_torque_and_a_back_emf():
+    import mujoco
+
+    v = RipVariant.ideal(actuator="dcmotor")
+    model, data = plant.load_rip(**v.__dict__)
+    u = 2.0
+    for omega in (0.0, 1.5):
+        plant.set_state(model, data, [math.pi, 0.0, 0.0, omega])
+        data.ctrl[0] = u
+        mujoco.mj_forward(model, data)
+        N = PARAMS["I_p"] * v.motor_resistance / v.motor_constant
+        want = N * v.motor_constant * (u - N * v.motor_constant * omega) / v.motor_resistance
+        # the torque on the motor hinge (actuator_force is before the gear)
+        torque = data.qfrc_actuator[plant._dofs(model)[0]]
+        assert torque == pytest.approx(want, rel=1e-9), omega
+        assert torque == pytest.approx(N * data.actuator_force[0], rel=1e-12)
+    assert torque < PARAMS["I_p"] * u  # the back-EMF opposes the motion
+    with pytest.raises(ValueError, match="^actuator: "):
+        plant.load_rip(actuator="stepper")

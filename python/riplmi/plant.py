@@ -72,6 +72,13 @@ class RipVariant:
         Time constant (s) of a first-order filter on the finite-difference velocities; 0: none.
     ideal_velocity : bool
         Velocities from MuJoCo's ``qvel`` instead of finite differences of the angles.
+    actuator : {"torque", "dcmotor"}
+        ``torque``: the paper's input, torque ``I_p u`` (default). ``dcmotor``: MuJoCo's
+        voltage-commanded ``dcmotor`` through the same gear, with torque constant
+        ``motor_constant`` (N m/A) and resistance ``motor_resistance`` (Ω) scaled so that the
+        stall torque is ``I_p u``; its back-EMF adds ``I_p² R`` N m s of damping on the motor.
+    motor_constant, motor_resistance : float
+        ``K`` and ``R`` of the ``dcmotor`` variant.
     """
 
     play: float = 0.005
@@ -89,6 +96,9 @@ class RipVariant:
     arm_encoder: str = "arm"
     velocity_filter: float = 0.0
     ideal_velocity: bool = False
+    actuator: str = "torque"
+    motor_constant: float = 0.1
+    motor_resistance: float = 0.1
 
     @classmethod
     def ideal(cls, **changes: Any) -> "RipVariant":
@@ -100,7 +110,8 @@ class RipVariant:
     def validate(self) -> None:
         """Raise a :class:`RiplmiError` naming the first bad field."""
         nonneg = ("play", "coulomb", "arm_damping", "arm_stiffness", "pendulum_damping", "velocity_filter")
-        positive = ("pendulum_mass_scale", "arm_inertia_scale", "input_gain", "u_max", "timestep")
+        positive = ("pendulum_mass_scale", "arm_inertia_scale", "input_gain", "u_max", "timestep", "motor_constant",
+                    "motor_resistance")
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name in nonneg + positive and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
@@ -117,6 +128,8 @@ class RipVariant:
                 raise RiplmiError(f"{name}: must be a whole number >= 0 (0 = ideal), got {v!r}")
         if self.arm_encoder not in ("arm", "motor"):
             raise RiplmiError(f"arm_encoder: must be 'arm' or 'motor', got {self.arm_encoder!r}")
+        if self.actuator not in ("torque", "dcmotor"):
+            raise RiplmiError(f"actuator: must be 'torque' or 'dcmotor', got {self.actuator!r}")
 
 
 def _spec(path: str, v: RipVariant):
@@ -138,7 +151,12 @@ def _spec(path: str, v: RipVariant):
     motor.frictionloss = v.coulomb
     pend.damping = [v.pendulum_damping, 0.0, 0.0]
     act = spec.actuator("motor")
-    act.gear[0] = v.input_gain
+    if v.actuator == "dcmotor":
+        # voltage u through the gear N: torque N K (u - N K w) / R; N K / R = I_p keeps the stall torque I_p u
+        act.set_to_dcmotor(motorconst=[v.motor_constant, v.motor_constant], resistance=v.motor_resistance)
+        act.gear[0] = v.input_gain * v.motor_resistance / v.motor_constant
+    else:
+        act.gear[0] = v.input_gain
     act.ctrlrange = [-v.u_max, v.u_max]
     # uncertainty in the masses: the pendulum's mass and inertia, the arm side of J_b
     pb = spec.body("pendulum")
