@@ -174,9 +174,7 @@ pub fn simulate(sys: &System, ctrl: &Controller, s: &SimSettings, functional: Op
     if !s.x0.iter().all(|v| v.is_finite()) {
         return Err(Error::NonFinite { field: "x0".into() });
     }
-    if ctrl.F.shape() != (m, n) {
-        return Err(Error::Dimension { field: "F".into(), expected: format!("{m} x {n}"), got: format!("{} x {}", ctrl.F.nrows(), ctrl.F.ncols()) });
-    }
+    sys.check_gain(&ctrl.F)?;
     if !(s.divergence_bound > 0.0) {
         return Err(Error::invalid("divergence_bound", "must be > 0"));
     }

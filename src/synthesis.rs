@@ -532,7 +532,7 @@ fn build_model(sys: &System, method: Method, delta: f64, settings: &SynthesisSet
     (md, vars, kappa)
 }
 
-fn candidate(_sys: &System, method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Option<&Var>) -> Option<Candidate> {
+fn candidate(method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Option<&Var>) -> Option<Candidate> {
     let eta = sol.scalar(&vars.eta);
     let mu_a = vars.mu_a.as_ref().map_or(0.0, |v| sol.scalar(v));
     let mu_b = vars.mu_b.as_ref().map_or(0.0, |v| sol.scalar(v));
@@ -614,7 +614,7 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
             any_inaccurate = true;
             continue;
         }
-        candidates.extend(candidate(sys, method, delta, &vars, &sol, None));
+        candidates.extend(candidate(method, delta, &vars, &sol, None));
         // stage 2: moderate gain
         if settings.moderate_gain {
             let (md2, vars2, kappa) = build_model(sys, method, delta, settings, true);
@@ -622,7 +622,7 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
             out.iterations += sol2.iterations;
             out.solves.push(format!("{} stage 2{tag}: {}", method.name(), describe(&sol2)));
             if sol2.status.is_solved() {
-                candidates.extend(candidate(sys, method, delta, &vars2, &sol2, kappa.as_ref()));
+                candidates.extend(candidate(method, delta, &vars2, &sol2, kappa.as_ref()));
             }
         }
     }

@@ -481,6 +481,22 @@ impl System {
         Ok(())
     }
 
+    /// Check that a gain `F` fits the system (`ninputs × nstates`, finite).
+    pub fn check_gain(&self, F: &DMatrix<f64>) -> Result<()> {
+        let (m, n) = (self.ninputs(), self.nstates());
+        if F.shape() != (m, n) {
+            return Err(Error::Dimension {
+                field: "F".into(),
+                expected: format!("{m} x {n}"),
+                got: format!("{} x {}", F.nrows(), F.ncols()),
+            });
+        }
+        if !all_finite(F) {
+            return Err(Error::NonFinite { field: "F".into() });
+        }
+        Ok(())
+    }
+
     /// `B⁺`: the right inverse `Bᵀ(BBᵀ)⁻¹` when `B` has full row rank, else Moore–Penrose.
     pub fn b_inverse(&self) -> DMatrix<f64> {
         pinv(&self.B)

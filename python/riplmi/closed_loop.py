@@ -24,9 +24,10 @@ import numpy as np
 from riplmi import metrics as _metrics
 from riplmi import plant, scenarios
 from riplmi._native import Controller, RiplmiError
+from riplmi.plant import coupling_gain
 from riplmi.scenarios import Scenario
 
-__all__ = ["RunResult", "run", "coupling_gain", "check_connect"]
+__all__ = ["RunResult", "run", "coupling_gain", "check_connect", "resolve_gain"]
 
 FALL_ANGLE = math.pi / 2
 
@@ -74,19 +75,6 @@ class RunResult:
         """Metrics, ``passed`` and the reason, as JSON-ready data."""
         return {"scenario": self.scenario.name, "passed": self.passed, "reason": self.reason,
                 "expect": self.scenario.expect, **self.metrics, "controller": self.gain}
-
-
-def coupling_gain(model) -> float:
-    """``c = (A_p B_p − C_p²)/B_p`` from the model's mass matrix at upright."""
-    import mujoco
-
-    d = mujoco.MjData(model)
-    mujoco.mj_forward(model, d)
-    M = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, d, M)
-    # the motor dof turns the arm body (and the pendulum) with it: M[mo, mo] is A_p
-    mo, _, a = plant._dofs(model)
-    return float((M[mo, mo] * M[a, a] - M[mo, a] ** 2) / M[a, a])
 
 
 def check_connect(addr: str, timeout: float = 1.0) -> str:

@@ -113,7 +113,7 @@ def rip_mujoco(*, lipschitz: float = 1.0, tau: float | None = None) -> System:
     m, _, A, B, M = _model()
     mo, _, a = plant._dofs(m)
     Mi = np.linalg.inv(M)
-    c = (M[mo, mo] * M[a, a] - M[mo, a] ** 2) / M[a, a]
+    c = plant.coupling_gain(m)
     A1 = np.zeros((4, 4))
     A1[1, :] = c * Mi[a, mo]
     A1[3, :] = c * Mi[mo, mo]

@@ -21,7 +21,7 @@ import numpy as np
 
 from riplmi._native import RiplmiError
 
-__all__ = ["RipVariant", "Encoders", "load_rip", "linearize", "state", "set_state", "mjcf_path", "PARAMS"]
+__all__ = ["RipVariant", "Encoders", "load_rip", "linearize", "state", "set_state", "mjcf_path", "coupling_gain", "PARAMS"]
 
 #: Physical parameters implied by (11) and the printed constants (ERRATA §6); g = 9.81.
 _G = 9.81
@@ -362,6 +362,19 @@ def linearize(model, data, *, eps: float = 1e-6, dt_lin: float = 1e-6) -> tuple[
     # MuJoCo order [q_motor, q_pend, v_motor, v_pend] -> [α, α̇, θ, θ̇]
     order = [a, nv + a, m_, nv + m_]
     return Ac[np.ix_(order, order)], Bc[order, :]
+
+
+def coupling_gain(model) -> float:
+    """``c = (A_p B_p − C_p²)/B_p`` of the delayed coupling (9), from the model's mass matrix at
+    upright (the motor dof turns the arm body and the pendulum with it: ``M[mo, mo]`` is ``A_p``)."""
+    import mujoco
+
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    M = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, d, M)
+    mo, _, a = _dofs(model)
+    return float((M[mo, mo] * M[a, a] - M[mo, a] ** 2) / M[a, a])
 
 
 def analytic_linearization(v: RipVariant | None = None, *, axial_inertia: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:

@@ -47,14 +47,37 @@ def blueprint(nstates: int, ninputs: int, noutputs: int, lyapunov: bool):
     return rrb.Blueprint(rrb.Grid(*views), collapse_panels=True)
 
 
+def _stream(meta: str):
+    """A recording stream whose id derives from ``meta`` and that logs no wall-clock times, so
+    the same run writes the same data."""
+    import rerun as rr
+
+    rid = hashlib.sha256(meta.encode()).hexdigest()[:32]
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    return rec
+
+
+def _ns(time: np.ndarray) -> np.ndarray:
+    # sim_time as integer nanoseconds, rounded (a float-seconds column would be truncated)
+    return np.round(np.asarray(time, dtype=float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
+
+
+def _send_scalars(rec, path: str, time: np.ndarray, values: np.ndarray) -> None:
+    """A whole series (or a chunk of one) on ``sim_time`` with one ``send_columns``."""
+    import rerun as rr
+
+    if len(time):
+        rec.send_columns(path, indexes=[rr.TimeColumn("sim_time", duration=_ns(time))],
+                         columns=rr.Scalars.columns(scalars=np.ascontiguousarray(values, dtype=float)))
+
+
 def _series(rec, path: str, time: np.ndarray, values: np.ndarray, name: str) -> None:
     import rerun as rr
 
     rec.log(path, rr.SeriesLines(names=name), static=True)
-    # sim_time as integer nanoseconds, rounded (a float-seconds column would be truncated)
-    ns = np.round(np.asarray(time, dtype=float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
-    rec.send_columns(path, indexes=[rr.TimeColumn("sim_time", duration=ns)],
-                     columns=rr.Scalars.columns(scalars=np.ascontiguousarray(values, dtype=float)))
+    _send_scalars(rec, path, time, values)
 
 
 def record(
@@ -69,10 +92,7 @@ def record(
 
     check_writable(path)
     meta = json.dumps(traj.metrics, sort_keys=True, default=str)
-    rid = hashlib.sha256((title + meta).encode()).hexdigest()[:32]
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False)
-    rec.set_log_time_enabled(False)
-    rec.set_log_tick_enabled(False)
+    rec = _stream(title + meta)
     tmp = path + ".partial"
     rec.save(tmp, default_blueprint=blueprint(traj.nstates, traj.ninputs, traj.outputs.shape[1], traj.lyapunov is not None))
     names = list(state_names or [f"x{i + 1}" for i in range(traj.nstates)])
@@ -114,10 +134,6 @@ def rip_blueprint():
     )
 
 
-def _ns(time: np.ndarray) -> np.ndarray:
-    return np.round(np.asarray(time, dtype=float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
-
-
 class RipStream:
     """A Rerun recording of a closed-loop pendulum run, streamed in chunks while it runs.
 
@@ -131,10 +147,7 @@ class RipStream:
         from riplmi import plant
 
         meta = json.dumps({"scenario": scenario.__dict__, "controller": gain}, sort_keys=True, default=str)
-        rid = hashlib.sha256(meta.encode()).hexdigest()[:32]
-        self.rec = rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False)
-        rec.set_log_time_enabled(False)
-        rec.set_log_tick_enabled(False)
+        self.rec = rec = _stream(meta)
         self.save = save
         self.tmp = save + ".partial" if save else None
         sinks = []
@@ -180,11 +193,7 @@ class RipStream:
         self.closed = False
 
     def _col(self, path: str, time: np.ndarray, values: np.ndarray) -> None:
-        import rerun as rr
-
-        if len(time):
-            self.rec.send_columns(path, indexes=[rr.TimeColumn("sim_time", duration=_ns(time))],
-                                  columns=rr.Scalars.columns(scalars=np.ascontiguousarray(values, dtype=float)))
+        _send_scalars(self.rec, path, time, values)
 
     def send(self, T, X, Y, U, C, PL) -> None:
         """Append a chunk of samples."""

@@ -100,7 +100,7 @@ def consistency_checks() -> list[dict[str, Any]]:
     return checks
 
 
-def _lmi_rows(plant: str, design: str, scale: float) -> dict[str, Any]:
+def _lmi_rows(design: str, scale: float) -> dict[str, Any]:
     out: dict[str, Any] = {}
     opts = {"uncertainty_scale": scale} if design == "example-a" else {}
     sys_ = systems.get(design, **opts)
@@ -221,16 +221,14 @@ def _reproduce_into(d: str, progress: TextIO | None) -> str:
             figs.append(f)
         figures[sc.key] = figs
     checks = consistency_checks()
-    lmi = {"A (x1)": _lmi_rows("example-a", "example-a", 1.0), "A (x10)": _lmi_rows("example-a", "example-a", 10.0),
-           "B (rip-paper)": _lmi_rows("rip-paper", "rip-paper", 0.0),
-           "B (rip-linearized)": _lmi_rows("rip-paper", "rip-linearized", 0.0)}
-    open_loop = {
-        name: controller.resolve(np.zeros((systems.get(name).ninputs, systems.get(name).nstates)), systems.get(name))
-        for name in ("example-a", "rip-paper")
-    }
+    lmi = {"A (x1)": _lmi_rows("example-a", 1.0), "A (x10)": _lmi_rows("example-a", 10.0),
+           "B (rip-paper)": _lmi_rows("rip-paper", 0.0), "B (rip-linearized)": _lmi_rows("rip-linearized", 0.0)}
     from riplmi import _native
 
-    spectra = {name: _native.closed_loop_abscissa(systems.get(name), g.F) for name, g in open_loop.items()}
+    spectra = {}
+    for name in ("example-a", "rip-paper"):
+        s = systems.get(name)
+        spectra[name] = _native.closed_loop_abscissa(s, np.zeros((s.ninputs, s.nstates)))
     data = {"runs": runs, "consistency_checks": checks, "lmi": lmi, "figures": figures,
             "open_loop_spectral_abscissa": spectra, "dt": DT}
     with open(os.path.join(d, "report.json"), "w") as fh:

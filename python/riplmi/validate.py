@@ -322,14 +322,22 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
     return write_atomically(out_dir, build)
 
 
+def _section_scenario(matrix: Matrix, cfg: dict[str, Any]) -> tuple[str, Scenario]:
+    """The scenario a [margins] or [sweep] table names (the matrix's own, else a built-in one),
+    with the table's duration."""
+    name = cfg.get("scenario", "balance")
+    own = matrix.scenarios.get(name)
+    base = own if isinstance(own, Scenario) else _scenarios.get(name)
+    if cfg.get("duration"):
+        base = base.with_(duration=float(cfg["duration"]))
+    return name, base
+
+
 def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
     from riplmi import closed_loop, margins
 
     cfg = matrix.margins or {}
-    name = cfg.get("scenario", "balance")
-    base = matrix.scenarios.get(name) if isinstance(matrix.scenarios.get(name), Scenario) else _scenarios.get(name)
-    if cfg.get("duration"):
-        base = base.with_(duration=float(cfg["duration"]))
+    name, base = _section_scenario(matrix, cfg)
     rows = []
     for ctrl in cfg.get("controllers", ["di"]):
         _progress(progress, f"validate: delay margin of {ctrl}")
@@ -350,10 +358,7 @@ def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO
     from riplmi import sweep as sw
 
     cfg = dict(matrix.sweep or {})
-    name = cfg.get("scenario", "balance")
-    base = matrix.scenarios.get(name) if isinstance(matrix.scenarios.get(name), Scenario) else _scenarios.get(name)
-    if cfg.get("duration"):
-        base = base.with_(duration=float(cfg["duration"]))
+    name, base = _section_scenario(matrix, cfg)
     spec = sw.SweepSpec(scenario=name, method=cfg.get("method", "monte-carlo"), samples=int(cfg.get("samples", 64)),
                         seed=int(cfg.get("seed", 0)), ranges=cfg.get("ranges"), grid=cfg.get("grid"))
     smp = sw.samples(spec, seed)

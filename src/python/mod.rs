@@ -481,10 +481,7 @@ fn printed<'py>(py: Python<'py>, system: &str) -> Option<Vec<(&'static str, Boun
 #[pyfunction]
 fn closed_loop_abscissa(system: &PySystem, F: PyReadonlyArray2<f64>) -> PyResult<f64> {
     let F = from_py2(&F);
-    let (m, n) = (system.inner.ninputs(), system.inner.nstates());
-    if F.shape() != (m, n) {
-        return Err(Error::Dimension { field: "F".into(), expected: format!("{m} x {n}"), got: format!("{} x {}", F.nrows(), F.ncols()) }.into());
-    }
+    system.inner.check_gain(&F)?;
     Ok(crate::certificate::closed_loop_abscissa(&system.inner, &F))
 }
 
