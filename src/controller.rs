@@ -6,6 +6,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
+use crate::estimator::Estimator;
 use crate::linalg::all_finite;
 
 /// State feedback with the `B⁺ f(0)` term.
@@ -72,40 +73,62 @@ impl Controller {
     }
 }
 
-/// A [`Controller`] in a sampled loop, with delay lines (ring buffers) for the measurement and
-/// the actuation: at control step `k` it sees the measurement of step `k − d_m` and its output
+/// A [`Controller`] in a sampled loop: an [`Estimator`] turns the measurement into the state the
+/// law is given, with delay lines (ring buffers) for the measurement and the actuation: at
+/// control step `k` the estimator gets the measurement of step `k − d_m` and the law's output
 /// reaches the plant at step `k + d_a`. Before the lines fill, the measurement line holds the
 /// first measurement (the plant's history is its initial state) and the actuation line holds
-/// `u = 0` (nothing was commanded before the start). One instance serves `nsim` independent
-/// loops (batched rollouts); nothing is allocated after construction.
+/// `u = 0` (nothing was commanded before the start). The estimator's model input is what the
+/// loop sent to the plant at the previous step. One instance serves `nsim` independent loops
+/// (batched rollouts); nothing is allocated after construction.
 #[derive(Debug, Clone)]
 pub struct LoopController {
     /// The control law.
     pub law: Controller,
+    /// The state estimator.
+    pub estimator: Estimator,
     /// Measurement delay, control steps.
     pub measurement_delay: usize,
     /// Actuation delay, control steps.
     pub actuation_delay: usize,
     nsim: usize,
-    // per loop: measurement ring (d_m + 1 states), actuation ring (d_a + 1 inputs), step count
-    xring: Vec<f64>,
+    // per loop: measurement ring (d_m + 1 measurements), actuation ring (d_a + 1 inputs), the
+    // input sent last, step count
+    yring: Vec<f64>,
     uring: Vec<f64>,
+    usent: Vec<f64>,
     steps: Vec<usize>,
     xd: Vec<f64>,
 }
 
 impl LoopController {
-    /// A loop controller for `nsim` loops.
+    /// A loop controller for `nsim` loops that measure the whole state.
     pub fn new(law: Controller, measurement_delay: usize, actuation_delay: usize, nsim: usize) -> Result<Self> {
+        let est = Estimator::state(law.nstates(), law.ninputs());
+        Self::with_estimator(law, est, measurement_delay, actuation_delay, nsim)
+    }
+
+    /// A loop controller for `nsim` loops with an estimator.
+    pub fn with_estimator(law: Controller, estimator: Estimator, measurement_delay: usize, actuation_delay: usize, nsim: usize) -> Result<Self> {
         if nsim == 0 {
             return Err(Error::invalid("nsim", "must be >= 1"));
         }
         let (m, n) = law.F.shape();
+        if estimator.nstates() != n || estimator.ninputs() != m {
+            return Err(Error::Dimension {
+                field: "estimator".into(),
+                expected: format!("{n} states, {m} inputs (the law's)"),
+                got: format!("{} states, {} inputs", estimator.nstates(), estimator.ninputs()),
+            });
+        }
+        let p = estimator.noutputs();
         Ok(LoopController {
-            xring: vec![0.0; nsim * (measurement_delay + 1) * n],
+            yring: vec![0.0; nsim * (measurement_delay + 1) * p],
             uring: vec![0.0; nsim * (actuation_delay + 1) * m],
+            usent: vec![0.0; nsim * m],
             steps: vec![0; nsim],
             xd: vec![0.0; n],
+            estimator: estimator.for_loops(nsim)?,
             law,
             measurement_delay,
             actuation_delay,
@@ -118,7 +141,12 @@ impl LoopController {
         self.nsim
     }
 
-    /// The (delayed) measurement the law saw at the last step.
+    /// Number of measured values a step takes.
+    pub fn noutputs(&self) -> usize {
+        self.estimator.noutputs()
+    }
+
+    /// The state the law was given at the last step (the estimate of the delayed measurement).
     pub fn last_seen(&self) -> &[f64] {
         &self.xd
     }
@@ -126,27 +154,32 @@ impl LoopController {
     /// Forget the history of every loop.
     pub fn reset(&mut self) {
         self.steps.iter_mut().for_each(|s| *s = 0);
+        self.estimator.reset();
     }
 
-    /// One control step of loop `i`: measurement `x` in, the input to apply now into `u`.
-    pub fn step_into(&mut self, i: usize, x: &[f64], u: &mut [f64]) {
-        let (m, n) = self.law.F.shape();
+    /// One control step of loop `i`: measurement `y` in, the input to apply now into `u`.
+    pub fn step_into(&mut self, i: usize, y: &[f64], u: &mut [f64]) {
+        let m = self.law.ninputs();
+        let p = self.estimator.noutputs();
         let (dm, da) = (self.measurement_delay, self.actuation_delay);
         let k = self.steps[i];
-        let xr = &mut self.xring[i * (dm + 1) * n..(i + 1) * (dm + 1) * n];
+        let yr = &mut self.yring[i * (dm + 1) * p..(i + 1) * (dm + 1) * p];
         if k == 0 {
             // the measurement line starts full of the first measurement
             for s in 0..=dm {
-                xr[s * n..(s + 1) * n].copy_from_slice(x);
+                yr[s * p..(s + 1) * p].copy_from_slice(y);
             }
         } else {
             let slot = k % (dm + 1);
-            xr[slot * n..(slot + 1) * n].copy_from_slice(x);
+            yr[slot * p..(slot + 1) * p].copy_from_slice(y);
         }
         // the oldest entry is the measurement of step k − d_m
-        let old = (k + 1) % (dm + 1);
-        let old = if dm == 0 { 0 } else { old };
-        self.xd.copy_from_slice(&xr[old * n..(old + 1) * n]);
+        let old = if dm == 0 { 0 } else { (k + 1) % (dm + 1) };
+        let us = &mut self.usent[i * m..(i + 1) * m];
+        if k == 0 {
+            us.iter_mut().for_each(|v| *v = 0.0);
+        }
+        self.estimator.update(i, &yr[old * p..(old + 1) * p], us, &mut self.xd);
         let ur = &mut self.uring[i * (da + 1) * m..(i + 1) * (da + 1) * m];
         if k == 0 {
             ur.iter_mut().for_each(|v| *v = 0.0);
@@ -160,14 +193,16 @@ impl LoopController {
         } else {
             u.copy_from_slice(&ur[out * m..(out + 1) * m]);
         }
+        us.copy_from_slice(u);
         self.steps[i] = k + 1;
     }
 
-    /// One control step of every loop: `x` is `(nsim, nstates)` row-major, `u` `(nsim, ninputs)`.
-    pub fn step_batch(&mut self, x: &[f64], u: &mut [f64]) {
-        let (m, n) = self.law.F.shape();
+    /// One control step of every loop: `y` is `(nsim, noutputs)` row-major, `u` `(nsim, ninputs)`.
+    pub fn step_batch(&mut self, y: &[f64], u: &mut [f64]) {
+        let m = self.law.ninputs();
+        let p = self.estimator.noutputs();
         for i in 0..self.nsim {
-            self.step_into(i, &x[i * n..(i + 1) * n], &mut u[i * m..(i + 1) * m]);
+            self.step_into(i, &y[i * p..(i + 1) * p], &mut u[i * m..(i + 1) * m]);
         }
     }
 }

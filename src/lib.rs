@@ -19,6 +19,8 @@ pub mod synthesis;
 #[cfg(feature = "python")]
 pub mod python;
 pub mod controller;
+pub mod estimator;
+pub mod metrics;
 pub mod paper;
 pub mod plant;
 pub mod trajectory;

@@ -53,3 +53,29 @@ fn no_delay_is_the_plain_law_and_batches_are_independent() {
     single.step_into(0, &x[2..4], &mut v);
     assert_eq!(v[0], u[1]);
 }
+
+#[test]
+fn the_measurement_delay_line_carries_what_the_estimator_is_given() {
+    use riplmi::estimator::Estimator;
+    // positions measured, rates by raw difference at T = 0.5; a 1-step measurement delay
+    let law = Controller::new(DMatrix::from_row_slice(1, 2, &[1.0, 10.0]), DVector::zeros(1), None).unwrap();
+    let est = Estimator::difference(2, 1, vec![0], 0.5, None).unwrap();
+    let mut lc = LoopController::with_estimator(law, est, 1, 0, 1).unwrap();
+    assert_eq!(lc.noutputs(), 1);
+    let ys = [0.0, 1.0, 3.0, 6.0];
+    let mut u = [0.0];
+    let mut seen = Vec::new();
+    for y in ys {
+        lc.step_into(0, &[y], &mut u);
+        seen.push((lc.last_seen().to_vec(), u[0]));
+    }
+    // k = 0, 1 see y_0 = 0 (the line starts full of it); k = 2 sees y_1 = 1 at rate (1 − 0)/0.5
+    assert_eq!(seen[0].0, vec![0.0, 0.0]);
+    assert_eq!(seen[1].0, vec![0.0, 0.0]);
+    assert_eq!(seen[2].0, vec![1.0, 2.0]);
+    assert_eq!(seen[3].0, vec![3.0, 4.0]);
+    assert_eq!(seen[3].1, 3.0 + 10.0 * 4.0);
+    // an estimator for another number of states is refused
+    let law = Controller::new(DMatrix::zeros(1, 4), DVector::zeros(1), None).unwrap();
+    assert!(LoopController::with_estimator(law, Estimator::state(2, 1), 0, 0, 1).is_err());
+}

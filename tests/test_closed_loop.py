@@ -36,18 +36,21 @@ def test_delayed_coupling_is_the_history_of_the_true_state():
     r = riplmi.run("ideal", tau=0.05, duration=0.5)
     c = closed_loop.coupling_gain(plant.load_rip(**r.scenario.variant)[0])
     d = 50  # τ / dt
-    s = r.states.sum(axis=1)
-    np.testing.assert_allclose(r.coupling[d:], c * s[:-d], rtol=1e-12)
-    np.testing.assert_allclose(r.coupling[:d], c * sum(r.scenario.x0), rtol=1e-12)  # x(t) = x(0) before 0
+    s = np.concatenate([np.full(d, sum(r.scenario.x0)), r.states.sum(axis=1)])  # x(t) = x(0) before 0
+    # the torque held over [t, t + dt] is the trapezoid mean of 1ᵀx(s − τ) over the step
+    np.testing.assert_allclose(r.coupling, c * 0.5 * (s[:-d] + s[1:len(s) - d + 1]), rtol=1e-12)
 
 
 def test_loop_delays_shift_what_the_controller_sees_and_applies():
     base = dict(duration=0.3)
     r = riplmi.run("ideal", measurement_delay=0.02, **base)
-    h = 20
-    # ideal sensors: the controller saw the true state of 20 steps before (x(0) before that)
-    np.testing.assert_allclose(r.measured[h:], r.states[:-h], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(r.measured[:h], np.tile(r.scenario.x0, (h, 1)), atol=1e-12)
+    h, every = 20, 2  # 20 ms at dt = 1 ms; the control period is 2 physics steps (500 Hz)
+    # ideal sensors: at each control instant the controller saw the true state of 20 steps
+    # before (x(0) before that), and holds it until the next instant
+    k = np.arange(len(r.time))
+    src = every * (k // every) - h
+    np.testing.assert_allclose(r.measured[src >= 0], r.states[src[src >= 0]], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.measured[src < 0], np.tile(r.scenario.x0, ((src < 0).sum(), 1)), atol=1e-12)
     a = riplmi.run("ideal", actuation_delay=0.02, **base)
     assert np.all(a.inputs[:h] == 0.0) and np.any(a.inputs[h:] != 0.0)
 
@@ -118,6 +121,12 @@ def _free_port():
         (["--tau", "-1"], "--tau: must be >= 0"),
         (["--measurement-delay", "-0.1"], "--measurement-delay: must be >= 0"),
         (["--actuation-delay", "0.0005"], "actuation_delay: 0.0005 s is not a whole number of control steps"),
+        (["--control-rate", "300"], "control_rate: 300 Hz (a period of 0.00333333 s) is not a whole number of physics steps"),
+        (["--control-rate", "2000", "--latency", "0"], "faster than the physics rate"),
+        (["--latency", "0.002"], "latency: 0.002 s must be below the control period 0.002 s"),
+        (["--latency", "0.0005"], "latency: 0.0005 s is not a whole number of physics steps"),
+        (["--jitter", "0.01"], "jitter: 0.01 s must be below the control period"),
+        (["--estimator", "magic"], "invalid choice"),
         (["--tau", "0.0015"], "tau: 0.0015 s is not a whole number of physics steps"),
         (["--save", "/nonexistent/dir/x.rrd"], "does not exist"),
         (["--connect", "127.0.0.1:PORT"], "--connect: no viewer at 127.0.0.1"),
@@ -135,8 +144,16 @@ def test_bad_input_exits_2_before_simulating(riplmi_cli, args, needle):
 
 def test_scenario_validation():
     s = scenarios.get("balance")
-    with pytest.raises(ValueError, match="control_every: must be a whole number"):
-        s.with_(control_every=1.5)
+    with pytest.raises(ValueError, match="control_rate: must be a finite number > 0"):
+        s.with_(control_rate=-5.0)
+    with pytest.raises(ValueError, match="estimator: must be one of kalman, filtered, difference, ideal"):
+        s.with_(estimator="magic")
+    with pytest.raises(ValueError, match="seed: must be a whole number >= 0"):
+        s.with_(seed=1.5)
+    with pytest.raises(ValueError, match="sensor_noise: must be a finite number >= 0"):
+        s.with_(sensor_noise=float("nan"))
+    with pytest.raises(ValueError, match="colour: not a scenario field"):
+        riplmi.run("balance", colour="red")
     with pytest.raises(ValueError, match="variant.play: must be >= 0"):
         s.with_(variant={"play": -1.0})
 

@@ -155,26 +155,47 @@ def test_energy_is_conserved_without_dissipation():
     assert drift / abs(e0) < 1e-6
 
 
-def test_encoders_quantise_and_difference():
+def test_encoders_quantise_and_see_the_arm_or_the_motor():
     counts = 1024
     model, data = plant.load_rip(encoder_counts_pendulum=counts, encoder_counts_arm=counts, play=0.02, arm_encoder="motor")
     q = 2 * math.pi / counts
     assert plant.Encoders.quantize(0.26 * q, counts) == 0.0
     assert plant.Encoders.quantize(0.74 * q, counts) == q
-    enc = plant.Encoders(model, dt_control=model.opt.timestep)
+    enc = plant.Encoders(model)
     plant.set_state(model, data, [0.1, 0.0, 0.0, 0.0])
     m_, p, a = plant._dofs(model)
     data.qpos[p] = 0.015  # the arm ahead of the motor by 0.015 within the play
     y0 = enc.measure(data)
+    assert y0.shape == (2,)  # the angles only: rates are the estimator's work
     assert abs(y0[0] - 0.1) <= q / 2 and y0[0] / q == pytest.approx(round(y0[0] / q))
-    assert abs(y0[2]) <= q / 2  # the motor-side encoder does not see the play
+    assert abs(y0[1]) <= q / 2  # the motor-side encoder does not see the play
     arm_model, arm_data = plant.load_rip(encoder_counts_arm=counts, play=0.02, arm_encoder="arm")
     arm_data.qpos[plant._dofs(arm_model)[1]] = 0.015
-    assert abs(plant.Encoders(arm_model, dt_control=0.001).measure(arm_data)[2] - 0.015) <= q / 2
-    # velocities are finite differences of the quantised angles
-    data.qpos[a] += 10 * q
-    y1 = enc.measure(data)
-    assert y1[1] == pytest.approx(10 * q / model.opt.timestep, rel=1e-9, abs=q / model.opt.timestep)
+    assert abs(plant.Encoders(arm_model).measure(arm_data)[1] - 0.015) <= q / 2
+    # ideal rate sensors report MuJoCo's own velocities beside the quantised angles
+    data.qvel[a] = 0.7
+    y = plant.Encoders(model, rates=True).measure(data)
+    assert y.shape == (4,) and y[1] == 0.7 and abs(y[0] - 0.1) <= q / 2
+
+
+def test_encoder_noise_and_jitter_follow_the_seed():
+    model, data = plant.load_rip(encoder_counts_pendulum=4096, encoder_counts_arm=4096)
+    plant.set_state(model, data, [0.1, 2.0, 0.05, -1.0])
+    q = 2 * math.pi / 4096
+
+    def series(**kw):
+        enc = plant.Encoders(model, **kw)
+        return np.array([enc.measure(data) for _ in range(200)])
+
+    quiet = series()
+    assert np.all(quiet == quiet[0])  # nothing random without noise or jitter
+    noisy = series(noise=2 * q, seed=1)
+    assert np.array_equal(noisy, series(noise=2 * q, seed=1)) and not np.array_equal(noisy, series(noise=2 * q, seed=2))
+    assert 0.5 * 2 * q < np.std(noisy[:, 0]) < 2 * 2 * q  # counts flicker with the noise (std 2 counts)
+    # jitter: the sample is late by up to 1 ms, seen as the angle moving at its rate (2 rad/s here)
+    late = series(jitter=1e-3, seed=3)
+    da = late[:, 0] - quiet[:, 0]
+    assert da.min() >= -q and da.max() <= 2.0 * 1e-3 + q and da.max() > 1e-3
 
 
 @pytest.mark.parametrize(

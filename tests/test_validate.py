@@ -116,17 +116,15 @@ def test_user_gain_for_every_scenario(riplmi_cli, tmp_path):
     assert r.passed and r.gain["source"] == str(g)
 
 
-def test_batch_sweep_reproduces_single_runs():
+def test_sweep_rows_do_not_depend_on_the_number_of_processes():
     sc = scenarios.get("balance").with_(duration=2.0)
     smp = [{"pendulum_mass_scale": 1.25, "tau": 1.0}, {"play": 0.02, "coulomb": 2.0}, {"pendulum_mass_scale": 0.7}]
-    batch = sweep.run_batch(sc, smp)
-    for s, b in zip(smp, batch):
-        ref = sweep.run_single(sc, s)
-        assert b["passed"] == ref["passed"]
-        for k in ("settling_time", "max_abs_alpha", "max_abs_theta", "final_abs_alpha", "peak_abs_u"):
-            assert b[k] == ref[k], k  # the same trajectory, bit for bit
-        for k in ("ise", "control_effort"):  # sums in another order: round-off only
-            assert b[k] == pytest.approx(ref[k], rel=1e-12)
+    serial = sweep.run_batch(sc, smp)
+    assert serial == sweep.run_batch(sc, smp, nthread=2)  # the same rows, in the same order, bit for bit
+    for s, row in zip(smp, serial):
+        assert row == sweep.run_single(sc, s)
+        for k in ("saturated_fraction", "u_tv_per_s", "u_rms", "u_hf_rms"):
+            assert k in row
 
 
 def test_monte_carlo_samples_follow_the_seed():

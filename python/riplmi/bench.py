@@ -239,8 +239,8 @@ def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
 
 
 def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
-    """The default matrix with --jobs 1 and --jobs 2, and a 256-sample sweep through
-    ``mujoco.batch.Batch`` against 256 single rollouts, in one run."""
+    """The default matrix with --jobs 1 and --jobs 2, and a 256-sample sweep on 2 processes
+    against the same sweep on one, in one run."""
     import tempfile
 
     from riplmi import scenarios as scs
@@ -258,14 +258,13 @@ def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
     out.write(f"  --jobs 1: {times[1]:7.1f} s\n  --jobs 2: {times[2]:7.1f} s   ({times[1] / times[2]:.2f}x)\n")
     sc = scs.get("balance").with_(duration=2.0)
     smp = sw.samples(sw.SweepSpec(samples=256, seed=0, ranges={"pendulum_mass_scale": [0.6, 1.4], "play": [0.001, 0.04]}))
-    sw.run_batch(sc, smp[:4])
     t0 = time.perf_counter()
     b = sw.run_batch(sc, smp, nthread=2)
     tb = time.perf_counter() - t0
     t0 = time.perf_counter()
-    single = [sw.run_single(sc, s) for s in smp]
+    single = sw.run_batch(sc, smp, nthread=1)
     ts = time.perf_counter() - t0
-    same = sum(x["passed"] == y["passed"] and x["max_abs_alpha"] == y["max_abs_alpha"] for x, y in zip(b, single))
-    out.write(f"256-sample sweep, {sc.duration:g} s each\n  mujoco.batch.Batch (2 threads): {tb:7.2f} s\n"
-              f"  256 single rollouts:            {ts:7.2f} s   ({ts / tb:.2f}x); {same}/256 identical outcomes\n")
+    same = sum(x == y for x, y in zip(b, single))
+    out.write(f"256-sample sweep, {sc.duration:g} s each\n  2 processes: {tb:7.2f} s\n"
+              f"  1 process:   {ts:7.2f} s   ({ts / tb:.2f}x); {same}/256 identical rows\n")
     return 0

@@ -191,9 +191,11 @@ def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:
         if v is not None and v < 0:
             raise UsageError(f"--{name.replace('_', '-')}: must be >= 0, got {v}")
     progress = sys.stderr if (sys.stderr.isatty() and not args.json) else None
+    chain = {k: getattr(args, k) for k in ("control_rate", "estimator", "estimator_bandwidth", "latency", "jitter",
+                                           "sensor_noise", "seed", "timestep") if getattr(args, k) is not None}
     r = closed_loop.run(args.scenario, tau=args.tau, measurement_delay=args.measurement_delay,
                         actuation_delay=args.actuation_delay, duration=args.duration, save=args.save,
-                        spawn=args.spawn, connect=args.connect, gain_file=args.gain, progress=progress)
+                        spawn=args.spawn, connect=args.connect, gain_file=args.gain, progress=progress, **chain)
     if args.json:
         out.write(json.dumps(jsonable(r.to_dict()), allow_nan=False) + "\n")
     else:
@@ -206,10 +208,27 @@ def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:
             f"  settling {st}, max |alpha| {m['max_abs_alpha']:.4g} rad, max |theta| {m['max_abs_theta']:.4g} rad, "
             f"ISE {m['ise']:.4g}, effort {m['control_effort']:.4g}, peak |u| {m['peak_abs_u']:.4g}\n"
             f"  final state {_vec(m['final_state'])} at t = {m['t_final']:.4g} s\n"
+            f"  control after {m['transient']:g} s: saturated {100 * m['saturated_fraction']:.3g}% of the time, "
+            f"total variation {m['u_tv_per_s']:.4g}/s, RMS {m['u_rms']:.4g}, chatter (RMS above ~10 Hz) {m['u_hf_rms']:.4g}\n"
+            f"  loop: {sc_chain(r.scenario)}\n"
         )
         if args.save:
             out.write(f"  recording: {args.save} (open with: .venv/bin/rerun {args.save})\n")
     return 0 if r.passed else 1
+
+
+def sc_chain(sc) -> str:
+    """The sensing and actuation chain of a scenario, in one line."""
+    est = {"kalman": "Kalman filter", "filtered": f"filtered derivative at {sc.estimator_bandwidth:g} Hz",
+           "difference": "raw backward difference", "ideal": "ideal rates (qvel)"}[sc.estimator]
+    bits = [f"{sc.control_rate:g} Hz", est, f"latency {1e3 * sc.latency:g} ms"]
+    if sc.measurement_delay or sc.actuation_delay:
+        bits.append(f"delays {1e3 * sc.measurement_delay:g} + {1e3 * sc.actuation_delay:g} ms")
+    if sc.jitter:
+        bits.append(f"jitter {1e6 * sc.jitter:g} us")
+    if sc.sensor_noise:
+        bits.append(f"sensor noise {sc.sensor_noise:g} rad")
+    return ", ".join(bits)
 
 
 def list_scenarios(args: argparse.Namespace, out=sys.stdout) -> int:
@@ -390,6 +409,18 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--actuation-delay", type=_finite("--actuation-delay"), help="loop actuation delay (s)")
     r.add_argument("--duration", type=_finite("--duration", positive=True), help="seconds of simulated time")
     r.add_argument("--gain", metavar="FILE", help="a TOML/JSON file with F instead of the scenario's controller")
+    r.add_argument("--control-rate", type=_finite("--control-rate", positive=True), metavar="HZ",
+                   help="control rate (Hz), default the scenario's (500)")
+    r.add_argument("--estimator", choices=("kalman", "filtered", "difference", "ideal"),
+                   help="velocity estimator, default the scenario's (kalman)")
+    r.add_argument("--estimator-bandwidth", type=_finite("--estimator-bandwidth", positive=True), metavar="HZ",
+                   help="cut-off of the filtered derivative (Hz)")
+    r.add_argument("--latency", type=_finite("--latency", nonneg=True), metavar="S", help="computation latency (s)")
+    r.add_argument("--jitter", type=_finite("--jitter", nonneg=True), metavar="S", help="largest sampling jitter (s)")
+    r.add_argument("--sensor-noise", type=_finite("--sensor-noise", nonneg=True), metavar="RAD",
+                   help="encoder noise standard deviation (rad)")
+    r.add_argument("--seed", type=_finite("--seed", kind=int, nonneg=True), help="seed of the noise and jitter")
+    r.add_argument("--timestep", type=_finite("--timestep", positive=True), metavar="S", help="physics timestep (s)")
     r.add_argument("--save", metavar="FILE.rrd", help="write a Rerun recording")
     r.add_argument("--spawn", action="store_true", help="stream to a new Rerun viewer")
     r.add_argument("--connect", metavar="ADDR", help="stream to a running viewer (host:port or rerun+http URL)")

@@ -2,10 +2,13 @@
 
 Per physics step: the delayed coupling of the paper's plant, a torque
 ``(A_p B_p − C_p²)/B_p · 1ᵀ x(t − τ)`` on the arm (by (9)), from a history of the true state
-(``x(0)`` before ``t = 0``), applied as a generalised force on the arm's dofs (motor and play:
-the arm angle is their sum), overwritten every step. Every ``control_every`` steps: the encoders
-measure, the Rust controller (``riplmi._native.Controller``, with the loop's measurement and
-actuation delay lines) computes ``u``, and ``u`` goes to the actuator. The run stops early, with
+(``x(0)`` before ``t = 0``), held over the step at its mean by the trapezoid rule, applied as a generalised force on the arm's dofs (motor and play:
+the arm angle is their sum), overwritten every step. At the control rate (a whole number of
+physics steps a period): the encoders measure the angles (quantisation, noise, jitter), the Rust
+loop controller (``riplmi._native.Controller``: the measurement delay line, the estimator of
+:mod:`riplmi.estimator`, the law, the actuation delay line) computes ``u``, and ``u`` reaches the
+actuator after the computation latency (whole physics steps), held until the next one. The run
+stops early, with
 ``passed = False`` and the reason, on NaN, on a MuJoCo warning, or when the pendulum falls
 (``|α| > π/2``). Same inputs give bit-identical trajectories.
 """
@@ -109,6 +112,41 @@ def resolve_gain(sc: Scenario, tau: float) -> tuple[np.ndarray, np.ndarray, dict
     return g.F, g.feedforward, info, g.functional
 
 
+def loop_steps(sc: Scenario, dt: float) -> dict[str, int]:
+    """The loop's timing in whole steps: the control period and the latency in physics steps of
+    ``dt``, the measurement and actuation delays in control periods; a one-line error naming the
+    field that is not a whole number of them."""
+    period = 1.0 / sc.control_rate
+    if period < dt * (1 - 1e-9):
+        raise RiplmiError(f"control_rate: {sc.control_rate:g} Hz is faster than the physics rate {1 / dt:g} Hz")
+    out = {}
+    for name, value, unit, what in (("period", period, dt, "physics"), ("latency", sc.latency, dt, "physics"),
+                                    ("tau", sc.tau, dt, "physics"), ("measurement_delay", sc.measurement_delay, period, "control"),
+                                    ("actuation_delay", sc.actuation_delay, period, "control")):
+        k = round(value / unit)
+        if abs(k * unit - value) > 1e-9 * max(1.0, value):
+            if name == "period":
+                raise RiplmiError(f"control_rate: {sc.control_rate:g} Hz (a period of {value:g} s) is not a whole number "
+                                  f"of physics steps of {unit:g} s")
+            raise RiplmiError(f"{name}: {value:g} s is not a whole number of {what} steps of {unit:g} s")
+        out[name] = int(k)
+    return out
+
+
+def loop_estimator(sc: Scenario, model, period: float, gain: np.ndarray):
+    """The scenario's native estimator for the RIP's encoders at the control ``period``."""
+    from riplmi import estimator, systems
+
+    v = plant.variant_of(model)
+    design = None
+    if sc.estimator == "kalman":
+        design = systems.get(sc.design_system, lipschitz=sc.lipschitz, tau=sc.tau) if sc.design_system == "rip-mujoco" \
+            else systems.resolve(sc.design_system, tau=sc.tau)
+    return estimator.build(sc.estimator, period=period, bandwidth=sc.estimator_bandwidth, system=design, tau=sc.tau,
+                           counts=(v.encoder_counts_pendulum, v.encoder_counts_arm), noise=sc.sensor_noise,
+                           process_noise=sc.process_noise, observer_speed=sc.observer_speed, gain=gain)
+
+
 def _lyapunov(time: np.ndarray, X: np.ndarray, tau: float, fun: dict[str, np.ndarray] | None) -> np.ndarray | None:
     """``V = xᵀPx + ∫_{t−τ}^{t} xᵀP1x ds (+ τ ∫∫ ẋᵀRẋ)`` on the run's samples (x(0) before 0)."""
     if fun is None:
@@ -149,6 +187,7 @@ def run(
     gain_file: str | None = None,
     progress: TextIO | None = None,
     stream_every: float = 0.25,
+    **changes: Any,
 ) -> RunResult:
     """Run a scenario of the MuJoCo pendulum in closed loop.
 
@@ -164,12 +203,22 @@ def run(
         Stream to a new viewer, or to one at ``connect`` (``host:port`` or a URL).
     gain_file : str, optional
         A TOML/JSON file with ``F``, instead of the scenario's controller.
+    **changes
+        Other fields of :class:`Scenario` to override (``control_rate``, ``estimator``,
+        ``latency``, ``jitter``, ``sensor_noise``, ``seed``, ...), and ``timestep`` for the
+        plant's physics timestep (a variant field).
     """
     import mujoco
 
     sc = scenarios.get(scenario) if isinstance(scenario, str) else scenario
+    timestep = changes.pop("timestep", None)
+    unknown = [k for k in changes if k not in scenarios.FIELDS or k == "name"]
+    if unknown:
+        raise RiplmiError(f"{unknown[0]}: not a scenario field")
+    if timestep is not None:
+        changes["variant"] = {**sc.variant, "timestep": timestep}
     sc = sc.with_(tau=tau, measurement_delay=measurement_delay, actuation_delay=actuation_delay, duration=duration,
-                  controller=gain_file)
+                  controller=gain_file, **changes)
     from riplmi import recording
 
     if save:
@@ -177,19 +226,14 @@ def run(
     url = check_connect(connect) if connect else None
     model, data = plant.load_rip(**sc.variant)
     dt = model.opt.timestep
-    dt_c = dt * sc.control_every
-    steps = {}
-    for name, value, period in (("tau", sc.tau, dt), ("measurement_delay", sc.measurement_delay, dt_c),
-                                ("actuation_delay", sc.actuation_delay, dt_c)):
-        k = round(value / period)
-        if abs(k * period - value) > 1e-9 * max(1.0, value):
-            raise RiplmiError(f"{name}: {value} s is not a whole number of {'physics' if name == 'tau' else 'control'} steps of {period} s")
-        steps[name] = int(k)
+    steps = loop_steps(sc, dt)
+    dt_c = steps["period"] * dt
     F, ff, gain_info, fun = resolve_gain(sc, sc.tau)
     ctrl = Controller(np.ascontiguousarray(F, dtype=float), np.ascontiguousarray(ff, dtype=float),
                       saturation=float(model.actuator_ctrlrange[0, 1]),
-                      measurement_delay_steps=steps["measurement_delay"], actuation_delay_steps=steps["actuation_delay"])
-    enc = plant.Encoders(model, dt_control=dt_c)
+                      measurement_delay_steps=steps["measurement_delay"], actuation_delay_steps=steps["actuation_delay"],
+                      estimator=loop_estimator(sc, model, dt_c, F))
+    enc = plant.Encoders(model, noise=sc.sensor_noise, jitter=sc.jitter, seed=sc.seed, rates=sc.estimator == "ideal")
     c = coupling_gain(model)
     mo, p, a = plant._dofs(model)
     x0 = np.array(sc.x0, dtype=float)
@@ -211,7 +255,9 @@ def run(
     if save or spawn or url:
         rec = recording.RipStream(sc, save=save, spawn=spawn, url=url, gain=gain_info)
     u = np.zeros(1)
-    y = np.zeros(4)
+    y = np.zeros(enc.noutputs)
+    every, lat = steps["period"], steps["latency"]
+    due = -1  # the physics step at which the last command reaches the actuator
     seen = np.zeros(4)  # what the law saw: the encoders' output through the measurement delay line
     reason = ""
     stop = n
@@ -228,16 +274,22 @@ def run(
             thd = qvel[mo] + (qvel[p] if p is not None else 0.0)
             x = (qpos[a], qvel[a], th, thd)
             hist[k % (d_tau + 1)] = x[0] + x[1] + x[2] + x[3]
-            # slot (k + 1) mod (d + 1) holds 1ᵀx(t − τ): written d steps ago, or x(0) still
-            delayed = hist[(k + 1) % (d_tau + 1)]
+            # slot (k + 1) mod (d + 1) holds 1ᵀx(t − τ), written d steps ago (or x(0) still), and
+            # slot (k + 2) mod (d + 1) the sample after it: the torque held over the step is their
+            # mean, the trapezoid of 1ᵀx(s − τ) over [t, t + dt] (second order in dt; the value at
+            # t alone would be first order). With τ = 0 only x(t) is known: the value at t.
+            delayed = hist[(k + 1) % (d_tau + 1)] if d_tau == 0 else \
+                0.5 * (hist[(k + 1) % (d_tau + 1)] + hist[(k + 2) % (d_tau + 1)])
             torque = c * delayed
             qfrc[:] = 0.0
             qfrc[mo] = torque
             if p is not None:
                 qfrc[p] = torque
-            if k % sc.control_every == 0:
+            if k % every == 0:
                 enc.measure_into(data, y)
                 ctrl.step_into(y, u, 0, seen)
+                due = k + lat
+            if k == due:
                 data.ctrl[0] = u[0]
             T[k] = k * dt
             X[k] = x
@@ -281,7 +333,8 @@ def run(
     sl = slice(0, stop + 1)
     T, X, Y, U, Cp, PL = T[sl], X[sl], Y[sl], U[sl], Cp[sl], PL[sl]
     V = _lyapunov(T, X, sc.tau, fun)
-    m = _metrics.compute(T, X, U, settle_band=sc.settle_band)
+    m = _metrics.compute(T, X, U, settle_band=sc.settle_band, transient=sc.transient,
+                         u_max=float(model.actuator_ctrlrange[0, 1]))
     m["wall_time_s"] = _time.perf_counter() - wall
     failed = _metrics.check(m, sc.criteria)
     completed = not reason

@@ -45,11 +45,11 @@ def predicted(F: np.ndarray, *, tau: float = 2.0, h_max: float = 0.5, step: floa
 
 
 def measured(sc: Scenario, *, h_max: float = 0.2, resolution: float = 0.001) -> dict[str, Any]:
-    """The largest actuation delay (a whole number of control steps) at which ``sc`` passes."""
+    """The largest actuation delay (a whole number of control periods) at which ``sc`` passes."""
     def passes(h: float) -> bool:
         return closed_loop.run(sc.with_(actuation_delay=h)).passed
 
-    dt_c = 0.001 * sc.control_every
+    dt_c = 1.0 / sc.control_rate
     res = max(resolution, dt_c)
     snap = lambda h: round(h / dt_c) * dt_c  # noqa: E731
     if not passes(0.0):

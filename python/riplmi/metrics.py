@@ -9,12 +9,22 @@ import numpy as np
 __all__ = ["compute", "check"]
 
 
-def compute(time: np.ndarray, states: np.ndarray, inputs: np.ndarray, *, settle_band: float) -> dict[str, Any]:
-    """Settling time, peaks, ISE, control effort and the final state.
+def compute(time: np.ndarray, states: np.ndarray, inputs: np.ndarray, *, settle_band: float,
+            transient: float = 1.0, u_max: float | None = None) -> dict[str, Any]:
+    """Settling time, peaks, ISE, control effort, the final state, and the control quality.
 
     ``settling_time`` is the first time after which ``|α| ≤ settle_band`` for the rest of the run
-    (None if it never settles); ``ise`` is ``∫ α² dt``; ``control_effort`` is ``∫ u² dt``.
+    (None if it never settles); ``ise`` is ``∫ α² dt``; ``control_effort`` is ``∫ u² dt``. The
+    control-quality figures (``saturated_fraction``, ``u_tv_per_s``, ``u_rms``, ``u_hf_rms``)
+    are over ``t ≥ transient`` and defined once, in the crate's ``metrics`` module.
     """
+    import json
+
+    from riplmi import _native
+
+    q = json.loads(_native.control_quality(np.ascontiguousarray(time, dtype=float),
+                                           np.ascontiguousarray(inputs, dtype=float).reshape(len(time), -1),
+                                           transient=float(transient), u_max=u_max))
     alpha, theta = states[:, 0], states[:, 2]
     out_of_band = np.nonzero(np.abs(alpha) > settle_band)[0]
     if len(out_of_band) == 0:
@@ -35,6 +45,11 @@ def compute(time: np.ndarray, states: np.ndarray, inputs: np.ndarray, *, settle_
         "peak_abs_u": float(np.abs(inputs).max()) if inputs.size else 0.0,
         "final_state": states[-1].tolist(),
         "t_final": float(time[-1]),
+        "saturated_fraction": q["saturated_fraction"],
+        "u_tv_per_s": q["u_tv_per_s"],
+        "u_rms": q["u_rms"],
+        "u_hf_rms": q["u_hf_rms"],
+        "transient": q["transient"],
     }
 
 

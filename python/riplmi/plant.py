@@ -68,10 +68,6 @@ class RipVariant:
         Counts per revolution; 0 is an ideal (unquantised) angle.
     arm_encoder : {"arm", "motor"}
         Where the arm encoder sits: after the play (the arm) or before it (the motor).
-    velocity_filter : float
-        Time constant (s) of a first-order filter on the finite-difference velocities; 0: none.
-    ideal_velocity : bool
-        Velocities from MuJoCo's ``qvel`` instead of finite differences of the angles.
     actuator : {"torque", "dcmotor"}
         ``torque``: the paper's input, torque ``I_p u`` (default). ``dcmotor``: MuJoCo's
         voltage-commanded ``dcmotor`` through the same gear, with torque constant
@@ -94,8 +90,6 @@ class RipVariant:
     encoder_counts_pendulum: int = 4096
     encoder_counts_arm: int = 4096
     arm_encoder: str = "arm"
-    velocity_filter: float = 0.0
-    ideal_velocity: bool = False
     actuator: str = "torque"
     motor_constant: float = 0.1
     motor_resistance: float = 0.1
@@ -103,13 +97,13 @@ class RipVariant:
     @classmethod
     def ideal(cls, **changes: Any) -> "RipVariant":
         """No play, no Coulomb friction, ideal sensors (the cross-validation variant)."""
-        base = dict(play=0.0, coulomb=0.0, encoder_counts_pendulum=0, encoder_counts_arm=0, ideal_velocity=True)
+        base = dict(play=0.0, coulomb=0.0, encoder_counts_pendulum=0, encoder_counts_arm=0)
         base.update(changes)
         return cls(**base)
 
     def validate(self) -> None:
         """Raise a :class:`RiplmiError` naming the first bad field."""
-        nonneg = ("play", "coulomb", "arm_damping", "arm_stiffness", "pendulum_damping", "velocity_filter")
+        nonneg = ("play", "coulomb", "arm_damping", "arm_stiffness", "pendulum_damping")
         positive = ("pendulum_mass_scale", "arm_inertia_scale", "input_gain", "u_max", "timestep", "motor_constant",
                     "motor_resistance")
         for f in fields(self):
@@ -180,9 +174,7 @@ def _spec(path: str, v: RipVariant):
         play.range = [-v.play, v.play]
     # the sensor settings travel with the model, as numerics
     for name, value in (("encoder_counts_pendulum", v.encoder_counts_pendulum), ("encoder_counts_arm", v.encoder_counts_arm),
-                        ("arm_encoder_on_motor", 1.0 if v.arm_encoder == "motor" else 0.0),
-                        ("velocity_filter", v.velocity_filter), ("ideal_velocity", 1.0 if v.ideal_velocity else 0.0),
-                        ("play", v.play)):
+                        ("arm_encoder_on_motor", 1.0 if v.arm_encoder == "motor" else 0.0), ("play", v.play)):
         spec.add_numeric(name=f"rip_{name}", data=[float(value)], size=1)
     return spec
 
@@ -230,8 +222,6 @@ def variant_of(model) -> RipVariant:
         encoder_counts_pendulum=int(num("encoder_counts_pendulum", 0)),
         encoder_counts_arm=int(num("encoder_counts_arm", 0)),
         arm_encoder="motor" if num("arm_encoder_on_motor", 0) else "arm",
-        velocity_filter=num("velocity_filter", 0.0),
-        ideal_velocity=bool(num("ideal_velocity", 1.0)),
     )
 
 
@@ -265,20 +255,25 @@ def set_state(model, data, x: Any) -> None:
 
 
 class Encoders:
-    """What a real rig measures: quantised angles (``counts`` per revolution), the arm encoder on
-    the arm or on the motor, and velocities as finite differences of the quantised angles between
-    control samples, optionally low-pass filtered; or ideal values.
+    """What a rig's encoders report: the angles ``[α, θ]``, quantised to ``counts`` per
+    revolution, the arm encoder on the arm or on the motor (before the play). Optionally, seeded:
+    Gaussian noise of ``noise`` rad on each angle before quantisation (an encoder's electrical
+    noise moves its edges: it shows as count flicker), and sampling jitter, the sample taken
+    ``δ ~ U[0, jitter]`` s late (the angle at ``t + δ``, to first order ``q + δ q̇``). With
+    ``rates=True`` the true rates come too, ``[α, α̇, θ, θ̇]`` (ideal velocity sensors).
+    Rates are otherwise the estimator's work (:mod:`riplmi.estimator`).
 
-    Call :meth:`measure` once per control step, in order.
+    Call :meth:`measure_into` once per control step, in order: the noise is drawn per call.
     """
 
-    def __init__(self, model, *, dt_control: float):
+    def __init__(self, model, *, noise: float = 0.0, jitter: float = 0.0, seed: int = 0, rates: bool = False):
         v = variant_of(model)
         self.v = v
-        self.dt = float(dt_control)
         self._dofs = _dofs(model)
-        self._prev: tuple[float, float] | None = None
-        self._vel = (0.0, 0.0)
+        self.noise = float(noise)
+        self.jitter = float(jitter)
+        self.rates = bool(rates)
+        self._rng = np.random.default_rng(seed) if (noise > 0 or jitter > 0) else None
 
     @staticmethod
     def quantize(angle: float, counts: int) -> float:
@@ -288,37 +283,37 @@ class Encoders:
         q = 2 * math.pi / counts
         return math.floor(angle / q + 0.5) * q
 
+    @property
+    def noutputs(self) -> int:
+        return 4 if self.rates else 2
+
     def measure(self, data) -> np.ndarray:
-        """``[α, α̇, θ, θ̇]`` as measured now."""
-        out = np.empty(4)
+        """The measurement now."""
+        out = np.empty(self.noutputs)
         self.measure_into(data, out)
         return out
 
     def measure_into(self, data, out: np.ndarray) -> None:
-        """:meth:`measure` into ``out`` (shape ``(4,)``)."""
+        """:meth:`measure` into ``out``."""
         m, p, a = self._dofs
         v = self.v
-        qpos = data.qpos
+        qpos, qvel = data.qpos, data.qvel
         on_arm = p is not None and v.arm_encoder == "arm"
-        qa = self.quantize(qpos[a], v.encoder_counts_pendulum)
-        qt = self.quantize(qpos[m] + (qpos[p] if on_arm else 0.0), v.encoder_counts_arm)
-        out[0], out[2] = qa, qt
-        if v.ideal_velocity:
-            qvel = data.qvel
-            out[1] = qvel[a]
-            out[3] = qvel[m] + (qvel[p] if on_arm else 0.0)
-            return
-        if self._prev is None:
-            ra = rt = 0.0
+        ang_a = qpos[a]
+        ang_t = qpos[m] + (qpos[p] if on_arm else 0.0)
+        rate_a = qvel[a]
+        rate_t = qvel[m] + (qvel[p] if on_arm else 0.0)
+        if self._rng is not None:
+            d = self._rng.uniform(0.0, self.jitter) if self.jitter > 0 else 0.0
+            na, nt = self._rng.normal(0.0, self.noise, 2) if self.noise > 0 else (0.0, 0.0)
+            ang_a += d * rate_a + na
+            ang_t += d * rate_t + nt
+        qa = self.quantize(ang_a, v.encoder_counts_pendulum)
+        qt = self.quantize(ang_t, v.encoder_counts_arm)
+        if self.rates:
+            out[0], out[1], out[2], out[3] = qa, rate_a, qt, rate_t
         else:
-            ra, rt = (qa - self._prev[0]) / self.dt, (qt - self._prev[1]) / self.dt
-        self._prev = (qa, qt)
-        if v.velocity_filter > 0:
-            g = self.dt / (v.velocity_filter + self.dt)
-            self._vel = (self._vel[0] + g * (ra - self._vel[0]), self._vel[1] + g * (rt - self._vel[1]))
-        else:
-            self._vel = (ra, rt)
-        out[1], out[3] = self._vel
+            out[0], out[1] = qa, qt
 
 
 def linearize(model, data, *, eps: float = 1e-6, dt_lin: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:

@@ -2,7 +2,8 @@
 
 A scenario: initial state, the plant's delay ``tau`` and the loop delays, the plant variant, the
 controller (``di``/``dd`` synthesised on ``design_system``, ``paper``, or a gain file), the
-duration, the control rate (physics steps per control step) and pass criteria on the metrics.
+duration, the sensing chain (control rate, estimator, latency, jitter, noise) and pass criteria on
+the metrics. The defaults (below, and in the README) are those of a rig.
 """
 
 from __future__ import annotations
@@ -32,6 +33,16 @@ CRITERIA = {
     "final_abs_alpha": "largest |alpha| over the last 10% of the run (rad)",
     "peak_abs_u": "largest |u|",
     "ise": "integral of alpha^2 (rad^2 s)",
+    "saturated_fraction": "fraction of the time after the transient with |u| at its limit",
+    "u_tv_per_s": "total variation of u per second after the transient",
+    "u_rms": "RMS of u after the transient",
+    "u_hf_rms": "RMS of u above ~10 Hz (u minus its 50 ms moving average) after the transient: the chatter",
+}
+
+#: The pass criteria of a scenario that states none (the README gives their reasons).
+DEFAULT_CRITERIA = {
+    "max_abs_alpha": 0.5, "settling_time": 8.0, "final_abs_alpha": 0.05,
+    "saturated_fraction": 0.01, "u_hf_rms": 0.2, "u_tv_per_s": 20.0, "u_rms": 3.3,
 }
 
 
@@ -46,13 +57,21 @@ class Scenario:
     measurement_delay: float = 0.0
     actuation_delay: float = 0.0
     duration: float = 10.0
-    control_every: int = 1
+    control_rate: float = 500.0
+    estimator: str = "kalman"
+    estimator_bandwidth: float = 50.0
+    process_noise: float = 0.0
+    observer_speed: float = 4.0
+    latency: float = 0.001
+    jitter: float = 0.0
+    sensor_noise: float = 0.0
+    seed: int = 0
+    transient: float = 1.0
     controller: str = "di"
     design_system: str = "rip-mujoco"
     lipschitz: float = 1.0
     variant: dict[str, Any] = field(default_factory=dict)
-    criteria: dict[str, float] = field(default_factory=lambda: {
-        "max_abs_alpha": 0.5, "settling_time": 8.0, "final_abs_alpha": 0.05})
+    criteria: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_CRITERIA))
     settle_band: float = 0.05
     expect: str = "pass"
     reason: str = ""
@@ -69,8 +88,26 @@ class Scenario:
                 raise RiplmiError(f"{at}{k}: must be a finite number >= 0, got {v!r}")
         if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration) and self.duration > 0):
             raise RiplmiError(f"{at}duration: must be > 0, got {self.duration!r}")
-        if isinstance(self.control_every, bool) or not isinstance(self.control_every, int) or self.control_every < 1:
-            raise RiplmiError(f"{at}control_every: must be a whole number of physics steps >= 1, got {self.control_every!r}")
+        num = lambda v: not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)  # noqa: E731
+        for k in ("control_rate", "estimator_bandwidth", "observer_speed"):
+            v = getattr(self, k)
+            if not (num(v) and v > 0):
+                raise RiplmiError(f"{at}{k}: must be a finite number > 0, got {v!r}")
+        for k in ("latency", "jitter", "sensor_noise", "transient", "process_noise"):
+            v = getattr(self, k)
+            if not (num(v) and v >= 0):
+                raise RiplmiError(f"{at}{k}: must be a finite number >= 0, got {v!r}")
+        from riplmi.estimator import KINDS
+
+        if self.estimator not in KINDS:
+            raise RiplmiError(f"{at}estimator: must be one of {', '.join(KINDS)}, got {self.estimator!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise RiplmiError(f"{at}seed: must be a whole number >= 0, got {self.seed!r}")
+        if self.latency >= 1.0 / self.control_rate:
+            raise RiplmiError(f"{at}latency: {self.latency} s must be below the control period {1.0 / self.control_rate:g} s "
+                              "(a longer delay is an actuation_delay)")
+        if self.jitter >= 1.0 / self.control_rate:
+            raise RiplmiError(f"{at}jitter: {self.jitter} s must be below the control period {1.0 / self.control_rate:g} s")
         if self.expect not in ("pass", "fail"):
             raise RiplmiError(f"{at}expect: must be 'pass' or 'fail', got {self.expect!r}")
         for k, v in self.criteria.items():
@@ -99,6 +136,8 @@ class Scenario:
 
 
 _FIELDS = {f.name: f for f in fields(Scenario)}
+#: The field names of a scenario.
+FIELDS = tuple(_FIELDS)
 
 
 def _from_table(name: str, table: dict[str, Any], where: str) -> Scenario:

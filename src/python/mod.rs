@@ -495,7 +495,7 @@ pub struct PyController {
 #[pymethods]
 impl PyController {
     #[new]
-    #[pyo3(signature = (F, feedforward, *, saturation=None, measurement_delay_steps=0, actuation_delay_steps=0, nsim=1))]
+    #[pyo3(signature = (F, feedforward, *, saturation=None, measurement_delay_steps=0, actuation_delay_steps=0, nsim=1, estimator=None))]
     fn new(
         F: PyReadonlyArray2<f64>,
         feedforward: PyReadonlyArray1<f64>,
@@ -503,10 +503,20 @@ impl PyController {
         measurement_delay_steps: usize,
         actuation_delay_steps: usize,
         nsim: usize,
+        estimator: Option<PyRef<'_, PyEstimator>>,
     ) -> PyResult<Self> {
         let ff = DVector::from_iterator(feedforward.len().unwrap_or(0), feedforward.as_array().iter().copied());
         let law = crate::controller::Controller::new(from_py2(&F), ff, saturation)?;
-        Ok(PyController { inner: crate::controller::LoopController::new(law, measurement_delay_steps, actuation_delay_steps, nsim)? })
+        let est = match estimator {
+            Some(e) => e.inner.clone(),
+            None => crate::estimator::Estimator::state(law.nstates(), law.ninputs()),
+        };
+        Ok(PyController { inner: crate::controller::LoopController::with_estimator(law, est, measurement_delay_steps, actuation_delay_steps, nsim)? })
+    }
+    /// Number of measured values a step takes (the estimator's).
+    #[getter]
+    fn noutputs(&self) -> usize {
+        self.inner.noutputs()
     }
     #[getter]
     fn nstates(&self) -> usize {
@@ -536,11 +546,11 @@ impl PyController {
     /// given, the delayed measurement the law saw into `seen`; no allocation.
     #[pyo3(signature = (x, out, i=0, seen=None))]
     fn step_into(&mut self, x: PyReadonlyArray1<f64>, mut out: numpy::PyReadwriteArray1<f64>, i: usize, seen: Option<numpy::PyReadwriteArray1<f64>>) -> PyResult<()> {
-        let (n, m) = (self.inner.law.nstates(), self.inner.law.ninputs());
+        let (n, m, p) = (self.inner.law.nstates(), self.inner.law.ninputs(), self.inner.noutputs());
         let xs = x.as_slice().map_err(|_| Error::invalid("x", "must be a contiguous float64 array"))?;
         let us = out.as_slice_mut().map_err(|_| Error::invalid("out", "must be a contiguous float64 array"))?;
-        if xs.len() != n || us.len() != m || i >= self.inner.nsim() {
-            return Err(Error::Dimension { field: "x".into(), expected: format!("x of length {n}, out of length {m}, i < {}", self.inner.nsim()), got: format!("{}, {}, i = {i}", xs.len(), us.len()) }.into());
+        if xs.len() != p || us.len() != m || i >= self.inner.nsim() {
+            return Err(Error::Dimension { field: "x".into(), expected: format!("x of length {p}, out of length {m}, i < {}", self.inner.nsim()), got: format!("{}, {}, i = {i}", xs.len(), us.len()) }.into());
         }
         self.inner.step_into(i, xs, us);
         if let Some(mut seen) = seen {
@@ -555,7 +565,7 @@ impl PyController {
     /// One control step of loop `i`; returns `u` (shape `(ninputs,)`).
     #[pyo3(signature = (x, i=0))]
     fn step<'py>(&mut self, py: Python<'py>, x: Vec<f64>, i: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let (n, m) = (self.inner.law.nstates(), self.inner.law.ninputs());
+        let (n, m) = (self.inner.noutputs(), self.inner.law.ninputs());
         if x.len() != n || i >= self.inner.nsim() {
             return Err(Error::Dimension { field: "x".into(), expected: format!("length {n}, i < {}", self.inner.nsim()), got: format!("length {}, i = {i}", x.len()) }.into());
         }
@@ -565,7 +575,7 @@ impl PyController {
     }
     /// One control step of every loop: `x` `(nsim, nstates)` in, `(nsim, ninputs)` out.
     fn step_batch<'py>(&mut self, py: Python<'py>, x: PyReadonlyArray2<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (n, m, k) = (self.inner.law.nstates(), self.inner.law.ninputs(), self.inner.nsim());
+        let (n, m, k) = (self.inner.noutputs(), self.inner.law.ninputs(), self.inner.nsim());
         let shape = x.as_array().shape().to_vec();
         if shape != [k, n] {
             return Err(Error::Dimension { field: "x".into(), expected: format!("({k}, {n})"), got: format!("{shape:?}") }.into());
@@ -598,6 +608,57 @@ fn spectral_abscissa_multi(A0: PyReadonlyArray2<f64>, delayed: Vec<(PyReadonlyAr
     Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }
 
+
+/// A state estimator for the loop controller (see the crate's `estimator` module).
+#[pyclass(name = "Estimator", module = "riplmi._native", frozen)]
+pub struct PyEstimator {
+    inner: crate::estimator::Estimator,
+}
+
+#[pymethods]
+impl PyEstimator {
+    /// The measurement is the whole state (`n` values), for `ninputs` inputs.
+    #[staticmethod]
+    fn state(n: usize, ninputs: usize) -> Self {
+        PyEstimator { inner: crate::estimator::Estimator::state(n, ninputs) }
+    }
+    /// Positions measured at the state indices `positions`; each rate (the next index) by
+    /// backward difference over `period`, low-passed at `cutoff_hz` when given.
+    #[staticmethod]
+    #[pyo3(signature = (n, ninputs, positions, period, cutoff_hz=None))]
+    fn difference(n: usize, ninputs: usize, positions: Vec<usize>, period: f64, cutoff_hz: Option<f64>) -> PyResult<Self> {
+        Ok(PyEstimator { inner: crate::estimator::Estimator::difference(n, ninputs, positions, period, cutoff_hz)? })
+    }
+    /// The current-estimator observer on `x⁺ = Φx + Γu + Γ_d x(k − d)`, `y = Cx`, gain `K`.
+    #[staticmethod]
+    #[pyo3(signature = (Phi, Gamma, Gd, C, K, delay, period))]
+    fn observer(Phi: PyReadonlyArray2<f64>, Gamma: PyReadonlyArray2<f64>, Gd: PyReadonlyArray2<f64>, C: PyReadonlyArray2<f64>, K: PyReadonlyArray2<f64>, delay: usize, period: f64) -> PyResult<Self> {
+        Ok(PyEstimator { inner: crate::estimator::Estimator::observer(from_py2(&Phi), from_py2(&Gamma), from_py2(&Gd), from_py2(&C), from_py2(&K), delay, period)? })
+    }
+    #[getter]
+    fn noutputs(&self) -> usize {
+        self.inner.noutputs()
+    }
+    #[getter]
+    fn nstates(&self) -> usize {
+        self.inner.nstates()
+    }
+}
+
+/// Control-quality figures of `u` (`(N, m)`) at `time` over `t >= transient`, as JSON.
+#[pyfunction]
+#[pyo3(signature = (time, u, *, transient, u_max=None, window=crate::metrics::HF_WINDOW))]
+fn control_quality(time: PyReadonlyArray1<f64>, u: PyReadonlyArray2<f64>, transient: f64, u_max: Option<f64>, window: f64) -> PyResult<String> {
+    let t: Vec<f64> = time.as_array().iter().copied().collect();
+    let shape = u.as_array().shape().to_vec();
+    if shape[0] != t.len() {
+        return Err(Error::Dimension { field: "u".into(), expected: format!("{} rows (one per time)", t.len()), got: format!("{}", shape[0]) }.into());
+    }
+    let us: Vec<f64> = u.as_array().iter().copied().collect();
+    let q = crate::metrics::control_quality(&t, &us, shape[1], transient, u_max, window)?;
+    Ok(serde_json::to_string(&q).unwrap_or_default())
+}
+
 /// Names of the built-in systems.
 #[pyfunction]
 fn builtin_systems() -> Vec<&'static str> {
@@ -611,6 +672,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySystem>()?;
     m.add_class::<PySynthesis>()?;
     m.add_class::<PyController>()?;
+    m.add_class::<PyEstimator>()?;
+    m.add_function(wrap_pyfunction!(control_quality, m)?)?;
     m.add_function(wrap_pyfunction!(synthesize, m)?)?;
     m.add_function(wrap_pyfunction!(spectral_abscissa, m)?)?;
     m.add_function(wrap_pyfunction!(spectral_abscissa_multi, m)?)?;

@@ -1,0 +1,224 @@
+//! State estimation in the sampled loop: what the control law is given when only some states
+//! (the angles of a rig's encoders) are measured.
+//!
+//! Three kinds, all run once per control period `T` on the (possibly delayed) measurement `y`:
+//! - [`EstimatorKind::State`]: `y` is the whole state (ideal sensors); `x̂ = y`.
+//! - [`EstimatorKind::Difference`]: `y` holds positions; each position's rate (the next state)
+//!   is the backward difference `(yₖ − yₖ₋₁)/T`, optionally through a first-order low-pass with
+//!   the pole matched to a cut-off `f_c`: `vₖ = a vₖ₋₁ + (1 − a)(yₖ − yₖ₋₁)/T`, `a = e^{−2π f_c T}`
+//!   (the "filtered derivative" `s/(1 + s/ω_c)` of digital control texts; `a = 0` is the raw
+//!   difference). The first step has no previous sample: its rates are 0.
+//! - [`EstimatorKind::Observer`]: a discrete observer in the current-estimator form (Franklin,
+//!   Powell and Workman, *Digital Control of Dynamic Systems*, §8.2) on a model
+//!   `xₖ₊₁ = Φ xₖ + Γ uₖ + Γ_d x_{k−d}` (the last term the plant's delayed state, `d` control
+//!   periods back, held over the period):
+//!   `x̄ₖ = Φ x̂ₖ₋₁ + Γ uₖ₋₁ + Γ_d x̂ₖ₋₁₋d`, then `x̂ₖ = x̄ₖ + K (yₖ − C x̄ₖ)`. `uₖ₋₁` is the input
+//!   the loop sent to the plant at the previous step. The first estimate is the least-squares
+//!   state of the first measurement, `x̂₀ = C⁺ y₀` (the rates of a rig at rest: 0), and the
+//!   estimates before it, for the delayed term, are `x̂₀` (a constant history, like the plant's).
+//!   `K` comes from the caller (a steady-state Kalman gain, or any Luenberger gain).
+#![allow(non_snake_case)]
+
+use nalgebra::DMatrix;
+
+use crate::error::{Error, Result};
+use crate::linalg::all_finite;
+
+/// What an [`Estimator`] does.
+#[derive(Debug, Clone)]
+pub enum EstimatorKind {
+    /// `y` is the state.
+    State,
+    /// Positions measured at the state indices `positions`, rates (index + 1) by difference.
+    Difference {
+        /// State index of each measured position; its rate is the next state.
+        positions: Vec<usize>,
+        /// Low-pass pole `a ∈ [0, 1)` (0: the raw difference).
+        a: f64,
+    },
+    /// A current-estimator observer.
+    Observer {
+        Phi: DMatrix<f64>,
+        Gamma: DMatrix<f64>,
+        Gd: DMatrix<f64>,
+        C: DMatrix<f64>,
+        K: DMatrix<f64>,
+        /// `d`, control periods.
+        delay: usize,
+        /// `C⁺` for the first estimate.
+        Cpinv: DMatrix<f64>,
+    },
+}
+
+/// A state estimator for `nsim` independent loops; nothing is allocated after construction.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    kind: EstimatorKind,
+    n: usize,
+    p: usize,
+    m: usize,
+    period: f64,
+    nsim: usize,
+    // per loop: previous measurement (p), estimate (n), ring of past estimates (observer: d + 1)
+    prev: Vec<f64>,
+    xhat: Vec<f64>,
+    ring: Vec<f64>,
+    steps: Vec<usize>,
+    scratch: Vec<f64>,
+}
+
+impl Estimator {
+    /// `y` is the state (`n` values).
+    pub fn state(n: usize, ninputs: usize) -> Self {
+        Self::build(EstimatorKind::State, n, n, ninputs, 1.0)
+    }
+
+    /// Positions at the state indices `positions` (each rate is the next index), rates by
+    /// backward difference over `period`; `cutoff_hz` > 0 low-passes them, `None` is the raw
+    /// difference.
+    pub fn difference(n: usize, ninputs: usize, positions: Vec<usize>, period: f64, cutoff_hz: Option<f64>) -> Result<Self> {
+        if !(period.is_finite() && period > 0.0) {
+            return Err(Error::invalid("period", "must be finite and > 0"));
+        }
+        if positions.is_empty() || positions.iter().any(|&i| i + 1 >= n) {
+            return Err(Error::invalid("positions", format!("each position index must have a rate after it (< {})", n.saturating_sub(1))));
+        }
+        let a = match cutoff_hz {
+            None => 0.0,
+            Some(f) if f.is_finite() && f > 0.0 => (-2.0 * std::f64::consts::PI * f * period).exp(),
+            Some(_) => return Err(Error::invalid("bandwidth", "must be finite and > 0 Hz")),
+        };
+        let p = positions.len();
+        Ok(Self::build(EstimatorKind::Difference { positions, a }, n, p, ninputs, period))
+    }
+
+    /// The observer `x̂ₖ = x̄ₖ + K(yₖ − C x̄ₖ)` on `xₖ₊₁ = Φxₖ + Γuₖ + Γ_d x_{k−d}`.
+    pub fn observer(Phi: DMatrix<f64>, Gamma: DMatrix<f64>, Gd: DMatrix<f64>, C: DMatrix<f64>, K: DMatrix<f64>, delay: usize, period: f64) -> Result<Self> {
+        let n = Phi.nrows();
+        let p = C.nrows();
+        let m = Gamma.ncols();
+        let check = |field: &str, M: &DMatrix<f64>, r: usize, c: usize| -> Result<()> {
+            if M.shape() != (r, c) {
+                return Err(Error::Dimension { field: field.into(), expected: format!("{r} x {c}"), got: format!("{} x {}", M.nrows(), M.ncols()) });
+            }
+            if !all_finite(M) {
+                return Err(Error::NonFinite { field: field.into() });
+            }
+            Ok(())
+        };
+        check("Phi", &Phi, n, n)?;
+        check("Gamma", &Gamma, n, m)?;
+        check("Gd", &Gd, n, n)?;
+        check("C", &C, p, n)?;
+        check("K", &K, n, p)?;
+        if !(period.is_finite() && period > 0.0) {
+            return Err(Error::invalid("period", "must be finite and > 0"));
+        }
+        let Cpinv = C.clone().pseudo_inverse(1e-12).map_err(|e| Error::invalid("C", e.to_string()))?;
+        let mut e = Self::build(EstimatorKind::Observer { Phi, Gamma, Gd, C, K, delay, Cpinv }, n, p, m, period);
+        e.ring = vec![0.0; e.nsim * (delay + 1) * n];
+        Ok(e)
+    }
+
+    fn build(kind: EstimatorKind, n: usize, p: usize, m: usize, period: f64) -> Self {
+        Estimator { kind, n, p, m, period, nsim: 1, prev: vec![0.0; p], xhat: vec![0.0; n], ring: Vec::new(), steps: vec![0], scratch: vec![0.0; 2 * n + p] }
+    }
+
+    /// The same estimator for `nsim` loops (fresh histories).
+    pub fn for_loops(mut self, nsim: usize) -> Result<Self> {
+        if nsim == 0 {
+            return Err(Error::invalid("nsim", "must be >= 1"));
+        }
+        let ring_per = if self.nsim > 0 { self.ring.len() / self.nsim } else { 0 };
+        self.nsim = nsim;
+        self.prev = vec![0.0; nsim * self.p];
+        self.xhat = vec![0.0; nsim * self.n];
+        self.ring = vec![0.0; nsim * ring_per];
+        self.steps = vec![0; nsim];
+        Ok(self)
+    }
+
+    /// Number of measured values.
+    pub fn noutputs(&self) -> usize {
+        self.p
+    }
+
+    /// Number of states estimated.
+    pub fn nstates(&self) -> usize {
+        self.n
+    }
+
+    /// Number of inputs (of the observer's model).
+    pub fn ninputs(&self) -> usize {
+        self.m
+    }
+
+    /// The control period it was built for.
+    pub fn period(&self) -> f64 {
+        self.period
+    }
+
+    /// Forget every loop's history.
+    pub fn reset(&mut self) {
+        self.steps.iter_mut().for_each(|s| *s = 0);
+    }
+
+    /// One step of loop `i`: measurement `y` (`p`), the input sent at the previous step
+    /// `u_prev` (`m`), the estimate into `xhat` (`n`).
+    pub fn update(&mut self, i: usize, y: &[f64], u_prev: &[f64], xhat: &mut [f64]) {
+        let (n, p) = (self.n, self.p);
+        let k = self.steps[i];
+        let prev = &mut self.prev[i * p..(i + 1) * p];
+        let xs = &mut self.xhat[i * n..(i + 1) * n];
+        match &self.kind {
+            EstimatorKind::State => xs.copy_from_slice(y),
+            EstimatorKind::Difference { positions, a } => {
+                for (j, &ix) in positions.iter().enumerate() {
+                    let rate = if k == 0 { 0.0 } else { (y[j] - prev[j]) / self.period };
+                    let v = if k == 0 { 0.0 } else { a * xs[ix + 1] + (1.0 - a) * rate };
+                    xs[ix] = y[j];
+                    xs[ix + 1] = v;
+                }
+                prev.copy_from_slice(y);
+            }
+            EstimatorKind::Observer { Phi, Gamma, Gd, C, K, delay, Cpinv } => {
+                let d = *delay;
+                let ring = &mut self.ring[i * (d + 1) * n..(i + 1) * (d + 1) * n];
+                let (xbar, rest) = self.scratch.split_at_mut(n);
+                let innov = &mut rest[..p];
+                if k == 0 {
+                    for r in 0..n {
+                        xs[r] = (0..p).map(|c| Cpinv[(r, c)] * y[c]).sum();
+                    }
+                    for s in 0..=d {
+                        ring[s * n..(s + 1) * n].copy_from_slice(xs);
+                    }
+                } else {
+                    // slot j mod (d + 1) holds x̂ⱼ: x̂ₖ₋₁₋d is in slot k mod (d + 1) (x̂₀ before 0)
+                    let old = k % (d + 1);
+                    let xd = &ring[old * n..(old + 1) * n];
+                    for r in 0..n {
+                        let mut s = 0.0;
+                        for c in 0..n {
+                            s += Phi[(r, c)] * xs[c] + Gd[(r, c)] * xd[c];
+                        }
+                        for (c, uc) in u_prev.iter().enumerate() {
+                            s += Gamma[(r, c)] * uc;
+                        }
+                        xbar[r] = s;
+                    }
+                    for r in 0..p {
+                        innov[r] = y[r] - (0..n).map(|c| C[(r, c)] * xbar[c]).sum::<f64>();
+                    }
+                    for r in 0..n {
+                        xs[r] = xbar[r] + (0..p).map(|c| K[(r, c)] * innov[c]).sum::<f64>();
+                    }
+                    let slot = k % (d + 1);
+                    ring[slot * n..(slot + 1) * n].copy_from_slice(xs);
+                }
+            }
+        }
+        xhat.copy_from_slice(xs);
+        self.steps[i] = k + 1;
+    }
+}
