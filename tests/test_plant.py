@@ -18,17 +18,17 @@ def _steps(model, seconds):
 
 
 def _coupled_rhs(v: RipVariant):
-    """The rotary-pendulum equations from the parameters (Lagrange, α = 0 upright):
-    M(α) q̈ + c(q, q̇) = τ, M = [[J + m r² + B_p sin²α + I_a cos²α, −C_p cos α], [·, B_p]]."""
+    """The rotary-pendulum equations from the parameters (Lagrange, α = 0 upright, (9)'s signs):
+    M(α) q̈ + c(q, q̇) = τ, M = [[A_p − I_a + B_p sin²α + I_a cos²α, C_p cos α], [·, B_p]]."""
     P = PARAMS
-    J = P["J_b"] + P["m_p"] * P["r_a"] ** 2
+    J = P["A_p"] - IA  # rip.xml puts M_θθ = A_p exactly at upright, the rod's axial inertia included
 
     def rhs(t, x):
         a, ad, th, thd = x
         Mtt = J + P["B_p"] * math.sin(a) ** 2 + IA * math.cos(a) ** 2
-        Mta = -P["C_p"] * math.cos(a)
+        Mta = P["C_p"] * math.cos(a)
         tau_t = (-v.arm_damping * thd - v.arm_stiffness * th - (P["B_p"] - IA) * math.sin(2 * a) * ad * thd
-                 - P["C_p"] * math.sin(a) * ad**2)
+                 + P["C_p"] * math.sin(a) * ad**2)
         tau_a = (P["B_p"] - IA) * math.sin(a) * math.cos(a) * thd**2 + P["D_p"] * math.sin(a) - v.pendulum_damping * ad
         acc = np.linalg.solve([[Mtt, Mta], [Mta, P["B_p"]]], [tau_t, tau_a])
         return [ad, acc[1], thd, acc[0]]
@@ -56,8 +56,10 @@ def test_physical_parameters_reproduce_the_printed_constants():
     model, data = plant.load_rip(**RipVariant.ideal().__dict__)
     M = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, M)
-    # (θ, α) block at upright: [[A_p, −C_p], [−C_p, B_p]] (+ the rod's tiny axial inertia)
-    np.testing.assert_allclose(M, [[3.291 + IA, -0.237], [-0.237, 0.237]], atol=1e-6)
+    # (θ, α) block at upright: [[A_p, C_p], [C_p, B_p]], A_p exactly (the armature takes the rest of J_b)
+    # (the XML's 8-digit mass and lengths: B_p and C_p to 1e-8)
+    assert abs(M[0, 0] - 3.291) < 1e-10
+    np.testing.assert_allclose(M, [[3.291, 0.237], [0.237, 0.237]], rtol=0, atol=1e-8)
 
 
 def test_free_response_matches_the_coupled_equations():

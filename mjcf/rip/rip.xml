@@ -20,20 +20,24 @@
     <body name="base" childclass="rip">
       <geom class="visual" type="cylinder" size="0.08 0.2" pos="0 0 0.2" rgba="0.25 0.25 0.3 1"/>
       <body name="arm" pos="0 0 0.42">
-        <!-- motor side of the gear: armature 2.5 kg m^2 of J_b (reflected motor and gear inertia);
-             arm damping F_p, elasticity H_p and Coulomb friction G_p act here -->
-        <joint name="motor" type="hinge" axis="0 0 1" armature="2.5" damping="14.283" stiffness="1.72"
+        <!-- motor side of the gear: armature = J_b minus the arm rod = 2.9504 kg m^2 (reflected motor
+             and gear inertia; J_b = A_p - m_p r_a^2 = 2.975 kg m^2 in all); arm damping F_p, elasticity
+             H_p and Coulomb friction G_p act here -->
+        <joint name="motor" type="hinge" axis="0 0 1" armature="2.95039279421" damping="14.283" stiffness="1.72"
                frictionloss="1.428" solreffriction="0.002 1"/>
-        <!-- gear play: the arm turns up to +-play relative to the motor (default 0.005 rad) -->
-        <joint name="play" type="hinge" axis="0 0 1" range="-0.005 0.005" solreflimit="0.002 1"
+        <!-- gear play: the arm turns up to +-play relative to the motor (default 0.005 rad); the stop's
+             softness is set from play_timeconst and play_restitution in code (these are the defaults) -->
+        <joint name="play" type="hinge" axis="0 0 1" range="-0.005 0.005" solreflimit="0.002 0.2155"
                solimplimit="0.99 0.999 0.001"/>
-        <!-- arm side of J_b: 0.475 kg m^2 about the axis (J_b = 2.975 kg m^2 in all) -->
-        <inertial pos="0 0 0" mass="0.5" diaginertia="0.25 0.25 0.475"/>
+        <!-- the arm as a uniform rod of 0.5 kg and length r_a: centre of mass at r_a/2, m r_a^2/12 about
+             its centre, m r_a^2/3 = 0.0246 kg m^2 about the motor axis -->
+        <inertial pos="0.192082785 0 0" mass="0.5" diaginertia="5.625e-5 0.0061492994 0.0061492994"/>
         <geom class="visual" type="capsule" fromto="0 0 0 0.38416557 0 0" size="0.015"/>
         <!-- pendulum pivot at the arm's tip, r_a = 0.3842 m -->
         <body name="pendulum" pos="0.38416557 0 0">
-          <!-- pendulum damping E_p -->
-          <joint name="pendulum" type="hinge" axis="1 0 0" damping="0.0132"/>
+          <!-- axis -x: alpha > 0 tilts the pendulum towards +theta (the arm's direction of travel), the
+               sign convention of the paper's (9)-(10); pendulum damping E_p, pivot Coulomb friction 0 -->
+          <joint name="pendulum" type="hinge" axis="-1 0 0" damping="0.0132" frictionloss="0"/>
           <!-- uniform rod m_p = 2.1412 kg, l_p = 0.5762 m: I = m l^2/12 about its centre, B_p = m l^2/3 -->
           <inertial pos="0 0 0.28812417" mass="2.14116539" diaginertia="0.05925 0.05925 1e-5"/>
           <geom class="visual" type="capsule" fromto="0 0 0 0 0 0.57624835" size="0.012" rgba="0.85 0.3 0.2 1"/>
@@ -51,8 +55,9 @@
   </tendon>
 
   <actuator>
-    <!-- input gain I_p: the torque on the motor is I_p u; |u| <= 20 (torque 127.6 N m) -->
-    <motor name="motor" joint="motor" gear="6.38" ctrlrange="-20 20"/>
+    <!-- input gain I_p: the torque on the motor is I_p u, u the amplifier's command voltage; |u| <= 10 V,
+         the standard analogue command range of servo amplifiers and DAQ outputs (torque 63.8 N m) -->
+    <motor name="motor" joint="motor" gear="6.38" ctrlrange="-10 10"/>
   </actuator>
 
   <sensor>

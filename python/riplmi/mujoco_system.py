@@ -8,7 +8,7 @@
   matrix at upright, read from MuJoCo).
 - ``φ = G ψ`` with ``G = [e2 e4]``: the residual of MuJoCo's own accelerations against ``A x``,
   bounded by ``L = ℓ I`` in the sector form on the box ``|α|, |α̇|, |θ̇| ≤ r`` (``θ`` free: it
-  enters only linearly), ``r`` found by bisection over sampled states.
+  enters only linearly), ``r`` found by bisection over sampled states (with a 5% margin).
 - The Coulomb friction ``G_p`` is a bounded disturbance, ``‖w‖ ≤ G_p ‖M⁻¹ e_θ‖`` (at upright).
 """
 
@@ -26,6 +26,10 @@ from riplmi._native import System
 __all__ = ["rip_mujoco", "lipschitz_check", "residual"]
 
 REGION_SAMPLES = 4000
+#: The bisection asks ``‖ψ‖ ≤ REGION_MARGIN · ℓ ‖x‖`` on its samples: a sampled maximum
+#: underestimates the supremum, and without the margin a denser check (``lipschitz_check``, 5× the
+#: samples) found ratios up to 1.024 on the region's edge.
+REGION_MARGIN = 0.95
 
 
 @functools.lru_cache(maxsize=4)
@@ -89,7 +93,7 @@ def lipschitz_check(sys: System, *, half_widths: Any = None, samples: int = 2000
 def _region_holds(ell: float, r: float) -> bool:
     X = _samples(np.array([r, r, 1.0, r]), REGION_SAMPLES)
     psi = residual(X)
-    return bool(np.all(np.linalg.norm(psi, axis=1) <= ell * np.linalg.norm(X, axis=1) + 0.0))
+    return bool(np.all(np.linalg.norm(psi, axis=1) <= REGION_MARGIN * ell * np.linalg.norm(X, axis=1)))
 
 
 @functools.lru_cache(maxsize=16)
@@ -125,7 +129,8 @@ def rip_mujoco(*, lipschitz: float = 1.0, tau: float | None = None) -> System:
         "A, B: MuJoCo linearisation at upright (rigid, no friction); A1: the delayed coupling of (12), "
         f"a torque c 1^T x(t - tau) on the arm, c = (A_p B_p - C_p^2)/B_p = {c:.4f}, through M^-1",
         f"L = {lipschitz:g} I bounds psi (MuJoCo's accelerations minus A x) on |alpha|, |alpha_dot|, "
-        f"|theta_dot| <= {r:.4f} (theta free), by bisection over {REGION_SAMPLES} samples per box",
+        f"|theta_dot| <= {r:.4f} (theta free), by bisection over {REGION_SAMPLES} samples per box "
+        f"(with a {1 - REGION_MARGIN:.0%} margin)",
         f"Coulomb friction G_p = {plant.PARAMS['G_p']} is a bounded disturbance, |w| <= {w:.4f} (at upright)",
     ]
     return systems.from_matrices(

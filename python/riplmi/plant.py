@@ -2,8 +2,11 @@
 
 The model is the full coupled rotary (Furuta) pendulum with the parameters that equation (11) and
 the printed constants imply (ERRATA §6), gear backlash by MuJoCo's two-hinge recipe, Coulomb
-friction (``frictionloss``), and the paper's input ``I_p u``. ``α = 0`` is upright. State order
-everywhere: ``x = [α, α̇, θ, θ̇]`` (pendulum angle and rate, arm angle and rate).
+friction (``frictionloss``, optionally with stiction: :class:`Friction`), and the paper's input
+``I_p u``. ``α = 0`` is upright. State order everywhere: ``x = [α, α̇, θ, θ̇]`` (pendulum angle and
+rate, arm angle and rate), with the signs of (9)–(10): ``θ`` about ``+z``, and ``α > 0`` tilts the
+pendulum towards ``+θ`` (the pendulum hinge turns about the arm's ``−x`` axis), so that MuJoCo's
+equations are (9)–(10) term by term plus the inertial coupling ``C_p cos α`` they omit.
 
 Variants are made with ``mujoco.MjSpec`` from the one XML: :func:`load_rip` takes them as keyword
 arguments (see :class:`RipVariant`).
@@ -21,7 +24,8 @@ import numpy as np
 
 from riplmi._native import RiplmiError
 
-__all__ = ["RipVariant", "Encoders", "load_rip", "linearize", "state", "set_state", "mjcf_path", "coupling_gain", "PARAMS"]
+__all__ = ["RipVariant", "Encoders", "Friction", "load_rip", "linearize", "state", "set_state", "mjcf_path",
+           "coupling_gain", "restitution_to_dampratio", "PARAMS", "ARM"]
 
 #: Physical parameters implied by (11) and the printed constants (ERRATA §6); g = 9.81.
 _G = 9.81
@@ -33,6 +37,23 @@ PARAMS = {
     "A_p": _Ap, "B_p": _Bp, "C_p": _Cp, "D_p": _Dp, "E_p": 0.0132, "F_p": 14.283, "G_p": 1.428,
     "H_p": 1.72, "I_p": 6.38, "m_p": _MP, "l_p": _LP, "r_a": _RA, "J_b": _Ap - _MP * _RA**2, "g": _G,
 }
+
+#: The split of ``J_b`` in ``rip.xml``: the arm is a uniform rod of ``mass`` and length ``r_a``
+#: (``m r_a²/3`` about the motor axis); the rest of ``J_b`` (less the pendulum rod's axial inertia,
+#: so that ``M_θθ = A_p`` exactly at upright) is the motor hinge's armature, the reflected motor
+#: and gear inertia.
+ARM = {"mass": 0.5, "pivot_inertia": 0.5 * _RA**2 / 3, "pendulum_axial_inertia": 1e-5}
+ARM["armature"] = _Ap - _MP * _RA**2 - ARM["pivot_inertia"] - ARM["pendulum_axial_inertia"]
+
+
+def restitution_to_dampratio(e: float) -> float:
+    """Damping ratio ``ζ`` of a linear spring-damper whose impact has coefficient of restitution
+    ``e`` (the rebound speed over the impact speed, ``e = exp(−ζπ/√(1−ζ²))``): ``ζ = −ln e /
+    √(π² + ln² e)``; ``e = 0`` gives ``ζ = 1`` (critically damped: no rebound)."""
+    if e <= 0.0:
+        return 1.0
+    le = math.log(e)
+    return -le / math.sqrt(math.pi**2 + le * le)
 
 
 def mjcf_path(name: str = "scene.xml") -> str:
@@ -50,18 +71,37 @@ class RipVariant:
     play : float
         Gear play (rad): the arm turns up to ``±play`` relative to the motor. 0 removes the play
         hinge, which makes the model exactly the rigid one.
+    play_timeconst : float
+        Softness of the gear-play stop (s): MuJoCo's ``solreflimit`` time constant of the play
+        hinge's limit (default 0.002 s; it must be ``>= 2 timestep``, MuJoCo's own clamp, which
+        is an error here instead of a silent change). The stop is a spring-damper in the gap
+        coordinate of natural frequency ``1/(play_timeconst · ζ)`` and damping ratio ``ζ``.
+    play_restitution : float
+        Coefficient of restitution ``e`` of the stop, ``0 <= e < 1`` (default 0.5), mapped to the
+        damping ratio ``ζ = −ln e/√(π² + ln² e)`` (``solreflimit``'s ``dampratio``); ``e = 0`` is
+        ``ζ = 1``. See :func:`restitution_to_dampratio`.
     coulomb : float
         Arm Coulomb friction ``G_p`` (N m), MuJoCo ``frictionloss`` on the motor hinge.
+    stiction, stribeck_velocity : float
+        Static friction above ``G_p`` (N m; default 0: none) and the Stribeck velocity ``v_s``
+        (rad/s): the friction level is ``G_p + stiction · exp(−(θ̇_m/v_s)²)``, so the arm breaks
+        away at ``G_s = G_p + stiction``. It acts only where :meth:`Friction.update` is called
+        every physics step (it sets the motor hinge's ``frictionloss`` from its velocity).
+    pendulum_coulomb : float
+        Coulomb friction at the pendulum pivot (N m; default 0, as in (10)), ``frictionloss``.
     arm_damping, arm_stiffness : float
         ``F_p`` (N m s) and ``H_p`` (N m) on the motor hinge.
     pendulum_damping : float
         ``E_p`` (N m s).
     pendulum_mass_scale, arm_inertia_scale : float
-        Multiply ``m_p`` (with its inertia) and the arm-side inertia (uncertainty).
+        Multiply ``m_p`` (with its inertia) and the arm rod's mass and inertia (uncertainty; the
+        motor's armature is not scaled).
     input_gain : float
-        ``I_p``: the motor torque is ``I_p u``.
+        ``I_p``: the motor torque is ``I_p u`` (N m per volt of command).
     u_max : float
-        Actuator limit ``|u| ≤ u_max``.
+        Amplifier limit ``|u| ≤ u_max`` (V). ``u`` is the servo amplifier's command voltage; the
+        default 10 V is the standard ±10 V analogue command range of servo amplifiers and of DAQ
+        analogue outputs (the paper states no limit): a torque limit of ``I_p · 10 = 63.8`` N m.
     timestep : float
         MuJoCo timestep (s).
     encoder_counts_pendulum, encoder_counts_arm : int
@@ -74,22 +114,32 @@ class RipVariant:
         Velocities from MuJoCo's ``qvel`` instead of finite differences of the angles.
     actuator : {"torque", "dcmotor"}
         ``torque``: the paper's input, torque ``I_p u`` (default). ``dcmotor``: MuJoCo's
-        voltage-commanded ``dcmotor`` through the same gear, with torque constant
-        ``motor_constant`` (N m/A) and resistance ``motor_resistance`` (Ω) scaled so that the
-        stall torque is ``I_p u``; its back-EMF adds ``I_p² R`` N m s of damping on the motor.
+        voltage-commanded ``dcmotor`` through the gear ``N = I_p R / K``, with torque constant
+        ``motor_constant`` ``K`` (N m/A) and resistance ``motor_resistance`` ``R`` (Ω), so that the
+        stall torque is ``I_p u``. ``arm_damping`` (``F_p``) is the *total* viscous damping of the
+        arm, back-EMF included (a voltage input makes (9)'s ``F_p`` contain it): the back-EMF
+        damping ``(N K)²/R = I_p² R`` comes from the motor model and the motor hinge keeps only
+        ``F_p − I_p² R`` of mechanical damping (an error if that is negative). Both variants have
+        the same linearisation.
     motor_constant, motor_resistance : float
-        ``K`` and ``R`` of the ``dcmotor`` variant.
+        ``K`` and ``R`` of the ``dcmotor`` variant (defaults 0.1 N m/A, 0.1 Ω: back-EMF damping
+        ``I_p² R = 4.07`` of the 14.283 N m s).
     """
 
     play: float = 0.005
+    play_timeconst: float = 0.002
+    play_restitution: float = 0.5
     coulomb: float = PARAMS["G_p"]
+    stiction: float = 0.0
+    stribeck_velocity: float = 0.05
+    pendulum_coulomb: float = 0.0
     arm_damping: float = PARAMS["F_p"]
     arm_stiffness: float = PARAMS["H_p"]
     pendulum_damping: float = PARAMS["E_p"]
     pendulum_mass_scale: float = 1.0
     arm_inertia_scale: float = 1.0
     input_gain: float = PARAMS["I_p"]
-    u_max: float = 20.0
+    u_max: float = 10.0
     timestep: float = 0.001
     encoder_counts_pendulum: int = 4096
     encoder_counts_arm: int = 4096
@@ -109,9 +159,10 @@ class RipVariant:
 
     def validate(self) -> None:
         """Raise a :class:`RiplmiError` naming the first bad field."""
-        nonneg = ("play", "coulomb", "arm_damping", "arm_stiffness", "pendulum_damping", "velocity_filter")
+        nonneg = ("play", "coulomb", "arm_damping", "arm_stiffness", "pendulum_damping", "velocity_filter",
+                  "play_restitution", "stiction", "pendulum_coulomb")
         positive = ("pendulum_mass_scale", "arm_inertia_scale", "input_gain", "u_max", "timestep", "motor_constant",
-                    "motor_resistance")
+                    "motor_resistance", "play_timeconst", "stribeck_velocity")
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name in nonneg + positive and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
@@ -130,6 +181,20 @@ class RipVariant:
             raise RiplmiError(f"arm_encoder: must be 'arm' or 'motor', got {self.arm_encoder!r}")
         if self.actuator not in ("torque", "dcmotor"):
             raise RiplmiError(f"actuator: must be 'torque' or 'dcmotor', got {self.actuator!r}")
+        if self.play_restitution >= 1.0:
+            raise RiplmiError(f"play_restitution: must be < 1 (a stop with no damping), got {self.play_restitution}")
+        if self.play_timeconst < 2 * self.timestep * (1 - 1e-12):
+            raise RiplmiError(f"play_timeconst: must be >= 2 timestep = {2 * self.timestep:g} s (MuJoCo clamps it "
+                              f"there), got {self.play_timeconst}")
+        if self.actuator == "dcmotor" and self.arm_damping < self.back_emf_damping * (1 - 1e-12):
+            raise RiplmiError(f"motor_resistance: the back-EMF damping input_gain^2 R = {self.back_emf_damping:.4g} "
+                              f"N m s exceeds arm_damping = {self.arm_damping:g} (the total); need R <= "
+                              f"{self.arm_damping / self.input_gain**2:.4g} ohm")
+
+    @property
+    def back_emf_damping(self) -> float:
+        """``(N K)²/R = I_p² R`` (N m s): the damping of the ``dcmotor`` variant's back-EMF."""
+        return self.input_gain**2 * self.motor_resistance
 
 
 def _spec(path: str, v: RipVariant):
@@ -146,10 +211,13 @@ def _spec(path: str, v: RipVariant):
     if motor is None or pend is None:
         raise RiplmiError(f"mjcf: {path}: needs hinges named 'motor' and 'pendulum'")
     # MuJoCo 4: damping and stiffness are polynomial coefficients (a, b, c); only the linear one
-    motor.damping = [v.arm_damping, 0.0, 0.0]
+    # F_p is the total viscous damping; the dcmotor's back-EMF supplies I_p^2 R of it
+    mech = v.arm_damping - (v.back_emf_damping if v.actuator == "dcmotor" else 0.0)
+    motor.damping = [max(mech, 0.0), 0.0, 0.0]
     motor.stiffness = [v.arm_stiffness, 0.0, 0.0]
     motor.frictionloss = v.coulomb
     pend.damping = [v.pendulum_damping, 0.0, 0.0]
+    pend.frictionloss = v.pendulum_coulomb
     act = spec.actuator("motor")
     if v.actuator == "dcmotor":
         # voltage u through the gear N: torque N K (u - N K w) / R; N K / R = I_p keeps the stall torque I_p u
@@ -163,6 +231,7 @@ def _spec(path: str, v: RipVariant):
     pb.mass *= v.pendulum_mass_scale
     pb.inertia = [i * v.pendulum_mass_scale for i in pb.inertia]
     ab = spec.body("arm")
+    ab.mass *= v.arm_inertia_scale
     ab.inertia = [i * v.arm_inertia_scale for i in ab.inertia]
     play = spec.joint("play")
     if v.play == 0.0:
@@ -178,11 +247,13 @@ def _spec(path: str, v: RipVariant):
         if play is None:
             raise RiplmiError(f"mjcf: {path}: play > 0 needs a hinge named 'play'")
         play.range = [-v.play, v.play]
+        play.solref_limit = [v.play_timeconst, restitution_to_dampratio(v.play_restitution)]
     # the sensor settings travel with the model, as numerics
     for name, value in (("encoder_counts_pendulum", v.encoder_counts_pendulum), ("encoder_counts_arm", v.encoder_counts_arm),
                         ("arm_encoder_on_motor", 1.0 if v.arm_encoder == "motor" else 0.0),
                         ("velocity_filter", v.velocity_filter), ("ideal_velocity", 1.0 if v.ideal_velocity else 0.0),
-                        ("play", v.play)):
+                        ("play", v.play), ("coulomb", v.coulomb), ("stiction", v.stiction),
+                        ("stribeck_velocity", v.stribeck_velocity)):
         spec.add_numeric(name=f"rip_{name}", data=[float(value)], size=1)
     return spec
 
@@ -218,7 +289,7 @@ def load_rip(path: str | None = None, **variant: Any):
 
 
 def variant_of(model) -> RipVariant:
-    """The sensor part of the variant a model was loaded with (from its numerics)."""
+    """The sensor and friction part of the variant a model was loaded with (from its numerics)."""
     def num(name: str, default: float) -> float:
         import mujoco
 
@@ -232,6 +303,9 @@ def variant_of(model) -> RipVariant:
         arm_encoder="motor" if num("arm_encoder_on_motor", 0) else "arm",
         velocity_filter=num("velocity_filter", 0.0),
         ideal_velocity=bool(num("ideal_velocity", 1.0)),
+        coulomb=num("coulomb", 0.0),
+        stiction=num("stiction", 0.0),
+        stribeck_velocity=num("stribeck_velocity", RipVariant.stribeck_velocity),
     )
 
 
@@ -262,6 +336,48 @@ def set_state(model, data, x: Any) -> None:
     data.qvel[:] = 0.0
     data.qpos[a], data.qvel[a], data.qpos[m], data.qvel[m] = x
     mujoco.mj_forward(model, data)
+
+
+class Friction:
+    """Stiction with a Stribeck curve on the motor hinge: before every physics step, :meth:`update`
+    sets the hinge's ``frictionloss`` (the level MuJoCo's friction constraint holds) to
+    ``G_p + (G_s − G_p) exp(−(θ̇_m/v_s)²)`` from the motor velocity ``θ̇_m`` now. At rest the level
+    is ``G_s``, so a torque below ``G_s`` does not start the arm; once moving it falls to ``G_p``.
+    A model without stiction (``stiction = 0``) is left alone. Cheap (a few float operations, no
+    array allocation); it writes ``model.dof_frictionloss``, so one ``Friction`` per model.
+
+    MuJoCo has no velocity-dependent ``frictionloss``; its ``dcmotor`` LuGre friction (a bristle
+    state) would need a stiff activation that the 1 ms RK4 step does not resolve.
+    """
+
+    __slots__ = ("_fl", "_qvel_dof", "_qvel", "gp", "excess", "inv_vs", "active")
+
+    def __init__(self, model, data=None):
+        v = variant_of(model)
+        mo, _, _ = _dofs(model)
+        self._fl = model.dof_frictionloss
+        self._qvel_dof = mo
+        self.gp = float(v.coulomb)
+        self.excess = float(v.stiction)
+        self.inv_vs = 1.0 / float(v.stribeck_velocity)
+        self.active = self.excess > 0.0
+        if self.active:
+            self._fl[mo] = self.gp + self.excess  # at rest: the breakaway level
+        self._qvel = None if data is None else data.qvel
+
+    def level(self, velocity: float) -> float:
+        """The friction level (N m) at a motor velocity (rad/s)."""
+        z = velocity * self.inv_vs
+        return self.gp + self.excess * math.exp(-z * z)
+
+    def update(self, data=None) -> None:
+        """Set the motor hinge's friction level from ``data``'s motor velocity (call before each
+        ``mj_step``)."""
+        if not self.active:
+            return
+        q = self._qvel if data is None else data.qvel
+        z = q[self._qvel_dof] * self.inv_vs
+        self._fl[self._qvel_dof] = self.gp + self.excess * math.exp(-z * z)
 
 
 class Encoders:
@@ -377,16 +493,17 @@ def coupling_gain(model) -> float:
     return float((M[mo, mo] * M[a, a] - M[mo, a] ** 2) / M[a, a])
 
 
-def analytic_linearization(v: RipVariant | None = None, *, axial_inertia: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+def analytic_linearization(v: RipVariant | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``A, B`` at upright of the coupled rotary-pendulum equations, written from the parameters
-    (independent of MuJoCo): with ``M = [[A_p + I_a, −C_p], [−C_p, B_p]]`` on ``(θ, α)``,
+    (independent of MuJoCo): with ``M = [[A_p, C_p], [C_p, B_p]]`` on ``(θ, α)`` (the sign of (9)'s
+    convention; the arm's and the pendulum's mass scales applied),
     ``M q̈ = [I_p u − F_p θ̇ − H_p θ, D_p α − E_p α̇]``."""
     v = v or RipVariant.ideal()
     P = PARAMS
     s = v.pendulum_mass_scale
     Bp, Cp, Dp = P["B_p"] * s, P["C_p"] * s, P["D_p"] * s
-    Jb = 2.5 + (P["J_b"] - 2.5) * v.arm_inertia_scale
-    M = np.array([[Jb + P["m_p"] * s * P["r_a"] ** 2 + axial_inertia * s, -Cp], [-Cp, Bp]])
+    Jb = ARM["armature"] + ARM["pivot_inertia"] * v.arm_inertia_scale
+    M = np.array([[Jb + P["m_p"] * s * P["r_a"] ** 2 + ARM["pendulum_axial_inertia"] * s, Cp], [Cp, Bp]])
     Mi = np.linalg.inv(M)
     A = np.zeros((4, 4))
     B = np.zeros((4, 1))
@@ -422,7 +539,7 @@ def compare_with_paper() -> dict[str, Any]:
             f"alpha_ddot from alpha: MuJoCo {A[1, 0]:.3f} against 25.54 in (12): (12) divides D_p by B_p "
             f"alone; the coupled equations give D_p A_p / (A_p B_p - C_p^2)",
             f"theta_ddot from alpha: MuJoCo {A[3, 0]:.3f} against 0 in (12): (9)-(10) omit the inertial "
-            "coupling -C_p cos(alpha) alpha_ddot / theta_ddot, which also puts the arm's damping and "
+            "coupling +C_p cos(alpha) alpha_ddot / theta_ddot (in (9)'s signs), which also puts the arm's damping and "
             f"elasticity into the pendulum row ({A[1, 3]:.3f}, {A[1, 2]:.3f})",
             f"B: MuJoCo [{', '.join(f'{b:.3f}' for b in B.ravel())}] against [0.2, 0.1, 0.1, 1.94]: "
             "the input acts on accelerations only (rows 1 and 3 are 0), and through the coupling on "
