@@ -237,3 +237,329 @@ def test_dcmotor_variant_has_the_stall_torque_and_a_back_emf():
     assert torque < PARAMS["I_p"] * u  # the back-EMF opposes the motion
     with pytest.raises(ValueError, match="^actuator: "):
         plant.load_rip(actuator="stepper")
+
+
+# --- the paper's conventions, term by term ------------------------------------------------------
+
+def _sampled_states(n=40, seed=3):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform([-2.5, -3.0, -2.0, -3.0], [2.5, 3.0, 2.0, 3.0], (n, 4))
+    return X[np.abs(np.sin(X[:, 0])) > 0.05]  # sin α away from 0, so that every term shows
+
+
+def test_mujoco_has_the_terms_and_signs_of_9_and_10():
+    """MuJoCo writes ``M(q) q̈ + qfrc_bias = qfrc_passive + qfrc_actuator + ...``. With (9)–(10)
+    on its left side, row θ: ``A_p θ̈ − C_p sin α α̇² + B_p sin 2α α̇ θ̇ + F_p θ̇ + H_p θ = I_p u``, row
+    α: ``B_p α̈ − B_p sin α cos α θ̇² − D_p sin α + E_p α̇ = 0``. MuJoCo has, besides, what (9)–(10)
+    omit: the inertial coupling ``+C_p cos α`` (θ row: ``C_p cos α α̈``; α row: ``C_p cos α θ̈``) and
+    the arm's ``B_p sin² α`` inertia; and the pendulum rod's axial inertia ``I_a = 1e-5`` (``B_p``
+    becomes ``B_p − I_a`` in the velocity terms, ``A_p + I_a (cos² α − 1)`` on the diagonal)."""
+    P = PARAMS
+    Ap, Bp, Cp, Dp = P["A_p"], P["B_p"], P["C_p"], P["D_p"]
+    v = RipVariant.ideal()
+    model, data = plant.load_rip(**v.__dict__)
+    mo, _, a = plant._dofs(model)
+    M = np.zeros((model.nv, model.nv))
+    for x in _sampled_states():
+        al, ald, th, thd = x
+        plant.set_state(model, data, x)
+        data.ctrl[0] = 0.7
+        mujoco.mj_forward(model, data)
+        s, c = math.sin(al), math.cos(al)
+        # velocity and gravity terms, one by one: (9)'s −C_p sin α α̇² alone (θ̇ = 0) ...
+        plant.set_state(model, data, [al, ald, th, 0.0])
+        bias_t_alpha_only = data.qfrc_bias[mo]
+        assert bias_t_alpha_only == pytest.approx(-Cp * s * ald**2, rel=1e-6, abs=1e-12)
+        # ... (9)'s +B_p sin 2α α̇ θ̇ (what θ̇ adds to the arm row; B_p less I_a) ...
+        plant.set_state(model, data, x)
+        assert data.qfrc_bias[mo] - bias_t_alpha_only == pytest.approx((Bp - IA) * math.sin(2 * al) * ald * thd, rel=1e-6)
+        # ... and (10)'s −B_p sin α cos α θ̇² − D_p sin α (gravity is in MuJoCo's bias)
+        assert data.qfrc_bias[a] == pytest.approx(-(Bp - IA) * s * c * thd**2 - Dp * s, rel=1e-6)
+        plant.set_state(model, data, [al, 0.0, th, 0.0])
+        assert data.qfrc_bias[a] == pytest.approx(-Dp * s, rel=1e-6)  # the upright α = 0 is unstable
+        # damping E_p, F_p and stiffness H_p (passive forces are on the right side: minus (9)'s)
+        plant.set_state(model, data, x)
+        assert data.qfrc_passive[mo] == pytest.approx(-P["F_p"] * thd - P["H_p"] * th, rel=1e-9)
+        assert data.qfrc_passive[a] == pytest.approx(-P["E_p"] * ald, rel=1e-9)
+        # the mass matrix: (9)'s A_p, (10)'s B_p, and the terms (9)-(10) omit, with their signs
+        mujoco.mj_fullM(model, data, M)
+        assert M[mo, mo] == pytest.approx(Ap + (Bp - IA) * s**2, rel=1e-8)
+        assert M[a, a] == pytest.approx(Bp, rel=1e-7)
+        assert M[mo, a] == pytest.approx(Cp * c, rel=1e-7)  # +C_p cos α: omitted by (9)-(10)
+        # the input I_p u on the arm only
+        data.ctrl[0] = 0.7
+        mujoco.mj_forward(model, data)
+        assert data.qfrc_actuator[mo] == pytest.approx(P["I_p"] * 0.7, rel=1e-12) and data.qfrc_actuator[a] == 0.0
+    # Coulomb G_p sgn(θ̇) of (9): frictionloss on the motor hinge, opposing a sliding arm
+    m2, d2 = plant.load_rip(**RipVariant.ideal(coulomb=P["G_p"]).__dict__)
+    assert m2.dof_frictionloss[mo] == P["G_p"] and m2.dof_frictionloss[a] == 0.0
+    for w in (1.0, -1.0):
+        plant.set_state(m2, d2, [0.3, 0.0, 0.0, w])
+        assert d2.qfrc_constraint[mo] == pytest.approx(-math.copysign(P["G_p"], w), rel=1e-3)
+
+
+def test_the_delayed_term_has_the_sign_of_9_as_the_closed_loop_applies_it():
+    """(9) puts ``+c 1ᵀx(t − τ)`` (``c = (A_p B_p − C_p²)/B_p``) on the arm's right side, beside
+    ``I_p u``: a positive ``1ᵀx`` turns the arm towards ``+θ``. The closed loop writes ``c 1ᵀx(t−τ)``
+    into ``qfrc_applied`` of the motor and play dofs; that is a torque about ``+z`` on the arm."""
+    from riplmi import closed_loop, scenarios
+
+    P = PARAMS
+    c_paper = (P["A_p"] * P["B_p"] - P["C_p"] ** 2) / P["B_p"]
+    # the generalised force on [motor, play] is a +z torque on the arm body, through the Jacobian
+    model, data = plant.load_rip()
+    mo, p, a = plant._dofs(model)
+    assert plant.coupling_gain(model) == pytest.approx(c_paper, rel=1e-7)
+    arm = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "arm")
+    plant.set_state(model, data, [0.4, 0.0, 0.3, 0.0])
+    q = np.zeros(model.nv)
+    mujoco.mj_applyFT(model, data, np.zeros(3), np.array([0.0, 0.0, 2.0]), data.xipos[arm], arm, q)
+    np.testing.assert_allclose(q[[mo, p, a]], [2.0, 2.0, 0.0], atol=1e-12)
+    # the closed loop's torque is +c 1ᵀx(t − τ); replaying its first step with that torque on the
+    # arm reproduces its state, and it turns the arm towards +θ
+    x0 = (0.05, 0.1, 0.2, 0.3)
+    sc = scenarios.get("ideal").with_(x0=x0, tau=0.005, duration=0.003)
+    r = closed_loop.run(sc)
+    T = r.coupling[0]
+    assert T == pytest.approx(c_paper * sum(x0), rel=1e-7) and T > 0
+    m1, d1 = plant.load_rip(**sc.variant)
+    mo1, _, _ = plant._dofs(m1)
+
+    def replay(torque):
+        plant.set_state(m1, d1, x0)
+        d1.ctrl[0] = r.inputs[0, 0]
+        d1.qfrc_applied[:] = 0.0
+        d1.qfrc_applied[mo1] = torque
+        mujoco.mj_step(m1, d1)
+        return plant.state(m1, d1)
+
+    np.testing.assert_allclose(replay(T), r.states[1], rtol=0, atol=1e-12)
+    assert np.abs(replay(-T) - r.states[1]).max() > 1e-4
+    # alone, at rest, the torque accelerates the arm towards +θ
+    plant.set_state(m1, d1, [0.0, 0.0, 0.0, 0.0])
+    d1.ctrl[0] = 0.0
+    d1.qfrc_applied[mo1] = 1.0
+    mujoco.mj_forward(m1, d1)
+    assert d1.qacc[mo1] > 0
+
+
+# --- inertia split, actuator ---------------------------------------------------------------------
+
+def test_arm_is_a_uniform_rod_and_the_rest_of_J_b_is_the_motors_armature():
+    model, data = plant.load_rip()
+    mo, p, a = plant._dofs(model)
+    arm = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "arm")
+    m, L = model.body_mass[arm], PARAMS["r_a"]
+    assert m == 0.5
+    np.testing.assert_allclose(model.body_ipos[arm], [L / 2, 0, 0], atol=1e-8)
+    pivot = model.body_inertia[arm][2] + m * (L / 2) ** 2
+    assert pivot == pytest.approx(m * L**2 / 3, rel=1e-7)
+    assert math.sqrt(pivot / m) < L  # radius of gyration inside the arm
+    # J_b = armature + arm rod (+ the pendulum rod's axial inertia): A_p = m_p r_a² + J_b exactly
+    Jb = model.dof_armature[mo] + pivot + IA
+    assert Jb == pytest.approx(PARAMS["A_p"] - PARAMS["m_p"] * PARAMS["r_a"] ** 2, abs=1e-8)
+    # with the play hinge: the motor dof carries everything, the play dof the arm side only
+    M = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, M)
+    assert M[mo, mo] == pytest.approx(PARAMS["A_p"], abs=1e-8)
+    assert M[p, p] == pytest.approx(PARAMS["A_p"] - model.dof_armature[mo], abs=1e-8)
+    # the arm's inertia scale scales the rod (mass and inertia), not the armature
+    ms, _ = plant.load_rip(arm_inertia_scale=1.2)
+    assert ms.dof_armature[mo] == model.dof_armature[mo] and ms.body_mass[arm] == pytest.approx(0.6)
+    As, _ = plant.analytic_linearization(RipVariant.ideal(arm_inertia_scale=1.2))
+    Am, _ = plant.linearize(*plant.load_rip(**RipVariant.ideal(arm_inertia_scale=1.2).__dict__))
+    np.testing.assert_allclose(Am, As, atol=1e-4)
+
+
+def test_amplifier_limit_is_ten_volts():
+    assert RipVariant().u_max == 10.0
+    model, _ = plant.load_rip()
+    np.testing.assert_array_equal(model.actuator_ctrlrange[0], [-10.0, 10.0])
+    raw = mujoco.MjModel.from_xml_path(plant.mjcf_path("rip.xml"))  # the MJCF itself says the same
+    np.testing.assert_array_equal(raw.actuator_ctrlrange[0], [-10.0, 10.0])
+
+
+def test_dcmotor_counts_back_emf_once():
+    """F_p is the total viscous damping; the dcmotor's back-EMF ``(N K)²/R = I_p² R`` is part of it."""
+    vt = RipVariant.ideal()
+    vd = RipVariant.ideal(actuator="dcmotor")
+    mt, dt_ = plant.load_rip(**vt.__dict__)
+    md, dd = plant.load_rip(**vd.__dict__)
+    mo = plant._dofs(md)[0]
+    bemf = PARAMS["I_p"] ** 2 * vd.motor_resistance
+    assert vd.back_emf_damping == pytest.approx(bemf)
+    assert md.dof_damping[mo] == pytest.approx(PARAMS["F_p"] - bemf, rel=1e-12)
+    assert mt.dof_damping[mo] == PARAMS["F_p"]
+    # at speed, under a voltage: motor torque plus passive torque is I_p u − F_p θ̇ − H_p θ in both
+    for model, data in ((mt, dt_), (md, dd)):
+        plant.set_state(model, data, [math.pi, 0.0, 0.2, 1.5])
+        data.ctrl[0] = 2.0
+        mujoco.mj_forward(model, data)
+        total = data.qfrc_actuator[mo] + data.qfrc_passive[mo]
+        assert total == pytest.approx(PARAMS["I_p"] * 2.0 - PARAMS["F_p"] * 1.5 - PARAMS["H_p"] * 0.2, rel=1e-9)
+    # the back-EMF is really there: the dcmotor's actuator torque falls by I_p² R per rad/s
+    assert dd.qfrc_actuator[mo] == pytest.approx(PARAMS["I_p"] * 2.0 - bemf * 1.5, rel=1e-9)
+    # same linearisation (finite differences over 1e-6 s: 1e-4)
+    At, Bt = plant.linearize(mt, dt_)
+    Ad, Bd = plant.linearize(md, dd)
+    np.testing.assert_allclose(Ad, At, atol=1e-4)
+    np.testing.assert_allclose(Bd, Bt, atol=1e-4)
+    # a resistance whose back-EMF alone exceeds F_p is refused
+    with pytest.raises(ValueError, match="^motor_resistance: "):
+        plant.load_rip(actuator="dcmotor", motor_resistance=0.5)
+    plant.load_rip(actuator="torque", motor_resistance=0.5)  # irrelevant to the torque input
+
+
+# --- backlash stop -------------------------------------------------------------------------------
+
+def _impact(v, **variant):
+    """The arm hits the play stop at relative speed v (motor at rest, hanging pendulum, no
+    friction or springs); returns (penetration past the gap, rebound speed / impact speed)."""
+    kw = dict(coulomb=0.0, arm_damping=0.0, arm_stiffness=0.0, pendulum_damping=0.0)
+    kw.update(variant)
+    model, data = plant.load_rip(**kw)
+    mo, p, a = plant._dofs(model)
+    play = RipVariant(**kw).play
+    data.qpos[:] = 0.0
+    data.qvel[:] = 0.0
+    data.qpos[a], data.qvel[p] = math.pi, v
+    mujoco.mj_forward(model, data)
+    pen, vout, inside = 0.0, None, True
+    for _ in range(_steps(model, 0.1)):
+        mujoco.mj_step(model, data)
+        pen = max(pen, data.qpos[p] - play)
+        if data.qpos[p] > play:
+            inside = False
+        elif not inside and vout is None:
+            vout = data.qvel[p]
+    assert all(w.number == 0 for w in data.warning)
+    return pen, -vout / v
+
+
+def test_restitution_mapping_of_a_unilateral_spring_damper():
+    from scipy.integrate import solve_ivp
+
+    for e in (0.05, 0.2, 0.5, 0.8, 0.95):
+        z = plant.restitution_to_dampratio(e)
+        assert plant.unilateral_restitution(z) == pytest.approx(e, rel=1e-9)
+
+        # the closed form against an integration of r'' = -2 z r' - r until the force would pull
+        def rhs(t, y):
+            return [y[1], -2 * z * y[1] - y[0]]
+
+        def release(t, y):
+            return (2 * z * y[1] + y[0]) if t > 1e-6 else 1.0
+
+        release.terminal, release.direction = True, -1
+        s = solve_ivp(rhs, (0, 100), [0.0, 1.0], events=release, rtol=1e-11, atol=1e-12)
+        assert -s.y_events[0][0][1] == pytest.approx(e, rel=1e-6)
+    assert plant.unilateral_restitution(1.0) == pytest.approx(math.exp(-2))
+
+
+@pytest.mark.parametrize("e", [0.35, 0.5, 0.8])
+def test_play_stop_has_the_stated_stiffness_and_restitution(e):
+    # at ω dt = 1 (the default: 1000 rad/s, 1 ms) the step realises e too high by 1% (e = 0.8) to
+    # 11% (e = 0.35) and the penetration within 10%; at ω dt = 0.25 both within 5%
+    w = RipVariant().play_frequency
+    z = plant.restitution_to_dampratio(e)
+    # (ζ < 1 here; at 1000 rad/s and 1 ms, e < 0.30 needs ζ > 0.5, where MuJoCo's clamp refuses it)
+    wd = math.sqrt(1 - z * z)
+    peak = math.exp(-z * math.atan2(wd, z) / wd) * math.sin(math.atan2(wd, z)) / wd  # max r for v = ω = 1
+    for dt, tol_e, tol_pen in ((1e-3, 0.13, 0.12), (2.5e-4, 0.05, 0.05)):
+        pen, er = _impact(1.0, play_restitution=e, timestep=dt)
+        assert er == pytest.approx(e, rel=tol_e), dt
+        assert pen == pytest.approx(peak / w, rel=tol_pen), dt
+
+
+def test_play_stop_holds_the_arm_well_inside_the_gap_at_the_scenarios_speeds():
+    """Impact speeds measured in the closed loop (relative play velocity on the step before the
+    gap closes): balance ≤ 0.41 rad/s, large-play ≤ 2.0 rad/s. The default stop keeps the
+    penetration ≤ 20% of the half gap up to 1.0 rad/s (0.05 rad gap: 3 rad/s), and the runs
+    themselves stay inside 1.2 × the play."""
+    import riplmi
+
+    play = RipVariant().play
+    for v in (0.1, 0.4, 1.0):
+        pen, _ = _impact(v)
+        assert pen <= 0.2 * play, v
+    pen, _ = _impact(3.0, play=0.05)
+    assert pen <= 0.2 * 0.05
+    for name in ("balance", "large-play"):
+        r = riplmi.run(name)
+        gap = r.scenario.variant.get("play", play)
+        assert np.abs(r.play_angle).max() <= 1.2 * gap, name
+    # for comparison: at 10 rad/s the 1 ms step's stop is too soft (≈ 7 mrad past 5 mrad)
+    pen, _ = _impact(10.0)
+    assert pen > play
+
+
+def test_play_stop_parameters_are_checked():
+    with pytest.raises(ValueError, match="^play_frequency: .*cannot resolve"):
+        plant.load_rip(play_frequency=2000.0)  # ω dt = 2
+    plant.load_rip(play_frequency=2000.0, timestep=5e-4)
+    with pytest.raises(ValueError, match="^play_frequency: .*clamp"):
+        plant.load_rip(play_frequency=1000.0, play_restitution=0.01)  # ζ large: 1/(ω ζ) < 2 dt
+    with pytest.raises(ValueError, match="^play_restitution: "):
+        plant.load_rip(play_restitution=1.0)
+    with pytest.raises(ValueError, match="^play_restitution: "):
+        plant.load_rip(play_restitution=0.0)
+    model, _ = plant.load_rip(play_frequency=800.0, play_restitution=0.3)
+    j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "play")
+    z = plant.restitution_to_dampratio(0.3)
+    np.testing.assert_allclose(model.jnt_solref[j], [1 / (800 * z), z], rtol=1e-12)
+
+
+# --- friction -----------------------------------------------------------------------------------
+
+def _push_from_rest(torque, *, update, **variant):
+    model, data = plant.load_rip(play=0.0, arm_stiffness=0.0, **variant)
+    fr = plant.Friction(model, data)
+    plant.set_state(model, data, [math.pi, 0, 0, 0])
+    data.ctrl[0] = torque / model.actuator_gear[0, 0]
+    for _ in range(_steps(model, 2.0)):
+        if update:
+            fr.update(data)
+        mujoco.mj_step(model, data)
+    return abs(plant.state(model, data)[2])
+
+
+def test_stiction_breaks_away_above_the_static_level_only():
+    Gp, excess = PARAMS["G_p"], 1.0  # G_s = 2.428 N m
+    between, above = 0.5 * (Gp + Gp + excess), Gp + excess + 0.5
+    assert _push_from_rest(between, update=True, stiction=excess) < 1e-3  # held by G_s
+    assert _push_from_rest(above, update=True, stiction=excess) > 0.05  # breaks away
+    # with no stiction the same torque moves the arm: it is the static level that held it
+    assert _push_from_rest(between, update=True) > 0.05
+    # once sliding, the level falls along the Stribeck curve to G_p
+    model, data = plant.load_rip(stiction=excess, stribeck_velocity=0.05)
+    fr = plant.Friction(model, data)
+    mo = plant._dofs(model)[0]
+    assert model.dof_frictionloss[mo] == pytest.approx(Gp + excess)
+    assert fr.level(0.05) == pytest.approx(Gp + excess / math.e)
+    plant.set_state(model, data, [0, 0, 0, 0.5])
+    fr.update(data)
+    assert model.dof_frictionloss[mo] == pytest.approx(Gp, abs=1e-12 + excess * math.exp(-100))
+    # no stiction: update leaves the model alone
+    m0, d0 = plant.load_rip()
+    f0 = plant.Friction(m0, d0)
+    plant.set_state(m0, d0, [0, 0, 0, 0.5])
+    f0.update(d0)
+    assert m0.dof_frictionloss[mo] == Gp and not f0.active
+
+
+def test_pendulum_pivot_friction_stops_a_swing():
+    def swing(pc):
+        model, data = plant.load_rip(play=0.0, coulomb=0.0, arm_damping=0.0, arm_stiffness=0.0, pendulum_damping=0.0,
+                                     pendulum_coulomb=pc)
+        plant.set_state(model, data, [math.pi + 0.2, 0, 0, 0])
+        tail = []
+        for k in range(_steps(model, 10.0)):
+            mujoco.mj_step(model, data)
+            if k * model.opt.timestep > 9.0:
+                tail.append(plant.state(model, data)[0] - math.pi)
+        return np.ptp(tail)
+
+    assert RipVariant().pendulum_coulomb == 0.0 and plant.load_rip()[0].dof_frictionloss[plant._dofs(plant.load_rip()[0])[2]] == 0.0
+    # Coulomb friction at the pivot: a linear decay to a stop in the dead band |α − π| ≤ G / D_p
+    assert swing(0.05) < 2 * 0.05 / PARAMS["D_p"] + 1e-3
+    assert swing(0.0) > 0.2

@@ -26,8 +26,8 @@
         <joint name="motor" type="hinge" axis="0 0 1" armature="2.95039279421" damping="14.283" stiffness="1.72"
                frictionloss="1.428" solreffriction="0.002 1"/>
         <!-- gear play: the arm turns up to +-play relative to the motor (default 0.005 rad); the stop's
-             softness is set from play_timeconst and play_restitution in code (these are the defaults) -->
-        <joint name="play" type="hinge" axis="0 0 1" range="-0.005 0.005" solreflimit="0.002 0.2155"
+             spring-damper is set from play_frequency and play_restitution in code (1000 rad/s, e = 0.5) -->
+        <joint name="play" type="hinge" axis="0 0 1" range="-0.005 0.005" solreflimit="0.0039173 0.25528"
                solimplimit="0.99 0.999 0.001"/>
         <!-- the arm as a uniform rod of 0.5 kg and length r_a: centre of mass at r_a/2, m r_a^2/12 about
              its centre, m r_a^2/3 = 0.0246 kg m^2 about the motor axis -->

@@ -25,7 +25,7 @@ import numpy as np
 from riplmi._native import RiplmiError
 
 __all__ = ["RipVariant", "Encoders", "Friction", "load_rip", "linearize", "state", "set_state", "mjcf_path",
-           "coupling_gain", "restitution_to_dampratio", "PARAMS", "ARM"]
+           "coupling_gain", "restitution_to_dampratio", "unilateral_restitution", "PARAMS", "ARM"]
 
 #: Physical parameters implied by (11) and the printed constants (ERRATA §6); g = 9.81.
 _G = 9.81
@@ -46,14 +46,39 @@ ARM = {"mass": 0.5, "pivot_inertia": 0.5 * _RA**2 / 3, "pendulum_axial_inertia":
 ARM["armature"] = _Ap - _MP * _RA**2 - ARM["pivot_inertia"] - ARM["pendulum_axial_inertia"]
 
 
-def restitution_to_dampratio(e: float) -> float:
-    """Damping ratio ``ζ`` of a linear spring-damper whose impact has coefficient of restitution
-    ``e`` (the rebound speed over the impact speed, ``e = exp(−ζπ/√(1−ζ²))``): ``ζ = −ln e /
-    √(π² + ln² e)``; ``e = 0`` gives ``ζ = 1`` (critically damped: no rebound)."""
-    if e <= 0.0:
+def unilateral_restitution(zeta: float) -> float:
+    """Coefficient of restitution of an impact on a *unilateral* linear spring-damper of damping
+    ratio ``ζ`` (``r̈ + 2ζω ṙ + ω² r = 0`` while the contact force ``ω² r + 2ζω ṙ`` pushes, released
+    where it would pull): the rebound speed at release over the impact speed, independent of ``ω``
+    and of the speed. A joint limit in MuJoCo is such a stop (its force is never negative); the
+    bilateral formula ``exp(−ζπ/√(1−ζ²))`` is wrong for it (``ζ = 1`` rebounds at ``e^{−2}``)."""
+    z = float(zeta)
+    if z <= 0.0:
         return 1.0
-    le = math.log(e)
-    return -le / math.sqrt(math.pi**2 + le * le)
+    if abs(z - 1.0) < 1e-9:
+        return math.exp(-2.0)
+    if z < 1.0:
+        wd = math.sqrt(1.0 - z * z)
+        phi = math.atan2(2.0 * z * wd, 2.0 * z * z - 1.0)  # ω_d t at release (r̈ = 0)
+        return -math.exp(-z * phi / wd) * (math.cos(phi) - z / wd * math.sin(phi))
+    s = math.sqrt(z * z - 1.0)
+    r1, r2 = -z + s, -z - s
+    t = math.log(r2 / r1) / s
+    return -(r1 * math.exp(r1 * t) - r2 * math.exp(r2 * t)) / (2.0 * s)
+
+
+def restitution_to_dampratio(e: float) -> float:
+    """The damping ratio ``ζ`` whose unilateral impact rebounds with restitution ``e``
+    (:func:`unilateral_restitution` inverted by bisection; ``0 < e < 1``)."""
+    if not 0.0 < e < 1.0:
+        raise RiplmiError(f"play_restitution: must be in (0, 1), got {e}")
+    lo, hi = 0.0, 1.0
+    while unilateral_restitution(hi) > e:
+        hi *= 2.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if unilateral_restitution(mid) > e else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def mjcf_path(name: str = "scene.xml") -> str:
@@ -71,15 +96,18 @@ class RipVariant:
     play : float
         Gear play (rad): the arm turns up to ``±play`` relative to the motor. 0 removes the play
         hinge, which makes the model exactly the rigid one.
-    play_timeconst : float
-        Softness of the gear-play stop (s): MuJoCo's ``solreflimit`` time constant of the play
-        hinge's limit (default 0.002 s; it must be ``>= 2 timestep``, MuJoCo's own clamp, which
-        is an error here instead of a silent change). The stop is a spring-damper in the gap
-        coordinate of natural frequency ``1/(play_timeconst · ζ)`` and damping ratio ``ζ``.
-    play_restitution : float
-        Coefficient of restitution ``e`` of the stop, ``0 <= e < 1`` (default 0.5), mapped to the
-        damping ratio ``ζ = −ln e/√(π² + ln² e)`` (``solreflimit``'s ``dampratio``); ``e = 0`` is
-        ``ζ = 1``. See :func:`restitution_to_dampratio`.
+    play_frequency, play_restitution : float
+        The gear-play stop, a unilateral spring-damper in the gap coordinate (MuJoCo's limit
+        constraint on the play hinge): its natural frequency ``ω`` (rad/s, default 1000) sets the
+        stiffness (penetration ``≈ 0.71 v/ω`` at impact speed ``v`` for the default restitution),
+        and its coefficient of restitution ``e`` (``0 < e < 1``, default 0.5) the damping ratio
+        ``ζ`` (:func:`restitution_to_dampratio`). They become ``solreflimit = (1/(ω ζ), ζ)``,
+        MuJoCo's (timeconst, dampratio) form (stiffness ``1/(timeconst ζ)² = ω²``, damping
+        ``2/timeconst = 2ζω``). Two limits are errors rather than silent changes: MuJoCo clamps
+        the timeconst to ``>= 2 timestep``, and ``ω · timestep`` must be ``<= 1`` for the step to
+        resolve the impact. At ``ω · timestep = 1`` (the defaults) the step realises ``e`` too
+        high by 7% at ``e = 0.5`` (16% at 0.3, 1% at 0.8), at 0.25 within 5%; the clamp admits
+        ``e >= 0.30`` (``ζ <= 0.5``) at the defaults.
     coulomb : float
         Arm Coulomb friction ``G_p`` (N m), MuJoCo ``frictionloss`` on the motor hinge.
     stiction, stribeck_velocity : float
@@ -127,7 +155,7 @@ class RipVariant:
     """
 
     play: float = 0.005
-    play_timeconst: float = 0.002
+    play_frequency: float = 1000.0
     play_restitution: float = 0.5
     coulomb: float = PARAMS["G_p"]
     stiction: float = 0.0
@@ -160,9 +188,9 @@ class RipVariant:
     def validate(self) -> None:
         """Raise a :class:`RiplmiError` naming the first bad field."""
         nonneg = ("play", "coulomb", "arm_damping", "arm_stiffness", "pendulum_damping", "velocity_filter",
-                  "play_restitution", "stiction", "pendulum_coulomb")
+                  "stiction", "pendulum_coulomb")
         positive = ("pendulum_mass_scale", "arm_inertia_scale", "input_gain", "u_max", "timestep", "motor_constant",
-                    "motor_resistance", "play_timeconst", "stribeck_velocity")
+                    "motor_resistance", "play_frequency", "play_restitution", "stribeck_velocity")
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name in nonneg + positive and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
@@ -183,13 +211,27 @@ class RipVariant:
             raise RiplmiError(f"actuator: must be 'torque' or 'dcmotor', got {self.actuator!r}")
         if self.play_restitution >= 1.0:
             raise RiplmiError(f"play_restitution: must be < 1 (a stop with no damping), got {self.play_restitution}")
-        if self.play_timeconst < 2 * self.timestep * (1 - 1e-12):
-            raise RiplmiError(f"play_timeconst: must be >= 2 timestep = {2 * self.timestep:g} s (MuJoCo clamps it "
-                              f"there), got {self.play_timeconst}")
+        if self.play > 0:
+            wdt = self.play_frequency * self.timestep
+            if wdt > 1.0 + 1e-12:
+                raise RiplmiError(f"play_frequency: {self.play_frequency:g} rad/s times timestep {self.timestep:g} s "
+                                  f"is {wdt:.3g} > 1: the step cannot resolve the stop (lower it or the timestep)")
+            tc = self.play_solref[0]
+            if tc < 2 * self.timestep * (1 - 1e-12):
+                raise RiplmiError(f"play_frequency: the stop's MuJoCo timeconst 1/(omega zeta) = {tc:.3g} s is below "
+                                  f"2 timestep = {2 * self.timestep:g} s, where MuJoCo would clamp it (lower the "
+                                  f"frequency, raise play_restitution, or shorten the timestep)")
         if self.actuator == "dcmotor" and self.arm_damping < self.back_emf_damping * (1 - 1e-12):
             raise RiplmiError(f"motor_resistance: the back-EMF damping input_gain^2 R = {self.back_emf_damping:.4g} "
                               f"N m s exceeds arm_damping = {self.arm_damping:g} (the total); need R <= "
                               f"{self.arm_damping / self.input_gain**2:.4g} ohm")
+
+    @property
+    def play_solref(self) -> tuple[float, float]:
+        """``solreflimit`` of the play hinge: ``(1/(ω ζ), ζ)`` from ``play_frequency`` and
+        ``play_restitution``."""
+        z = restitution_to_dampratio(self.play_restitution)
+        return 1.0 / (self.play_frequency * z), z
 
     @property
     def back_emf_damping(self) -> float:
@@ -247,7 +289,7 @@ def _spec(path: str, v: RipVariant):
         if play is None:
             raise RiplmiError(f"mjcf: {path}: play > 0 needs a hinge named 'play'")
         play.range = [-v.play, v.play]
-        play.solref_limit = [v.play_timeconst, restitution_to_dampratio(v.play_restitution)]
+        play.solref_limit = list(v.play_solref)
     # the sensor settings travel with the model, as numerics
     for name, value in (("encoder_counts_pendulum", v.encoder_counts_pendulum), ("encoder_counts_arm", v.encoder_counts_arm),
                         ("arm_encoder_on_motor", 1.0 if v.arm_encoder == "motor" else 0.0),
