@@ -1,6 +1,7 @@
 <!-- Rotary (Furuta) inverted pendulum with gear backlash, Coulomb friction and the paper's input gain.
      Parameters follow equation (11) and the printed constants A_p ... I_p (see README.md).
-     alpha = 0 is the upright pendulum; the arm turns about +z, the pendulum about the arm's radial axis. -->
+     alpha = 0 is the upright pendulum; the arm turns about +z, the pendulum about the arm's radial axis,
+     -x, so that alpha > 0 leans towards +theta and every term of (9)-(10) has the paper's sign. -->
 <mujoco model="rip">
   <compiler angle="radian" autolimits="true"/>
 

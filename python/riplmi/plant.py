@@ -113,8 +113,10 @@ class RipVariant:
     stiction, stribeck_velocity : float
         Static friction above ``G_p`` (N m; default 0: none) and the Stribeck velocity ``v_s``
         (rad/s): the friction level is ``G_p + stiction · exp(−(θ̇_m/v_s)²)``, so the arm breaks
-        away at ``G_s = G_p + stiction``. It acts only where :meth:`Friction.update` is called
-        every physics step (it sets the motor hinge's ``frictionloss`` from its velocity).
+        away at ``G_s = G_p + stiction``. The model's ``frictionloss`` is the level at rest,
+        ``G_s``; the Stribeck fall needs :meth:`Friction.update` every physics step (it sets the
+        motor hinge's ``frictionloss`` from its velocity), without which the arm has Coulomb
+        friction ``G_s`` at every speed.
     pendulum_coulomb : float
         Coulomb friction at the pendulum pivot (N m; default 0, as in (10)), ``frictionloss``.
     arm_damping, arm_stiffness : float
@@ -257,7 +259,7 @@ def _spec(path: str, v: RipVariant):
     mech = v.arm_damping - (v.back_emf_damping if v.actuator == "dcmotor" else 0.0)
     motor.damping = [max(mech, 0.0), 0.0, 0.0]
     motor.stiffness = [v.arm_stiffness, 0.0, 0.0]
-    motor.frictionloss = v.coulomb
+    motor.frictionloss = v.coulomb + v.stiction  # the level at rest; Friction.update moves it with the speed
     pend.damping = [v.pendulum_damping, 0.0, 0.0]
     pend.frictionloss = v.pendulum_coulomb
     act = spec.actuator("motor")
@@ -403,8 +405,6 @@ class Friction:
         self.excess = float(v.stiction)
         self.inv_vs = 1.0 / float(v.stribeck_velocity)
         self.active = self.excess > 0.0
-        if self.active:
-            self._fl[mo] = self.gp + self.excess  # at rest: the breakaway level
         self._qvel = None if data is None else data.qvel
 
     def level(self, velocity: float) -> float:
