@@ -233,6 +233,7 @@ def run(
                       saturation=float(model.actuator_ctrlrange[0, 1]),
                       measurement_delay_steps=steps["measurement_delay"], actuation_delay_steps=steps["actuation_delay"],
                       estimator=loop_estimator(sc, model, dt_c, F))
+    friction = plant.Friction(model, data)
     enc = plant.Encoders(model, noise=sc.sensor_noise, jitter=sc.jitter, seed=sc.seed, rates=sc.estimator == "ideal")
     c = coupling_gain(model)
     mo, p, a = plant._dofs(model)
@@ -311,6 +312,7 @@ def run(
                 break
             if k == n:
                 break
+            friction.update()
             mujoco.mj_step(model, data)
             if k % 50 == 49 and warn.any():  # checked every 50 steps: a cheap view, still early
                 warned = [mujoco.mjtWarning(i).name for i, w in enumerate(data.warning) if w.number]
