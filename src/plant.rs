@@ -16,7 +16,8 @@
 //! Along the way the Lyapunov–Krasovskii functional of a verified certificate is evaluated:
 //! `V = xᵀPx + ∫_{t−τ}^{t} xᵀP1x ds (+ τ ∫_{−τ}^{0} ∫_{t+θ}^{t} ẋᵀRẋ ds dθ)`, the integrals by the
 //! trapezoidal rule on the grid, the double one through `J̇ = τ h(t) − ∫_{t−τ}^{t} h ds`.
-//! A trajectory whose norm passes `divergence_bound` (or turns non-finite) stops there.
+//! A trajectory whose norm passes `divergence_bound` (or turns non-finite) stops there. The
+//! trajectory carries the method's numerical floor of `‖x‖` for the outcome test of its summary.
 #![allow(non_snake_case)]
 
 use nalgebra::DMatrix;
@@ -157,6 +158,33 @@ impl Rhs<'_> {
             matvec_add(MB, n, m, &self.u, cb, out);
         }
     }
+}
+
+/// `‖x‖` below which this integrator cannot tell the state from 0 ([`Trajectory::floor`]):
+///
+/// `dt · J + T · k · ε · ‖S‖`, where `J` is the jump of `f` across a discontinuity
+/// ([`crate::system::Nonlinearity::jump`]: a fixed step overshoots the switching surface by about
+/// one step's worth of it, so the state chatters there), and the second term is round-off: at
+/// `x = 0` the right-hand side still sums terms that cancel, `S = |f(0)| + |B| |B⁺f(0)|`
+/// (`+ |D_B E_B| |B⁺f(0)|` with the uncertainty), each evaluation with an error of at most
+/// `k ε |S|` (`k = 2n + 2m + 8` summands and RK4 stages, `ε` the machine epsilon), accumulated
+/// over the run's `T` seconds without contraction.
+fn numerical_floor(rhs: &Rhs, dt: f64, t_end: f64) -> f64 {
+    let (n, m) = (rhs.n, rhs.m);
+    let ff = &rhs.ctrl.feedforward;
+    let mut s2 = 0.0;
+    for i in 0..n {
+        let mut si = rhs.f0[i].abs();
+        for j in 0..m {
+            si += rhs.B[i * m + j].abs() * ff[j].abs();
+            if let Some(MB) = &rhs.MB {
+                si += MB[i * m + j].abs() * ff[j].abs();
+            }
+        }
+        s2 += si * si;
+    }
+    let k = (2 * n + 2 * m + 8) as f64;
+    dt * rhs.sys.nonlinearity.jump() + t_end * k * f64::EPSILON * s2.sqrt()
 }
 
 /// Simulate `sys` under `ctrl`; `functional` (a verified certificate) adds `V(t)`.
@@ -385,5 +413,6 @@ pub fn simulate(sys: &System, ctrl: &Controller, s: &SimSettings, functional: Op
     }
     traj.diverged_at = diverged_at;
     traj.divergence_bound = s.divergence_bound;
+    traj.floor = numerical_floor(&rhs, dt, s.t_end);
     Ok(traj)
 }

@@ -104,6 +104,17 @@ impl Nonlinearity {
         }
     }
 
+    /// The largest jump of the simulated `f` across a discontinuity (`|f(v⁺) − f(v⁻)|`, summed over
+    /// the discontinuous terms): `2 · 0.43` for the Coulomb term `−0.43 sgn(x4)` of both RIP systems
+    /// (smoothed or not), 0 where `f` is continuous. A fixed-step method chatters across such a
+    /// surface by up to about one step's worth of it, `dt · jump`.
+    pub fn jump(&self) -> f64 {
+        match self {
+            Nonlinearity::RipPaper | Nonlinearity::RipResidual => 2.0 * 0.43,
+            Nonlinearity::ExampleA | Nonlinearity::Unknown => 0.0,
+        }
+    }
+
     /// Jacobian of the smooth part of `f` at `x = 0` (the Coulomb term's is taken as 0), used
     /// for the linearisation; zero where `f` is unknown.
     pub fn jacobian_at_zero(&self, n: usize) -> DMatrix<f64> {

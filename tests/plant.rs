@@ -9,6 +9,7 @@ use riplmi::controller::Controller;
 use riplmi::plant::{simulate, Functional, SimSettings};
 use riplmi::synthesis::{synthesize, Method, SynthesisSettings};
 use riplmi::system::{System, SystemOptions};
+use riplmi::trajectory::{Outcome, Test};
 
 /// `ẋ = −x(t − 1)`, `x(t) = 1` for `t ≤ 0`.
 fn delayed_decay() -> System {
@@ -81,8 +82,9 @@ fn divergence_stops_at_the_bound() {
     let t = tr.diverged_at.expect("diverges");
     assert!(t < 100.0 && *tr.time.last().unwrap() == t);
     assert!(tr.states.iter().all(|v| v.is_finite()));
-    let sum = tr.summary(0.01);
-    assert!(sum.diverged && !sum.converged && sum.norm_end > 1e3);
+    let sum = tr.summary();
+    assert!(sum.outcome == Outcome::Diverged && sum.test == Test::Bound && sum.norm_end > 1e3);
+    assert!(sum.ultimate_bound.is_none() && sum.t_diverged == Some(t));
 }
 
 #[test]

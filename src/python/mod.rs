@@ -388,7 +388,7 @@ fn spectral_abscissa(A0: PyReadonlyArray2<f64>, A1: PyReadonlyArray2<f64>, tau: 
 /// Simulate `system` under `u = sat(F x − feedforward)` (see the crate's `plant` module).
 /// Returns `(time, states, inputs, outputs, lyapunov or None, summary JSON)`.
 #[pyfunction]
-#[pyo3(signature = (system, F, feedforward, x0, *, dt, t_end, history=None, uncertainty=true, omega_a=3.0, omega_b=2.0, sgn_smoothing=None, divergence_bound=1e6, record_every=1, saturation=None, P=None, P1=None, R=None, tol=0.01))]
+#[pyo3(signature = (system, F, feedforward, x0, *, dt, t_end, history=None, uncertainty=true, omega_a=3.0, omega_b=2.0, sgn_smoothing=None, divergence_bound=1e6, record_every=1, saturation=None, P=None, P1=None, R=None))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn simulate<'py>(
     py: Python<'py>,
@@ -409,7 +409,6 @@ fn simulate<'py>(
     P: Option<PyReadonlyArray2<f64>>,
     P1: Option<PyReadonlyArray2<f64>>,
     R: Option<PyReadonlyArray2<f64>>,
-    tol: f64,
 ) -> PyResult<(
     Bound<'py, PyArray1<f64>>,
     Bound<'py, PyArray2<f64>>,
@@ -458,7 +457,7 @@ fn simulate<'py>(
     let arr = |v: &[f64], cols: usize| -> Bound<'py, PyArray2<f64>> {
         Array2::from_shape_vec((N, cols), v.to_vec()).unwrap_or_else(|_| Array2::zeros((N, cols))).into_pyarray(py)
     };
-    let summary = serde_json::to_string(&tr.summary(tol)).unwrap_or_default();
+    let summary = serde_json::to_string(&tr.summary()).unwrap_or_default();
     Ok((
         Array1::from_vec(tr.time.clone()).into_pyarray(py),
         arr(&tr.states, tr.nstates),
