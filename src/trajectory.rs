@@ -97,8 +97,8 @@ pub struct Summary {
     pub test: Test,
     /// One line: the outcome's evidence.
     pub evidence: String,
-    /// Largest `‖x‖` over the last quarter of the time span, when not diverged: the measured
-    /// ultimate bound.
+    /// Largest `‖x‖` over the last quarter of the time span, for a `bounded` run: the measured
+    /// ultimate bound (None otherwise; `max_norm_tail` is the same figure for every run).
     pub ultimate_bound: Option<f64>,
     /// Largest `‖x‖` per window of the last half (empty for a run too short for the windows).
     pub envelope: Vec<f64>,
@@ -229,7 +229,7 @@ impl Trajectory {
             outcome,
             test,
             evidence,
-            ultimate_bound: (outcome != Outcome::Diverged).then_some(max_norm_tail),
+            ultimate_bound: (outcome == Outcome::Bounded).then_some(max_norm_tail),
             envelope,
             envelope_ratios,
             window: w,

@@ -48,7 +48,7 @@ fn a_decay_not_finished_at_t_end_is_converged() {
     // halving per window: at t_end still at 2⁻⁸ of x(0), far above any floor, but decaying
     let s = geometric(0.5);
     assert_eq!(s.outcome, Outcome::Converged);
-    assert!(s.norm_end > 1e-3);
+    assert!(s.norm_end > 1e-3 && s.ultimate_bound.is_none());
     assert!((s.envelope_rate.unwrap() - 0.5f64.ln() / 2.5).abs() < 1e-9);
 }
 

@@ -63,7 +63,10 @@ def test_metrics_and_lyapunov_of_a_synthesised_gain():
     g = controller.resolve("di", s)
     tr = simulate(s, g, [10, 4, -6], dt=1e-3, t_end=20.0, record_every=10)
     m = tr.metrics
-    assert m["converged"] and not m["diverged"]
+    # the certificate claims ultimate boundedness only (-dB(t) B+ f(0) persists), and the run
+    # settles on a ball: bounded, with the bound measured
+    assert m["outcome"] == "bounded" and m["test"] == "level"
+    assert m["ultimate_bound"] == m["max_norm_tail"] > 100 * m["floor"]
     assert m["spectral_abscissa"] < 0
     assert tr.lyapunov is not None and tr.lyapunov[0] > tr.lyapunov[-1] > 0
     assert m["max_abs_u"] == pytest.approx(np.abs(tr.inputs).max())
@@ -80,12 +83,14 @@ def test_same_inputs_bit_identical():
 
 
 def test_simulate_cli_json_and_divergence(riplmi_cli, tmp_path):
-    p = riplmi_cli("simulate", "--system", "example-a", "--controller", "di", "--json")
+    p = riplmi_cli("simulate", "--system", "example-a", "--controller", "di", "--no-uncertainty", "--json")
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
-    for k in ("x_end", "norm_end", "max_norm_tail", "converged", "diverged", "max_abs_u", "spectral_abscissa"):
+    for k in ("outcome", "test", "evidence", "ultimate_bound", "envelope", "envelope_ratios", "envelope_rate",
+              "floor", "x_end", "norm_end", "max_norm_tail", "max_abs_u", "spectral_abscissa"):
         assert k in d
-    assert d["converged"]
+    assert d["outcome"] == "converged" and d["ultimate_bound"] is None
+    assert "converged" not in d and "diverged" not in d
     # a zero gain on Example A: the open loop (spectral abscissa > 0) diverges, stops at the
     # bound and says when
     gain = tmp_path / "zero.toml"
@@ -93,8 +98,60 @@ def test_simulate_cli_json_and_divergence(riplmi_cli, tmp_path):
     p = riplmi_cli("simulate", "--system", "example-a", "--controller", str(gain), "--t-end", "60", "--json")
     assert p.returncode == 1
     d = json.loads(p.stdout)
-    assert d["diverged"] and 0 < d["t_diverged"] < 60 and not d["converged"]
+    assert d["outcome"] == "diverged" and d["test"] == "bound" and 0 < d["t_diverged"] < 60
     assert d["spectral_abscissa"] > 0 and d["norm_end"] > 1e6
+
+
+def test_simulate_exit_code_and_text_per_outcome(riplmi_cli, tmp_path):
+    # converged: the printed gain without the uncertainty (B B+ f(0) = f(0) cancels)
+    p = riplmi_cli("simulate", "--system", "example-a", "--controller", "paper", "--no-uncertainty")
+    assert p.returncode == 0, p.stderr
+    assert ": converged (decay: envelope shrank" in p.stdout
+    # bounded: the printed gain with the paper's uncertainty, on a ball it never leaves
+    p = riplmi_cli("simulate", "--system", "example-a", "--controller", "paper")
+    assert p.returncode == 1, p.stderr
+    assert ": bounded (level: ultimate bound" in p.stdout and ", ultimate bound 0.1" in p.stdout
+    # diverged by growth, below the divergence bound: our di gain for x1 uncertainty at 10x
+    f = tmp_path / "di.json"
+    f.write_text(riplmi_cli("synth", "--system", "example-a", "--json").stdout)
+    p = riplmi_cli("simulate", "--system", "example-a", "--uncertainty-scale", "10", "--controller", str(f),
+                   "--x0=-5,8,4", "--json")
+    assert p.returncode == 1, p.stderr
+    d = json.loads(p.stdout)
+    assert d["outcome"] == "diverged" and d["test"] == "growth" and d["t_diverged"] is None
+    assert d["norm_end"] < d["divergence_bound"] and d["envelope_rate"] > 0
+    assert all(r >= 1 / 0.9 for r in d["envelope_ratios"])
+    assert max(d["envelope"]) > 1000 and d["max_abs_u"] > 1e5
+
+
+def test_a_stable_system_from_a_file_converges_at_its_spectral_abscissa(riplmi_cli, tmp_path):
+    # x' = -x + 0.5 x(t - 1), u unused: a linear DDE whose envelope decays at the real part of its
+    # rightmost root s = -1 + 0.5 e^{-s} (s = -0.3149...), the figure the outcome test reports
+    sysf = tmp_path / "lin.toml"
+    sysf.write_text('name = "lin"\ntau = 1.0\nA = [[-1.0]]\nA1 = [[0.5]]\nB = [[1.0]]\nC = [[1.0]]\n'
+                    'L = [[0.0]]\nf0 = [0.0]\n')
+    gain = tmp_path / "zero.toml"
+    gain.write_text("F = [[0.0]]\n")
+    p = riplmi_cli("simulate", "--system", str(sysf), "--controller", str(gain), "--x0", "1", "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["outcome"] == "converged" and d["test"] == "decay" and d["floor"] == 0.0
+    assert d["envelope_rate"] == pytest.approx(d["spectral_abscissa"], rel=0.02)
+    assert d["spectral_abscissa"] == pytest.approx(-0.3149, abs=1e-3)
+
+
+def test_rip_chatter_at_the_coulomb_term_is_the_step_size_floor():
+    # the fixed step chatters across sgn(x4) = 0 and the state stops decaying at about 1e-4; the
+    # floor dt * 2 * 0.43 covers it, and scales with dt
+    rp, rl = systems.get("rip-paper"), systems.get("rip-linearized")
+    g = controller.resolve("di", rp, synthesis_system=rl)
+    for dt in (1e-3, 2e-3):
+        m = simulate(rp, g, [0.1, 0, 0, 0], dt=dt, t_end=60.0, record_every=10).metrics
+        assert m["outcome"] == "converged" and m["test"] == "floor", m["evidence"]
+        assert m["floor"] == pytest.approx(dt * 0.86)
+        assert 0 < m["envelope"][-1] <= m["floor"]
+        # it is a floor, not a decay: the envelope holds level
+        assert m["envelope_ratios"][-1] > 0.9
 
 
 def test_gain_file_from_synth_json(riplmi_cli, tmp_path):
@@ -102,7 +159,7 @@ def test_gain_file_from_synth_json(riplmi_cli, tmp_path):
     f = tmp_path / "gain.json"
     f.write_text(p.stdout)
     p = riplmi_cli("simulate", "--system", "rip-paper", "--controller", str(f), "--x0", "0.1,0,0,0", "--json")
-    assert p.returncode == 0 and json.loads(p.stdout)["converged"]
+    assert p.returncode == 0 and json.loads(p.stdout)["outcome"] == "converged"
 
 
 @pytest.mark.parametrize(
@@ -162,9 +219,15 @@ def test_reproduce_report(riplmi_cli, tmp_path):
     runs = {(r["scenario"], r["controller"]): r for r in rep["runs"]}
     # the printed RIP gain: unstable linearisation, no convergence, against the paper's figures
     b = runs[("b2", "paper")]["metrics"]
-    assert b["spectral_abscissa"] > 0 and not b["converged"]
+    assert b["spectral_abscissa"] > 0 and b["outcome"] != "converged"
+    assert b["max_norm_tail"] > 100 * 0.1  # the pendulum fell: far from upright
     # our gain, designed on rip-linearized, balances the printed plant from a small tilt
-    assert runs[("b2", "di")]["metrics"]["converged"]
+    assert runs[("b2", "di")]["metrics"]["outcome"] == "converged"
+    # Example A with the printed gain and the uncertainty settles on a ball; at 10x our x1 design grows
+    a1 = runs[("a1", "paper")]["metrics"]
+    assert a1["outcome"] == "bounded" and 0 < a1["ultimate_bound"] < 1
+    assert runs[("a2", "di")]["metrics"]["outcome"] == "diverged"
+    assert "| **bounded** | level |" in md and "| **converged** |" in md and "| **diverged** |" in md
     # at 10x uncertainty no certificate exists; the x1 design is tried instead and reported
     assert any(s["status"] == "infeasible" for s in runs[("a2", "di")]["synthesis"])
     checks = {(c["example"], c["check"]): c for c in rep["consistency_checks"]}

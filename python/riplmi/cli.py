@@ -134,7 +134,8 @@ def _x0(text: str) -> list[float]:
 
 
 def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
-    """``riplmi simulate``: one DDE run; exit 0 when it converged, 1 when not."""
+    """``riplmi simulate``: one DDE run; exit 0 when its outcome is ``converged``, 1 when ``bounded``
+    or ``diverged`` (or no controller exists)."""
     from riplmi import controller, recording
     from riplmi.simulation import simulate as run
 
@@ -155,7 +156,7 @@ def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
     except controller.NoController as e:
         print(f"riplmi simulate: {e}", file=sys.stderr)
         if args.json:
-            out.write(json.dumps({"converged": False, "diverged": False, "error": str(e)}) + "\n")
+            out.write(json.dumps({"outcome": None, "error": str(e)}) + "\n")
         return 1
     tr = run(sys_, gain, x0, dt=args.dt, t_end=args.t_end, uncertainty=not args.no_uncertainty,
              sgn_smoothing=args.sgn_smoothing)
@@ -170,14 +171,13 @@ def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
     if args.json:
         out.write(json.dumps(jsonable(m), allow_nan=False) + "\n")
     else:
-        state = f"diverged at t = {m['t_diverged']:.4g} s" if m["diverged"] else (
-            "converged" if m["converged"] else "did not converge")
+        bound = "" if m["ultimate_bound"] is None else f", ultimate bound {m['ultimate_bound']:.4g}"
         out.write(
-            f"{title}: {state}; |x(T)| = {m['norm_end']:.4g}, max |x| over the last quarter "
-            f"{m['max_norm_tail']:.4g} (tol {m['tol']:.3g}), max |u| = {m['max_abs_u']:.4g}, "
+            f"{title}: {m['outcome']} ({m['test']}: {m['evidence']})\n"
+            f"  |x(T)| = {m['norm_end']:.4g}{bound}, numerical floor {m['floor']:.3g}, max |u| = {m['max_abs_u']:.4g}, "
             f"spectral abscissa of the linearisation {m['spectral_abscissa']:.4f}\n"
         )
-    return 0 if m["converged"] else 1
+    return 0 if m["outcome"] == "converged" else 1
 
 
 def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:

@@ -30,6 +30,16 @@ __all__ = ["reproduce", "consistency_checks", "SCENARIOS"]
 DT = 1e-3
 RECORD_EVERY = 10
 RIP_NAMES = ["alpha", "alpha_dot", "theta", "theta_dot"]
+OUTCOMES = ("converged", "bounded", "diverged")
+OUTCOME_DEFINITION = (
+    "Outcomes (the same in `simulate`, `reproduce` and `validate`): the last half of the run is split "
+    "into 4 windows and the envelope is the largest ‖x‖ in each. `diverged`: ‖x‖ passed the divergence "
+    "bound, or the envelope grew by at least 1/0.9 from every window to the next. `converged`: the last "
+    "window's envelope is at most the method's numerical floor (dt times the jump of a discontinuous f, "
+    "plus round-off of the terms that cancel at x = 0 over the run), or the envelope shrank to at most "
+    "0.9 of the previous window's in every window. `bounded`: neither; the ultimate bound is the largest "
+    "‖x‖ over the last quarter. The envelope rate is ln(last window / first window) over the time between them."
+)
 
 
 @dataclass(frozen=True)
@@ -236,8 +246,9 @@ def _reproduce_into(d: str, progress: TextIO | None) -> str:
     md = _markdown(data)
     with open(os.path.join(d, "report.md"), "w") as fh:
         fh.write(md)
-    ok = sum(1 for r in runs if r.get("simulated") and r["metrics"]["converged"])
-    return (f"reproduce: {len([r for r in runs if r.get('simulated')])} runs, {ok} converged; "
+    sim = [r for r in runs if r.get("simulated")]
+    counts = ", ".join(f"{sum(r['metrics']['outcome'] == o for r in sim)} {o}" for o in OUTCOMES)
+    return (f"reproduce: {len(sim)} runs: {counts}; "
             f"{sum(not c['holds'] for c in checks)} of {len(checks)} consistency checks of the printed matrices fail; "
             f"report in report.md")
 
@@ -261,23 +272,24 @@ def _markdown(data: dict[str, Any]) -> str:
     L: list[str] = ["# Reproduction of the paper's examples", ""]
     L += ["Simulated exactly as printed: RK4 by the method of steps, dt = %g s, Hermite interpolation of the "
           "delayed state, constant history x(t) = x(0) for t < 0, time-varying uncertainty dA sin 3t, "
-          "dB cos 2t (scaled), sgn(0) = 0. `converged`: max ‖x‖ over the last quarter <= 1%% of max(1, ‖x(0)‖). "
-          "A run stops as `diverged` when ‖x‖ passes 1e4. The RIP runs simulate (12) as printed; our gains for it are "
-          "designed on rip-linearized (the same plant, 25.54 x1 in A)." % data["dt"], ""]
+          "dB cos 2t (scaled), sgn(0) = 0. A run stops when ‖x‖ passes 1e4. The RIP runs simulate (12) as printed; "
+          "our gains for it are designed on rip-linearized (the same plant, 25.54 x1 in A)." % data["dt"], "",
+          OUTCOME_DEFINITION, ""]
     L += ["Open-loop spectral abscissae (F = 0): " + ", ".join(
         f"{k} {v:.4f}" for k, v in data["open_loop_spectral_abscissa"].items()), ""]
     for sc in SCENARIOS:
-        L += [f"## {sc.text}", "", "| controller | paper's claim | converged | diverged at (s) | ‖x(T)‖ | max ‖x‖, last quarter | max abs u | spectral abscissa | V(t) recorded |",
-              "|---|---|---|---|---|---|---|---|---|"]
+        L += [f"## {sc.text}", "", "| controller | paper's claim | outcome | test | diverged at (s) | ‖x(T)‖ | ultimate bound | envelope ratios | envelope rate (1/s) | max abs u | spectral abscissa | V(t) recorded |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in (r for r in data["runs"] if r["scenario"] == sc.key):
             claim = "converges (figures)" if r["controller"] == "paper" else "-"
             if not r.get("simulated"):
                 why = "; ".join(f"{s['status']} on {s['design']} x{s['uncertainty_scale']:g}" for s in r.get("synthesis", []))
-                L.append(f"| {r['controller']} | {claim} | no controller: {why} | - | - | - | - | - | - |")
+                L.append(f"| {r['controller']} | {claim} | no controller: {why} | - | - | - | - | - | - | - | - | - |")
                 continue
             m = r["metrics"]
-            L.append(f"| {r['label']} | {claim} | {_fmt(m['converged'])} | {_fmt(m['t_diverged'])} | {_fmt(m['norm_end'])} | "
-                     f"{_fmt(m['max_norm_tail'])} | {_fmt(m['max_abs_u'])} | {_fmt(m['spectral_abscissa'])} | "
+            ratios = ", ".join(_fmt(x, ".3g") for x in m["envelope_ratios"]) or "-"
+            L.append(f"| {r['label']} | {claim} | **{m['outcome']}** | {m['test']} | {_fmt(m['t_diverged'])} | {_fmt(m['norm_end'])} | "
+                     f"{_fmt(m['ultimate_bound'])} | {ratios} | {_fmt(m['envelope_rate'], '.3g')} | {_fmt(m['max_abs_u'])} | {_fmt(m['spectral_abscissa'])} | "
                      f"{'yes' if r['controller'] != 'paper' else 'no (no valid certificate)'} |")
         L.append("")
         L.append("Recordings: " + ", ".join(f"`{r['recording']}`" for r in data["runs"] if r["scenario"] == sc.key and r.get("simulated")))

@@ -32,7 +32,6 @@ def simulate(
     divergence_bound: float = 1e6,
     record_every: int = 1,
     saturation: float | None = None,
-    tol: float | None = None,
 ) -> Trajectory:
     """Simulate ``system`` under ``gain`` from ``x0``.
 
@@ -50,17 +49,18 @@ def simulate(
     sgn_smoothing : float, optional
         Replace ``sgn(v)`` by ``tanh(v/ε)``.
     divergence_bound : float
-        Stop when ``‖x‖`` exceeds it; the metrics then say ``diverged`` and when.
-    tol : float, optional
-        ``converged`` means ``max ‖x‖ ≤ tol`` over the last quarter; default
-        ``0.01 · max(1, ‖x0‖)``.
+        Stop when ``‖x‖`` exceeds it; the outcome is then ``diverged`` and ``t_diverged`` says when.
+
+    The metrics carry the run's ``outcome`` (``converged``, ``bounded`` or ``diverged``), the
+    ``test`` that decided it and its ``evidence`` (one line), the measured ``ultimate_bound``
+    (largest ``‖x‖`` over the last quarter, unless diverged), the ``envelope`` (largest ``‖x‖`` per
+    window of the last half), its ``envelope_ratios`` and ``envelope_rate`` (1/s), and the method's
+    numerical ``floor``; see the crate's ``trajectory`` module and the README.
     """
     x0 = np.asarray(x0, dtype=float).ravel()
     for name, v in (("dt", dt), ("t_end", t_end)):
         if not math.isfinite(v):
             raise RiplmiError(f"{name}: must be finite, got {v}")
-    if tol is None:
-        tol = 0.01 * max(1.0, float(np.linalg.norm(x0)) if np.all(np.isfinite(x0)) else 1.0)
     fun = gain.functional or {}
     hist = None if history is None else np.ascontiguousarray(np.asarray(history, dtype=float))
     if hist is not None and hist.ndim != 2:
@@ -69,7 +69,7 @@ def simulate(
         system, np.ascontiguousarray(gain.F, dtype=float), np.ascontiguousarray(gain.feedforward, dtype=float),
         x0.tolist(), dt=float(dt), t_end=float(t_end), history=hist, uncertainty=uncertainty,
         sgn_smoothing=sgn_smoothing, divergence_bound=float(divergence_bound), record_every=int(record_every),
-        saturation=saturation, P=fun.get("P"), P1=fun.get("P1"), R=fun.get("R"), tol=float(tol),
+        saturation=saturation, P=fun.get("P"), P1=fun.get("P1"), R=fun.get("R"),
     )
     import json
 

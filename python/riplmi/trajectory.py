@@ -24,8 +24,10 @@ class Trajectory:
     lyapunov : ndarray, shape (N,) or None
         ``V(t)`` of a verified certificate.
     metrics : dict
-        ``x_end``, ``norm_end``, ``max_norm_tail``, ``converged``, ``diverged``, ``t_diverged``,
-        ``max_abs_u``, ``spectral_abscissa`` (of the linearised closed loop) and the settings.
+        ``outcome`` (``converged``, ``bounded``, ``diverged``), ``test``, ``evidence``,
+        ``ultimate_bound``, ``envelope``, ``envelope_ratios``, ``envelope_rate``, ``window``,
+        ``floor``, ``x_end``, ``norm_end``, ``max_norm_tail``, ``t_diverged``, ``max_abs_u``,
+        ``spectral_abscissa`` (of the linearised closed loop) and the settings.
     """
 
     time: np.ndarray

@@ -40,7 +40,8 @@ __all__ = ["Matrix", "load_matrix", "validate", "DEFAULT_MATRIX", "MatrixError"]
 
 DEFAULT_MATRIX = os.path.join(os.path.dirname(__file__), "matrix.toml")
 _DDE_KEYS = {"kind", "description", "system", "uncertainty_scale", "x0", "controller", "duration", "dt", "expect",
-             "reason", "required", "tol"}
+             "reason", "required", "expect_outcome"}
+DDE_OUTCOMES = ("converged", "bounded", "diverged")
 _SWEEP_KEYS = {"scenario", "method", "samples", "seed", "duration", "ranges", "grid"}
 _MARGIN_KEYS = {"scenario", "controllers", "duration", "max_delay"}
 
@@ -133,7 +134,8 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
                 if k not in _DDE_KEYS:
                     raise err(sec, k, f"unknown key for a dde scenario (known: {', '.join(sorted(_DDE_KEYS))})")
             d = {"kind": "dde", "name": name, "system": "example-a", "uncertainty_scale": 1.0, "controller": "paper",
-                 "duration": 20.0, "dt": 1e-3, "expect": "pass", "reason": "", "required": True, "tol": None, **t}
+                 "duration": 20.0, "dt": 1e-3, "expect": "pass", "reason": "", "required": True,
+                 "expect_outcome": "converged", **t}
             if not isinstance(d.get("x0"), list) or not all(isinstance(v, (int, float)) for v in d["x0"]):
                 raise err(sec, "x0", "must be a list of numbers")
             for k in ("uncertainty_scale", "duration", "dt"):
@@ -141,6 +143,8 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
                     raise err(sec, k, f"must be a number, got {type(d[k]).__name__}")
             if d["expect"] not in ("pass", "fail"):
                 raise err(sec, "expect", "must be 'pass' or 'fail'")
+            if d["expect_outcome"] not in DDE_OUTCOMES:
+                raise err(sec, "expect_outcome", f"must be one of {', '.join(DDE_OUTCOMES)}, got {d['expect_outcome']!r}")
             if "description" not in d:
                 raise err(sec, None, "needs a description")
             out[name] = d
@@ -263,15 +267,15 @@ def _run_dde(name: str, d: dict[str, Any]) -> dict[str, Any]:
 
     s = systems.get(d["system"], uncertainty_scale=d["uncertainty_scale"]) if d["system"] == "example-a" else systems.resolve(d["system"])
     g = controller.resolve(d["controller"], s)
-    tr = simulate(s, g, d["x0"], dt=d["dt"], t_end=d["duration"], record_every=10, tol=d["tol"])
+    tr = simulate(s, g, d["x0"], dt=d["dt"], t_end=d["duration"], record_every=10)
     m = tr.metrics
-    passed = bool(m["converged"])
+    # passed: the run's outcome (converged / bounded / diverged) is the one the entry expects
+    passed = m["outcome"] == d["expect_outcome"]
+    got = f"{m['outcome']} ({m['test']}: {m['evidence']})"
     return {"name": name, "kind": "dde", "description": d["description"], "expect": d["expect"],
             "expected_reason": d["reason"], "required": d["required"], "outcome": _outcome(d["expect"], passed),
-            "passed": passed, "reason": "converged" if passed else (
-                f"diverged at t = {m['t_diverged']:.4g} s" if m["diverged"] else
-                f"max |x| over the last quarter {m['max_norm_tail']:.4g} > {m['tol']:.4g}"),
-            "criteria": {"max_norm_tail": m["tol"]}, "metrics": m, "recording": None}
+            "passed": passed, "reason": got if passed else f"expected {d['expect_outcome']}, got {got}",
+            "criteria": {"expect_outcome": d["expect_outcome"]}, "metrics": m, "recording": None}
 
 
 def _progress(stream: TextIO | None, text: str) -> None:
@@ -429,8 +433,14 @@ def _markdown(data: dict[str, Any]) -> str:
         L += ["Failed (required): " + ", ".join(f"`{n}`" for n in data["failed"]), ""]
     L += ["## Scenarios", "", "| scenario | outcome | criteria | measured | reason |", "|---|---|---|---|---|"]
     for r in data["scenarios"]:
-        crit = ", ".join(f"{k} <= {_f(v)}" for k, v in r["criteria"].items())
-        meas = ", ".join(f"{k} = {_f(r['metrics'].get(k))}" for k in r["criteria"]) if r["metrics"] else "-"
+        if r["kind"] == "dde" and "expect_outcome" in r["criteria"]:
+            m = r["metrics"]
+            crit = f"outcome = {r['criteria']['expect_outcome']}"
+            meas = "-" if not m else f"outcome = {m['outcome']} ({m['test']})" + (
+                f", ultimate bound {_f(m['ultimate_bound'])}" if m.get("ultimate_bound") is not None else "")
+        else:
+            crit = ", ".join(f"{k} <= {_f(v)}" for k, v in r["criteria"].items())
+            meas = ", ".join(f"{k} = {_f(r['metrics'].get(k))}" for k in r["criteria"]) if r["metrics"] else "-"
         why = r["reason"] + (f" (expected to fail: {r.get('expected_reason')})" if r["expect"] == "fail" else "")
         if r.get("recording"):
             why += f"; recording `{r['recording']}`"
