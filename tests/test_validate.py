@@ -96,6 +96,10 @@ def test_a_failure_expected_to_pass_fails_the_run(riplmi_cli, tmp_path):
         ('[scenario.a]\nbase = "balance"\nvariant = { play = -1.0 }\n', ":3: scenario.a.play:", "must be >= 0"),
         ('[scenario.a]\nbase = "balance"\nx0 = [1, 2\n', "m.toml:3:", "Unclosed array"),
         ("", ":0: scenario:", "needs at least one"),
+        ('[scenario.d]\nkind = "dde"\ndescription = "x"\nx0 = [1.0, 0.0, 0.0]\nexpect_outcome = "stable"\n',
+         ":5: scenario.d.expect_outcome:", "must be one of converged, bounded, diverged"),
+        ('[scenario.d]\nkind = "dde"\ndescription = "x"\nx0 = [1.0, 0.0, 0.0]\ntol = 0.01\n',
+         ":5: scenario.d.tol:", "unknown key for a dde scenario"),
     ],
 )
 def test_bad_matrix_exits_2_with_file_line_and_key(riplmi_cli, tmp_path, text, where, needle):
@@ -105,6 +109,52 @@ def test_bad_matrix_exits_2_with_file_line_and_key(riplmi_cli, tmp_path, text, w
     msg = p.stderr.strip()
     assert len(msg.splitlines()) == 1 and path in msg and where in msg and needle in msg, msg
     assert not (tmp_path / "o").exists()
+
+
+DDE = """
+[scenario.printed-bounded]
+kind = "dde"
+description = "Example A, printed gain, uncertainty of (8): settles on a ball"
+x0 = [10.0, 4.0, -6.0]
+expect_outcome = "bounded"
+
+[scenario.printed-converges]
+kind = "dde"
+description = "the same, expected (wrongly) to converge"
+x0 = [10.0, 4.0, -6.0]
+
+[scenario.nominal]
+kind = "dde"
+description = "Example A without uncertainty, printed gain"
+uncertainty_scale = 0.0
+x0 = [10.0, 4.0, -6.0]
+
+[scenario.nominal-said-to-diverge]
+kind = "dde"
+description = "the same, expected to diverge: an unexpected pass is not fatal"
+uncertainty_scale = 0.0
+x0 = [10.0, 4.0, -6.0]
+expect_outcome = "diverged"
+expect = "fail"
+reason = "a deliberately wrong expectation"
+"""
+
+
+def test_a_dde_entry_passes_only_on_the_outcome_it_expects(riplmi_cli, tmp_path):
+    out = tmp_path / "val"
+    p = riplmi_cli("validate", "--matrix", _matrix(tmp_path, DDE), "--out", str(out))
+    assert p.returncode == 1, p.stdout + p.stderr
+    rep = json.loads((out / "report.json").read_text())
+    r = {x["name"]: x for x in rep["scenarios"]}
+    assert {k: v["outcome"] for k, v in r.items()} == {
+        "printed-bounded": "pass", "printed-converges": "fail", "nominal": "pass", "nominal-said-to-diverge": "xfail"}
+    assert r["printed-bounded"]["metrics"]["outcome"] == "bounded"
+    assert r["printed-converges"]["reason"].startswith("expected converged, got bounded (level: ultimate bound")
+    assert r["nominal"]["metrics"]["outcome"] == "converged"
+    assert rep["failed"] == ["printed-converges"]
+    md = (out / "report.md").read_text()
+    assert "| outcome = bounded | outcome = bounded (level), ultimate bound 0.1" in md
+    assert "| outcome = converged | outcome = converged (decay) |" in md
 
 
 def test_user_gain_for_every_scenario(riplmi_cli, tmp_path):
@@ -151,8 +201,13 @@ def test_default_matrix_passes(riplmi_cli, tmp_path):
     assert rep["passed"] and rep["counts"]["error"] == 0
     # every expected failure is in the matrix with its reason, and did fail
     xf = [r for r in rep["scenarios"] if r["expect"] == "fail"]
-    assert {r["name"] for r in xf} >= {"paper-gain", "paper-example-a-10x"}
+    assert {r["name"] for r in xf} >= {"paper-gain", "paper-example-a", "paper-example-a-10x"}
     assert all(r["outcome"] == "xfail" and r["expected_reason"] for r in xf)
+    # the DDE entries: the printed gain of Example A settles on a ball, at 1x and at 10x
+    dde = {r["name"]: r for r in rep["scenarios"] if r["kind"] == "dde"}
+    assert dde["paper-example-a"]["metrics"]["outcome"] == "bounded"
+    assert dde["paper-example-a-10x"]["metrics"]["outcome"] == "bounded"
+    assert dde["di-example-a"]["outcome"] == "pass" and dde["di-example-a-nominal"]["outcome"] == "pass"
     m = {row["controller"]: row for row in rep["delay_margins"]}
     assert 0 < m["di"]["measured"] <= 0.2 and 0 < m["di"]["predicted"]
     assert 0 < rep["sweep"]["pass_fraction"] <= 1
