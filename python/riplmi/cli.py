@@ -177,6 +177,9 @@ def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
             f"  |x(T)| = {m['norm_end']:.4g}{bound}, numerical floor {m['floor']:.3g}, max |u| = {m['max_abs_u']:.4g}, "
             f"spectral abscissa of the linearisation {m['spectral_abscissa']:.4f}\n"
         )
+        if "u_rms" in m:
+            out.write(f"  control after {m['transient']:g} s: RMS {m['u_rms']:.4g}, total variation {m['u_tv_per_s']:.4g}/s, "
+                      f"chatter (RMS above ~10 Hz) {m['u_hf_rms']:.4g}\n")
     return 0 if m["outcome"] == "converged" else 1
 
 

@@ -5,8 +5,8 @@ module designs them for a scenario:
 
 - ``kalman`` (the default): the steady-state Kalman filter, in the current-estimator form, of the
   design system's linear model ``ẋ = A x + A1 x(t − τ) + B u`` sampled with a zero-order hold at
-  the control period ``T`` (the delayed state held over the period, ``d = τ/T`` periods back, from
-  the filter's own past estimates). Measurement noise: the encoders' quantisation, uniform over one
+  the control period ``T`` (the delayed state held over the period, ``d = τ/T`` periods back,
+  rounded to a whole number of periods, from the filter's own past estimates). Measurement noise: the encoders' quantisation, uniform over one
   count, variance ``q²/12`` with ``q = 2π/counts``, plus the configured sensor noise. Process noise:
   white accelerations of spectral density ``process_noise`` ((rad/s²)²/Hz) on the two rates, the
   unmodelled torques (Coulomb friction, the gear play, the nonlinearity). By default
@@ -65,9 +65,7 @@ def kalman(A: np.ndarray, B: np.ndarray, A1: np.ndarray, C: np.ndarray, *, perio
     """
     from scipy.linalg import expm, solve_discrete_are
 
-    d = int(round(tau / period))
-    if abs(d * period - tau) > 1e-9 * max(1.0, tau):
-        raise RiplmiError(f"estimator: tau = {tau} s is not a whole number of control periods of {period} s")
+    d = int(round(tau / period))  # the model's delay to the nearest control period
     Phi, Gamma, Gd = _discretise(A, B, A1, period)
     n = A.shape[0]
     Gw = np.zeros((n, len(rates)))

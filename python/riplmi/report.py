@@ -278,18 +278,19 @@ def _markdown(data: dict[str, Any]) -> str:
     L += ["Open-loop spectral abscissae (F = 0): " + ", ".join(
         f"{k} {v:.4f}" for k, v in data["open_loop_spectral_abscissa"].items()), ""]
     for sc in SCENARIOS:
-        L += [f"## {sc.text}", "", "| controller | paper's claim | outcome | test | diverged at (s) | ‖x(T)‖ | ultimate bound | envelope ratios | envelope rate (1/s) | max abs u | spectral abscissa | V(t) recorded |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        L += [f"## {sc.text}", "", "| controller | paper's claim | outcome | test | diverged at (s) | ‖x(T)‖ | ultimate bound | envelope ratios | envelope rate (1/s) | max abs u | u RMS, TV/s, chatter (after 1 s) | spectral abscissa | V(t) recorded |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in (r for r in data["runs"] if r["scenario"] == sc.key):
             claim = "converges (figures)" if r["controller"] == "paper" else "-"
             if not r.get("simulated"):
                 why = "; ".join(f"{s['status']} on {s['design']} x{s['uncertainty_scale']:g}" for s in r.get("synthesis", []))
-                L.append(f"| {r['controller']} | {claim} | no controller: {why} | - | - | - | - | - | - | - | - | - |")
+                L.append(f"| {r['controller']} | {claim} | no controller: {why} | - | - | - | - | - | - | - | - | - | - |")
                 continue
             m = r["metrics"]
             ratios = ", ".join(_fmt(x, ".3g") for x in m["envelope_ratios"]) or "-"
             L.append(f"| {r['label']} | {claim} | **{m['outcome']}** | {m['test']} | {_fmt(m['t_diverged'])} | {_fmt(m['norm_end'])} | "
-                     f"{_fmt(m['ultimate_bound'])} | {ratios} | {_fmt(m['envelope_rate'], '.3g')} | {_fmt(m['max_abs_u'])} | {_fmt(m['spectral_abscissa'])} | "
+                     f"{_fmt(m['ultimate_bound'])} | {ratios} | {_fmt(m['envelope_rate'], '.3g')} | {_fmt(m['max_abs_u'])} | "
+                     f"{_fmt(m.get('u_rms'))}, {_fmt(m.get('u_tv_per_s'))}, {_fmt(m.get('u_hf_rms'))} | {_fmt(m['spectral_abscissa'])} | "
                      f"{'yes' if r['controller'] != 'paper' else 'no (no valid certificate)'} |")
         L.append("")
         L.append("Recordings: " + ", ".join(f"`{r['recording']}`" for r in data["runs"] if r["scenario"] == sc.key and r.get("simulated")))

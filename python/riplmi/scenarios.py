@@ -63,7 +63,7 @@ class Scenario:
     process_noise: float = 0.0
     observer_speed: float = 4.0
     latency: float = 0.001
-    jitter: float = 0.0
+    jitter: float = 0.00005
     sensor_noise: float = 0.0
     seed: int = 0
     transient: float = 1.0

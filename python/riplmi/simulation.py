@@ -32,6 +32,7 @@ def simulate(
     divergence_bound: float = 1e6,
     record_every: int = 1,
     saturation: float | None = None,
+    transient: float = 1.0,
 ) -> Trajectory:
     """Simulate ``system`` under ``gain`` from ``x0``.
 
@@ -55,7 +56,9 @@ def simulate(
     ``test`` that decided it and its ``evidence`` (one line), the measured ``ultimate_bound``
     (largest ``‖x‖`` over the last quarter, unless diverged), the ``envelope`` (largest ``‖x‖`` per
     window of the last half), its ``envelope_ratios`` and ``envelope_rate`` (1/s), and the method's
-    numerical ``floor``; see the crate's ``trajectory`` module and the README.
+    numerical ``floor``; see the crate's ``trajectory`` module and the README. They carry the
+    control quality of ``u`` too, as for the MuJoCo runs (``saturated_fraction`` against
+    ``saturation``, ``u_tv_per_s``, ``u_rms``, ``u_hf_rms``), over ``t >= transient``.
     """
     x0 = np.asarray(x0, dtype=float).ravel()
     for name, v in (("dt", dt), ("t_end", t_end)):
@@ -74,6 +77,10 @@ def simulate(
     import json
 
     metrics = json.loads(summary)
+    if len(time) > 0:
+        q = json.loads(_native.control_quality(np.ascontiguousarray(time), np.ascontiguousarray(inputs).reshape(len(time), -1),
+                                               transient=float(transient), u_max=saturation))
+        metrics.update({k: q[k] for k in ("saturated_fraction", "u_tv_per_s", "u_rms", "u_hf_rms", "transient")})
     metrics["spectral_abscissa"] = _native.closed_loop_abscissa(system, np.ascontiguousarray(gain.F, dtype=float))
     metrics.update(system=system.name, controller=gain.source, tau=system.tau, dt=dt, t_end=t_end,
                    x0=x0.tolist(), uncertainty=uncertainty and (system.DA.size > 0 or system.DB.size > 0))

@@ -13,6 +13,7 @@ import numpy as np
 
 from riplmi import closed_loop
 from riplmi._native import RiplmiError
+from riplmi.controller import NoController
 from riplmi.scenarios import Scenario
 
 __all__ = ["SweepSpec", "samples", "run_batch", "run_single", "AXES"]
@@ -59,10 +60,15 @@ def _split(sample: dict[str, float]) -> tuple[dict[str, float], float | None]:
 
 
 def run_single(sc: Scenario, sample: dict[str, float]) -> dict[str, Any]:
-    """One sample by the single-run loop (the reference the batch reproduces)."""
+    """One sample by the closed loop: its row (the sample, ``passed``, ``reason``, the metrics,
+    ``error``). A sample that cannot run (bad input for this variant) is an error row with the
+    message, not an exception: the sweep goes on."""
     var, tau = _split(sample)
-    r = closed_loop.run(sc.with_(variant={**sc.variant, **var}, tau=tau))
-    return {**sample, "passed": r.passed, "reason": r.reason, **{k: r.metrics[k] for k in metrics_keys()}}
+    try:
+        r = closed_loop.run(sc.with_(variant={**sc.variant, **var}, tau=tau))
+    except (RiplmiError, NoController) as e:
+        return {**sample, "passed": False, "reason": f"error: {e}", "error": str(e), **{k: None for k in metrics_keys()}}
+    return {**sample, "passed": r.passed, "reason": r.reason, "error": None, **{k: r.metrics[k] for k in metrics_keys()}}
 
 
 def metrics_keys() -> tuple[str, ...]:

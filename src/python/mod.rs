@@ -19,7 +19,7 @@ use crate::synthesis::{self, Method, Synthesis, SynthesisSettings};
 use crate::system::{self, System, SystemOptions, Uncertainty};
 
 create_exception!(
-    _native,
+    riplmi._native,
     RiplmiError,
     PyValueError,
     "Bad input to riplmi (a subclass of ValueError)."
