@@ -176,8 +176,9 @@ def simulate(*, repeat: int = 20, out: TextIO = sys.stdout) -> int:
 
 def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
     """Steps per second of the MuJoCo pendulum: open loop (``mj_step(nstep=N)``, the limit), this
-    closed loop (Rust controller + delay injection), the same loop with a NumPy controller, and
-    the closed loop recording to a file."""
+    closed loop (the rig's chain: Rust Kalman filter and law, delay injection), the loop with ideal
+    rate sensors with the Rust law and with the same law in NumPy, and the closed loop recording
+    to a file."""
     import os
     import tempfile
 
@@ -197,6 +198,11 @@ def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
     def closed():
         cl.run(sc)
 
+    ideal = sc.with_(estimator="ideal")
+
+    def closed_ideal():
+        cl.run(ideal)
+
     F = np.array(cl.run(sc.with_(duration=0.01)).gain["F"])
 
     class NumpyController:
@@ -206,7 +212,7 @@ def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
             self.F = F
 
         def step_into(self, x, u, i=0, seen=None):
-            u[:] = np.clip(self.F @ x, -20.0, 20.0)
+            u[:] = np.clip(self.F @ x, -10.0, 10.0)
             if seen is not None:
                 seen[:] = x
 
@@ -214,7 +220,7 @@ def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
         real = cl.Controller
         cl.Controller = NumpyController
         try:
-            cl.run(sc)
+            cl.run(ideal)
         finally:
             cl.Controller = real
 
@@ -225,16 +231,17 @@ def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
 
     closed()  # synthesis and region search cached, imports warm
     rows = []
-    for name, f in (("open loop mj_step(nstep)", open_loop), ("closed loop, Rust controller", closed),
-                    ("closed loop, NumPy controller", numpy_loop), ("closed loop + recording", recorded)):
+    for name, f in (("open loop mj_step(nstep)", open_loop), ("closed loop, rig chain (Kalman)", closed),
+                    ("ideal rates, Rust law", closed_ideal), ("ideal rates, NumPy law", numpy_loop),
+                    ("closed loop + recording", recorded)):
         t = _median_time(f, repeat)
         rows.append((name, n / t))
     base = rows[0][1]
     out.write(f"MuJoCo pendulum, {sc.duration:g} s at dt = {model.opt.timestep} ({n} steps), median of {repeat}\n")
     for name, rate in rows:
         out.write(f"{name:<32}{rate:>12.0f} steps/s{rate / base:>8.2f} of open loop\n")
-    out.write(f"Rust/NumPy controller loop: {rows[1][1] / rows[2][1]:.2f}x; "
-              f"recording overhead: {100 * (rows[1][1] / rows[3][1] - 1):.0f}%\n")
+    out.write(f"Rust/NumPy law: {rows[2][1] / rows[3][1]:.2f}x; "
+              f"recording overhead: {100 * (rows[1][1] / rows[4][1] - 1):.0f}%\n")
     return 0
 
 

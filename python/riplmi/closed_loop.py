@@ -15,6 +15,7 @@ stops early, with
 
 from __future__ import annotations
 
+import functools
 import math
 import socket
 import time as _time
@@ -98,14 +99,29 @@ def check_connect(addr: str, timeout: float = 1.0) -> str:
 
 def resolve_gain(sc: Scenario, tau: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Any]:
     """The scenario's gain ``F``, its ``B⁺ f(0)``, a description, and the certificate's matrices
-    (``P``, ``P1``, ``R``) when it was synthesised and verified."""
+    (``P``, ``P1``, ``R``) when it was synthesised and verified. A design is computed once per
+    process for its inputs (controller, design system, ``ℓ``, ``τ``, and a gain file's contents
+    by its modification time); callers get copies."""
+    import copy
+    import os
+
+    stamp = os.stat(sc.controller).st_mtime_ns if os.path.isfile(sc.controller) else None
+    got = _resolve_gain(sc.controller, sc.design_system, float(sc.lipschitz), float(tau), stamp)
+    return copy.deepcopy(got)
+
+
+@functools.lru_cache(maxsize=64)
+def _resolve_gain(spec: str, design_system: str, lipschitz: float, tau: float, _stamp: Any):
     from riplmi import controller, systems
 
-    design = systems.get(sc.design_system, lipschitz=sc.lipschitz, tau=tau) if sc.design_system == "rip-mujoco" else systems.resolve(sc.design_system, tau=tau)
-    if sc.controller == "paper":
+    if design_system == "rip-mujoco":
+        design = systems.get(design_system, lipschitz=lipschitz, tau=tau)
+    else:
+        design = systems.resolve(design_system, tau=tau)
+    if spec == "paper":
         p = controller.printed("rip-paper")
         return p["F"], np.zeros(1), {"source": "paper", "F": p["F"].tolist()}, None
-    g = controller.resolve(sc.controller, design)
+    g = controller.resolve(spec, design)
     info = {"source": g.source, "F": g.F.tolist(), "design_system": design.name}
     if g.synthesis is not None:
         info.update(status=g.synthesis.status, claim=g.synthesis.claim)

@@ -25,6 +25,7 @@ module designs them for a scenario:
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -94,7 +95,17 @@ def observer_poles(k: dict[str, object], C: np.ndarray, period: float) -> np.nda
 
 def _by_speed(A, B, A1, C, F, *, period, tau, var, speed, rates) -> tuple[dict[str, object], float]:
     """The Kalman design whose slowest observer pole is ``speed`` × the fastest pole of ``A + BF``
-    (bisection on the process-noise density, which moves the poles monotonically)."""
+    (bisection on the process-noise density, which moves the poles monotonically); computed once
+    per process for its inputs."""
+    arrs = [np.ascontiguousarray(M, dtype=float) for M in (A, B, A1, C, F, var)]
+    key = tuple((M.shape, M.tobytes()) for M in arrs)
+    k, q = _by_speed_cached(key, float(period), float(tau), float(speed), tuple(rates))
+    return {n: (v.copy() if isinstance(v, np.ndarray) else v) for n, v in k.items()}, q
+
+
+@functools.lru_cache(maxsize=64)
+def _by_speed_cached(key, period, tau, speed, rates):
+    A, B, A1, C, F, var = (np.frombuffer(b, dtype=float).reshape(shape) for shape, b in key)
     target = speed * float(np.abs(np.linalg.eigvals(A + B @ F + (A1 if tau == 0 else 0))).max())
     if not target < 0.5 * math.pi / period:
         raise RiplmiError(f"observer_speed: {speed:g} x the closed loop's fastest pole is {target:.4g} rad/s, "

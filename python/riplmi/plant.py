@@ -431,7 +431,19 @@ class Encoders:
         self.noise = float(noise)
         self.jitter = float(jitter)
         self.rates = bool(rates)
-        self._rng = np.random.default_rng(seed) if (noise > 0 or jitter > 0) else None
+        # two independent seeded streams, drawn in blocks (the same numbers whatever the run length)
+        self._rng_j = np.random.default_rng([seed, 1]) if jitter > 0 else None
+        self._rng_n = np.random.default_rng([seed, 2]) if noise > 0 else None
+        self._block = 4096
+        self._i = self._block
+        self._dj = self._dn = None
+
+    def _draw(self) -> None:
+        if self._rng_j is not None:
+            self._dj = self._rng_j.uniform(0.0, self.jitter, self._block)
+        if self._rng_n is not None:
+            self._dn = self._rng_n.normal(0.0, self.noise, (self._block, 2))
+        self._i = 0
 
     @staticmethod
     def quantize(angle: float, counts: int) -> float:
@@ -461,11 +473,18 @@ class Encoders:
         ang_t = qpos[m] + (qpos[p] if on_arm else 0.0)
         rate_a = qvel[a]
         rate_t = qvel[m] + (qvel[p] if on_arm else 0.0)
-        if self._rng is not None:
-            d = self._rng.uniform(0.0, self.jitter) if self.jitter > 0 else 0.0
-            na, nt = self._rng.normal(0.0, self.noise, 2) if self.noise > 0 else (0.0, 0.0)
-            ang_a += d * rate_a + na
-            ang_t += d * rate_t + nt
+        if self._rng_j is not None or self._rng_n is not None:
+            if self._i == self._block:
+                self._draw()
+            i = self._i
+            self._i = i + 1
+            if self._dj is not None:
+                d = self._dj[i]
+                ang_a += d * rate_a
+                ang_t += d * rate_t
+            if self._dn is not None:
+                ang_a += self._dn[i, 0]
+                ang_t += self._dn[i, 1]
         qa = self.quantize(ang_a, v.encoder_counts_pendulum)
         qt = self.quantize(ang_t, v.encoder_counts_arm)
         if self.rates:
