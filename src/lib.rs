@@ -21,6 +21,7 @@ pub mod python;
 pub mod controller;
 pub mod estimator;
 pub mod metrics;
+pub mod rollout;
 pub mod paper;
 pub mod plant;
 pub mod trajectory;

@@ -175,17 +175,17 @@ def simulate(*, repeat: int = 20, out: TextIO = sys.stdout) -> int:
 
 
 def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
-    """Steps per second of the MuJoCo pendulum: open loop (``mj_step(nstep=N)``, the limit), this
-    closed loop (the rig's chain: Rust Kalman filter and law, delay injection), the loop with ideal
-    rate sensors with the Rust law and with the same law in NumPy, and the closed loop recording
-    to a file."""
+    """Steps per second of the MuJoCo pendulum: open loop (``mj_step(nstep=N)`` from Python, the
+    limit), one native rollout of the closed loop (the rig's chain: encoders, Kalman filter, law,
+    delay lines, coupling, stiction update), the same with the Python set-up and metrics of
+    ``riplmi.run``, the run recording to a file, and a sweep of rollouts on 1 and on all cores."""
     import os
     import tempfile
 
     import mujoco
 
     from riplmi import closed_loop as cl
-    from riplmi import plant
+    from riplmi import engine, plant
 
     sc = cl.scenarios.get("balance").with_(duration=5.0)
     model, data = plant.load_rip(**sc.variant)
@@ -195,58 +195,51 @@ def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
         plant.set_state(model, data, sc.x0)
         mujoco.mj_step(model, data, nstep=n)
 
-    def closed():
+    setups = []
+
+    def native():
+        ro = engine.rollout(setups.pop())
+        ro.advance(n + 1)
+
+    def full_run():
         cl.run(sc)
-
-    ideal = sc.with_(estimator="ideal")
-
-    def closed_ideal():
-        cl.run(ideal)
-
-    F = np.array(cl.run(sc.with_(duration=0.01)).gain["F"])
-
-    class NumpyController:
-        """The same law in NumPy: u = clip(F x)."""
-
-        def __init__(self, *a, **k):
-            self.F = F
-
-        def step_into(self, x, u, i=0, seen=None):
-            u[:] = np.clip(self.F @ x, -10.0, 10.0)
-            if seen is not None:
-                seen[:] = x
-
-    def numpy_loop():
-        real = cl.Controller
-        cl.Controller = NumpyController
-        try:
-            cl.run(ideal)
-        finally:
-            cl.Controller = real
 
     tmp = tempfile.mkdtemp()
 
     def recorded():
         cl.run(sc, save=os.path.join(tmp, "b.rrd"))
 
-    closed()  # synthesis and region search cached, imports warm
+    full_run()  # synthesis, the Kalman design and the region search cached, imports warm
     rows = []
-    for name, f in (("open loop mj_step(nstep)", open_loop), ("closed loop, rig chain (Kalman)", closed),
-                    ("ideal rates, Rust law", closed_ideal), ("ideal rates, NumPy law", numpy_loop),
-                    ("closed loop + recording", recorded)):
+    for name, f in (("open loop mj_step(nstep)", open_loop), ("native rollout", native), ("riplmi.run", full_run),
+                    ("riplmi.run + recording", recorded)):
+        if f is native:
+            setups.extend(engine.prepare(sc) for _ in range(max(repeat, 5) + 1))
         t = _median_time(f, repeat)
         rows.append((name, n / t))
     base = rows[0][1]
     out.write(f"MuJoCo pendulum, {sc.duration:g} s at dt = {model.opt.timestep} ({n} steps), median of {repeat}\n")
     for name, rate in rows:
         out.write(f"{name:<32}{rate:>12.0f} steps/s{rate / base:>8.2f} of open loop\n")
-    out.write(f"Rust/NumPy law: {rows[2][1] / rows[3][1]:.2f}x; "
-              f"recording overhead: {100 * (rows[1][1] / rows[4][1] - 1):.0f}%\n")
+    out.write(f"recording overhead: {100 * (rows[2][1] / rows[3][1] - 1):.0f}%\n")
+    cores = os.cpu_count() or 1
+    k = 4 * cores
+    per = {}
+    for threads in sorted({1, cores}):
+        ss = [engine.prepare(sc) for _ in range(k)]
+        t0 = time.perf_counter()
+        engine.run_many(ss, threads=threads)
+        per[threads] = k * n / (time.perf_counter() - t0)
+    out.write(f"sweep of {k} rollouts: 1 thread {per[1]:.0f} steps/s ({per[1] / base:.2f} of open loop)")
+    if cores > 1:
+        out.write(f"; {cores} threads {per[cores]:.0f} steps/s ({per[cores] / cores / base:.2f} of open loop per core, "
+                  f"speed-up {per[cores] / per[1]:.2f}x)")
+    out.write("\n")
     return 0
 
 
 def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
-    """The default matrix with --jobs 1 and --jobs 2, and a 256-sample sweep on 2 processes
+    """The default matrix with --jobs 1 and --jobs 2, and a 256-sample sweep on 2 threads
     against the same sweep on one, in one run."""
     import tempfile
 
@@ -272,6 +265,6 @@ def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
     single = sw.run_batch(sc, smp, nthread=1)
     ts = time.perf_counter() - t0
     same = sum(x == y for x, y in zip(b, single))
-    out.write(f"256-sample sweep, {sc.duration:g} s each\n  2 processes: {tb:7.2f} s\n"
-              f"  1 process:   {ts:7.2f} s   ({ts / tb:.2f}x); {same}/256 identical rows\n")
+    out.write(f"256-sample sweep, {sc.duration:g} s each\n  2 threads: {tb:7.2f} s\n"
+              f"  1 thread:  {ts:7.2f} s   ({ts / tb:.2f}x); {same}/256 identical rows\n")
     return 0

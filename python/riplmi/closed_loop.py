@@ -1,22 +1,18 @@
-"""The main job: the MuJoCo pendulum in closed loop with the Rust LMI controller.
+"""The main job: a scenario of the MuJoCo pendulum in closed loop with the LMI controller.
 
-Per physics step: the delayed coupling of the paper's plant, a torque
-``(A_p B_p − C_p²)/B_p · 1ᵀ x(t − τ)`` on the arm (by (9)), from a history of the true state
-(``x(0)`` before ``t = 0``), held over the step at its mean by the trapezoid rule, applied as a generalised force on the arm's dofs (motor and play:
-the arm angle is their sum), overwritten every step. At the control rate (a whole number of
-physics steps a period): the encoders measure the angles (quantisation, noise, jitter), the Rust
-loop controller (``riplmi._native.Controller``: the measurement delay line, the estimator of
-:mod:`riplmi.estimator`, the law, the actuation delay line) computes ``u``, and ``u`` reaches the
-actuator after the computation latency (whole physics steps), held until the next one. The run
-stops early, with
+:func:`run` resolves the scenario, runs it through the native engine (:mod:`riplmi.engine`; the
+loop itself is the crate's ``rollout`` module: per physics step the delayed coupling of the
+paper's plant ``(A_p B_p − C_p²)/B_p · 1ᵀ x(t − τ)`` on the arm, held over the step at its
+trapezoid mean; at the control rate the encoders, the loop controller with its estimator and
+delay lines, the latency and the hold), in chunks of simulated time (progress, a live viewer,
+Ctrl-C), then :func:`finish` computes ``V(t)``, the metrics (:mod:`riplmi.metrics`) and the
+verdict, and :mod:`riplmi.recording` writes what was asked. The run stops early, with
 ``passed = False`` and the reason, on NaN, on a MuJoCo warning, or when the pendulum falls
 (``|α| > π/2``). Same inputs give bit-identical trajectories.
 """
 
 from __future__ import annotations
 
-import functools
-import math
 import socket
 import time as _time
 from dataclasses import dataclass, field
@@ -25,15 +21,15 @@ from urllib.parse import urlparse
 
 import numpy as np
 
+from riplmi import engine, plant, scenarios
 from riplmi import metrics as _metrics
-from riplmi import plant, scenarios
-from riplmi._native import Controller, RiplmiError
+from riplmi._native import RiplmiError
+from riplmi.engine import FALL_ANGLE, loop_estimator, loop_steps, resolve_gain
 from riplmi.plant import coupling_gain
 from riplmi.scenarios import Scenario
 
-__all__ = ["RunResult", "run", "coupling_gain", "check_connect", "resolve_gain"]
-
-FALL_ANGLE = math.pi / 2
+__all__ = ["RunResult", "run", "finish", "coupling_gain", "check_connect", "resolve_gain", "loop_steps", "loop_estimator",
+           "FALL_ANGLE"]
 
 
 @dataclass(frozen=True)
@@ -97,72 +93,6 @@ def check_connect(addr: str, timeout: float = 1.0) -> str:
     return url
 
 
-def resolve_gain(sc: Scenario, tau: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Any]:
-    """The scenario's gain ``F``, its ``B⁺ f(0)``, a description, and the certificate's matrices
-    (``P``, ``P1``, ``R``) when it was synthesised and verified. A design is computed once per
-    process for its inputs (controller, design system, ``ℓ``, ``τ``, and a gain file's contents
-    by its modification time); callers get copies."""
-    import copy
-    import os
-
-    stamp = os.stat(sc.controller).st_mtime_ns if os.path.isfile(sc.controller) else None
-    got = _resolve_gain(sc.controller, sc.design_system, float(sc.lipschitz), float(tau), stamp)
-    return copy.deepcopy(got)
-
-
-@functools.lru_cache(maxsize=64)
-def _resolve_gain(spec: str, design_system: str, lipschitz: float, tau: float, _stamp: Any):
-    from riplmi import controller, systems
-
-    if design_system == "rip-mujoco":
-        design = systems.get(design_system, lipschitz=lipschitz, tau=tau)
-    else:
-        design = systems.resolve(design_system, tau=tau)
-    if spec == "paper":
-        p = controller.printed("rip-paper")
-        return p["F"], np.zeros(1), {"source": "paper", "F": p["F"].tolist()}, None
-    g = controller.resolve(spec, design)
-    info = {"source": g.source, "F": g.F.tolist(), "design_system": design.name}
-    if g.synthesis is not None:
-        info.update(status=g.synthesis.status, claim=g.synthesis.claim)
-    return g.F, g.feedforward, info, g.functional
-
-
-def loop_steps(sc: Scenario, dt: float) -> dict[str, int]:
-    """The loop's timing in whole steps: the control period and the latency in physics steps of
-    ``dt``, the measurement and actuation delays in control periods; a one-line error naming the
-    field that is not a whole number of them."""
-    period = 1.0 / sc.control_rate
-    if period < dt * (1 - 1e-9):
-        raise RiplmiError(f"control_rate: {sc.control_rate:g} Hz is faster than the physics rate {1 / dt:g} Hz")
-    out = {}
-    for name, value, unit, what in (("period", period, dt, "physics"), ("latency", sc.latency, dt, "physics"),
-                                    ("tau", sc.tau, dt, "physics"), ("measurement_delay", sc.measurement_delay, period, "control"),
-                                    ("actuation_delay", sc.actuation_delay, period, "control")):
-        k = round(value / unit)
-        if abs(k * unit - value) > 1e-9 * max(1.0, value):
-            if name == "period":
-                raise RiplmiError(f"control_rate: {sc.control_rate:g} Hz (a period of {value:g} s) is not a whole number "
-                                  f"of physics steps of {unit:g} s")
-            raise RiplmiError(f"{name}: {value:g} s is not a whole number of {what} steps of {unit:g} s")
-        out[name] = int(k)
-    return out
-
-
-def loop_estimator(sc: Scenario, model, period: float, gain: np.ndarray):
-    """The scenario's native estimator for the RIP's encoders at the control ``period``."""
-    from riplmi import estimator, systems
-
-    v = plant.variant_of(model)
-    design = None
-    if sc.estimator == "kalman":
-        design = systems.get(sc.design_system, lipschitz=sc.lipschitz, tau=sc.tau) if sc.design_system == "rip-mujoco" \
-            else systems.resolve(sc.design_system, tau=sc.tau)
-    return estimator.build(sc.estimator, period=period, bandwidth=sc.estimator_bandwidth, system=design, tau=sc.tau,
-                           counts=(v.encoder_counts_pendulum, v.encoder_counts_arm), noise=sc.sensor_noise,
-                           process_noise=sc.process_noise, observer_speed=sc.observer_speed, gain=gain)
-
-
 def _lyapunov(time: np.ndarray, X: np.ndarray, tau: float, fun: dict[str, np.ndarray] | None) -> np.ndarray | None:
     """``V = xᵀPx + ∫_{t−τ}^{t} xᵀP1x ds (+ τ ∫∫ ẋᵀRẋ)`` on the run's samples (x(0) before 0)."""
     if fun is None:
@@ -224,8 +154,6 @@ def run(
         ``latency``, ``jitter``, ``sensor_noise``, ``seed``, ...), and ``timestep`` for the
         plant's physics timestep (a variant field).
     """
-    import mujoco
-
     sc = scenarios.get(scenario) if isinstance(scenario, str) else scenario
     timestep = changes.pop("timestep", None)
     unknown = [k for k in changes if k not in scenarios.FIELDS or k == "name"]
@@ -235,135 +163,83 @@ def run(
         changes["variant"] = {**sc.variant, "timestep": timestep}
     sc = sc.with_(tau=tau, measurement_delay=measurement_delay, actuation_delay=actuation_delay, duration=duration,
                   controller=gain_file, **changes)
-    from riplmi import recording
+    recording = None
+    if save or spawn or connect:
+        from riplmi import recording
 
-    if save:
-        recording.check_writable(save)
+        if save:
+            recording.check_writable(save)
     url = check_connect(connect) if connect else None
-    model, data = plant.load_rip(**sc.variant)
-    dt = model.opt.timestep
-    steps = loop_steps(sc, dt)
-    dt_c = steps["period"] * dt
-    F, ff, gain_info, fun = resolve_gain(sc, sc.tau)
-    ctrl = Controller(np.ascontiguousarray(F, dtype=float), np.ascontiguousarray(ff, dtype=float),
-                      saturation=float(model.actuator_ctrlrange[0, 1]),
-                      measurement_delay_steps=steps["measurement_delay"], actuation_delay_steps=steps["actuation_delay"],
-                      estimator=loop_estimator(sc, model, dt_c, F))
-    friction = plant.Friction(model, data)
-    enc = plant.Encoders(model, noise=sc.sensor_noise, jitter=sc.jitter, seed=sc.seed, rates=sc.estimator == "ideal")
-    c = coupling_gain(model)
-    mo, p, a = plant._dofs(model)
-    x0 = np.array(sc.x0, dtype=float)
-    plant.set_state(model, data, x0)
-    n = int(round(sc.duration / dt))
-    d_tau = steps["tau"]
-    hist = np.full(d_tau + 1, float(x0.sum()))  # 1ᵀ x at the physics grid, x(0) before 0
-    T = np.empty(n + 1)
-    X = np.empty((n + 1, 4))
-    Y = np.empty((n + 1, 4))
-    U = np.empty((n + 1, 1))
-    Cp = np.empty(n + 1)
-    PL = np.empty(n + 1)
-    pose_every = max(1, int(round(0.01 / dt)))
-    arm_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "arm")
-    pend_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "pendulum")
-    poses: dict[str, list] = {"time": [], "arm_pos": [], "arm_quat": [], "pendulum_pos": [], "pendulum_quat": []}
-    rec = None
-    if save or spawn or url:
-        rec = recording.RipStream(sc, save=save, spawn=spawn, url=url, gain=gain_info)
-    u = np.zeros(1)
-    y = np.zeros(enc.noutputs)
-    every, lat = steps["period"], steps["latency"]
-    due = -1  # the physics step at which the last command reaches the actuator
-    seen = np.zeros(4)  # what the law saw: the encoders' output through the measurement delay line
-    reason = ""
-    stop = n
+    setup = engine.prepare(sc)
+    ro = engine.rollout(setup, poses=recording is not None)
+    rec = recording.RipStream(sc, save=save, spawn=spawn, url=url, gain=setup.gain) if recording is not None else None
+    # chunks of simulated time: a live viewer gets each as it is done; Ctrl-C is answered between
+    # chunks (a chunk of 0.25 s takes milliseconds)
+    chunk = max(1, int(round(stream_every / setup.dt)))
     sent = 0
-    # a live viewer gets chunks while it runs; a file alone gets the run in one piece at the end
-    chunk = max(1, int(round(stream_every / dt))) if (spawn or url) else n + 2
     wall = _time.perf_counter()
-    qpos, qvel, qfrc = data.qpos, data.qvel, data.qfrc_applied
-    warn = data.warning.number  # a live view of the warning counters
     try:
-        for k in range(n + 1):
-            # the true state, its history, the delayed coupling on the arm
-            th = qpos[mo] + (qpos[p] if p is not None else 0.0)
-            thd = qvel[mo] + (qvel[p] if p is not None else 0.0)
-            x = (qpos[a], qvel[a], th, thd)
-            hist[k % (d_tau + 1)] = x[0] + x[1] + x[2] + x[3]
-            # slot (k + 1) mod (d + 1) holds 1ᵀx(t − τ), written d steps ago (or x(0) still), and
-            # slot (k + 2) mod (d + 1) the sample after it: the torque held over the step is their
-            # mean, the trapezoid of 1ᵀx(s − τ) over [t, t + dt] (second order in dt; the value at
-            # t alone would be first order). With τ = 0 only x(t) is known: the value at t.
-            delayed = hist[(k + 1) % (d_tau + 1)] if d_tau == 0 else \
-                0.5 * (hist[(k + 1) % (d_tau + 1)] + hist[(k + 2) % (d_tau + 1)])
-            torque = c * delayed
-            qfrc[:] = 0.0
-            qfrc[mo] = torque
-            if p is not None:
-                qfrc[p] = torque
-            if k % every == 0:
-                enc.measure_into(data, y)
-                ctrl.step_into(y, u, 0, seen)
-                due = k + lat
-            if k == due:
-                data.ctrl[0] = u[0]
-            T[k] = k * dt
-            X[k] = x
-            Y[k] = seen
-            U[k] = data.ctrl[0]
-            Cp[k] = torque
-            PL[k] = qpos[p] if p is not None else 0.0
-            if rec is not None and k % pose_every == 0:
-                poses["time"].append(k * dt)
-                poses["arm_pos"].append(data.xpos[arm_id].copy())
-                poses["arm_quat"].append(data.xquat[arm_id].copy())
-                poses["pendulum_pos"].append(data.xpos[pend_id].copy())
-                poses["pendulum_quat"].append(data.xquat[pend_id].copy())
-            if not math.isfinite(x[0] + x[1] + x[2] + x[3]):
-                reason, stop = f"non-finite state at t = {k * dt:.4g} s", k
-                break
-            if abs(x[0]) > FALL_ANGLE:
-                reason, stop = f"the pendulum fell: |alpha| > pi/2 at t = {k * dt:.4g} s", k
-                break
-            if k == n:
-                break
-            friction.update()
-            mujoco.mj_step(model, data)
-            if k % 50 == 49 and warn.any():  # checked every 50 steps: a cheap view, still early
-                warned = [mujoco.mjtWarning(i).name for i, w in enumerate(data.warning) if w.number]
-                reason, stop = f"MuJoCo warning {', '.join(warned)} by t = {(k + 1) * dt:.4g} s", k
-                break
-            if rec is not None and (k + 1) % chunk == 0:
-                rec.send(T[sent:k + 1], X[sent:k + 1], Y[sent:k + 1], U[sent:k + 1], Cp[sent:k + 1], PL[sent:k + 1])
-                sent = k + 1
-            if progress is not None and k % 1000 == 0:
-                progress.write(f"\rrun {sc.name}: t = {k * dt:6.2f} / {sc.duration:g} s")
+        while not ro.advance(chunk):
+            if rec is not None and (spawn or url):
+                part = ro.record(sent)
+                rec.send(*(part[k] for k in _COLUMNS))
+                sent = len(ro)
+            if progress is not None:
+                progress.write(f"\rrun {sc.name}: t = {(len(ro) - 1) * setup.dt:6.2f} / {sc.duration:g} s")
                 progress.flush()
     except KeyboardInterrupt:
-        reason, stop = f"interrupted at t = {k * dt:.4g} s", max(k - 1, 0)
         if rec is not None:
-            rec.send(T[sent:stop + 1], X[sent:stop + 1], Y[sent:stop + 1], U[sent:stop + 1], Cp[sent:stop + 1], PL[sent:stop + 1])
+            part = ro.record(sent)
+            rec.send(*(part[k] for k in _COLUMNS))
             rec.close()
         raise
     if progress is not None:
         progress.write("\n")
-    sl = slice(0, stop + 1)
-    T, X, Y, U, Cp, PL = T[sl], X[sl], Y[sl], U[sl], Cp[sl], PL[sl]
-    V = _lyapunov(T, X, sc.tau, fun)
-    m = _metrics.compute(T, X, U, settle_band=sc.settle_band, transient=sc.transient,
-                         u_max=float(model.actuator_ctrlrange[0, 1]))
-    m["wall_time_s"] = _time.perf_counter() - wall
+    result = finish(setup, ro, wall_time=_time.perf_counter() - wall)
+    if rec is not None:
+        part = ro.record(sent)
+        rec.send(*(part[k] for k in _COLUMNS))
+        rec.finish(result)
+    return result
+
+
+#: The record's columns, in the order the recording takes them.
+_COLUMNS = ("time", "states", "measured", "inputs", "coupling", "play_angle")
+
+
+def stop_reason(stop: tuple[str, float, list[int]] | None) -> str:
+    """The reason a rollout stopped early, in words ("" when it completed)."""
+    if stop is None:
+        return ""
+    kind, t, warned = stop
+    if kind == "fell":
+        return f"the pendulum fell: |alpha| > pi/2 at t = {t:.4g} s"
+    if kind == "nonfinite":
+        return f"non-finite state at t = {t:.4g} s"
+    import mujoco
+
+    return f"MuJoCo warning {', '.join(mujoco.mjtWarning(i).name for i in warned)} by t = {t:.4g} s"
+
+
+def finish(setup: "engine.Setup", ro: Any, *, wall_time: float = 0.0) -> RunResult:
+    """The result of a finished rollout: its record, ``V(t)``, the metrics and the verdict."""
+    sc = setup.sc
+    r = ro.record()
+    T, X = r["time"], r["states"]
+    V = _lyapunov(T, X, sc.tau, setup.functional)
+    m = _metrics.compute(T, X, r["inputs"], settle_band=sc.settle_band, transient=sc.transient, u_max=setup.u_max)
+    m["wall_time_s"] = wall_time
     failed = _metrics.check(m, sc.criteria)
-    completed = not reason
-    passed = completed and not failed
+    reason = stop_reason(ro.stop)
+    passed = not reason and not failed
     if not reason:
         reason = "all criteria held" if passed else "; ".join(failed)
     m["failed_criteria"] = failed
-    P = {k: np.array(v) for k, v in poses.items()}
-    result = RunResult(scenario=sc, time=T, states=X, measured=Y, inputs=U, coupling=Cp, play_angle=PL, lyapunov=V,
-                       metrics=m, passed=passed, reason=reason, gain=gain_info, poses=P)
-    if rec is not None:
-        rec.send(T[sent:], X[sent:], Y[sent:], U[sent:], Cp[sent:], PL[sent:])
-        rec.finish(result)
-    return result
+    poses: dict[str, np.ndarray] = {}
+    pz = ro.poses()
+    if len(pz["time"]):
+        poses = {"time": pz["time"], "arm_pos": pz["arm"][:, :3], "arm_quat": pz["arm"][:, 3:],
+                 "pendulum_pos": pz["pendulum"][:, :3], "pendulum_quat": pz["pendulum"][:, 3:]}
+    return RunResult(scenario=sc, time=T, states=X, measured=r["measured"], inputs=r["inputs"], coupling=r["coupling"],
+                     play_angle=r["play_angle"], lyapunov=V, metrics=m, passed=passed, reason=reason, gain=setup.gain,
+                     poses=poses)

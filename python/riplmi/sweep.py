@@ -1,6 +1,6 @@
 """Robustness sweeps: many closed-loop runs of one scenario over plant variants and the plant's
-delay, each by the one closed loop of :mod:`riplmi.closed_loop` (the sensing chain included), on
-as many processes as asked.
+delay, each a native rollout of :mod:`riplmi.engine` (the sensing chain included), many at once
+on as many threads as asked.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import Any, Sequence, TextIO
 
 import numpy as np
 
-from riplmi import closed_loop
+from riplmi import closed_loop, engine
 from riplmi._native import RiplmiError
 from riplmi.controller import NoController
 from riplmi.scenarios import Scenario
@@ -59,16 +59,28 @@ def _split(sample: dict[str, float]) -> tuple[dict[str, float], float | None]:
     return var, sample.get("tau")
 
 
+def _row(sample: dict[str, float], r: "closed_loop.RunResult | None", error: str | None = None) -> dict[str, Any]:
+    if r is None:
+        return {**sample, "passed": False, "reason": f"error: {error}", "error": error, **{k: None for k in metrics_keys()}}
+    return {**sample, "passed": r.passed, "reason": r.reason, "error": None, **{k: r.metrics[k] for k in metrics_keys()}}
+
+
+def _setup(sc: Scenario, sample: dict[str, float]) -> "engine.Setup":
+    var, tau = _split(sample)
+    return engine.prepare(sc.with_(variant={**sc.variant, **var}, tau=tau))
+
+
 def run_single(sc: Scenario, sample: dict[str, float]) -> dict[str, Any]:
     """One sample by the closed loop: its row (the sample, ``passed``, ``reason``, the metrics,
     ``error``). A sample that cannot run (bad input for this variant) is an error row with the
     message, not an exception: the sweep goes on."""
-    var, tau = _split(sample)
     try:
-        r = closed_loop.run(sc.with_(variant={**sc.variant, **var}, tau=tau))
+        s = _setup(sc, sample)
     except (RiplmiError, NoController) as e:
-        return {**sample, "passed": False, "reason": f"error: {e}", "error": str(e), **{k: None for k in metrics_keys()}}
-    return {**sample, "passed": r.passed, "reason": r.reason, "error": None, **{k: r.metrics[k] for k in metrics_keys()}}
+        return _row(sample, None, str(e))
+    ro = engine.rollout(s)
+    ro.advance(2**62)
+    return _row(sample, closed_loop.finish(s, ro))
 
 
 def metrics_keys() -> tuple[str, ...]:
@@ -78,33 +90,37 @@ def metrics_keys() -> tuple[str, ...]:
 
 def run_batch(sc: Scenario, sample_list: Sequence[dict[str, float]], *, nthread: int = 1,
               progress: TextIO | None = None) -> list[dict[str, Any]]:
-    """Every sample of ``sample_list`` by the one closed loop (:func:`run_single`), on ``nthread``
-    processes; the rows come back in the order of the samples, the same whatever ``nthread``."""
+    """Every sample of ``sample_list`` by the native engine, ``nthread`` rollouts at a time on as
+    many threads (one MjModel and MjData each); the rows come back in the order of the samples,
+    the same, bit for bit, whatever ``nthread``."""
     if len(sample_list) == 0:
         raise RiplmiError("sweep: no samples")
-    if not (isinstance(nthread, int) and nthread >= 1):
+    if isinstance(nthread, bool) or not isinstance(nthread, int) or nthread < 1:
         raise RiplmiError(f"jobs: must be a whole number >= 1, got {nthread!r}")
-    # the gain once, here: a bad scenario fails before any rollout, and the workers reuse it
+    # the gain once, here: a bad scenario fails before any rollout
     closed_loop.resolve_gain(sc, sc.tau)
-    out: list[dict[str, Any]] = []
+    rows: list[dict[str, Any] | None] = [None] * len(sample_list)
+    pending: list[tuple[int, Any]] = []
+    batch = max(8, 4 * nthread)  # rollouts in memory at once
 
-    def note(i: int) -> None:
+    def flush() -> None:
+        rs = engine.run_many([s for _, s in pending], threads=nthread)
+        for (i, s), ro in zip(pending, rs):
+            rows[i] = _row(sample_list[i], closed_loop.finish(s, ro))
+        pending.clear()
         if progress is not None:
-            progress.write(f"\rsweep: {i} of {len(sample_list)} samples")
+            progress.write(f"\rsweep: {sum(r is not None for r in rows)} of {len(sample_list)} samples")
             progress.flush()
 
-    if nthread == 1:
-        for i, s in enumerate(sample_list):
-            out.append(run_single(sc, s))
-            note(i + 1)
-    else:
-        from concurrent.futures import ProcessPoolExecutor
-        from multiprocessing import get_context
-
-        with ProcessPoolExecutor(max_workers=nthread, mp_context=get_context("fork")) as pool:
-            for i, row in enumerate(pool.map(run_single, [sc] * len(sample_list), sample_list, chunksize=4)):
-                out.append(row)
-                note(i + 1)
+    for i, smp in enumerate(sample_list):
+        try:
+            pending.append((i, _setup(sc, smp)))
+        except (RiplmiError, NoController) as e:
+            rows[i] = _row(smp, None, str(e))
+        if len(pending) == batch:
+            flush()
+    if pending:
+        flush()
     if progress is not None:
         progress.write("\n")
-    return out
+    return [r for r in rows if r is not None]

@@ -658,6 +658,154 @@ fn control_quality(time: PyReadonlyArray1<f64>, u: PyReadonlyArray2<f64>, transi
     Ok(serde_json::to_string(&q).unwrap_or_default())
 }
 
+fn array_ptr<'py, T: numpy::Element>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<(*mut T, usize)> {
+    use numpy::{PyArrayMethods, PyUntypedArrayMethods};
+    let a = obj.getattr(name)?;
+    let a = a.cast::<numpy::PyArrayDyn<T>>().map_err(|_| Error::invalid(name, "is not an array of the expected type"))?;
+    if !a.is_c_contiguous() {
+        return Err(Error::invalid(name, "is not contiguous").into());
+    }
+    Ok((a.data(), PyUntypedArrayMethods::len(a)))
+}
+
+/// One closed-loop rollout of the MuJoCo pendulum in native code (see the crate's `rollout`
+/// module); holds its model and data alive.
+#[pyclass(name = "Rollout", module = "riplmi._native")]
+pub struct PyRollout {
+    inner: crate::rollout::Rollout,
+    _keep: (Py<PyAny>, Py<PyAny>),
+}
+
+#[pymethods]
+impl PyRollout {
+    #[new]
+    #[pyo3(signature = (model, data, controller, *, libmujoco, version, steps, dt, every, latency, tau_steps, coupling, motor, play, pendulum, counts, arm_encoder_on_arm, rates, stiction, jitter, noise, fall_angle, poses, x0))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        model: &Bound<'_, PyAny>,
+        data: &Bound<'_, PyAny>,
+        controller: PyRef<'_, PyController>,
+        libmujoco: &str,
+        version: i32,
+        steps: usize,
+        dt: f64,
+        every: usize,
+        latency: usize,
+        tau_steps: usize,
+        coupling: f64,
+        motor: usize,
+        play: Option<usize>,
+        pendulum: usize,
+        counts: (u32, u32),
+        arm_encoder_on_arm: bool,
+        rates: bool,
+        stiction: Option<(f64, f64, f64)>,
+        jitter: Option<PyReadonlyArray1<f64>>,
+        noise: Option<PyReadonlyArray2<f64>>,
+        fall_angle: f64,
+        poses: Option<(usize, usize, usize)>,
+        x0: [f64; 4],
+    ) -> PyResult<Self> {
+        let step_fn = crate::rollout::mj_step_of(libmujoco, version)?;
+        let addr = |o: &Bound<'_, PyAny>| -> PyResult<usize> { o.getattr("_address")?.extract::<usize>() };
+        let (qpos, nq) = array_ptr::<f64>(data, "qpos")?;
+        let (qvel, nv) = array_ptr::<f64>(data, "qvel")?;
+        let (ctrl, nu) = array_ptr::<f64>(data, "ctrl")?;
+        let (qfrc, nv2) = array_ptr::<f64>(data, "qfrc_applied")?;
+        let (fl, nfl) = array_ptr::<f64>(model, "dof_frictionloss")?;
+        let (xpos, _) = array_ptr::<f64>(data, "xpos")?;
+        let (xquat, _) = array_ptr::<f64>(data, "xquat")?;
+        let w = data.getattr("warning")?.getattr("number")?;
+        let w = w.cast::<numpy::PyArray1<i32>>().map_err(|_| Error::invalid("warning", "is not an int32 array"))?;
+        use numpy::{PyArrayMethods, PyUntypedArrayMethods};
+        let stride = w.strides()[0];
+        if stride <= 0 || stride % 4 != 0 {
+            return Err(Error::invalid("warning", "unexpected stride").into());
+        }
+        if nu < 1 || nq < nv || nv2 != nv || nfl != nv {
+            return Err(Error::invalid("model", "not the RIP model (needs ctrl[0] and matching dof arrays)").into());
+        }
+        let ptr = crate::rollout::MjPointers {
+            model: addr(model)? as *const std::ffi::c_void,
+            data: addr(data)? as *mut std::ffi::c_void,
+            qpos, qvel, ctrl, qfrc_applied: qfrc, nv, dof_frictionloss: fl, xpos, xquat,
+            warning_number: w.data() as *const i32, warning_stride: (stride / 4) as usize, nwarning: PyUntypedArrayMethods::len(w),
+        };
+        let plan = crate::rollout::Plan {
+            steps, dt, every, latency, tau_steps, coupling, motor, play, pendulum, counts, arm_encoder_on_arm, rates, stiction,
+            jitter: jitter.map(|j| j.as_array().iter().copied().collect()),
+            noise: noise.map(|j| j.as_array().iter().copied().collect()),
+            fall_angle, poses, x0,
+        };
+        // SAFETY: the addresses come from live MjModel/MjData objects kept alive by `_keep`
+        let inner = unsafe { crate::rollout::Rollout::new(plan, ptr, step_fn, controller.inner.clone())? };
+        Ok(PyRollout { inner, _keep: (model.clone().unbind(), data.clone().unbind()) })
+    }
+    /// Advance by up to `max_samples` samples without the GIL; True when the rollout is over.
+    fn advance(&mut self, py: Python<'_>, max_samples: usize) -> bool {
+        let r = &mut self.inner;
+        py.detach(move || r.advance(max_samples))
+    }
+    #[getter]
+    fn done(&self) -> bool {
+        self.inner.done
+    }
+    /// Samples recorded.
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+    /// Why it stopped early: `(kind, time, warnings)` with kind `nonfinite`, `fell` or `warning`; None.
+    #[getter]
+    fn stop(&self) -> Option<(&'static str, f64, Vec<usize>)> {
+        use crate::rollout::Stop;
+        self.inner.stop.as_ref().map(|s| match s {
+            Stop::NonFinite(t) => ("nonfinite", *t, vec![]),
+            Stop::Fell(t) => ("fell", *t, vec![]),
+            Stop::Warning(w, t) => ("warning", *t, w.clone()),
+        })
+    }
+    /// The record from sample `start` on: time, states, measured, inputs, coupling, play_angle.
+    #[pyo3(signature = (start=0))]
+    fn record<'py>(&self, py: Python<'py>, start: usize) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let r = &self.inner;
+        let n = r.len();
+        let s = start.min(n);
+        let d = pyo3::types::PyDict::new(py);
+        let m = n - s;
+        d.set_item("time", Array1::from_vec(r.time[s..].to_vec()).into_pyarray(py))?;
+        for (name, v) in [("states", &r.states), ("measured", &r.measured)] {
+            let a = Array2::from_shape_vec((m, 4), v[4 * s..].to_vec()).map_err(|e| Error::invalid(name, e.to_string()))?;
+            d.set_item(name, a.into_pyarray(py))?;
+        }
+        let u = Array2::from_shape_vec((m, 1), r.inputs[s..].to_vec()).map_err(|e| Error::invalid("inputs", e.to_string()))?;
+        d.set_item("inputs", u.into_pyarray(py))?;
+        d.set_item("coupling", Array1::from_vec(r.coupling[s..].to_vec()).into_pyarray(py))?;
+        d.set_item("play_angle", Array1::from_vec(r.play_angle[s..].to_vec()).into_pyarray(py))?;
+        Ok(d)
+    }
+    /// The poses recorded: time, arm (pos 3 + quat 4), pendulum (pos 3 + quat 4).
+    fn poses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let r = &self.inner;
+        let m = r.pose_time.len();
+        let d = pyo3::types::PyDict::new(py);
+        d.set_item("time", Array1::from_vec(r.pose_time.clone()).into_pyarray(py))?;
+        for (name, v) in [("arm", &r.pose_arm), ("pendulum", &r.pose_pendulum)] {
+            let a = Array2::from_shape_vec((m, 7), v.clone()).map_err(|e| Error::invalid(name, e.to_string()))?;
+            d.set_item(name, a.into_pyarray(py))?;
+        }
+        Ok(d)
+    }
+}
+
+/// Run every rollout to its end on up to `threads` threads, without the GIL.
+#[pyfunction]
+#[pyo3(signature = (rollouts, threads=1))]
+fn run_rollouts(py: Python<'_>, rollouts: Vec<PyRefMut<'_, PyRollout>>, threads: usize) {
+    let mut rs = rollouts;
+    let mut refs: Vec<&mut crate::rollout::Rollout> = rs.iter_mut().map(|r| &mut r.inner).collect();
+    py.detach(|| crate::rollout::run_all(&mut refs, threads));
+}
+
 /// Names of the built-in systems.
 #[pyfunction]
 fn builtin_systems() -> Vec<&'static str> {
@@ -672,6 +820,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySynthesis>()?;
     m.add_class::<PyController>()?;
     m.add_class::<PyEstimator>()?;
+    m.add_class::<PyRollout>()?;
+    m.add_function(wrap_pyfunction!(run_rollouts, m)?)?;
     m.add_function(wrap_pyfunction!(control_quality, m)?)?;
     m.add_function(wrap_pyfunction!(synthesize, m)?)?;
     m.add_function(wrap_pyfunction!(spectral_abscissa, m)?)?;

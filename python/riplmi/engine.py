@@ -1,0 +1,201 @@
+"""The closed-loop engine: a scenario set up as one native rollout of the MuJoCo pendulum.
+
+:func:`prepare` resolves a scenario into what the loop needs (the model and data at ``x(0)``, the
+gain, the loop controller with its estimator, the timing in whole steps); :func:`rollout` makes
+the native :class:`riplmi._native.Rollout` of the crate's ``rollout`` module, which steps MuJoCo
+through the ``libmujoco`` the ``mujoco`` package has loaded (checked: the same library, the same
+version), with the GIL released; :func:`run_many` runs many on all cores. :mod:`riplmi.closed_loop`
+turns a finished rollout into a :class:`~riplmi.closed_loop.RunResult` (metrics, verdict,
+recording).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from riplmi import _native, plant
+from riplmi._native import RiplmiError
+from riplmi.scenarios import Scenario
+
+__all__ = ["FALL_ANGLE", "Setup", "prepare", "rollout", "run_many", "libmujoco", "draws", "POSE_PERIOD", "resolve_gain",
+           "loop_steps", "loop_estimator"]
+
+#: The pendulum has fallen past this |α| (rad).
+FALL_ANGLE = math.pi / 2
+
+#: Poses for the 3D view are recorded every so many seconds.
+POSE_PERIOD = 0.01
+
+#: Jitter and noise are drawn in blocks of this many control steps (the same numbers whatever
+#: the length of the run).
+DRAW_BLOCK = 4096
+
+
+def libmujoco() -> tuple[str, int]:
+    """The path of the ``libmujoco`` the ``mujoco`` package loaded, and its version number."""
+    import mujoco
+
+    d = os.path.dirname(mujoco.__file__)
+    path = os.path.join(d, f"libmujoco.so.{mujoco.__version__}")
+    if not os.path.exists(path):
+        cands = sorted(f for f in os.listdir(d) if f.startswith("libmujoco.so"))
+        if not cands:
+            raise RiplmiError(f"libmujoco: no libmujoco.so beside {mujoco.__file__}")
+        path = os.path.join(d, cands[0])
+    return path, int(mujoco.mj_version())
+
+
+def draws(seed: int, jitter: float, noise: float, count: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The sampling delays ``δ ~ U[0, jitter]`` and the angle noises ``N(0, noise²)`` (two a step)
+    of ``count`` control steps, from two seeded streams drawn in blocks of :data:`DRAW_BLOCK`."""
+    blocks = -(-count // DRAW_BLOCK)
+    dj = dn = None
+    if jitter > 0:
+        g = np.random.default_rng([seed, 1])
+        dj = np.concatenate([g.uniform(0.0, jitter, DRAW_BLOCK) for _ in range(blocks)])[:count]
+    if noise > 0:
+        g = np.random.default_rng([seed, 2])
+        dn = np.concatenate([g.normal(0.0, noise, (DRAW_BLOCK, 2)) for _ in range(blocks)])[:count]
+    return dj, dn
+
+
+def resolve_gain(sc: Scenario, tau: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Any]:
+    """The scenario's gain ``F``, its ``B⁺ f(0)``, a description, and the certificate's matrices
+    (``P``, ``P1``, ``R``) when it was synthesised and verified. A design is computed once per
+    process for its inputs (controller, design system, ``ℓ``, ``τ``, and a gain file's contents
+    by its modification time); callers get copies."""
+    import copy
+    import os
+
+    stamp = os.stat(sc.controller).st_mtime_ns if os.path.isfile(sc.controller) else None
+    got = _resolve_gain(sc.controller, sc.design_system, float(sc.lipschitz), float(tau), stamp)
+    return copy.deepcopy(got)
+
+
+@functools.lru_cache(maxsize=64)
+def _resolve_gain(spec: str, design_system: str, lipschitz: float, tau: float, _stamp: Any):
+    from riplmi import controller, systems
+
+    if design_system == "rip-mujoco":
+        design = systems.get(design_system, lipschitz=lipschitz, tau=tau)
+    else:
+        design = systems.resolve(design_system, tau=tau)
+    if spec == "paper":
+        p = controller.printed("rip-paper")
+        return p["F"], np.zeros(1), {"source": "paper", "F": p["F"].tolist()}, None
+    g = controller.resolve(spec, design)
+    info = {"source": g.source, "F": g.F.tolist(), "design_system": design.name}
+    if g.synthesis is not None:
+        info.update(status=g.synthesis.status, claim=g.synthesis.claim)
+    return g.F, g.feedforward, info, g.functional
+
+
+def loop_steps(sc: Scenario, dt: float) -> dict[str, int]:
+    """The loop's timing in whole steps: the control period and the latency in physics steps of
+    ``dt``, the measurement and actuation delays in control periods; a one-line error naming the
+    field that is not a whole number of them."""
+    period = 1.0 / sc.control_rate
+    if period < dt * (1 - 1e-9):
+        raise RiplmiError(f"control_rate: {sc.control_rate:g} Hz is faster than the physics rate {1 / dt:g} Hz")
+    out = {}
+    for name, value, unit, what in (("period", period, dt, "physics"), ("latency", sc.latency, dt, "physics"),
+                                    ("tau", sc.tau, dt, "physics"), ("measurement_delay", sc.measurement_delay, period, "control"),
+                                    ("actuation_delay", sc.actuation_delay, period, "control")):
+        k = round(value / unit)
+        if abs(k * unit - value) > 1e-9 * max(1.0, value):
+            if name == "period":
+                raise RiplmiError(f"control_rate: {sc.control_rate:g} Hz (a period of {value:g} s) is not a whole number "
+                                  f"of physics steps of {unit:g} s")
+            raise RiplmiError(f"{name}: {value:g} s is not a whole number of {what} steps of {unit:g} s")
+        out[name] = int(k)
+    return out
+
+
+def loop_estimator(sc: Scenario, model, period: float, gain: np.ndarray):
+    """The scenario's native estimator for the RIP's encoders at the control ``period``."""
+    from riplmi import estimator, systems
+
+    v = plant.variant_of(model)
+    design = None
+    if sc.estimator == "kalman":
+        design = systems.get(sc.design_system, lipschitz=sc.lipschitz, tau=sc.tau) if sc.design_system == "rip-mujoco" \
+            else systems.resolve(sc.design_system, tau=sc.tau)
+    return estimator.build(sc.estimator, period=period, bandwidth=sc.estimator_bandwidth, system=design, tau=sc.tau,
+                           counts=(v.encoder_counts_pendulum, v.encoder_counts_arm), noise=sc.sensor_noise,
+                           process_noise=sc.process_noise, observer_speed=sc.observer_speed, gain=gain)
+
+
+@dataclass
+class Setup:
+    """A scenario resolved for the loop."""
+
+    sc: Scenario
+    model: Any
+    data: Any
+    dt: float
+    steps: dict[str, int]
+    n: int
+    F: np.ndarray
+    feedforward: np.ndarray
+    gain: dict[str, Any]
+    functional: dict[str, np.ndarray] | None
+    controller: "_native.Controller"
+    coupling: float
+    dofs: tuple[int, int | None, int]
+    u_max: float
+
+
+def prepare(sc: Scenario) -> Setup:
+    """Model, gain, loop controller and timing of a scenario (one-line errors naming the field)."""
+    model, data = plant.load_rip(**sc.variant)
+    dt = model.opt.timestep
+    steps = loop_steps(sc, dt)
+    F, ff, gain_info, fun = resolve_gain(sc, sc.tau)
+    u_max = float(model.actuator_ctrlrange[0, 1])
+    ctrl = _native.Controller(np.ascontiguousarray(F, dtype=float), np.ascontiguousarray(ff, dtype=float),
+                              saturation=u_max, measurement_delay_steps=steps["measurement_delay"],
+                              actuation_delay_steps=steps["actuation_delay"],
+                              estimator=loop_estimator(sc, model, steps["period"] * dt, F))
+    plant.set_state(model, data, np.array(sc.x0, dtype=float))
+    return Setup(sc=sc, model=model, data=data, dt=dt, steps=steps, n=int(round(sc.duration / dt)), F=F, feedforward=ff,
+                 gain=gain_info, functional=fun, controller=ctrl, coupling=plant.coupling_gain(model),
+                 dofs=plant._dofs(model), u_max=u_max)
+
+
+def rollout(s: Setup, *, poses: bool = False) -> "_native.Rollout":
+    """The native rollout of a set-up scenario (``poses``: record the bodies for the 3D view)."""
+    import mujoco
+
+    sc, m = s.sc, s.model
+    v = plant.variant_of(m)
+    mo, p, a = s.dofs
+    nctrl = s.n // s.steps["period"] + 1
+    dj, dn = draws(sc.seed, sc.jitter, sc.sensor_noise, nctrl)
+    lib, version = libmujoco()
+    pose = None
+    if poses:
+        body = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)  # noqa: E731
+        pose = (max(1, int(round(POSE_PERIOD / s.dt))), body("arm"), body("pendulum"))
+    fr = plant.Friction(m)
+    return _native.Rollout(
+        m, s.data, s.controller, libmujoco=lib, version=version, steps=s.n, dt=s.dt, every=s.steps["period"],
+        latency=s.steps["latency"], tau_steps=s.steps["tau"], coupling=s.coupling, motor=mo, play=p, pendulum=a,
+        counts=(v.encoder_counts_pendulum, v.encoder_counts_arm), arm_encoder_on_arm=v.arm_encoder == "arm",
+        rates=sc.estimator == "ideal", stiction=(fr.gp, fr.excess, fr.inv_vs) if fr.active else None,
+        jitter=dj, noise=dn, fall_angle=FALL_ANGLE, poses=pose, x0=[float(x) for x in sc.x0])
+
+
+def run_many(setups: list[Setup], *, threads: int = 1) -> list["_native.Rollout"]:
+    """The rollouts of many set-up scenarios, run to their ends on ``threads`` threads (one
+    ``MjData`` and one ``MjModel`` each)."""
+    if not (isinstance(threads, int) and not isinstance(threads, bool) and threads >= 1):
+        raise RiplmiError(f"threads: must be a whole number >= 1, got {threads!r}")
+    rs = [rollout(s) for s in setups]
+    _native.run_rollouts(rs, threads)
+    return rs

@@ -1,0 +1,79 @@
+"""The closed loop of the MuJoCo pendulum in plain Python: the slow reference that the native
+rollout engine (the crate's ``rollout`` module) is checked against, bit for bit. Not used by the
+package."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from riplmi import engine, plant
+
+
+def run(setup: engine.Setup, *, poses: bool = False) -> tuple[dict[str, np.ndarray], tuple | None, dict[str, list]]:
+    """The record, the stop (as ``Rollout.stop``) and the poses of a set-up scenario."""
+    sc, model, data, dt, n = setup.sc, setup.model, setup.data, setup.dt, setup.n
+    ctrl = setup.controller
+    every, lat, d_tau = setup.steps["period"], setup.steps["latency"], setup.steps["tau"]
+    friction = plant.Friction(model, data)
+    enc = plant.Encoders(model, noise=sc.sensor_noise, jitter=sc.jitter, seed=sc.seed, rates=sc.estimator == "ideal")
+    c = setup.coupling
+    mo, p, a = setup.dofs
+    x0 = np.array(sc.x0, dtype=float)
+    hist = np.full(d_tau + 1, float(((x0[0] + x0[1]) + x0[2]) + x0[3]))
+    T, X, Y, U, Cp, PL = (np.empty(n + 1), np.empty((n + 1, 4)), np.empty((n + 1, 4)), np.empty((n + 1, 1)),
+                          np.empty(n + 1), np.empty(n + 1))
+    pose_every = max(1, int(round(engine.POSE_PERIOD / dt)))
+    arm_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "arm")
+    pend_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "pendulum")
+    pz: dict[str, list] = {"time": [], "arm": [], "pendulum": []}
+    u = np.zeros(1)
+    y = np.zeros(enc.noutputs)
+    seen = np.zeros(4)
+    due = -1
+    stop = None
+    last = n
+    qpos, qvel, qfrc = data.qpos, data.qvel, data.qfrc_applied
+    for k in range(n + 1):
+        th = qpos[mo] + (qpos[p] if p is not None else 0.0)
+        thd = qvel[mo] + (qvel[p] if p is not None else 0.0)
+        x = (qpos[a], qvel[a], th, thd)
+        s = x[0] + x[1] + x[2] + x[3]
+        hist[k % (d_tau + 1)] = s
+        delayed = hist[(k + 1) % (d_tau + 1)] if d_tau == 0 else \
+            0.5 * (hist[(k + 1) % (d_tau + 1)] + hist[(k + 2) % (d_tau + 1)])
+        torque = c * delayed
+        qfrc[:] = 0.0
+        qfrc[mo] = torque
+        if p is not None:
+            qfrc[p] = torque
+        if k % every == 0:
+            enc.measure_into(data, y)
+            ctrl.step_into(y, u, 0, seen)
+            due = k + lat
+        if k == due:
+            data.ctrl[0] = u[0]
+        T[k], X[k], Y[k], U[k], Cp[k] = k * dt, x, seen, data.ctrl[0], torque
+        PL[k] = qpos[p] if p is not None else 0.0
+        if poses and k % pose_every == 0:
+            pz["time"].append(k * dt)
+            pz["arm"].append([*data.xpos[arm_id], *data.xquat[arm_id]])
+            pz["pendulum"].append([*data.xpos[pend_id], *data.xquat[pend_id]])
+        if not math.isfinite(s):
+            stop, last = ("nonfinite", k * dt, []), k
+            break
+        if abs(x[0]) > engine.FALL_ANGLE:
+            stop, last = ("fell", k * dt, []), k
+            break
+        if k == n:
+            break
+        friction.update()
+        mujoco.mj_step(model, data)
+        if k % 50 == 49 and data.warning.number.any():
+            stop, last = ("warning", (k + 1) * dt, [i for i, w in enumerate(data.warning.number) if w]), k
+            break
+    sl = slice(0, last + 1)
+    rec = {"time": T[sl], "states": X[sl], "measured": Y[sl], "inputs": U[sl], "coupling": Cp[sl], "play_angle": PL[sl]}
+    return rec, stop, pz
