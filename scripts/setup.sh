@@ -39,7 +39,16 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "$want" > "$stamp"
 fi
 
-# build the extension module (release) and install the package into .venv
+# build the extension module (release) and install the package into .venv, unless nothing it is
+# built from changed since the last build (the Python sources are installed editable: they need
+# no build)
+build_stamp=.venv/.riplmi-build
+want_build=$( { printf '%s\n' Cargo.toml Cargo.lock build.rs pyproject.toml; find src -type f | LC_ALL=C sort; } \
+  | while read -r f; do printf '%s\0' "$f"; cat "$f"; done | sha256sum | cut -d' ' -f1)
+if [ "$(cat "$build_stamp" 2>/dev/null)" = "$want_build" ] && .venv/bin/python -c 'import riplmi._native' 2>/dev/null; then
+  say "riplmi is up to date (nothing to build)"
+  exit 0
+fi
 say "building riplmi (cargo, release; the first build takes a few minutes; log in .venv/build.log)"
 # (maturin installs the package's dependencies and its `test` extra: pytest, cvxpy, scipy, ...)
 if ! VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release --quiet --extras test > .venv/build.log 2>&1; then
@@ -47,3 +56,4 @@ if ! VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin deve
   say "the build failed; the whole log is .venv/build.log"
   exit 1
 fi
+echo "$want_build" > "$build_stamp"

@@ -23,5 +23,5 @@ pub mod estimator;
 pub mod metrics;
 pub mod rollout;
 pub mod paper;
-pub mod plant;
+pub mod dde;
 pub mod trajectory;

@@ -7,10 +7,25 @@
 //! their suprema reported. `L` is a bound on the box when the sector ratio stays `≤ 1`.
 #![allow(non_snake_case)]
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
-use crate::system::{Region, System};
+/// A box `|xᵢ| ≤ rᵢ` of state space (`rᵢ = ∞` for a free coordinate).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Region {
+    /// Half-widths.
+    pub half_widths: Vec<f64>,
+}
+
+/// What the check needs of a system: the residual `ψ` that `L` must bound (the system module
+/// implements it for [`crate::system::System`]; this module does not depend on it).
+pub trait Residual {
+    fn nstates(&self) -> usize;
+    /// `ψ(x)`, None when the system has no `f` to evaluate.
+    fn psi(&self, x: &[f64]) -> Option<DVector<f64>>;
+    /// `L`.
+    fn lipschitz_matrix(&self) -> &DMatrix<f64>;
+}
 
 /// Result of [`check`].
 #[derive(Debug, Clone, Serialize)]
@@ -62,7 +77,7 @@ fn ratio(num: f64, den: f64) -> f64 {
 }
 
 /// Sample the sector and incremental ratios of `sys` on `region` (`samples` points).
-pub fn check(sys: &System, region: &Region, samples: usize) -> LipschitzCheck {
+pub fn check(sys: &impl Residual, region: &Region, samples: usize) -> LipschitzCheck {
     let n = sys.nstates();
     let h: Vec<f64> = region
         .half_widths
@@ -109,7 +124,7 @@ pub fn check(sys: &System, region: &Region, samples: usize) -> LipschitzCheck {
     let psi: Vec<DVector<f64>> = points.iter().filter_map(|x| sys.psi(x)).collect();
     let (mut worst, mut worst_x) = (0.0f64, vec![0.0; n]);
     for (x, p) in points.iter().zip(&psi) {
-        let Lx = &sys.L * DVector::from_column_slice(x);
+        let Lx = sys.lipschitz_matrix() * DVector::from_column_slice(x);
         let r = ratio(p.norm(), Lx.norm());
         if r > worst {
             worst = r;
@@ -120,7 +135,7 @@ pub fn check(sys: &System, region: &Region, samples: usize) -> LipschitzCheck {
     for k in 1..points.len() {
         let j = (k * 7919) % points.len();
         let dx = DVector::from_column_slice(&points[k]) - DVector::from_column_slice(&points[j]);
-        let r = ratio((&psi[k] - &psi[j]).norm(), (&sys.L * dx).norm());
+        let r = ratio((&psi[k] - &psi[j]).norm(), (sys.lipschitz_matrix() * dx).norm());
         incr = incr.max(r);
     }
     out.checked = true;
@@ -135,7 +150,7 @@ pub fn check(sys: &System, region: &Region, samples: usize) -> LipschitzCheck {
 /// Largest `r ≤ r_max` (to `1e-4` relative) such that the sector bound holds on `region(r)`,
 /// by bisection (the boxes are nested, so the supremum grows with `r`); 0 when none was found.
 pub fn largest_region(
-    sys: &System,
+    sys: &impl Residual,
     region: impl Fn(f64) -> Region,
     r_max: f64,
     samples: usize,

@@ -163,11 +163,18 @@ impl Uncertainty {
     }
 }
 
-/// A box `|xᵢ| ≤ rᵢ` of state space (`rᵢ = ∞` for a free coordinate).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Region {
-    /// Half-widths.
-    pub half_widths: Vec<f64>,
+pub use crate::lipschitz::Region;
+
+impl crate::lipschitz::Residual for System {
+    fn nstates(&self) -> usize {
+        System::nstates(self)
+    }
+    fn psi(&self, x: &[f64]) -> Option<DVector<f64>> {
+        System::psi(self, x)
+    }
+    fn lipschitz_matrix(&self) -> &DMatrix<f64> {
+        &self.L
+    }
 }
 
 /// A system of the form (1).

@@ -24,7 +24,7 @@ pub struct Trajectory {
     /// That bound.
     pub divergence_bound: f64,
     /// Numerical floor of `‖x‖`: a state within it of 0 is 0 as far as the method can tell
-    /// (set by [`crate::plant::simulate`]; 0 by default).
+    /// (set by [`crate::dde::simulate`]; 0 by default).
     pub floor: f64,
 }
 

@@ -4,7 +4,7 @@
 
 use nalgebra::{DMatrix, DVector};
 use riplmi::controller::Controller;
-use riplmi::plant::{simulate, SimSettings};
+use riplmi::dde::{simulate, SimSettings};
 use riplmi::system::{System, SystemOptions};
 use riplmi::trajectory::{Outcome, Summary, Test, Trajectory, RHO, WINDOWS};
 

@@ -109,7 +109,6 @@ def _region(ell: float) -> float:
 
 def rip_mujoco(*, lipschitz: float = 1.0, tau: float | None = None) -> System:
     """The ``rip-mujoco`` system (see the module doc); ``L = ℓ I`` with ``ℓ = lipschitz``."""
-    from riplmi import systems
     from riplmi._native import RiplmiError
 
     if not (isinstance(lipschitz, (int, float)) and math.isfinite(lipschitz) and lipschitz > 0):
@@ -133,8 +132,9 @@ def rip_mujoco(*, lipschitz: float = 1.0, tau: float | None = None) -> System:
         f"(with a {1 - REGION_MARGIN:.0%} margin)",
         f"Coulomb friction G_p = {plant.PARAMS['G_p']} is a bounded disturbance, |w| <= {w:.4f} (at upright)",
     ]
-    return systems.from_matrices(
-        A=A, A1=A1, B=B, C=np.array([[1.0, 0, 0, 0]]), L=lipschitz * np.eye(4), G=G,
-        tau=2.0 if tau is None else tau, disturbance_bound=w, name="rip-mujoco", notes=notes,
+    c2 = lambda M: np.ascontiguousarray(M, dtype=float)  # noqa: E731
+    return System.from_matrices(
+        A=c2(A), A1=c2(A1), B=c2(B), C=c2([[1.0, 0, 0, 0]]), L=c2(lipschitz * np.eye(4)), G=c2(G),
+        tau=2.0 if tau is None else float(tau), disturbance_bound=w, name="rip-mujoco", notes=notes,
         region=[r, r, math.inf, r],
     )

@@ -1,7 +1,7 @@
 """Simulation of the paper's delay-differential plants (8) and (12) by the Rust integrator.
 
 RK4 by the method of steps with Hermite interpolation of the delayed state; see the crate's
-``plant`` module. One call runs the whole trajectory in Rust (no per-step Python).
+``dde`` module. One call runs the whole trajectory in Rust (no per-step Python).
 """
 
 from __future__ import annotations

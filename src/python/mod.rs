@@ -385,7 +385,7 @@ fn spectral_abscissa(A0: PyReadonlyArray2<f64>, A1: PyReadonlyArray2<f64>, tau: 
     Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }
 
-/// Simulate `system` under `u = sat(F x − feedforward)` (see the crate's `plant` module).
+/// Simulate `system` under `u = sat(F x − feedforward)` (see the crate's `dde` module).
 /// Returns `(time, states, inputs, outputs, lyapunov or None, summary JSON)`.
 #[pyfunction]
 #[pyo3(signature = (system, F, feedforward, x0, *, dt, t_end, history=None, uncertainty=true, omega_a=3.0, omega_b=2.0, sgn_smoothing=None, divergence_bound=1e6, record_every=1, saturation=None, P=None, P1=None, R=None))]
@@ -424,7 +424,7 @@ fn simulate<'py>(
     }
     let ff = DVector::from_iterator(feedforward.len().unwrap_or(0), feedforward.as_array().iter().copied());
     let ctrl = crate::controller::Controller::new(from_py2(&F), ff, saturation)?;
-    let settings = crate::plant::SimSettings {
+    let settings = crate::dde::SimSettings {
         dt,
         t_end,
         x0,
@@ -437,7 +437,7 @@ fn simulate<'py>(
         record_every,
     };
     let functional = match (P, P1) {
-        (Some(P), Some(P1)) => Some(crate::plant::Functional { P: from_py2(&P), P1: from_py2(&P1), R: R.as_ref().map(from_py2) }),
+        (Some(P), Some(P1)) => Some(crate::dde::Functional { P: from_py2(&P), P1: from_py2(&P1), R: R.as_ref().map(from_py2) }),
         (None, None) => None,
         _ => return Err(Error::invalid("P1", "give P and P1 together").into()),
     };
@@ -452,7 +452,7 @@ fn simulate<'py>(
         }
     }
     let sys = system.inner.clone();
-    let tr = py.detach(move || crate::plant::simulate(&sys, &ctrl, &settings, functional.as_ref()))?;
+    let tr = py.detach(move || crate::dde::simulate(&sys, &ctrl, &settings, functional.as_ref()))?;
     let N = tr.len();
     let arr = |v: &[f64], cols: usize| -> Bound<'py, PyArray2<f64>> {
         Array2::from_shape_vec((N, cols), v.to_vec()).unwrap_or_else(|_| Array2::zeros((N, cols))).into_pyarray(py)

@@ -6,7 +6,7 @@ mod common;
 
 use nalgebra::{DMatrix, DVector};
 use riplmi::controller::Controller;
-use riplmi::plant::{simulate, Functional, SimSettings};
+use riplmi::dde::{simulate, Functional, SimSettings};
 use riplmi::synthesis::{synthesize, Method, SynthesisSettings};
 use riplmi::system::{System, SystemOptions};
 use riplmi::trajectory::{Outcome, Test};
