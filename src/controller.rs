@@ -73,6 +73,65 @@ impl Controller {
     }
 }
 
+/// The energy-based swing-up of a pendulum on a driven arm (Åström and Furuta, "Swinging up a
+/// pendulum by energy control", Automatica 36, 2000), for the state `[α, α̇, θ, θ̇]` with `α = 0`
+/// upright: with the pendulum's energy `E = ½ J α̇² + D (cos α − 1)` (0 upright, `−2D` hanging),
+/// `u = sat(k_E E sgn(α̇ cos α), u_max) − k_θ θ − k_θ̇ θ̇`, saturated again at `u_max`. On the
+/// pendulum `J α̈ + C cos α θ̈ = D sin α`, so `Ė = −C cos α α̇ θ̈`: an arm acceleration of the sign
+/// of `E sgn(α̇ cos α)` drives `E` towards 0 from below and above; the `θ` terms keep the arm's
+/// travel bounded.
+#[derive(Debug, Clone)]
+pub struct SwingUp {
+    /// `k_E`, input per joule.
+    pub k_energy: f64,
+    /// `k_θ`, `k_θ̇`.
+    pub k_theta: f64,
+    pub k_theta_dot: f64,
+    /// The pendulum's inertia about its pivot `J` and gravity moment `D` (`m g l/2`).
+    pub inertia: f64,
+    pub gravity: f64,
+    pub u_max: f64,
+}
+
+impl SwingUp {
+    /// The pendulum's energy relative to upright.
+    pub fn energy(&self, x: &[f64]) -> f64 {
+        0.5 * self.inertia * x[1] * x[1] + self.gravity * (x[0].cos() - 1.0)
+    }
+
+    /// The swing-up input at `x` (`α` wrapped to `[−π, π]`).
+    pub fn compute(&self, x: &[f64]) -> f64 {
+        let s = x[1] * x[0].cos();
+        let sg = if s > 0.0 { 1.0 } else if s < 0.0 { -1.0 } else { 0.0 };
+        let pump = (self.k_energy * self.energy(x) * sg).clamp(-self.u_max, self.u_max);
+        (pump - self.k_theta * x[2] - self.k_theta_dot * x[3]).clamp(-self.u_max, self.u_max)
+    }
+}
+
+/// The switch between a swing-up and the balancing law: the law takes over when the estimate
+/// enters `x̂ᵀ P x̂ ≤ level_in` (a sublevel set of the certificate's quadratic part), the swing-up
+/// takes over again when it leaves `x̂ᵀ P x̂ ≤ level_out` (`level_out > level_in`: hysteresis, so
+/// the modes do not chatter at the boundary).
+///
+/// The swing-up runs far from the linearisation that a model-based estimator assumes, so it has an
+/// estimator of its own (model-free: a filtered derivative), which also decides the catch; at the
+/// catch the balancing law's estimator starts from that estimate.
+#[derive(Debug, Clone)]
+pub struct Catch {
+    pub P: DMatrix<f64>,
+    pub level_in: f64,
+    pub level_out: f64,
+    pub swing: SwingUp,
+    pub estimator: Estimator,
+}
+
+/// The mode of a loop with a [`Catch`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Balance = 0,
+    SwingUp = 1,
+}
+
 /// A [`Controller`] in a sampled loop: an [`Estimator`] turns the measurement into the state the
 /// law is given, with delay lines (ring buffers) for the measurement and the actuation: at
 /// control step `k` the estimator gets the measurement of step `k − d_m` and the law's output
@@ -99,6 +158,11 @@ pub struct LoopController {
     usent: Vec<f64>,
     steps: Vec<usize>,
     xd: Vec<f64>,
+    xs: Vec<f64>,
+    /// The swing-up and its switch, when the loop has one.
+    pub catch: Option<Catch>,
+    modes: Vec<Mode>,
+    last_value: f64,
 }
 
 impl LoopController {
@@ -128,6 +192,10 @@ impl LoopController {
             usent: vec![0.0; nsim * m],
             steps: vec![0; nsim],
             xd: vec![0.0; n],
+            xs: vec![0.0; n],
+            catch: None,
+            modes: vec![Mode::Balance; nsim],
+            last_value: 0.0,
             estimator: estimator.for_loops(nsim)?,
             law,
             measurement_delay,
@@ -139,6 +207,39 @@ impl LoopController {
     /// Number of loops.
     pub fn nsim(&self) -> usize {
         self.nsim
+    }
+
+    /// The same loop with a swing-up and its switch (for 4 states `[α, α̇, θ, θ̇]`).
+    pub fn with_catch(mut self, catch: Catch) -> Result<Self> {
+        let n = self.law.nstates();
+        if n != 4 || catch.P.shape() != (4, 4) {
+            return Err(Error::invalid("catch", "needs 4 states and a 4 x 4 P"));
+        }
+        if !(catch.level_in > 0.0 && catch.level_out > catch.level_in && catch.level_out.is_finite()) {
+            return Err(Error::invalid("catch", "needs 0 < level_in < level_out < inf"));
+        }
+        if catch.estimator.nstates() != 4 || catch.estimator.noutputs() != self.estimator.noutputs() {
+            return Err(Error::invalid("catch", "the swing-up's estimator must take the loop's measurement"));
+        }
+        let nsim = self.nsim;
+        let mut catch = catch;
+        catch.estimator = catch.estimator.for_loops(nsim)?;
+        let sw = &catch.swing;
+        if ![sw.k_energy, sw.k_theta, sw.k_theta_dot, sw.inertia, sw.gravity, sw.u_max].iter().all(|v| v.is_finite()) || sw.u_max <= 0.0 {
+            return Err(Error::invalid("swing_up", "gains must be finite and u_max > 0"));
+        }
+        self.catch = Some(catch);
+        Ok(self)
+    }
+
+    /// The mode of loop `i` after its last step (always `Balance` without a catch).
+    pub fn mode(&self, i: usize) -> Mode {
+        self.modes[i]
+    }
+
+    /// `x̂ᵀ P x̂` at the last step (0 without a catch).
+    pub fn last_value(&self) -> f64 {
+        self.last_value
     }
 
     /// Number of measured values a step takes.
@@ -179,13 +280,50 @@ impl LoopController {
         if k == 0 {
             us.iter_mut().for_each(|v| *v = 0.0);
         }
-        self.estimator.update(i, &yr[old * p..(old + 1) * p], us, &mut self.xd);
+        let ydel = &yr[old * p..(old + 1) * p];
+        self.estimator.update(i, ydel, us, &mut self.xd);
+        if let Some(c) = self.catch.as_mut() {
+            c.estimator.update(i, ydel, us, &mut self.xs);
+        }
         let ur = &mut self.uring[i * (da + 1) * m..(i + 1) * (da + 1) * m];
         if k == 0 {
             ur.iter_mut().for_each(|v| *v = 0.0);
         }
         let slot = k % (da + 1);
-        self.law.compute_into(&self.xd, &mut ur[slot * m..(slot + 1) * m]);
+        match &self.catch {
+            None => self.law.compute_into(&self.xd, &mut ur[slot * m..(slot + 1) * m]),
+            Some(c) => {
+                let quad = |x: &[f64]| {
+                    let mut v = 0.0;
+                    for r in 0..4 {
+                        for q in 0..4 {
+                            v += x[r] * c.P[(r, q)] * x[q];
+                        }
+                    }
+                    v
+                };
+                let before = self.modes[i];
+                // the swing-up's own estimate decides the catch, the law's the release
+                let mode = match (k, before) {
+                    (0, _) | (_, Mode::SwingUp) => if quad(&self.xs) <= c.level_in { Mode::Balance } else { Mode::SwingUp },
+                    (_, Mode::Balance) => if quad(&self.xd) <= c.level_out { Mode::Balance } else { Mode::SwingUp },
+                };
+                if mode == Mode::Balance && (k == 0 || before == Mode::SwingUp) {
+                    // the catch: the law's estimator starts from the swing-up's estimate
+                    self.estimator.set_estimate(i, &self.xs);
+                    self.xd.copy_from_slice(&self.xs);
+                }
+                self.modes[i] = mode;
+                if mode == Mode::Balance {
+                    self.last_value = quad(&self.xd);
+                    self.law.compute_into(&self.xd, &mut ur[slot * m..(slot + 1) * m]);
+                } else {
+                    self.last_value = quad(&self.xs);
+                    ur[slot * m] = c.swing.compute(&self.xs);
+                    self.xd.copy_from_slice(&self.xs);
+                }
+            }
+        }
         // what was computed d_a steps ago (0 before the start) goes out now
         let out = if da == 0 { slot } else { (k + 1) % (da + 1) };
         if k < da {

@@ -50,10 +50,19 @@ pub enum EstimatorKind {
     },
 }
 
+/// `a` wrapped to `[−π, π]`: `a − 2π round(a/2π)`, exactly `a` when `|a| < π`.
+pub fn wrap_angle(a: f64) -> f64 {
+    let tau = 2.0 * std::f64::consts::PI;
+    a - tau * (a / tau).round()
+}
+
 /// A state estimator for `nsim` independent loops; nothing is allocated after construction.
 #[derive(Debug, Clone)]
 pub struct Estimator {
     kind: EstimatorKind,
+    /// State indices of angles estimated modulo a turn (wrapped to `[−π, π]`; the measurement
+    /// may count turns), e.g. a pendulum that swings over.
+    wrap: Vec<usize>,
     n: usize,
     p: usize,
     m: usize,
@@ -121,7 +130,7 @@ impl Estimator {
     }
 
     fn build(kind: EstimatorKind, n: usize, p: usize, m: usize, period: f64) -> Self {
-        Estimator { kind, n, p, m, period, nsim: 1, prev: vec![0.0; p], xhat: vec![0.0; n], ring: Vec::new(), steps: vec![0], scratch: vec![0.0; 2 * n + p] }
+        Estimator { kind, wrap: Vec::new(), n, p, m, period, nsim: 1, prev: vec![0.0; p], xhat: vec![0.0; n], ring: Vec::new(), steps: vec![0], scratch: vec![0.0; 2 * n + p] }
     }
 
     /// The same estimator for `nsim` loops (fresh histories).
@@ -135,6 +144,16 @@ impl Estimator {
         self.xhat = vec![0.0; nsim * self.n];
         self.ring = vec![0.0; nsim * ring_per];
         self.steps = vec![0; nsim];
+        Ok(self)
+    }
+
+    /// Estimate the angles at the state indices `wrap` modulo a turn (see [`Estimator`]); for the
+    /// observer each must be a measured position.
+    pub fn wrapping(mut self, wrap: Vec<usize>) -> Result<Self> {
+        if wrap.iter().any(|&i| i >= self.n) {
+            return Err(Error::invalid("wrap", format!("state index past {}", self.n)));
+        }
+        self.wrap = wrap;
         Ok(self)
     }
 
@@ -158,6 +177,21 @@ impl Estimator {
         self.period
     }
 
+    /// Replace loop `i`'s current estimate by `x` (e.g. from another estimator at a switch of
+    /// laws); the observer's past estimates, for its delayed term, are kept.
+    pub fn set_estimate(&mut self, i: usize, x: &[f64]) {
+        let n = self.n;
+        self.xhat[i * n..(i + 1) * n].copy_from_slice(x);
+        if let EstimatorKind::Observer { delay, .. } = &self.kind {
+            let d = *delay;
+            let k = self.steps[i];
+            if k > 0 {
+                let slot = (k - 1) % (d + 1);
+                self.ring[i * (d + 1) * n + slot * n..i * (d + 1) * n + (slot + 1) * n].copy_from_slice(x);
+            }
+        }
+    }
+
     /// Forget every loop's history.
     pub fn reset(&mut self) {
         self.steps.iter_mut().for_each(|s| *s = 0);
@@ -171,12 +205,19 @@ impl Estimator {
         let prev = &mut self.prev[i * p..(i + 1) * p];
         let xs = &mut self.xhat[i * n..(i + 1) * n];
         match &self.kind {
-            EstimatorKind::State => xs.copy_from_slice(y),
+            EstimatorKind::State => {
+                xs.copy_from_slice(y);
+                for &i in &self.wrap {
+                    xs[i] = wrap_angle(xs[i]);
+                }
+            }
             EstimatorKind::Difference { positions, a } => {
                 for (j, &ix) in positions.iter().enumerate() {
-                    let rate = if k == 0 { 0.0 } else { (y[j] - prev[j]) / self.period };
+                    let w = self.wrap.contains(&ix);
+                    let dy = if w { wrap_angle(y[j] - prev[j]) } else { y[j] - prev[j] };
+                    let rate = if k == 0 { 0.0 } else { dy / self.period };
                     let v = if k == 0 { 0.0 } else { a * xs[ix + 1] + (1.0 - a) * rate };
-                    xs[ix] = y[j];
+                    xs[ix] = if w { wrap_angle(y[j]) } else { y[j] };
                     xs[ix + 1] = v;
                 }
                 prev.copy_from_slice(y);
@@ -186,9 +227,14 @@ impl Estimator {
                 let ring = &mut self.ring[i * (d + 1) * n..(i + 1) * (d + 1) * n];
                 let (xbar, rest) = self.scratch.split_at_mut(n);
                 let innov = &mut rest[..p];
+                // a wrapped angle's channel: the measured position that carries it
+                let wrapped_channel = |c: usize| (0..n).any(|i| C[(c, i)] != 0.0 && self.wrap.contains(&i));
                 if k == 0 {
                     for r in 0..n {
                         xs[r] = (0..p).map(|c| Cpinv[(r, c)] * y[c]).sum();
+                    }
+                    for &i in &self.wrap {
+                        xs[i] = wrap_angle(xs[i]);
                     }
                     for s in 0..=d {
                         ring[s * n..(s + 1) * n].copy_from_slice(xs);
@@ -208,10 +254,14 @@ impl Estimator {
                         xbar[r] = s;
                     }
                     for r in 0..p {
-                        innov[r] = y[r] - (0..n).map(|c| C[(r, c)] * xbar[c]).sum::<f64>();
+                        let e = y[r] - (0..n).map(|c| C[(r, c)] * xbar[c]).sum::<f64>();
+                        innov[r] = if wrapped_channel(r) { wrap_angle(e) } else { e };
                     }
                     for r in 0..n {
                         xs[r] = xbar[r] + (0..p).map(|c| K[(r, c)] * innov[c]).sum::<f64>();
+                    }
+                    for &i in &self.wrap {
+                        xs[i] = wrap_angle(xs[i]);
                     }
                     let slot = k % (d + 1);
                     ring[slot * n..(slot + 1) * n].copy_from_slice(xs);

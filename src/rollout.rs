@@ -24,6 +24,7 @@
 use std::ffi::{c_void, CString};
 
 use crate::controller::LoopController;
+use crate::estimator::wrap_angle;
 use crate::error::{Error, Result};
 
 /// `void mj_step(const mjModel*, mjData*)`.
@@ -118,6 +119,8 @@ pub struct Plan {
     pub poses: Option<(usize, usize, usize)>,
     /// The initial state, for the history before 0.
     pub x0: [f64; 4],
+    /// A tap on the rig: a torque on the pendulum (true) or the arm (false) over `[t0, t1)`.
+    pub disturbance: Option<(f64, f64, bool, f64)>,
 }
 
 /// Why a rollout stopped early.
@@ -152,6 +155,8 @@ pub struct Rollout {
     pub inputs: Vec<f64>,
     pub coupling: Vec<f64>,
     pub play_angle: Vec<f64>,
+    /// The controller's mode (0 balance, 1 swing-up) at each sample.
+    pub modes: Vec<u8>,
     pub pose_time: Vec<f64>,
     pub pose_arm: Vec<f64>,
     pub pose_pendulum: Vec<f64>,
@@ -201,6 +206,7 @@ impl Rollout {
             inputs: Vec::with_capacity(cap),
             coupling: Vec::with_capacity(cap),
             play_angle: Vec::with_capacity(cap),
+            modes: Vec::with_capacity(cap),
             pose_time: Vec::with_capacity(npose),
             pose_arm: Vec::with_capacity(7 * npose),
             pose_pendulum: Vec::with_capacity(7 * npose),
@@ -249,7 +255,8 @@ impl Rollout {
                     None => (*qpos.add(mo) + 0.0, *qvel.add(mo) + 0.0),
                 };
                 let x = [*qpos.add(a), *qvel.add(a), th, thd];
-                let sum = ((x[0] + x[1]) + x[2]) + x[3];
+                // the delayed term sees the pendulum's angle modulo a turn (exactly α within ±π)
+                let sum = ((wrap_angle(x[0]) + x[1]) + x[2]) + x[3];
                 self.hist[k % big] = sum;
                 let delayed = if pl.tau_steps == 0 {
                     self.hist[(k + 1) % big]
@@ -263,6 +270,18 @@ impl Rollout {
                 *pt.qfrc_applied.add(mo) = torque;
                 if let Some(p) = pl.play {
                     *pt.qfrc_applied.add(p) = torque;
+                }
+                if let Some((t0, t1, on_pendulum, tq)) = pl.disturbance {
+                    if t >= t0 && t < t1 {
+                        if on_pendulum {
+                            *pt.qfrc_applied.add(a) += tq;
+                        } else {
+                            *pt.qfrc_applied.add(mo) += tq;
+                            if let Some(p) = pl.play {
+                                *pt.qfrc_applied.add(p) += tq;
+                            }
+                        }
+                    }
                 }
                 if k % pl.every == 0 {
                     // the encoders
@@ -302,6 +321,7 @@ impl Rollout {
                 self.inputs.push(*pt.ctrl);
                 self.coupling.push(torque);
                 self.play_angle.push(match pl.play { Some(p) => *qpos.add(p), None => 0.0 });
+                self.modes.push(self.controller.mode(0) as u8);
                 if let Some((every, arm, pend)) = pl.poses {
                     if k % every.max(1) == 0 {
                         self.pose_time.push(t);

@@ -12,6 +12,12 @@ import numpy as np
 from riplmi import engine, plant
 
 
+def _wrap(a: float) -> float:
+    """``a − 2π round(a/2π)``, rounding half away from zero as Rust's ``f64::round``."""
+    q = a / (2 * math.pi)
+    return a - 2 * math.pi * math.copysign(math.floor(abs(q) + 0.5), q)
+
+
 def run(setup: engine.Setup, *, poses: bool = False) -> tuple[dict[str, np.ndarray], tuple | None, dict[str, list]]:
     """The record, the stop (as ``Rollout.stop``) and the poses of a set-up scenario."""
     sc, model, data, dt, n = setup.sc, setup.model, setup.data, setup.dt, setup.n
@@ -36,11 +42,13 @@ def run(setup: engine.Setup, *, poses: bool = False) -> tuple[dict[str, np.ndarr
     stop = None
     last = n
     qpos, qvel, qfrc = data.qpos, data.qvel, data.qfrc_applied
+    dist = engine.disturbance(sc)
+    modes = np.empty(n + 1, dtype=np.uint8)
     for k in range(n + 1):
         th = qpos[mo] + (qpos[p] if p is not None else 0.0)
         thd = qvel[mo] + (qvel[p] if p is not None else 0.0)
         x = (qpos[a], qvel[a], th, thd)
-        s = x[0] + x[1] + x[2] + x[3]
+        s = _wrap(x[0]) + x[1] + x[2] + x[3]
         hist[k % (d_tau + 1)] = s
         delayed = hist[(k + 1) % (d_tau + 1)] if d_tau == 0 else \
             0.5 * (hist[(k + 1) % (d_tau + 1)] + hist[(k + 2) % (d_tau + 1)])
@@ -49,6 +57,13 @@ def run(setup: engine.Setup, *, poses: bool = False) -> tuple[dict[str, np.ndarr
         qfrc[mo] = torque
         if p is not None:
             qfrc[p] = torque
+        if dist is not None and dist[0] <= k * dt < dist[1]:
+            if dist[2]:
+                qfrc[a] += dist[3]
+            else:
+                qfrc[mo] += dist[3]
+                if p is not None:
+                    qfrc[p] += dist[3]
         if k % every == 0:
             enc.measure_into(data, y)
             ctrl.step_into(y, u, 0, seen)
@@ -57,6 +72,7 @@ def run(setup: engine.Setup, *, poses: bool = False) -> tuple[dict[str, np.ndarr
             data.ctrl[0] = u[0]
         T[k], X[k], Y[k], U[k], Cp[k] = k * dt, x, seen, data.ctrl[0], torque
         PL[k] = qpos[p] if p is not None else 0.0
+        modes[k] = ctrl.mode()
         if poses and k % pose_every == 0:
             pz["time"].append(k * dt)
             pz["arm"].append([*data.xpos[arm_id], *data.xquat[arm_id]])
@@ -64,7 +80,7 @@ def run(setup: engine.Setup, *, poses: bool = False) -> tuple[dict[str, np.ndarr
         if not math.isfinite(s):
             stop, last = ("nonfinite", k * dt, []), k
             break
-        if abs(x[0]) > engine.FALL_ANGLE:
+        if abs(x[0]) > (math.inf if sc.swing_up else engine.FALL_ANGLE):
             stop, last = ("fell", k * dt, []), k
             break
         if k == n:
@@ -75,5 +91,6 @@ def run(setup: engine.Setup, *, poses: bool = False) -> tuple[dict[str, np.ndarr
             stop, last = ("warning", (k + 1) * dt, [i for i, w in enumerate(data.warning.number) if w]), k
             break
     sl = slice(0, last + 1)
-    rec = {"time": T[sl], "states": X[sl], "measured": Y[sl], "inputs": U[sl], "coupling": Cp[sl], "play_angle": PL[sl]}
+    rec = {"time": T[sl], "states": X[sl], "measured": Y[sl], "inputs": U[sl], "coupling": Cp[sl], "play_angle": PL[sl],
+           "mode": modes[sl]}
     return rec, stop, pz

@@ -23,9 +23,11 @@ def _both(sc, poses=False):
     ("measurement-delay", {"actuation_delay": 0.004}),
     ("paper-gain", {}),  # falls: the stop rule
     ("balance", {"estimator": "filtered", "control_rate": 250.0, "tau": 0.0, "variant": {"arm_encoder": "motor", "actuator": "dcmotor"}}),
+    ("paper-start", {"duration": 4.0}),  # swing-up over the top, the catch, a pendulum one turn round
+    ("balance", {"disturbance": {"time": 0.5, "duration": 0.05, "torque": 2.0, "on": "arm"}}),
 ])
 def test_native_rollout_is_the_reference_loop_bit_for_bit(name, changes):
-    sc = scenarios.get(name).with_(duration=1.5, **changes)
+    sc = scenarios.get(name).with_(**{"duration": 1.5, **changes})
     ro, (rec, stop, pz) = _both(sc, poses=True)
     got = ro.record()
     for k, v in rec.items():

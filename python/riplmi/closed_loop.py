@@ -50,7 +50,10 @@ class RunResult:
     play_angle : ndarray, shape (N,)
         Arm minus motor angle (rad).
     lyapunov : ndarray or None
-        ``V(t)`` of the controller's verified certificate.
+        ``V(t)`` of the controller's verified certificate (not for a swing-up: far from upright
+        the certificate says nothing).
+    mode : ndarray of int8, shape (N,)
+        The controller's mode: 0 balancing, 1 swinging up.
     metrics : dict
     passed : bool
         The scenario's criteria held and the run completed.
@@ -70,6 +73,7 @@ class RunResult:
     reason: str
     gain: dict[str, Any] = field(default_factory=dict)
     poses: dict[str, np.ndarray] = field(default_factory=dict)
+    mode: np.ndarray | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Metrics, ``passed`` and the reason, as JSON-ready data."""
@@ -226,8 +230,19 @@ def finish(setup: "engine.Setup", ro: Any, *, wall_time: float = 0.0) -> RunResu
     sc = setup.sc
     r = ro.record()
     T, X = r["time"], r["states"]
-    V = _lyapunov(T, X, sc.tau, setup.functional)
-    m = _metrics.compute(T, X, r["inputs"], settle_band=sc.settle_band, transient=sc.transient, u_max=setup.u_max)
+    V = _lyapunov(T, X, sc.tau, setup.functional) if not sc.swing_up else None
+    # the metrics see the pendulum's angle modulo a turn (the same within ±π)
+    Xw = X.copy()
+    Xw[:, 0] = X[:, 0] - 2 * np.pi * np.trunc(X[:, 0] / (2 * np.pi) + np.copysign(0.5, X[:, 0]))
+    m = _metrics.compute(T, Xw, r["inputs"], settle_band=sc.settle_band, transient=sc.transient, u_max=setup.u_max)
+    mode = r["mode"]
+    if sc.swing_up:
+        switches = np.nonzero(np.diff(mode.astype(int)))[0] + 1
+        m["mode_switches"] = int(len(switches))
+        m["catch_time"] = None if mode[-1] != 0 else (float(T[switches[-1]]) if len(switches) else 0.0)
+        m["catch_level"] = setup.catch["level_in"]
+        m["catch_certified_level"] = setup.catch["certified_level"]
+        m["catch_region_source"] = setup.catch["source"]
     m["wall_time_s"] = wall_time
     failed = _metrics.check(m, sc.criteria)
     reason = stop_reason(ro.stop)
@@ -242,4 +257,4 @@ def finish(setup: "engine.Setup", ro: Any, *, wall_time: float = 0.0) -> RunResu
                  "pendulum_pos": pz["pendulum"][:, :3], "pendulum_quat": pz["pendulum"][:, 3:]}
     return RunResult(scenario=sc, time=T, states=X, measured=r["measured"], inputs=r["inputs"], coupling=r["coupling"],
                      play_angle=r["play_angle"], lyapunov=V, metrics=m, passed=passed, reason=reason, gain=setup.gain,
-                     poses=poses)
+                     poses=poses, mode=mode)

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from riplmi import _native, plant
+from riplmi import _native, estimator, plant
 from riplmi._native import RiplmiError
 from riplmi.scenarios import Scenario
 
@@ -149,6 +149,7 @@ class Setup:
     coupling: float
     dofs: tuple[int, int | None, int]
     u_max: float
+    catch: dict[str, Any] | None = None
 
 
 def prepare(sc: Scenario) -> Setup:
@@ -158,14 +159,55 @@ def prepare(sc: Scenario) -> Setup:
     steps = loop_steps(sc, dt)
     F, ff, gain_info, fun = resolve_gain(sc, sc.tau)
     u_max = float(model.actuator_ctrlrange[0, 1])
+    catch = catch_region(sc, fun) if sc.swing_up else None
     ctrl = _native.Controller(np.ascontiguousarray(F, dtype=float), np.ascontiguousarray(ff, dtype=float),
                               saturation=u_max, measurement_delay_steps=steps["measurement_delay"],
                               actuation_delay_steps=steps["actuation_delay"],
-                              estimator=loop_estimator(sc, model, steps["period"] * dt, F))
+                              estimator=loop_estimator(sc, model, steps["period"] * dt, F),
+                              catch=None if catch is None else (
+                                  catch["P"], catch["level_in"], catch["level_out"],
+                                  [sc.swing_gain, sc.swing_theta_gain, sc.swing_theta_dot_gain, plant.PARAMS["B_p"],
+                                   plant.PARAMS["D_p"], u_max],
+                                  # the swing-up's own, model-free estimator: a filtered derivative
+                                  estimator.build("ideal" if sc.estimator == "ideal" else "filtered",
+                                                  period=steps["period"] * dt, bandwidth=sc.swing_bandwidth)))
     plant.set_state(model, data, np.array(sc.x0, dtype=float))
     return Setup(sc=sc, model=model, data=data, dt=dt, steps=steps, n=int(round(sc.duration / dt)), F=F, feedforward=ff,
                  gain=gain_info, functional=fun, controller=ctrl, coupling=plant.coupling_gain(model),
-                 dofs=plant._dofs(model), u_max=u_max)
+                 dofs=plant._dofs(model), u_max=u_max, catch=catch)
+
+
+def catch_region(sc: Scenario, functional: dict[str, np.ndarray] | None) -> dict[str, Any]:
+    """Where the balancing law takes over from the swing-up: ``xᵀ P x ≤ level_in``, with ``P`` the
+    quadratic part of the certificate (of the scenario's design, or of ``di`` on the design
+    system when the scenario's gain has none, e.g. the printed one).
+
+    The certified level is the largest with the ellipsoid inside the region on which the
+    Lipschitz bound was verified (``|xᵢ| ≤ rᵢ``: ``level = minᵢ rᵢ² / (P⁻¹)ᵢᵢ`` over the bounded
+    coordinates). It certifies the catch only for the state: the Lyapunov–Krasovskii functional
+    also integrates the last ``τ`` seconds, which after a swing-up are far from upright, so a
+    catch at that level is the design's region, not a proof. ``catch_level > 0`` replaces it
+    (e.g. a level found by rollouts, :func:`riplmi.swingup.catching_levels`); the report says
+    which was used."""
+    from riplmi import controller, systems
+
+    P = None if functional is None else functional.get("P")
+    source = "the scenario's certificate"
+    design = systems.get(sc.design_system, lipschitz=sc.lipschitz, tau=sc.tau) if sc.design_system == "rip-mujoco" \
+        else systems.resolve(sc.design_system, tau=sc.tau)
+    if P is None:
+        P = controller.resolve("di", design).synthesis.P
+        source = f"the di certificate on {design.name} (the scenario's gain has none)"
+    Pi = np.linalg.inv(P)
+    region = design.region or [math.inf] * 4
+    bounds = [(i, r) for i, r in enumerate(region) if math.isfinite(r)]
+    certified = min(r * r / Pi[i, i] for i, r in bounds) if bounds else math.inf
+    level = sc.catch_level if sc.catch_level > 0 else certified
+    if not math.isfinite(level):
+        raise RiplmiError("catch_level: the design system states no region; give catch_level > 0")
+    return {"P": np.ascontiguousarray(P), "level_in": float(level), "level_out": float(level * sc.release_factor),
+            "certified_level": float(certified), "certified": sc.catch_level <= 0 or sc.catch_level <= certified,
+            "source": source, "region": list(region)}
 
 
 def rollout(s: Setup, *, poses: bool = False) -> "_native.Rollout":
@@ -188,7 +230,17 @@ def rollout(s: Setup, *, poses: bool = False) -> "_native.Rollout":
         latency=s.steps["latency"], tau_steps=s.steps["tau"], coupling=s.coupling, motor=mo, play=p, pendulum=a,
         counts=(v.encoder_counts_pendulum, v.encoder_counts_arm), arm_encoder_on_arm=v.arm_encoder == "arm",
         rates=sc.estimator == "ideal", stiction=(fr.gp, fr.excess, fr.inv_vs) if fr.active else None,
-        jitter=dj, noise=dn, fall_angle=FALL_ANGLE, poses=pose, x0=[float(x) for x in sc.x0])
+        jitter=dj, noise=dn, fall_angle=math.inf if sc.swing_up else FALL_ANGLE, poses=pose, x0=[float(x) for x in sc.x0],
+        disturbance=disturbance(sc))
+
+
+def disturbance(sc: Scenario) -> tuple[float, float, bool, float] | None:
+    """The scenario's tap on the rig as ``(t0, t1, on_pendulum, torque)``, or None."""
+    d = sc.disturbance
+    if not d:
+        return None
+    return (float(d["time"]), float(d["time"]) + float(d["duration"]), d.get("on", "pendulum") == "pendulum",
+            float(d["torque"]))
 
 
 def run_many(setups: list[Setup], *, threads: int = 1) -> list["_native.Rollout"]:

@@ -122,11 +122,16 @@ def _by_speed_cached(key, period, tau, speed, rates):
     return kalman(A, B, A1, C, period=period, tau=tau, measurement_var=var, process_noise=q, rates=rates), q
 
 
-def build(kind: str, *, period: float, nstates: int = 4, ninputs: int = 1, bandwidth: float = 50.0,
+def build(kind: str, **kw) -> "_native.Estimator":
+    """The native estimator of ``kind`` for the RIP's measured angles (see the module doc), with
+    the pendulum's angle estimated modulo a turn (a pendulum that swings over counts turns)."""
+    return _build(kind, **kw).wrapping([POSITIONS[0]])
+
+
+def _build(kind: str, *, period: float, nstates: int = 4, ninputs: int = 1, bandwidth: float = 50.0,
           system: "_native.System | None" = None, gain: np.ndarray | None = None, tau: float = 0.0,
           counts: tuple[int, int] = (0, 0), noise: float = 0.0, process_noise: float = 0.0,
           observer_speed: float = OBSERVER_SPEED) -> "_native.Estimator":
-    """The native estimator of ``kind`` for the RIP's measured angles (see the module doc)."""
     if kind == "ideal":
         return _native.Estimator.state(nstates, ninputs)
     if kind == "difference":

@@ -37,6 +37,7 @@ CRITERIA = {
     "u_tv_per_s": "total variation of u per second after the transient",
     "u_rms": "RMS of u after the transient",
     "u_hf_rms": "RMS of u above ~10 Hz (u minus its 50 ms moving average) after the transient: the chatter",
+    "catch_time": "time of the catch that held: the last switch from the swing-up to the balancing law (s)",
 }
 
 #: The pass criteria of a scenario that states none (the README gives their reasons).
@@ -67,6 +68,14 @@ class Scenario:
     sensor_noise: float = 0.0
     seed: int = 0
     transient: float = 1.0
+    swing_up: bool = False
+    catch_level: float = 0.0
+    release_factor: float = 4.0
+    swing_gain: float = 20.0
+    swing_theta_gain: float = 3.0
+    swing_theta_dot_gain: float = 0.0
+    swing_bandwidth: float = 20.0
+    disturbance: dict[str, Any] = field(default_factory=dict)
     controller: str = "di"
     design_system: str = "rip-mujoco"
     lipschitz: float = 1.0
@@ -89,7 +98,7 @@ class Scenario:
         if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration) and self.duration > 0):
             raise RiplmiError(f"{at}duration: must be > 0, got {self.duration!r}")
         num = lambda v: not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)  # noqa: E731
-        for k in ("control_rate", "estimator_bandwidth", "observer_speed"):
+        for k in ("control_rate", "estimator_bandwidth", "observer_speed", "swing_bandwidth"):
             v = getattr(self, k)
             if not (num(v) and v > 0):
                 raise RiplmiError(f"{at}{k}: must be a finite number > 0, got {v!r}")
@@ -97,6 +106,28 @@ class Scenario:
             v = getattr(self, k)
             if not (num(v) and v >= 0):
                 raise RiplmiError(f"{at}{k}: must be a finite number >= 0, got {v!r}")
+        if not isinstance(self.swing_up, bool):
+            raise RiplmiError(f"{at}swing_up: must be true or false, got {self.swing_up!r}")
+        for k in ("catch_level", "swing_gain", "swing_theta_gain", "swing_theta_dot_gain"):
+            v = getattr(self, k)
+            if not (num(v) and v >= 0):
+                raise RiplmiError(f"{at}{k}: must be a finite number >= 0, got {v!r}")
+        if not (num(self.release_factor) and self.release_factor > 1):
+            raise RiplmiError(f"{at}release_factor: must be a finite number > 1 (the hysteresis), got {self.release_factor!r}")
+        if self.disturbance:
+            d = self.disturbance
+            if not isinstance(d, dict):
+                raise RiplmiError(f"{at}disturbance: must be a table with time, duration, torque, on")
+            for k in d:
+                if k not in ("time", "duration", "torque", "on"):
+                    raise RiplmiError(f"{at}disturbance.{k}: unknown key (known: time, duration, torque, on)")
+            for k in ("time", "duration", "torque"):
+                if k not in d or not num(d[k]):
+                    raise RiplmiError(f"{at}disturbance.{k}: must be a finite number")
+            if d["time"] < 0 or d["duration"] <= 0:
+                raise RiplmiError(f"{at}disturbance: time must be >= 0 and duration > 0")
+            if d.get("on", "pendulum") not in ("pendulum", "arm"):
+                raise RiplmiError(f"{at}disturbance.on: must be 'pendulum' or 'arm', got {d.get('on')!r}")
         from riplmi.estimator import KINDS
 
         if self.estimator not in KINDS:

@@ -494,7 +494,8 @@ pub struct PyController {
 #[pymethods]
 impl PyController {
     #[new]
-    #[pyo3(signature = (F, feedforward, *, saturation=None, measurement_delay_steps=0, actuation_delay_steps=0, nsim=1, estimator=None))]
+    #[pyo3(signature = (F, feedforward, *, saturation=None, measurement_delay_steps=0, actuation_delay_steps=0, nsim=1, estimator=None, catch=None))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         F: PyReadonlyArray2<f64>,
         feedforward: PyReadonlyArray1<f64>,
@@ -503,6 +504,7 @@ impl PyController {
         actuation_delay_steps: usize,
         nsim: usize,
         estimator: Option<PyRef<'_, PyEstimator>>,
+        catch: Option<(PyReadonlyArray2<f64>, f64, f64, [f64; 6], PyRef<'_, PyEstimator>)>,
     ) -> PyResult<Self> {
         let ff = DVector::from_iterator(feedforward.len().unwrap_or(0), feedforward.as_array().iter().copied());
         let law = crate::controller::Controller::new(from_py2(&F), ff, saturation)?;
@@ -510,7 +512,20 @@ impl PyController {
             Some(e) => e.inner.clone(),
             None => crate::estimator::Estimator::state(law.nstates(), law.ninputs()),
         };
-        Ok(PyController { inner: crate::controller::LoopController::with_estimator(law, est, measurement_delay_steps, actuation_delay_steps, nsim)? })
+        let mut inner = crate::controller::LoopController::with_estimator(law, est, measurement_delay_steps, actuation_delay_steps, nsim)?;
+        if let Some((P, level_in, level_out, g, est)) = catch {
+            let swing = crate::controller::SwingUp { k_energy: g[0], k_theta: g[1], k_theta_dot: g[2], inertia: g[3], gravity: g[4], u_max: g[5] };
+            inner = inner.with_catch(crate::controller::Catch { P: from_py2(&P), level_in, level_out, swing, estimator: est.inner.clone() })?;
+        }
+        Ok(PyController { inner })
+    }
+    /// The mode of loop `i` after its last step: 0 balance, 1 swing-up.
+    #[pyo3(signature = (i=0))]
+    fn mode(&self, i: usize) -> PyResult<u8> {
+        if i >= self.inner.nsim() {
+            return Err(Error::invalid("i", format!("must be < {}", self.inner.nsim())).into());
+        }
+        Ok(self.inner.mode(i) as u8)
     }
     /// Number of measured values a step takes (the estimator's).
     #[getter]
@@ -642,6 +657,10 @@ impl PyEstimator {
     fn nstates(&self) -> usize {
         self.inner.nstates()
     }
+    /// The same estimator with the angles at the state indices `wrap` estimated modulo a turn.
+    fn wrapping(&self, wrap: Vec<usize>) -> PyResult<Self> {
+        Ok(PyEstimator { inner: self.inner.clone().wrapping(wrap)? })
+    }
 }
 
 /// Control-quality figures of `u` (`(N, m)`) at `time` over `t >= transient`, as JSON.
@@ -679,7 +698,7 @@ pub struct PyRollout {
 #[pymethods]
 impl PyRollout {
     #[new]
-    #[pyo3(signature = (model, data, controller, *, libmujoco, version, steps, dt, every, latency, tau_steps, coupling, motor, play, pendulum, counts, arm_encoder_on_arm, rates, stiction, jitter, noise, fall_angle, poses, x0))]
+    #[pyo3(signature = (model, data, controller, *, libmujoco, version, steps, dt, every, latency, tau_steps, coupling, motor, play, pendulum, counts, arm_encoder_on_arm, rates, stiction, jitter, noise, fall_angle, poses, x0, disturbance=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: &Bound<'_, PyAny>,
@@ -705,6 +724,7 @@ impl PyRollout {
         fall_angle: f64,
         poses: Option<(usize, usize, usize)>,
         x0: [f64; 4],
+        disturbance: Option<(f64, f64, bool, f64)>,
     ) -> PyResult<Self> {
         let step_fn = crate::rollout::mj_step_of(libmujoco, version)?;
         let addr = |o: &Bound<'_, PyAny>| -> PyResult<usize> { o.getattr("_address")?.extract::<usize>() };
@@ -735,7 +755,7 @@ impl PyRollout {
             steps, dt, every, latency, tau_steps, coupling, motor, play, pendulum, counts, arm_encoder_on_arm, rates, stiction,
             jitter: jitter.map(|j| j.as_array().iter().copied().collect()),
             noise: noise.map(|j| j.as_array().iter().copied().collect()),
-            fall_angle, poses, x0,
+            fall_angle, poses, x0, disturbance,
         };
         // SAFETY: the addresses come from live MjModel/MjData objects kept alive by `_keep`
         let inner = unsafe { crate::rollout::Rollout::new(plan, ptr, step_fn, controller.inner.clone())? };
@@ -781,6 +801,7 @@ impl PyRollout {
         d.set_item("inputs", u.into_pyarray(py))?;
         d.set_item("coupling", Array1::from_vec(r.coupling[s..].to_vec()).into_pyarray(py))?;
         d.set_item("play_angle", Array1::from_vec(r.play_angle[s..].to_vec()).into_pyarray(py))?;
+        d.set_item("mode", Array1::from_vec(r.modes[s..].to_vec()).into_pyarray(py))?;
         Ok(d)
     }
     /// The poses recorded: time, arm (pos 3 + quat 4), pendulum (pos 3 + quat 4).
