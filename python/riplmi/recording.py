@@ -1,17 +1,31 @@
 """Rerun recordings (``.rrd``) of trajectories, whole series at once with ``send_columns``.
 
-Entity paths ``state/x1…``, ``output/y1…``, ``control/u1…``, ``lyapunov/V`` on the timeline
-``sim_time``, with a default blueprint of time-series views; the run's settings are static text
-under ``run/``. Recordings are made without wall-clock log times and with a recording id derived
-from the run's settings, so the same run writes the same data.
+Two kinds of recording, each with its own application id so that the viewer, which keeps one
+blueprint per application id, never opens one in the other's layout:
+
+- ``riplmi-simulate`` (:func:`record`): a delay-differential run of ``simulate`` or ``reproduce``:
+  ``state/x1…``, ``output/y1…``, ``control/u1…``, ``lyapunov/V``;
+- ``riplmi-run`` (:class:`RipStream`): a MuJoCo closed-loop run of ``run`` or ``validate``: the rig
+  in 3D (base, motor, the two sides of the gear play, arm, pendulum), ``state/…`` and
+  ``measured/…`` (angles and rates apart), ``control/u``, ``backlash/play_angle``,
+  ``delay/coupling``, ``lyapunov/V``.
+
+All on the timeline ``sim_time``. Each recording carries its blueprint, sent as the active and the
+default one, a text panel (``run/summary``: what ran, the result, the controller, the sensing
+chain, the versions), and the same as recording properties. A variable has one colour in every
+panel and in the figures of :mod:`riplmi.plots` (:data:`COLORS`). Recordings are made without
+wall-clock times, with a recording id derived from the run's inputs and blueprint ids derived from
+the layout, so the same inputs write the same data (``rerun rrd compare`` passes).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import sys
+import uuid
 from typing import Any, Sequence
 
 import numpy as np
@@ -19,9 +33,64 @@ import numpy as np
 from riplmi._native import RiplmiError
 from riplmi.trajectory import Trajectory
 
-__all__ = ["record", "blueprint", "check_writable"]
+__all__ = ["record", "blueprint", "rip_blueprint", "check_writable", "RipStream", "COLORS", "color_of",
+           "APP_SIMULATE", "APP_RUN", "versions"]
 
-APPLICATION_ID = "riplmi"
+#: application id of the delay-differential recordings (``simulate``, ``reproduce``)
+APP_SIMULATE = "riplmi-simulate"
+#: application id of the MuJoCo closed-loop recordings (``run``, ``validate``)
+APP_RUN = "riplmi-run"
+
+#: one colour per variable (RGB), in every panel of every recording and in the figures
+COLORS: dict[str, tuple[int, int, int]] = {
+    "alpha": (228, 26, 28),        # pendulum angle: red
+    "alpha_dot": (255, 127, 0),    # its rate: orange
+    "theta": (55, 126, 184),       # arm angle: blue
+    "theta_dot": (0, 190, 200),    # its rate: cyan
+    "u": (77, 175, 74),            # command: green
+    "coupling": (152, 78, 163),    # delayed coupling torque: purple
+    "play": (166, 86, 40),         # gear play: brown
+    "V": (240, 240, 240),          # Lyapunov-Krasovskii functional: white (dark viewer), black in figures
+}
+# the states, outputs and inputs of a delay-differential run, by index
+_PALETTE = [(228, 26, 28), (255, 127, 0), (55, 126, 184), (0, 190, 200), (247, 129, 191), (255, 255, 51)]
+_OUTPUTS = [(152, 78, 163), (166, 86, 40), (153, 153, 153), (247, 129, 191)]
+_INPUTS = [(77, 175, 74), (255, 255, 51), (0, 128, 128), (128, 0, 0)]
+
+#: the rig in 3D: the 3D view's colours, pixel-tested in tests/test_render.py
+RIG = {
+    "base": (120, 122, 130), "motor": (70, 78, 110), "motor_side": (40, 60, 150), "arm_side": (170, 190, 255),
+    "arm": (170, 190, 255), "pendulum": (255, 40, 200),
+}
+#: the motor side of the gear play is drawn this many times further from the arm than it is
+PLAY_SCALE = 30.0
+
+_PENDULUM_LENGTH = 0.5762  # l_p (m), rip.xml
+STATE_NAMES = ("alpha", "alpha_dot", "theta", "theta_dot")
+# (the viewer's font has no combining dot: rates are written dα/dt)
+_LABEL = {"alpha": "α (rad)", "alpha_dot": "dα/dt (rad/s)", "theta": "θ (rad)", "theta_dot": "dθ/dt (rad/s)"}
+
+
+def color_of(kind: str, i: int = 0) -> tuple[int, int, int]:
+    """The colour of a variable: ``kind`` a key of :data:`COLORS`, or ``state``/``output``/
+    ``input`` with its index ``i`` (a delay-differential run's ``x1…``, ``y1…``, ``u1…``)."""
+    if kind in COLORS:
+        return COLORS[kind]
+    table = {"state": _PALETTE, "output": _OUTPUTS, "input": _INPUTS}[kind]
+    return table[i % len(table)]
+
+
+def versions() -> dict[str, str]:
+    """The versions a result was made with: riplmi, MuJoCo, Rerun."""
+    from importlib import metadata
+
+    out = {}
+    for name, dist in (("riplmi", "riplmi"), ("mujoco", "mujoco"), ("rerun", "rerun-sdk")):
+        try:
+            out[name] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
 
 
 def check_writable(path: str) -> None:
@@ -33,27 +102,62 @@ def check_writable(path: str) -> None:
         raise RiplmiError(f"{path}: not writable")
 
 
-def blueprint(nstates: int, ninputs: int, noutputs: int, lyapunov: bool):
-    """Time-series views of states, outputs, control and ``V``."""
+def _stable_ids(bp, app: str):
+    """Give the blueprint's containers and views ids derived from ``app`` and their place in the
+    layout (the SDK draws random ones), so the same layout writes the same blueprint."""
+    ns = uuid.uuid5(uuid.NAMESPACE_URL, f"riplmi/{app}")
+    k = 0
+
+    def walk(node) -> None:
+        nonlocal k
+        node.id = uuid.uuid5(ns, f"{k}:{type(node).__name__}:{getattr(node, 'name', '')}")
+        k += 1
+        for child in getattr(node, "contents", None) or []:
+            if hasattr(child, "id"):
+                walk(child)
+
+    if hasattr(bp, "root_container"):
+        walk(bp.root_container)
+    return bp
+
+
+def _no_lyapunov_text(reason: str) -> str:
+    return ("# Lyapunov–Krasovskii V: not recorded\n\n" + reason + "\n\nV(t) is recorded only for a controller "
+            "with a verified certificate (P, P1 positive definite and the LMI negative definite when rebuilt from F): "
+            "`di` or `dd` synthesised and verified. See docs/paper.md, 'The printed results'.")
+
+
+def blueprint(nstates: int, ninputs: int, noutputs: int, lyapunov: bool, *, why_no_lyapunov: str = "",
+              units: Sequence[str] | None = None):
+    """The layout of a delay-differential recording: states, outputs, control, ``V`` (or why it
+    is absent) and the run's text."""
     import rerun.blueprint as rrb
 
+    unit = f" ({units[0]})" if units and len(set(units)) == 1 else (f" ({', '.join(units)})" if units else "")
     views = [
-        rrb.TimeSeriesView(origin="/state", name="states"),
-        rrb.TimeSeriesView(origin="/output", name="outputs"),
-        rrb.TimeSeriesView(origin="/control", name="control"),
+        rrb.TimeSeriesView(origin="/state", name=f"states x{unit}", plot_legend=rrb.PlotLegend(corner="RightTop")),
+        rrb.TimeSeriesView(origin="/output", name="outputs y = C x"),
+        rrb.TimeSeriesView(origin="/control", name="control u"),
     ]
     if lyapunov:
-        views.append(rrb.TimeSeriesView(origin="/lyapunov", name="Lyapunov-Krasovskii V"))
-    return rrb.Blueprint(rrb.Grid(*views), collapse_panels=True)
+        views.append(rrb.TimeSeriesView(origin="/lyapunov", name="Lyapunov–Krasovskii V(t)"))
+    else:
+        views.append(rrb.TextDocumentView(origin="/lyapunov/why", name="Lyapunov–Krasovskii V: none (why)"))
+    bp = rrb.Blueprint(
+        rrb.Horizontal(rrb.TextDocumentView(origin="/run/summary", name="run"), rrb.Grid(*views, grid_columns=2),
+                       column_shares=[1, 3]),
+        collapse_panels=True,
+    )
+    return _stable_ids(bp, APP_SIMULATE)
 
 
-def _stream(meta: str):
-    """A recording stream whose id derives from ``meta`` and that logs no wall-clock times, so
-    the same run writes the same data."""
+def _stream(app: str, meta: str):
+    """A recording stream whose id derives from ``meta`` and that logs no wall-clock times (no
+    log time, no start-time property), so the same run writes the same data."""
     import rerun as rr
 
-    rid = hashlib.sha256(meta.encode()).hexdigest()[:32]
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False)
+    rid = hashlib.sha256(f"{app}\n{meta}".encode()).hexdigest()[:32]
+    rec = rr.RecordingStream(app, recording_id=rid, send_properties=False)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     return rec
@@ -73,11 +177,37 @@ def _send_scalars(rec, path: str, time: np.ndarray, values: np.ndarray) -> None:
                          columns=rr.Scalars.columns(scalars=np.ascontiguousarray(values, dtype=float)))
 
 
-def _series(rec, path: str, time: np.ndarray, values: np.ndarray, name: str) -> None:
+def _style(rec, path: str, name: str, color: tuple[int, int, int]) -> None:
     import rerun as rr
 
-    rec.log(path, rr.SeriesLines(names=name), static=True)
+    rec.log(path, rr.SeriesLines(names=name, colors=[color]), static=True)
+
+
+def _series(rec, path: str, time: np.ndarray, values: np.ndarray, name: str, color: tuple[int, int, int]) -> None:
+    _style(rec, path, name, color)
     _send_scalars(rec, path, time, values)
+
+
+def _properties(rec, name: str, groups: dict[str, dict[str, Any]]) -> None:
+    """The recording's name and property groups (plain strings, numbers and booleans)."""
+    import rerun as rr
+
+    rec.send_recording_name(name)
+    for group, values in groups.items():
+        clean = {k: (v if isinstance(v, (bool, int, float, str)) else json.dumps(v, default=str))
+                 for k, v in values.items() if v is not None}
+        if clean:
+            rec.send_property(group, rr.AnyValues(**clean))
+
+
+def _without_wall_time(m: dict[str, Any]) -> dict[str, Any]:
+    # the wall-clock time of a run differs between identical runs: it stays out of recordings
+    return {k: v for k, v in m.items() if k != "wall_time_s"}
+
+
+def _fmt_vec(v: Any) -> str:
+    a = np.ravel(np.asarray(v, dtype=float))
+    return "[" + ", ".join(f"{x:.4g}" for x in a) + "]"
 
 
 def record(
@@ -86,52 +216,126 @@ def record(
     *,
     state_names: Sequence[str] | None = None,
     title: str = "riplmi",
+    units: Sequence[str] | None = None,
+    why_no_lyapunov: str | None = None,
 ) -> None:
-    """Write ``traj`` to the ``.rrd`` file ``path`` (via a temporary file, replaced at the end)."""
+    """Write ``traj`` to the ``.rrd`` file ``path`` (via a temporary file, replaced at the end).
+
+    ``state_names`` label the states (default ``x1…``; ``alpha…`` for the pendulum's four);
+    ``units`` give each state's unit for the labels; ``why_no_lyapunov`` says in the recording
+    why ``V(t)`` is absent (a default reason otherwise)."""
     import rerun as rr
 
     check_writable(path)
-    meta = json.dumps(traj.metrics, sort_keys=True, default=str)
-    rec = _stream(title + meta)
+    if state_names is None and traj.nstates == 4 and title.lower().startswith("rip"):
+        state_names = STATE_NAMES
+    if units is None and state_names is not None and tuple(state_names) == STATE_NAMES:
+        units = ("rad", "rad/s", "rad", "rad/s")
+    m = _without_wall_time(traj.metrics)
+    meta = json.dumps(m, sort_keys=True, default=str)
+    rec = _stream(APP_SIMULATE, title + meta)
     tmp = path + ".partial"
-    rec.save(tmp, default_blueprint=blueprint(traj.nstates, traj.ninputs, traj.outputs.shape[1], traj.lyapunov is not None))
+    lyap = traj.lyapunov is not None
+    why = why_no_lyapunov or ("This controller has no verified Lyapunov–Krasovskii certificate (the printed gain's "
+                              "matrices fail the checks, or the gain came from a file without one).")
+    rec.save(tmp)
+    rec.send_blueprint(blueprint(traj.nstates, traj.ninputs, traj.outputs.shape[1], lyap, units=units),
+                       make_active=True, make_default=True)
     names = list(state_names or [f"x{i + 1}" for i in range(traj.nstates)])
     for i in range(traj.nstates):
-        _series(rec, f"state/x{i + 1}", traj.time, traj.states[:, i], names[i])
+        label = _LABEL.get(names[i], names[i] + (f" ({units[i]})" if units else ""))
+        color = COLORS[names[i]] if names[i] in COLORS else color_of("state", i)
+        _series(rec, f"state/x{i + 1}", traj.time, traj.states[:, i], label, color)
     for i in range(traj.outputs.shape[1]):
-        _series(rec, f"output/y{i + 1}", traj.time, traj.outputs[:, i], f"y{i + 1}")
+        _series(rec, f"output/y{i + 1}", traj.time, traj.outputs[:, i], f"y{i + 1}", color_of("output", i))
     for i in range(traj.ninputs):
-        _series(rec, f"control/u{i + 1}", traj.time, traj.inputs[:, i], f"u{i + 1}")
-    if traj.lyapunov is not None:
-        _series(rec, "lyapunov/V", traj.time, traj.lyapunov, "V")
+        _series(rec, f"control/u{i + 1}", traj.time, traj.inputs[:, i], f"u{i + 1}", color_of("input", i))
+    if lyap:
+        _series(rec, "lyapunov/V", traj.time, traj.lyapunov, "V", COLORS["V"])
+    else:
+        rec.log("lyapunov/why", rr.TextDocument(_no_lyapunov_text(why), media_type="text/markdown"), static=True)
+    from riplmi.plots import outcome_text
+
+    ver = versions()
+    summary = [f"# {title}", "", f"**outcome: {outcome_text(m)}**", ""]
+    if m.get("evidence"):
+        summary += [f"evidence: {m['evidence']}", ""]
+    summary += [f"- max |u| = {m.get('max_abs_u', float('nan')):.4g}",
+                f"- spectral abscissa of the linearised closed loop: {m.get('spectral_abscissa', float('nan')):.4g}",
+                f"- V(t): {'recorded' if lyap else 'not recorded (see its panel)'}",
+                "", f"riplmi {ver['riplmi']}, Rerun {ver['rerun']}", "",
+                "Model, method and outcome definitions: docs/paper.md and the README (Simulation)."]
+    rec.log("run/summary", rr.TextDocument("\n".join(summary), media_type="text/markdown"), static=True)
     rec.log("run/settings", rr.TextDocument(meta, media_type="text/plain"), static=True)
-    rec.log("run/title", rr.TextDocument(title), static=True)
+    _properties(rec, title, {
+        "run": {"title": title, "kind": "simulate"},
+        "outcome": {"outcome": m.get("outcome"), "test": m.get("test"), "evidence": m.get("evidence"),
+                    "ultimate_bound": m.get("ultimate_bound"), "t_diverged": m.get("t_diverged"),
+                    "lyapunov_recorded": lyap},
+        "versions": ver,
+    })
     rec.flush()
     rec.disconnect()
     os.replace(tmp, path)
 
 
-STATE_NAMES = ("alpha", "alpha_dot", "theta", "theta_dot")
-
-
-def rip_blueprint():
-    """3D view of the pendulum beside time-series panels."""
+def rip_blueprint(*, lyapunov: bool = True, fell_to: Sequence[float] | None = None):
+    """The layout of a closed-loop recording: the rig in 3D and the run's text on the left; on
+    the right, two columns of time series, true beside measured, angles apart from rates, the
+    play apart from the coupling torque (their scales differ by a thousand), ``V`` (or why it is
+    absent) beside the command. For a run whose pendulum fell, ``fell_to`` is where its centre
+    ended: the eye looks between the motor and there and stands back far enough that the whole
+    sweep of the fall (arm and pendulum, about a metre) stays in view."""
     import rerun.blueprint as rrb
 
-    return rrb.Blueprint(
+    if fell_to is not None:
+        c = 0.5 * (np.array([0.0, 0.0, 0.42]) + np.asarray(fell_to, dtype=float))
+        eye = rrb.EyeControls3D(position=(c + [1.25, -1.5, 1.05]).tolist(), look_target=c.tolist(), eye_up=[0, 0, 1])
+    else:
+        eye = rrb.EyeControls3D(position=[0.95, -1.2, 0.95], look_target=[0.15, 0.0, 0.5], eye_up=[0, 0, 1])
+    lyap = (rrb.TimeSeriesView(origin="/lyapunov", name="Lyapunov–Krasovskii V(t)") if lyapunov else
+            rrb.TextDocumentView(origin="/lyapunov/why", name="Lyapunov–Krasovskii V: none (why)"))
+    bp = rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="/rip", name="pendulum"),
             rrb.Vertical(
-                rrb.TimeSeriesView(origin="/state", name="true state"),
-                rrb.TimeSeriesView(origin="/measured", name="measured (encoders, delay)"),
-                rrb.TimeSeriesView(origin="/control", name="control u"),
-                rrb.TimeSeriesView(contents=["/delay/**", "/backlash/**"], name="delayed coupling, play"),
-                rrb.TimeSeriesView(origin="/lyapunov", name="Lyapunov-Krasovskii V"),
+                rrb.Spatial3DView(origin="/rip", name="rig (motor side of the gear play dark, ×%g)" % PLAY_SCALE,
+                                  eye_controls=eye, background=[18, 20, 26]),
+                rrb.TextDocumentView(origin="/run/summary", name="run"),
+                row_shares=[3, 2],
+            ),
+            rrb.Grid(
+                # angles and rates in panels (and on axes) of their own: the rates' spikes would hide the angles
+                rrb.TimeSeriesView(origin="/state", contents=["/state/alpha", "/state/theta"],
+                                   name="true angles α, θ (rad)"),
+                rrb.TimeSeriesView(origin="/measured", contents=["/measured/alpha", "/measured/theta"],
+                                   name="measured angles α, θ (rad)"),
+                rrb.TimeSeriesView(origin="/state", contents=["/state/alpha_dot", "/state/theta_dot"],
+                                   name="true rates dα/dt, dθ/dt (rad/s)"),
+                rrb.TimeSeriesView(origin="/measured", contents=["/measured/alpha_dot", "/measured/theta_dot"],
+                                   name="estimated rates dα/dt, dθ/dt (rad/s)"),
+                rrb.TimeSeriesView(origin="/control", name="command u (V)"),
+                lyap,
+                rrb.TimeSeriesView(origin="/backlash", name="gear play: arm − motor (rad)"),
+                rrb.TimeSeriesView(origin="/delay", name="delayed coupling torque (N m)"),
+                grid_columns=2,
             ),
             column_shares=[2, 3],
         ),
         collapse_panels=True,
     )
+    return _stable_ids(bp, APP_RUN)
+
+
+def _rip_path(group: str, name: str) -> str:
+    return f"{group}/{name}"
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Products of quaternions ``(w, x, y, z)``, row by row."""
+    w1, x1, y1, z1 = a.T
+    w2, x2, y2, z2 = b.T
+    return np.column_stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
 class RipStream:
@@ -146,25 +350,27 @@ class RipStream:
 
         from riplmi import plant
 
+        self.scenario = scenario
+        self.gain = gain
         meta = json.dumps({"scenario": scenario.__dict__, "controller": gain}, sort_keys=True, default=str)
-        self.rec = rec = _stream(meta)
+        self.rec = rec = _stream(APP_RUN, meta)
         self.save = save
         self.tmp = save + ".partial" if save else None
+        self.certified = gain.get("status") == "feasible"
         sinks = []
         if save:
             sinks.append(rr.FileSink(self.tmp))
         if url:
             sinks.append(rr.GrpcSink(url))
-        bp = rip_blueprint()
         if sinks:
-            rec.set_sinks(*sinks, default_blueprint=bp)
+            rec.set_sinks(*sinks)
         if spawn:
             # the viewer ships with rerun-sdk beside this interpreter, which need not be on PATH
             bindir = os.path.dirname(sys.executable)
             if bindir not in os.environ.get("PATH", "").split(os.pathsep):
                 os.environ["PATH"] = bindir + os.pathsep + os.environ.get("PATH", "")
             try:
-                rec.spawn(default_blueprint=bp, connect=False)
+                rec.spawn(connect=False)
             except RuntimeError as e:
                 first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
                 raise RiplmiError(f"--spawn: cannot start the Rerun viewer: {first}") from None
@@ -176,50 +382,174 @@ class RipStream:
             except RiplmiError:
                 raise RiplmiError("--spawn: the Rerun viewer did not start (no display?); use --save FILE.rrd "
                                   "or --connect ADDR") from None
-            rec.set_sinks(*sinks, rr.GrpcSink(), default_blueprint=bp)
+            rec.set_sinks(*sinks, rr.GrpcSink())
+        rec.send_blueprint(rip_blueprint(lyapunov=self.certified), make_active=True, make_default=True)
         rec.log("run/scenario", rr.TextDocument(meta, media_type="application/json"), static=True)
         rec.log("run/controller/F", rr.TextDocument(json.dumps(gain.get("F"))), static=True)
-        P = plant.PARAMS
-        rec.log("rip/arm", rr.Boxes3D(centers=[[P["r_a"] / 2, 0, 0]], half_sizes=[[P["r_a"] / 2, 0.015, 0.015]],
-                                      colors=[[170, 170, 190]]), static=True)
-        rec.log("rip/pendulum", rr.Boxes3D(centers=[[0, 0, P["l_p"] / 2]], half_sizes=[[0.012, 0.012, P["l_p"] / 2]],
-                                           colors=[[220, 80, 50]]), static=True)
+        rec.log("run/summary", rr.TextDocument(self._summary(None), media_type="text/markdown"), static=True)
+        if not self.certified:
+            rec.log("lyapunov/why", rr.TextDocument(_no_lyapunov_text(self._why_no_lyapunov()),
+                                                    media_type="text/markdown"), static=True)
+        self._rig(plant.PARAMS)
         for group in ("state", "measured"):
             for nm in STATE_NAMES:
-                rec.log(f"{group}/{nm}", rr.SeriesLines(names=nm), static=True)
-        for path, nm in (("control/u", "u"), ("delay/coupling", "coupling torque"), ("backlash/play_angle", "play angle"),
-                         ("lyapunov/V", "V")):
-            rec.log(path, rr.SeriesLines(names=nm), static=True)
+                what = "estimated " if group == "measured" and nm.endswith("_dot") else ""
+                _style(rec, _rip_path(group, nm), what + _LABEL[nm], COLORS[nm])
+        for path, nm, c in (("control/u", "u (V)", "u"), ("delay/coupling", "coupling torque (N m)", "coupling"),
+                            ("backlash/play_angle", "play angle (rad)", "play"), ("lyapunov/V", "V", "V")):
+            _style(rec, path, nm, COLORS[c])
         self.closed = False
+
+    def _why_no_lyapunov(self) -> str:
+        g = self.gain
+        if g.get("source") == "paper":
+            return ("The controller is the paper's printed gain: its printed P, H, P1 are no certificate (P is not "
+                    "symmetric, H and P1 are not positive definite, and LMI (7) as printed is infeasible for any data).")
+        if "status" in g:
+            return f"The synthesis of this controller ended '{g['status']}': there is no verified certificate."
+        return f"The gain came from {g.get('source', 'a file')} without a certificate (only F)."
+
+    def _rig(self, P: dict[str, float]) -> None:
+        """The static parts of the rig and the shapes of the moving ones (in their body frames)."""
+        import rerun as rr
+
+        rec, ra, lp, c = self.rec, P["r_a"], P["l_p"], RIG
+        # the base column stands on the ground; the motor on top of it; the arm turns at z = 0.42 (rip.xml)
+        rec.log("rip", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log("rip/ground", rr.Boxes3D(centers=[[0, 0, -0.005]], half_sizes=[[0.22, 0.22, 0.005]],
+                                         colors=[[60, 62, 70]], fill_mode="solid"), static=True)
+        rec.log("rip/base", rr.Cylinders3D(lengths=[0.32], radii=[0.08], centers=[[0, 0, 0.16]], colors=[c["base"]], fill_mode="solid"),
+                static=True)
+        rec.log("rip/motor", rr.Cylinders3D(lengths=[0.08], radii=[0.065], centers=[[0, 0, 0.36]], colors=[c["motor"]], fill_mode="solid",
+                                            labels=["motor"], show_labels=False), static=True)
+        # the motor side of the gear: a hub and a tooth pointing away from the arm, dark
+        rec.log("rip/motor_side", rr.Boxes3D(centers=[[-0.06, 0, 0.405]], half_sizes=[[0.06, 0.012, 0.006]],
+                                             colors=[c["motor_side"]], fill_mode="solid"), static=True)
+        rec.log("rip/motor_side/hub", rr.Cylinders3D(lengths=[0.012], radii=[0.035], centers=[[0, 0, 0.405]],
+                                                     colors=[c["motor_side"]], fill_mode="solid"), static=True)
+        # the arm side: the arm itself and its own tooth above the motor's, light
+        rec.log("rip/arm", rr.Capsules3D(lengths=[ra], radii=[0.016], translations=[[0, 0, 0]],
+                                         quaternions=[[0, math.sqrt(0.5), 0, math.sqrt(0.5)]], colors=[c["arm"]], fill_mode="solid"),
+                static=True)
+        rec.log("rip/arm/tooth", rr.Boxes3D(centers=[[-0.06, 0, 0.0]], half_sizes=[[0.06, 0.008, 0.006]],
+                                            colors=[c["arm_side"]], fill_mode="solid"), static=True)
+        rec.log("rip/pendulum", rr.Capsules3D(lengths=[lp], radii=[0.018], translations=[[0, 0, 0]],
+                                              colors=[c["pendulum"]], fill_mode="solid"), static=True)
+        # the rest pose at t = 0 (temporal: a static pose would hide the motion), so a recording
+        # without poses (an interrupted run) still shows the rig
+        self._poses({"time": np.zeros(1), "arm_pos": np.array([[0, 0, 0.42]]), "arm_quat": np.array([[1.0, 0, 0, 0]]),
+                     "pendulum_pos": np.array([[ra, 0, 0.42]]), "pendulum_quat": np.array([[1.0, 0, 0, 0]])},
+                    np.zeros(1))
+
+    def _poses(self, P: dict[str, np.ndarray], play: np.ndarray) -> None:
+        import rerun as rr
+
+        q_arm = np.asarray(P["arm_quat"], dtype=float)
+        # the motor side turns with the arm less the play (about z), drawn PLAY_SCALE times larger
+        h = -0.5 * PLAY_SCALE * np.asarray(play, dtype=float)
+        q_motor = _quat_mul(q_arm, np.column_stack([np.cos(h), np.zeros_like(h), np.zeros_like(h), np.sin(h)]))
+        for body, pos, q in (("arm", P["arm_pos"], q_arm), ("pendulum", P["pendulum_pos"], P["pendulum_quat"]),
+                             ("motor_side", np.zeros((len(q_arm), 3)), q_motor)):
+            q = np.asarray(q, dtype=float)[:, [1, 2, 3, 0]]  # MuJoCo (w, x, y, z) -> Rerun (x, y, z, w)
+            self.rec.send_columns(f"rip/{body}", indexes=[rr.TimeColumn("sim_time", duration=_ns(P["time"]))],
+                                  columns=rr.Transform3D.columns(translation=np.asarray(pos), quaternion=q))
+
+    def _summary(self, result: Any) -> str:
+        sc, g = self.scenario, self.gain
+        try:
+            from riplmi.cli import sc_chain
+
+            chain = sc_chain(sc)
+        except Exception:  # noqa: BLE001 - the text is a courtesy; the data are the recording
+            chain = f"{sc.control_rate:g} Hz, {sc.estimator}"
+        ver = versions()
+        if result is None:
+            head = "**running…** (the result is written when the run ends)"
+        else:
+            m = result.metrics
+            verdict = "PASSED" if result.passed else ("FAILED (expected)" if sc.expect == "fail" else "FAILED")
+            head = f"**{verdict}**: {result.reason}"
+            st = m.get("settling_time")
+            head += (f"\n\n- settling time {'-' if st is None else f'{st:.3g} s'}, max |α| {m.get('max_abs_alpha', 0):.3g} rad, "
+                     f"max |u| {m.get('max_abs_u', m.get('peak_abs_u', 0)):.3g} V\n"
+                     f"- after the transient: chatter {m.get('u_hf_rms', 0):.3g} V, travel {m.get('u_tv_per_s', 0):.3g} V/s, "
+                     f"saturated {100 * m.get('saturated_fraction', 0):.3g}%")
+        F = _fmt_vec(g["F"]) if g.get("F") is not None else "-"
+        ctrl = f"{g.get('source', '?')}" + (f" on {g['design_system']}" if g.get("design_system") else "")
+        if "status" in g:
+            ctrl += f", synthesis {g['status']}"
+        lines = [f"# run {sc.name}", "", sc.description, "", head, "",
+                 f"- controller: {ctrl}; F = {F}",
+                 f"- sensing chain: {chain}",
+                 f"- plant delay τ = {sc.tau:g} s, x(0) = {_fmt_vec(sc.x0)}, duration {sc.duration:g} s",
+                 f"- V(t): {'recorded' if self.certified else 'none: ' + self._why_no_lyapunov()}",
+                 "", f"riplmi {ver['riplmi']}, MuJoCo {ver['mujoco']}, Rerun {ver['rerun']}", "",
+                 "Gear play: the dark tooth is the motor side, drawn %g× further from the arm's light tooth than "
+                 "it is." % PLAY_SCALE]
+        return "\n".join(lines)
 
     def _col(self, path: str, time: np.ndarray, values: np.ndarray) -> None:
         _send_scalars(self.rec, path, time, values)
 
     def send(self, T, X, Y, U, C, PL) -> None:
-        """Append a chunk of samples."""
+        """Append a chunk of samples: time ``T`` (N,), true state ``X`` (N, 4), what the law saw
+        ``Y`` (N, 4), command ``U`` (N, 1), coupling torque ``C`` (N,), play angle ``PL`` (N,)."""
         for i, nm in enumerate(STATE_NAMES):
-            self._col(f"state/{nm}", T, X[:, i])
-            self._col(f"measured/{nm}", T, Y[:, i])
+            self._col(_rip_path("state", nm), T, X[:, i])
+            self._col(_rip_path("measured", nm), T, Y[:, i])
         self._col("control/u", T, U[:, 0])
         self._col("delay/coupling", T, C)
         self._col("backlash/play_angle", T, PL)
 
     def finish(self, result: Any) -> None:
-        """The 3D poses, ``V(t)`` and the metrics, then close."""
+        """The 3D poses, ``V(t)``, the result as text and properties, then close."""
         import rerun as rr
 
         P = result.poses
         if len(P.get("time", [])):
-            for body in ("arm", "pendulum"):
-                q = P[f"{body}_quat"]  # MuJoCo (w, x, y, z) -> Rerun (x, y, z, w)
-                self.rec.send_columns(
-                    f"rip/{body}", indexes=[rr.TimeColumn("sim_time", duration=_ns(P["time"]))],
-                    columns=rr.Transform3D.columns(translation=P[f"{body}_pos"], quaternion=q[:, [1, 2, 3, 0]]))
+            play = np.interp(P["time"], result.time, result.play_angle) if len(result.time) else np.zeros(len(P["time"]))
+            self._poses(P, play)
+        fell_to = None
+        if "fell" in (result.reason or "") and len(P.get("time", [])):
+            # where the pendulum's centre ended: the eye follows the fall there
+            R = P["pendulum_quat"][-1]
+            w, x, y, z = R
+            up = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+            fell_to = np.asarray(P["pendulum_pos"][-1]) + 0.5 * up * _PENDULUM_LENGTH
         if result.lyapunov is not None:
             self._col("lyapunov/V", result.time, result.lyapunov)
-        self.rec.log("run/result", rr.TextDocument(json.dumps(result.to_dict(), default=str), media_type="application/json"),
+        if (result.lyapunov is not None) != self.certified or fell_to is not None:
+            # the layout sent at the start guessed wrong about V, or the pendulum fell: send the right one
+            self.certified = result.lyapunov is not None
+            if not self.certified:
+                self.rec.log("lyapunov/why", rr.TextDocument(_no_lyapunov_text(self._why_no_lyapunov()),
+                                                             media_type="text/markdown"), static=True)
+            self.rec.send_blueprint(rip_blueprint(lyapunov=self.certified, fell_to=fell_to), make_active=True,
+                                    make_default=True)
+        d = _without_wall_time(result.to_dict())
+        self.rec.log("run/result", rr.TextDocument(json.dumps(d, default=str), media_type="application/json"),
                      static=True)
+        self.rec.log("run/summary", rr.TextDocument(self._summary(result), media_type="text/markdown"), static=True)
+        sc, m = self.scenario, result.metrics
+        _properties(self.rec, f"run {sc.name}", {
+            "scenario": {"name": sc.name, "description": sc.description, "tau": sc.tau, "duration": sc.duration,
+                         "expect": sc.expect, "sensing_chain": self._summary_chain()},
+            "outcome": {"passed": bool(result.passed), "reason": result.reason,
+                        "settling_time": m.get("settling_time"), "max_abs_alpha": m.get("max_abs_alpha"),
+                        "lyapunov_recorded": result.lyapunov is not None},
+            "controller": {"source": self.gain.get("source"), "F": _fmt_vec(self.gain["F"]) if self.gain.get("F") is not None else None,
+                           "status": self.gain.get("status")},
+            "versions": versions(),
+        })
         self.close()
+
+    def _summary_chain(self) -> str:
+        try:
+            from riplmi.cli import sc_chain
+
+            return sc_chain(self.scenario)
+        except Exception:  # noqa: BLE001
+            return ""
 
     def close(self) -> None:
         """Flush and move the file into place."""
@@ -233,3 +563,44 @@ class RipStream:
         self.rec.disconnect()
         if self.tmp and os.path.exists(self.tmp):
             os.replace(self.tmp, self.save)
+
+
+def viewer_exe() -> str:
+    """The ``rerun`` viewer beside this interpreter (rerun-sdk's), else the one on PATH."""
+    import shutil
+
+    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
+    found = exe if os.path.exists(exe) else shutil.which("rerun")
+    if not found:
+        raise RiplmiError("the Rerun viewer (rerun-sdk's `rerun`) is not installed")
+    return found
+
+
+def screenshot(rrd: str, png: str, *, window_size: str = "1600x1000", timeout: float = 120.0) -> None:
+    """Render the recording ``rrd`` in the Rerun viewer, headless, to the PNG ``png`` (twice the
+    window size in pixels). A fresh ``XDG_DATA_HOME`` keeps the viewer's saved state (one
+    blueprint per application id) out of the picture, so the recording's own blueprint is the one
+    shown. Needs a Vulkan driver: on a machine without a GPU, Mesa's software one
+    (``mesa-vulkan-drivers``, installed by ``scripts/setup.sh``). A one-line error when the
+    viewer cannot render."""
+    import subprocess
+    import tempfile
+
+    check_writable(png)
+    tmp = png + ".partial.png"
+    with tempfile.TemporaryDirectory(prefix="riplmi-viewer-") as home:
+        env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+        env["XDG_DATA_HOME"] = home
+        env["XDG_CONFIG_HOME"] = home
+        try:
+            p = subprocess.run([viewer_exe(), "--headless", "--port", "auto", "--window-size", window_size,
+                                "--screenshot-to", tmp, rrd], capture_output=True, text=True, timeout=timeout, env=env)
+        except subprocess.TimeoutExpired:
+            raise RiplmiError(f"the Rerun viewer did not render {rrd} within {timeout:g} s") from None
+    if p.returncode != 0 or not os.path.exists(tmp):
+        lines = [ln for ln in (p.stderr + p.stdout).splitlines() if "ERROR" in ln or "error" in ln.lower()]
+        why = (lines[-1] if lines else (p.stderr.strip().splitlines() or ["no output"])[-1]).strip()
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise RiplmiError(f"the Rerun viewer could not render headlessly (exit {p.returncode}): {why[-300:]}")
+    os.replace(tmp, png)
