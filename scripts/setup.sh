@@ -11,8 +11,9 @@ say() { printf 'setup: %s\n' "$*" >&2; }
 # loader with a driver for the Rerun viewer to render headlessly (the rendering tests; Mesa's
 # software driver where there is no GPU)
 need=()
-ldconfig -p 2>/dev/null | grep -q 'libvulkan\.so\.1' || need+=(libvulkan1)
-ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json >/dev/null 2>&1 || need+=(mesa-vulkan-drivers)
+{ ldconfig -p 2>/dev/null || true; } | grep 'libvulkan\.so\.1' >/dev/null || need+=(libvulkan1)
+compgen -G '/usr/share/vulkan/icd.d/*.json' >/dev/null || compgen -G '/etc/vulkan/icd.d/*.json' >/dev/null \
+  || need+=(mesa-vulkan-drivers)
 pkg-config --exists openblas 2>/dev/null || [ -e /usr/lib/x86_64-linux-gnu/libopenblas.so ] || need+=(libopenblas-dev)
 command -v pkg-config >/dev/null || need+=(pkg-config)
 python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)
