@@ -244,3 +244,7 @@ def test_reproduce_report(riplmi_cli, tmp_path):
             assert (out / f).stat().st_size > 10_000
             assert f in md
     assert not [n for n in os.listdir(tmp_path) if n.startswith(".riplmi-partial-")]
+    # the report stands alone: it cites the repository's docs, names the versions, has V(t) figures
+    assert "docs/paper.md" in md and "ERRATA" not in md and "shared/paper" not in md
+    assert f"MuJoCo {rep['versions']['mujoco']}" in md and f"Rerun {rep['versions']['rerun']}" in md
+    assert "a1_lyapunov.png" in rep["figures"]["a1"]

@@ -1,5 +1,6 @@
 """The rollout suite: the matrix, outcomes, reports a CI system reads, the batched sweep."""
 
+import os
 import json
 import xml.etree.ElementTree as ET
 
@@ -71,8 +72,13 @@ def test_suite_reports_outcomes_and_keeps_going_after_a_crash(riplmi_cli, tmp_pa
     assert s["samples"] == 4 and s["method"] == "grid"
     assert 0 < s["pass_fraction"] < 1
     assert s["boundary"]["play"]["largest_passing"] == 0.005 and s["boundary"]["play"]["smallest_failing"] == 0.06
+    assert s["boundary"]["play"]["kind"] == "below" and "between" in s["boundary"]["play"]["boundary"]
     md = (out / "report.md").read_text()
     assert "**error**" in md and "sweep_scatter.png" in md and (out / "sweep_scatter.png").exists()
+    # the report names the matrix by its path and the versions it ran with, and cites the repository
+    assert os.path.isabs(rep["matrix"]) and f"Matrix: `{rep['matrix']}`" in md
+    assert set(rep["versions"]) == {"riplmi", "mujoco", "rerun"} and f"MuJoCo {rep['versions']['mujoco']}" in md
+    assert "docs/paper.md" in md and "ERRATA" not in md and "shared/paper" not in md
 
 
 def test_a_failure_expected_to_pass_fails_the_run(riplmi_cli, tmp_path):

@@ -1,6 +1,7 @@
 """``riplmi reproduce``: the paper's Examples A and B, simulated as printed, with the printed gains
 and with our ``di``/``dd`` gains; figures in the manner of Figures 1–7, Rerun recordings, and
-``report.md`` + ``report.json`` with the results and the consistency checks of ERRATA §7.
+``report.md`` + ``report.json`` with the results and the consistency checks of the printed
+matrices (docs/paper.md, "The printed results are not self-consistent").
 
 Everything is written to a temporary folder beside ``DIR`` and moved into place at the end, so
 an interrupted run leaves no half-written report.
@@ -30,6 +31,7 @@ __all__ = ["reproduce", "consistency_checks", "SCENARIOS"]
 DT = 1e-3
 RECORD_EVERY = 10
 RIP_NAMES = ["alpha", "alpha_dot", "theta", "theta_dot"]
+RIP_UNITS = ["rad", "rad/s", "rad", "rad/s"]
 OUTCOMES = ("converged", "bounded", "diverged")
 OUTCOME_DEFINITION = (
     "Outcomes (the same in `simulate`, `reproduce` and `validate`): the last half of the run is split "
@@ -81,7 +83,8 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def consistency_checks() -> list[dict[str, Any]]:
-    """ERRATA §7: symmetry, definiteness and ``P1 = P H P`` of the printed matrices."""
+    """Symmetry, definiteness and ``P1 = P H P`` of the printed matrices (docs/paper.md, "The
+    printed results are not self-consistent")."""
     checks: list[dict[str, Any]] = []
     for example, name in (("A", "example-a"), ("B", "rip-paper")):
         p = controller.printed(name)
@@ -223,11 +226,17 @@ def _reproduce_into(d: str, progress: TextIO | None) -> str:
             labels.append(label)
             runs.append(row)
         names = RIP_NAMES if sc.example == "B" else None
+        # units: the pendulum's angles and rates; Example A is dimensionless, and so are both
+        # plants' inputs (the paper gives u no unit)
+        units = {"states": RIP_UNITS if sc.example == "B" else None, "outputs": ["rad"] if sc.example == "B" else None}
         figs = []
-        for what, title in (("states", "states"), ("outputs", "outputs"), ("inputs", "control")):
+        kinds = [("states", "states"), ("outputs", "outputs"), ("inputs", "control")]
+        if any(t.lyapunov is not None for t in trajs):
+            kinds.append(("lyapunov", "lyapunov"))
+        for what, title in kinds:
             f = f"{sc.key}_{title}.png"
             plot_comparison(trajs, labels, os.path.join(d, f), what=what, title=f"{sc.text}: {title}",
-                            names=names if what == "states" else None)
+                            names=names if what == "states" else None, units=units.get(what))
             figs.append(f)
         figures[sc.key] = figs
     checks = consistency_checks()
@@ -239,8 +248,10 @@ def _reproduce_into(d: str, progress: TextIO | None) -> str:
     for name in ("example-a", "rip-paper"):
         s = systems.get(name)
         spectra[name] = _native.closed_loop_abscissa(s, np.zeros((s.ninputs, s.nstates)))
+    from riplmi.recording import versions
+
     data = {"runs": runs, "consistency_checks": checks, "lmi": lmi, "figures": figures,
-            "open_loop_spectral_abscissa": spectra, "dt": DT}
+            "open_loop_spectral_abscissa": spectra, "dt": DT, "versions": versions()}
     with open(os.path.join(d, "report.json"), "w") as fh:
         json.dump(jsonable(data), fh, indent=1, allow_nan=False)
     md = _markdown(data)
@@ -269,7 +280,11 @@ def jsonable(o: Any) -> Any:
 
 
 def _markdown(data: dict[str, Any]) -> str:
-    L: list[str] = ["# Reproduction of the paper's examples", ""]
+    v = data.get("versions", {})
+    L: list[str] = ["# Reproduction of the paper's examples", "",
+                    f"riplmi {v.get('riplmi', '?')}, MuJoCo {v.get('mujoco', '?')}, Rerun {v.get('rerun', '?')}. "
+                    "The paper's equations, the errors in it that the suite relies on and the numbers it checks: "
+                    "`docs/paper.md` of the riplmi repository.", ""]
     L += ["Simulated exactly as printed: RK4 by the method of steps, dt = %g s, Hermite interpolation of the "
           "delayed state, constant history x(t) = x(0) for t < 0, time-varying uncertainty dA sin 3t, "
           "dB cos 2t (scaled), sgn(0) = 0. A run stops when ‖x‖ passes 1e4. The RIP runs simulate (12) as printed; "
@@ -299,7 +314,7 @@ def _markdown(data: dict[str, Any]) -> str:
     for sysname, rows in data["lmi"].items():
         for method, r in rows.items():
             L.append(f"| {sysname} | {method} | {r['status']} | {r['claim']} | {r['reason']} |")
-    L += ["", "## Consistency of the printed matrices (ERRATA §7)", "", "| example | check | holds | detail |", "|---|---|---|---|"]
+    L += ["", "## Consistency of the printed matrices (docs/paper.md, 'The printed results')", "", "| example | check | holds | detail |", "|---|---|---|---|"]
     for c in data["consistency_checks"]:
         L.append(f"| {c['example']} | {c['check']} | {_fmt(c['holds'])} | {c['detail']} |")
     L.append("")

@@ -313,7 +313,11 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
         failed = [r["name"] for r in results if r["required"] and r["outcome"] in ("fail", "error")]
         if sweep is not None and "error" in sweep:
             failed.append("sweep")
-        data = {"matrix": matrix.path, "passed": not failed, "failed": failed, "scenarios": results,
+        from riplmi.recording import versions
+
+        data = {"matrix": os.path.abspath(matrix.path),
+                "matrix_builtin": os.path.abspath(matrix.path) == os.path.abspath(DEFAULT_MATRIX),
+                "versions": versions(), "passed": not failed, "failed": failed, "scenarios": results,
                 "delay_margins": margins, "sweep": sweep,
                 "counts": {o: sum(r["outcome"] == o for r in results) for o in ("pass", "fail", "xfail", "xpass", "error")}}
         with open(os.path.join(d, "report.json"), "w") as fh:
@@ -381,11 +385,31 @@ def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO
         bins = [{"lo": float(a), "hi": float(b), "n": int(((v >= a) & (v <= b)).sum()),
                  "pass_fraction": float(ok[(v >= a) & (v <= b)].mean()) if ((v >= a) & (v <= b)).any() else None}
                 for a, b in zip(edges[:-1], edges[1:])]
-        boundary[ax] = {"bins": bins, "largest_passing": float(v[ok].max()) if ok.any() else None,
-                        "smallest_failing": float(v[~ok].min()) if (~ok).any() else None}
+        lp = float(v[ok].max()) if ok.any() else None
+        sf = float(v[~ok].min()) if (~ok).any() else None
+        # a boundary on this parameter alone exists when every pass lies below every failure (or above)
+        sp = float(v[ok].min()) if ok.any() else None
+        lf = float(v[~ok].max()) if (~ok).any() else None
+        if lp is None or sf is None:
+            kind, text = "none", "every sample passes" if sf is None else "every sample fails"
+        elif lp < sf:
+            kind, text = "below", f"passes up to {lp:.4g}, fails from {sf:.4g}: the boundary lies between"
+        elif lf < sp:
+            kind, text = "above", f"fails up to {lf:.4g}, passes from {sp:.4g}: the boundary lies between"
+        else:
+            lo, hi = max(sp, sf), min(lp, lf)
+            kind, text = "overlap", (f"no boundary on {ax} alone: passes and failures overlap on [{lo:.4g}, {hi:.4g}] "
+                                     "(the other parameters decide there)")
+        boundary[ax] = {"bins": bins, "largest_passing": lp, "smallest_failing": sf, "smallest_passing": sp,
+                        "largest_failing": lf, "kind": kind, "boundary": text}
     figs = _sweep_plots(res, axes, d)
     return {"scenario": name, "method": spec.method, "seed": spec.seed if seed is None else seed, "samples": len(res),
             "pass_fraction": frac, "axes": axes, "boundary": boundary, "figures": figs, "results": res}
+
+
+#: the sweep parameters' units (scales are ratios to the nominal model)
+_AXIS_UNITS = {"pendulum_mass_scale": "x nominal", "arm_inertia_scale": "x nominal", "play": "rad", "coulomb": "N m",
+               "arm_damping": "N m s/rad", "pendulum_damping": "N m s/rad", "tau": "s"}
 
 
 def _sweep_plots(res: list[dict[str, Any]], axes: list[str], d: str) -> list[str]:
@@ -401,10 +425,10 @@ def _sweep_plots(res: list[dict[str, Any]], axes: list[str], d: str) -> list[str
         y = np.array([r[b] for r in res]) if b else np.zeros(len(res))
         ax.scatter(x[ok], y[ok], c="tab:green", s=18, label="pass")
         ax.scatter(x[~ok], y[~ok], c="tab:red", marker="x", s=24, label="fail")
-        ax.set_xlabel(a)
-        ax.set_ylabel(b or "")
+        ax.set_xlabel(f"{a} ({_AXIS_UNITS.get(a, '-')})")
+        ax.set_ylabel(f"{b} ({_AXIS_UNITS.get(b, '-')})" if b else "")
         ax.grid(True, alpha=0.3)
-    axs[0][0].legend(fontsize=8)
+    axs[0][0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(0, -0.18), ncol=2, frameon=False)
     fig.suptitle(f"robustness sweep: {ok.mean():.0%} of {len(res)} samples pass", fontsize=10)
     fig.tight_layout()
     _save(fig, os.path.join(d, "sweep_scatter.png"))
@@ -427,8 +451,11 @@ def _markdown(data: dict[str, Any]) -> str:
     c = data["counts"]
     L = ["# riplmi validation report", "",
          f"**{'PASSED' if data['passed'] else 'FAILED'}**: {c['pass']} passed, {c['fail']} failed, "
-         f"{c['xfail']} expected failures, {c['xpass']} unexpected passes, {c['error']} errors "
-         f"(matrix `{os.path.basename(data['matrix'])}`).", ""]
+         f"{c['xfail']} expected failures, {c['xpass']} unexpected passes, {c['error']} errors.", "",
+         f"Matrix: `{data['matrix']}`" + (" (the built-in default)" if data.get("matrix_builtin") else "") + ". "
+         f"Versions: riplmi {data['versions']['riplmi']}, MuJoCo {data['versions']['mujoco']}, "
+         f"Rerun {data['versions']['rerun']}. The paper's model and the errors in it that the expected failures "
+         "rest on: `docs/paper.md` of the riplmi repository.", ""]
     if data["failed"]:
         L += ["Failed (required): " + ", ".join(f"`{n}`" for n in data["failed"]), ""]
     L += ["## Scenarios", "", "| scenario | outcome | criteria | measured | reason |", "|---|---|---|---|---|"]
@@ -466,10 +493,15 @@ def _markdown(data: dict[str, Any]) -> str:
         else:
             L += [f"{s['method']} over {', '.join(s['axes'])} (seed {s['seed']}), scenario `{s['scenario']}`: "
                   f"**{s['pass_fraction']:.0%}** of {s['samples']} samples pass.", "",
-                  "| parameter | largest passing | smallest failing | pass fraction by bin |", "|---|---|---|---|"]
+                  "Boundary: where, along one parameter, the samples that pass give way to those that fail "
+                  "(if passes and failures interleave, no single value of that parameter separates them).", "",
+                  "| parameter | boundary | passing values | failing values | pass fraction by bin |",
+                  "|---|---|---|---|---|"]
             for ax, b in s["boundary"].items():
                 bins = "; ".join(f"[{x['lo']:.3g}, {x['hi']:.3g}]: {_f(x['pass_fraction'])}" for x in b["bins"])
-                L.append(f"| {ax} | {_f(b['largest_passing'])} | {_f(b['smallest_failing'])} | {bins} |")
+                rng = lambda a, z: "-" if a is None else f"{a:.4g} to {z:.4g}"  # noqa: E731
+                L.append(f"| {ax} | {b['boundary']} | {rng(b['smallest_passing'], b['largest_passing'])} | "
+                         f"{rng(b['smallest_failing'], b['largest_failing'])} | {bins} |")
             L += [""] + [f"![{f}]({f})" for f in s["figures"]]
     L.append("")
     return "\n".join(L)
