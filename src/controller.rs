@@ -1,4 +1,4 @@
-//! The controller `u = F x − B⁺ f(0)` (ERRATA §1: `B⁺` is the right inverse `Bᵀ(BBᵀ)⁻¹` where it
+//! The controller `u = F x − B⁺ f(0)` (docs/paper.md §1: `B⁺` is the right inverse `Bᵀ(BBᵀ)⁻¹` where it
 //! exists, else the Moore–Penrose pseudo-inverse), with an optional symmetric saturation
 //! `|uᵢ| ≤ u_max`.
 #![allow(non_snake_case)]

@@ -1,5 +1,5 @@
 //! The matrices printed in the paper, exactly as printed (typos included), for reproduction and
-//! for the consistency checks of ERRATA §7.
+//! for the consistency checks of docs/paper.md §7.
 #![allow(non_snake_case)]
 
 use nalgebra::DMatrix;

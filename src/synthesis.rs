@@ -245,7 +245,7 @@ pub fn synthesize(sys: &System, method: Method, settings: &SynthesisSettings) ->
     Ok(out)
 }
 
-/// What a verified certificate of `sys` proves, and why (ERRATA §2).
+/// What a verified certificate of `sys` proves, and why (docs/paper.md §2).
 pub fn claim(sys: &System) -> (Claim, String) {
     let Binv = sys.b_inverse();
     let f0 = &sys.f0;

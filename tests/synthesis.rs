@@ -134,7 +134,7 @@ fn verification_rejects_a_broken_certificate() {
         mu_b: r.multipliers["mu_b"],
     };
     assert!(verify(&s, &good, false).verified);
-    // the paper's sign error on P1 (ERRATA §2) breaks it
+    // the paper's sign error on P1 (docs/paper.md §2) breaks it
     let mut bad = good.clone();
     bad.P1 = -&good.P1;
     let v = verify(&s, &bad, false);

@@ -18,7 +18,7 @@ fn builtins_carry_the_printed_numbers() {
     assert_eq!(a.A1[(1, 0)], 0.05);
     assert_eq!(a.B[(2, 2)], 0.018);
     assert_eq!(a.tau, 2.0);
-    // dB = 0.2 B (ERRATA §5)
+    // dB = 0.2 B (docs/paper.md §5)
     assert!((&a.uncertainty.DB - &a.B * 0.2).abs().max() < 1e-12);
     assert!((a.f0[1] - 0.3 * 5f64.sqrt()).abs() < 1e-15);
     let r = System::builtin("rip-paper", SystemOptions::default()).unwrap();

@@ -17,7 +17,7 @@ def test_builtins_and_their_shapes():
     assert (a.nstates, a.ninputs, a.tau) == (3, 4, 2.0)
     assert a.A.shape == (3, 3) and a.B.shape == (3, 4) and a.C.shape == (2, 3)
     np.testing.assert_array_equal(np.diag(a.L), [0.2, 0.3, 0.4])
-    # dB = 0.2 B (ERRATA §5); scaling multiplies D
+    # dB = 0.2 B (docs/paper.md §5); scaling multiplies D
     np.testing.assert_allclose(a.DB, 0.2 * a.B, atol=1e-12)
     np.testing.assert_allclose(systems.get("example-a", uncertainty_scale=10).DA, 10 * a.DA)
     assert a.region is None

@@ -20,7 +20,7 @@ __all__ = ["di_cvxpy", "synth"]
 
 
 def di_cvxpy(sys_: Any, *, margin: float = 1e-3, moderate_gain: bool = True) -> dict[str, Any]:
-    """The corrected delay-independent LMI of ERRATA §3 written in CVXPY, solved by Clarabel.
+    """The corrected delay-independent LMI of docs/paper.md §3 written in CVXPY, solved by Clarabel.
 
     The same two stages as riplmi: feasibility with ``Q ⪰ I``, then ``min κ`` with
     ``[κI, Y; Yᵀ, κI] ⪰ 0``. Returns ``status`` (CVXPY's, of the last stage) and ``kappa``,

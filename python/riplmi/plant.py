@@ -1,7 +1,7 @@
 """The MuJoCo rotary inverted pendulum (``mjcf/rip/``): variants in code, encoders, linearisation.
 
 The model is the full coupled rotary (Furuta) pendulum with the parameters that equation (11) and
-the printed constants imply (ERRATA §6), gear backlash by MuJoCo's two-hinge recipe, Coulomb
+the printed constants imply (docs/paper.md §6), gear backlash by MuJoCo's two-hinge recipe, Coulomb
 friction (``frictionloss``, optionally with stiction: :class:`Friction`), and the paper's input
 ``I_p u``. ``α = 0`` is upright. State order everywhere: ``x = [α, α̇, θ, θ̇]`` (pendulum angle and
 rate, arm angle and rate), with the signs of (9)–(10): ``θ`` about ``+z``, and ``α > 0`` tilts the
@@ -27,7 +27,7 @@ from riplmi._native import RiplmiError
 __all__ = ["RipVariant", "Encoders", "Friction", "load_rip", "linearize", "state", "set_state", "mjcf_path",
            "coupling_gain", "restitution_to_dampratio", "unilateral_restitution", "PARAMS", "ARM"]
 
-#: Physical parameters implied by (11) and the printed constants (ERRATA §6); g = 9.81.
+#: Physical parameters implied by (11) and the printed constants (docs/paper.md §6); g = 9.81.
 _G = 9.81
 _Bp, _Cp, _Dp, _Ap = 0.237, 0.237, 6.052, 3.291
 _LP = 3 * _G * _Bp / (2 * _Dp)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Sequence
 
@@ -68,8 +69,16 @@ def _scale(ax, series: list[np.ndarray], keep: list[np.ndarray]) -> str:
 
     big, small = peak(series), peak(keep)
     if small > 0 and big > 20 * small:
-        ax.set_yscale("symlog", linthresh=small * 1.05, linscale=2.0)
-        ax.axhspan(-small * 1.05, small * 1.05, color="0.93", zorder=0, lw=0)
+        lin = small * 1.05
+        ax.set_yscale("symlog", linthresh=lin, linscale=2.0)
+        ax.axhspan(-lin, lin, color="0.93", zorder=0, lw=0)
+        # ticks: round values inside the linear band, decades beyond it, as plain numbers
+        e = 10.0 ** math.floor(math.log10(small))
+        a = math.floor(small / e) * e
+        outer = [10.0 ** k for k in range(math.ceil(math.log10(lin * 3)), math.ceil(math.log10(big)) + 1)]
+        ticks = sorted({-a, 0.0, a, *outer, *(-x for x in outer)})
+        ax.set_yticks(ticks)
+        ax.set_yticklabels([f"{t:g}" for t in ticks])
         return "symlog"
     return "linear"
 

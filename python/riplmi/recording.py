@@ -124,7 +124,7 @@ def _stable_ids(bp, app: str):
 def _no_lyapunov_text(reason: str) -> str:
     return ("# Lyapunov–Krasovskii V: not recorded\n\n" + reason + "\n\nV(t) is recorded only for a controller "
             "with a verified certificate (P, P1 positive definite and the LMI negative definite when rebuilt from F): "
-            "`di` or `dd` synthesised and verified. See docs/paper.md, 'The printed results'.")
+            "`di` or `dd` synthesised and verified. See docs/paper.md §1, §2 and §7.")
 
 
 def blueprint(nstates: int, ninputs: int, noutputs: int, lyapunov: bool, *, why_no_lyapunov: str = "",

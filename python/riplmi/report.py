@@ -1,7 +1,7 @@
 """``riplmi reproduce``: the paper's Examples A and B, simulated as printed, with the printed gains
 and with our ``di``/``dd`` gains; figures in the manner of Figures 1–7, Rerun recordings, and
 ``report.md`` + ``report.json`` with the results and the consistency checks of the printed
-matrices (docs/paper.md, "The printed results are not self-consistent").
+matrices (docs/paper.md §7).
 
 Everything is written to a temporary folder beside ``DIR`` and moved into place at the end, so
 an interrupted run leaves no half-written report.
@@ -314,7 +314,7 @@ def _markdown(data: dict[str, Any]) -> str:
     for sysname, rows in data["lmi"].items():
         for method, r in rows.items():
             L.append(f"| {sysname} | {method} | {r['status']} | {r['claim']} | {r['reason']} |")
-    L += ["", "## Consistency of the printed matrices (docs/paper.md, 'The printed results')", "", "| example | check | holds | detail |", "|---|---|---|---|"]
+    L += ["", "## Consistency of the printed matrices (docs/paper.md §7)", "", "| example | check | holds | detail |", "|---|---|---|---|"]
     for c in data["consistency_checks"]:
         L.append(f"| {c['example']} | {c['check']} | {_fmt(c['holds'])} | {c['detail']} |")
     L.append("")
