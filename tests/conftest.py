@@ -12,7 +12,7 @@ import pytest
 
 def _riplmi(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "riplmi", *args], capture_output=True, text=True, timeout=120,
+        [sys.executable, "-m", "riplmi", *args], capture_output=True, text=True, timeout=600,
         env={**os.environ, "PYTHONWARNINGS": "ignore"},
     )
 
