@@ -17,15 +17,32 @@
 //! Delay dependent (descriptor form, see [`crate::synthesis`]), on `ξ = [x, ẋ, x(t−τ), ψ]`: the
 //! matrix `Ψ` written there, with `P2 = X⁻¹`, `P3 = δ P2`.
 //!
-//! Both also need `P ≻ 0`, `P1 ≻ 0` (and `R ≻ 0`), and the linearised closed loop
-//! `ẋ = (A + BF + Df(0)) x + A1 x(t − τ)` must have a negative spectral abscissa.
+//! Loop delay (`dd-loop`, `u(t) = F x(t − h(t))`, `0 ≤ h(t) ≤ h̄`), on
+//! `ξ = [x, ẋ, x(t−τ), x(t−h), x(t−h̄), ψ]`: the matrix `Ψ_h` derived in `docs/dd-loop.md`, with
+//! the reciprocally convex coupling `[R_h, S12; S12ᵀ, R_h] ⪰ 0` checked as well.
+//!
+//! All also need `P ≻ 0`, `P1 ≻ 0` (and `R ≻ 0`), and the linearised closed loop
+//! `ẋ = (A + BF + Df(0)) x + A1 x(t − τ)` must have a negative spectral abscissa (for `dd-loop`,
+//! `ẋ = (A + Df(0)) x + A1 x(t − τ) + BF x(t − h)` at `h = 0, h̄/2, h̄`).
+//!
+//! # The stated margin
+//! A certificate states a relative margin `δ` and is verified only when its matrix `M` (`N`, `Ψ`
+//! or `Ψ_h`) satisfies `M ⪯ −δ D` with `D = diag(P, …, P, εI)`: one `P` per state-sized block,
+//! `ε I` on the `ψ` block. The margin found is `ρ = −λmax(T M Tᵀ)`, `T = diag(L⁻¹, …, L⁻¹,
+//! ε^{−1/2} I)`, `P = L Lᵀ`: the largest `δ` with `M ⪯ −δ D`. It does not change when the
+//! certificate is scaled (`M` and `D` are both linear in `(P, P1, …, ε)`) or when the state is
+//! expressed in other coordinates (both transform by the same congruence), so it means the same on
+//! every system, unlike an eigenvalue against `‖M‖`. It is what keeps `V̇ < 0` under a
+//! perturbation `ΔM` of the bound with `ΔM ⪯ ρ D`, and it gives `V̇ ≤ −ρ xᵀPx`. Since the
+//! `x(t−τ)` block of `D` is `P`, it also gives `P1 ⪰ ρ P` for `di` (the delayed-state weight is
+//! not singular relative to `P`).
 #![allow(non_snake_case)]
 
 use nalgebra::DMatrix;
 use serde::Serialize;
 
 use crate::linalg::{max_eig, min_eig, norm2};
-use crate::spectrum::spectral_abscissa;
+use crate::spectrum::{spectral_abscissa, spectrum_multi, DEFAULT_NODES};
 use crate::system::System;
 
 /// Relative tolerance of the verification: eigenvalues must clear zero by this fraction of the
@@ -34,6 +51,19 @@ use crate::system::System;
 /// order `k ε ‖N‖ ≈ 1e-14 ‖N‖` for these sizes `k ≤ 40`; `1e-12` leaves a factor 100 for that
 /// round-off. The solver's own tolerance does not enter: the certificate is checked as given.
 pub const VERIFY_RTOL: f64 = 1e-12;
+
+/// The loop-delay terms of a `dd-loop` certificate.
+#[derive(Debug, Clone)]
+pub struct LoopTerms {
+    /// The bound `h̄` on the loop delay, seconds.
+    pub h: f64,
+    /// `S_h` of `∫_{t−h̄}^{t} xᵀ S_h x`.
+    pub S: DMatrix<f64>,
+    /// `R_h` of the double integral over `[−h̄, 0]`.
+    pub R: DMatrix<f64>,
+    /// The reciprocally convex coupling `S12`.
+    pub S12: DMatrix<f64>,
+}
 
 /// The certificate's matrices in `x` coordinates.
 #[derive(Debug, Clone)]
@@ -56,6 +86,10 @@ pub struct Certificate {
     pub mu_a: f64,
     /// Young multiplier of `ΔB` (0 when absent).
     pub mu_b: f64,
+    /// Loop-delay terms (`dd-loop` only).
+    pub loop_terms: Option<LoopTerms>,
+    /// The stated relative margin `δ` (module doc) the verification requires.
+    pub margin: f64,
 }
 
 /// What the verification found.
@@ -70,7 +104,16 @@ pub struct Verification {
     /// Smallest eigenvalue of `R` (`dd` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub R_min_eig: Option<f64>,
-    /// Spectral abscissa of the linearised closed loop.
+    /// Smallest eigenvalue of `[R_h, S12; S12ᵀ, R_h]` (`dd-loop` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub coupling_min_eig: Option<f64>,
+    /// The stated relative margin `δ`: `M ⪯ −δ diag(P, …, P, εI)` is required.
+    pub margin: f64,
+    /// The relative margin found, `ρ = −λmax(T M Tᵀ)` (module doc); `NaN` when `P` or `ε` is
+    /// not positive.
+    pub achieved_margin: f64,
+    /// Spectral abscissa of the linearised closed loop (for `dd-loop` the largest over
+    /// `h = 0, h̄/2, h̄`).
     pub spectral_abscissa: f64,
     /// All of the above hold.
     pub verified: bool,
@@ -160,15 +203,114 @@ pub fn dd_matrix(sys: &System, c: &Certificate) -> Option<DMatrix<f64>> {
     Some(Psi)
 }
 
+/// The loop-delay matrix `Ψ_h` of `docs/dd-loop.md` on `ξ = [x, ẋ, x_τ, x_h, x_h̄, ψ]`.
+pub fn dd_loop_matrix(sys: &System, c: &Certificate) -> Option<DMatrix<f64>> {
+    let n = sys.nstates();
+    let q = sys.G.ncols();
+    let P2 = c.P2.as_ref()?;
+    let R = c.R.as_ref()?;
+    let lt = c.loop_terms.as_ref()?;
+    let P3 = P2 * c.delta;
+    let S = &c.P1;
+    let A = &sys.A;
+    let BF = &sys.B * &c.F;
+    let (tau, h) = (sys.tau, lt.h);
+    let (Sh, Rh, S12) = (&lt.S, &lt.R, &lt.S12);
+    let u = &sys.uncertainty;
+    let mut Psi = DMatrix::zeros(5 * n + q, 5 * n + q);
+    let mut put = |i: usize, j: usize, M: DMatrix<f64>| {
+        let (r, cc) = (M.nrows(), M.ncols());
+        let (ri, cj) = (i * n, j * n);
+        let mut blk = Psi.view_mut((ri, cj), (r, cc));
+        blk += &M;
+        if i != j {
+            let mut blk = Psi.view_mut((cj, ri), (cc, r));
+            blk += M.transpose();
+        }
+    };
+    let P2t = P2.transpose();
+    let P3t = P3.transpose();
+    put(0, 0, &P2t * A + A.transpose() * P2 + S - R + Sh - Rh + sys.L.transpose() * &sys.L * c.epsilon);
+    put(0, 1, &c.P - &P2t + A.transpose() * &P3);
+    put(0, 2, &P2t * &sys.A1 + R);
+    put(0, 3, &P2t * &BF + Rh - S12);
+    put(0, 4, S12.clone());
+    put(0, 5, &P2t * &sys.G);
+    put(1, 1, -(&P3 + &P3t) + R * (tau * tau) + Rh * (h * h));
+    put(1, 2, &P3t * &sys.A1);
+    put(1, 3, &P3t * &BF);
+    put(1, 5, &P3t * &sys.G);
+    put(2, 2, -(S + R));
+    put(3, 3, -(Rh * 2.0) + S12 + S12.transpose());
+    put(3, 4, Rh - S12);
+    put(4, 4, -(Sh + Rh));
+    put(5, 5, DMatrix::identity(q, q) * -c.epsilon);
+    // Young: the left factor [P2ᵀ; P3ᵀ] on the x and ẋ rows; E_A on x, E_B F on x(t − h)
+    let mut left = DMatrix::zeros(2 * n, n);
+    left.view_mut((0, 0), (n, n)).copy_from(&P2t);
+    left.view_mut((n, 0), (n, n)).copy_from(&P3t);
+    if u.has_a() {
+        let LD = &left * &u.DA;
+        let mut top = Psi.view_mut((0, 0), (2 * n, 2 * n));
+        top += &LD * LD.transpose() * c.mu_a;
+        let mut x = Psi.view_mut((0, 0), (n, n));
+        x += u.EA.transpose() * &u.EA / c.mu_a;
+    }
+    if u.has_b() {
+        let LD = &left * &u.DB;
+        let mut top = Psi.view_mut((0, 0), (2 * n, 2 * n));
+        top += &LD * LD.transpose() * c.mu_b;
+        let EF = &u.EB * &c.F;
+        let mut xh = Psi.view_mut((3 * n, 3 * n), (n, n));
+        xh += EF.transpose() * EF / c.mu_b;
+    }
+    Some(Psi)
+}
+
+/// The relative margin `ρ = −λmax(T M Tᵀ)` of the module doc: `M` on state-sized blocks (as
+/// many as fit) followed by the `ψ` block of side `q`; `NaN` when `P` is not positive definite or
+/// `ε ≤ 0`.
+pub fn relative_margin(M: &DMatrix<f64>, P: &DMatrix<f64>, epsilon: f64, q: usize) -> f64 {
+    let n = P.nrows();
+    let size = M.nrows();
+    if n == 0 || size < q || (size - q) % n != 0 || !(epsilon > 0.0 && epsilon.is_finite()) {
+        return f64::NAN;
+    }
+    let Some(ch) = P.clone().cholesky() else { return f64::NAN };
+    let Some(Linv) = ch.l().try_inverse() else { return f64::NAN };
+    let k = (size - q) / n;
+    let mut T = DMatrix::zeros(size, size);
+    for b in 0..k {
+        T.view_mut((b * n, b * n), (n, n)).copy_from(&Linv);
+    }
+    for i in k * n..size {
+        T[(i, i)] = 1.0 / epsilon.sqrt();
+    }
+    let S = &T * M * T.transpose();
+    -max_eig(&((&S + S.transpose()) * 0.5))
+}
+
 /// Spectral abscissa of the linearised closed loop `ẋ = (A + BF + Df(0)) x + A1 x(t − τ)`.
 pub fn closed_loop_abscissa(sys: &System, F: &DMatrix<f64>) -> f64 {
     let A0 = &sys.A + &sys.B * F + sys.nonlinearity.jacobian_at_zero(sys.nstates());
     spectral_abscissa(&A0, &sys.A1, sys.tau)
 }
 
-/// Verify a certificate; `delay_dependent` selects `Ψ` over `N`.
+/// Spectral abscissa of `ẋ = (A + Df(0)) x + A1 x(t − τ) + BF x(t − h)` (two delays).
+pub fn loop_abscissa(sys: &System, F: &DMatrix<f64>, h: f64) -> f64 {
+    let A0 = &sys.A + sys.nonlinearity.jacobian_at_zero(sys.nstates());
+    let terms = vec![(sys.A1.clone(), sys.tau), (&sys.B * F, h)];
+    spectrum_multi(&A0, &terms, DEFAULT_NODES).abscissa
+}
+
+/// Verify a certificate; `delay_dependent` selects `Ψ` (or `Ψ_h` when the certificate has loop
+/// terms) over `N`.
 pub fn verify(sys: &System, c: &Certificate, delay_dependent: bool) -> Verification {
-    let M = if delay_dependent { dd_matrix(sys, c) } else { Some(di_matrix(sys, c)) };
+    let M = match (delay_dependent, &c.loop_terms) {
+        (false, _) => Some(di_matrix(sys, c)),
+        (true, None) => dd_matrix(sys, c),
+        (true, Some(_)) => dd_loop_matrix(sys, c),
+    };
     let mut failures = Vec::new();
     let lmi_max_eig = M.as_ref().map_or(f64::NAN, max_eig);
     let scale = |X: &DMatrix<f64>| VERIFY_RTOL * norm2(X).max(1.0);
@@ -179,6 +321,15 @@ pub fn verify(sys: &System, c: &Certificate, delay_dependent: bool) -> Verificat
             -scale(M)
         )),
         None => failures.push("certificate lacks the delay-dependent matrices".into()),
+    }
+    let achieved_margin = M.as_ref().map_or(f64::NAN, |M| relative_margin(M, &c.P, c.epsilon, sys.G.ncols()));
+    if !(c.margin.is_finite() && c.margin >= 0.0) {
+        failures.push(format!("stated margin {} is not a finite number >= 0", c.margin));
+    } else if !(achieved_margin >= c.margin) {
+        failures.push(format!(
+            "margin not met: LMI <= -rho diag(P, ..., eps I) holds with rho = {achieved_margin:.3e} < the stated {:.3e}",
+            c.margin
+        ));
     }
     let P_min_eig = min_eig(&c.P);
     if !(P_min_eig > scale(&c.P)) {
@@ -194,7 +345,33 @@ pub fn verify(sys: &System, c: &Certificate, delay_dependent: bool) -> Verificat
             failures.push(format!("R not positive definite: smallest eigenvalue {r:.3e}"));
         }
     }
-    let spectral_abscissa = closed_loop_abscissa(sys, &c.F);
+    let mut coupling_min_eig = None;
+    if let (true, Some(lt)) = (delay_dependent, &c.loop_terms) {
+        let n = sys.nstates();
+        for (name, X) in [("S_h", &lt.S), ("R_h", &lt.R)] {
+            let e = min_eig(X);
+            if !(e > scale(X)) {
+                failures.push(format!("{name} not positive definite: smallest eigenvalue {e:.3e}"));
+            }
+        }
+        let mut K = DMatrix::zeros(2 * n, 2 * n);
+        K.view_mut((0, 0), (n, n)).copy_from(&lt.R);
+        K.view_mut((n, n), (n, n)).copy_from(&lt.R);
+        K.view_mut((0, n), (n, n)).copy_from(&lt.S12);
+        K.view_mut((n, 0), (n, n)).copy_from(&lt.S12.transpose());
+        let e = min_eig(&K);
+        if !(e >= -scale(&K)) {
+            failures.push(format!("[R_h, S12; S12^T, R_h] not positive semidefinite: smallest eigenvalue {e:.3e}"));
+        }
+        coupling_min_eig = Some(e);
+    }
+    let spectral_abscissa = match (delay_dependent, &c.loop_terms) {
+        (true, Some(lt)) => [0.0, 0.5 * lt.h, lt.h]
+            .iter()
+            .map(|&h| loop_abscissa(sys, &c.F, h))
+            .fold(f64::NEG_INFINITY, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) }),
+        _ => closed_loop_abscissa(sys, &c.F),
+    };
     if !(spectral_abscissa < 0.0) {
         failures.push(format!(
             "linearised closed loop not stable: spectral abscissa {spectral_abscissa:.4}"
@@ -205,6 +382,9 @@ pub fn verify(sys: &System, c: &Certificate, delay_dependent: bool) -> Verificat
         P_min_eig,
         P1_min_eig,
         R_min_eig,
+        coupling_min_eig,
+        margin: c.margin,
+        achieved_margin,
         spectral_abscissa,
         verified: failures.is_empty(),
         failures,

@@ -60,7 +60,7 @@ use std::time::Instant;
 use nalgebra::DMatrix;
 use serde::Serialize;
 
-use crate::certificate::{verify, Certificate, Verification};
+use crate::certificate::{verify, Certificate, LoopTerms, Verification};
 use crate::error::{Error, Result};
 use crate::linalg::{max_eig, norm2, pinv, rank, spd_inverse};
 use crate::lmi::{Expr, Model, SolveStatus, Solution, SolverSettings, Var};
@@ -68,7 +68,7 @@ use crate::system::System;
 
 /// Synthesis method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "kebab-case")]
 pub enum Method {
     /// LMI (7) as printed.
     Paper,
@@ -76,20 +76,23 @@ pub enum Method {
     Di,
     /// The delay-dependent descriptor LMI.
     Dd,
+    /// The delay-dependent descriptor LMI with the loop's input delay `u = F x(t − h(t))`.
+    DdLoop,
 }
 
 impl Method {
-    /// Parse `paper`, `di` or `dd`.
+    /// Parse `paper`, `di`, `dd` or `dd-loop`.
     pub fn parse(s: &str) -> Result<Method> {
         match s {
             "paper" => Ok(Method::Paper),
             "di" => Ok(Method::Di),
             "dd" => Ok(Method::Dd),
+            "dd-loop" => Ok(Method::DdLoop),
             _ => Err(Error::Unknown {
                 field: "method".into(),
                 what: "method".into(),
                 name: s.into(),
-                known: "paper, di, dd".into(),
+                known: "paper, di, dd, dd-loop".into(),
             }),
         }
     }
@@ -100,6 +103,7 @@ impl Method {
             Method::Paper => "paper",
             Method::Di => "di",
             Method::Dd => "dd",
+            Method::DdLoop => "dd-loop",
         }
     }
 }
@@ -128,11 +132,26 @@ pub enum Claim {
     None,
 }
 
+/// The default stated relative margin `δ_r` of a certificate.
+pub const DEFAULT_RELATIVE_MARGIN: f64 = 1e-2;
+
+/// The synthesis asks for `DESIGN_FACTOR · δ_r`; the verification requires `δ_r`. The 10% between
+/// them is left for the solver's accuracy (its tolerance, 1e-8, is far below `0.1 δ_r` in the
+/// normalised variables, where `P̄ ⪰ I`) and for the round-off of rebuilding the LMI.
+pub const DESIGN_FACTOR: f64 = 1.1;
+
 /// Settings of [`synthesize`].
 #[derive(Debug, Clone)]
 pub struct SynthesisSettings {
     /// Strict margin `δ` of the LMI (`⪯ −δ I`) in the normalised variables.
     pub margin: f64,
+    /// The stated relative margin of every certificate (see [`crate::certificate`]): the LMI
+    /// must hold with `⪯ −δ_r diag(P, …, P, εI)`; the synthesis asks for
+    /// [`DESIGN_FACTOR`] times it, the verification requires it.
+    pub relative_margin: f64,
+    /// The bound `h̄` on the loop delay of `dd-loop`, seconds (required by `dd-loop`, refused
+    /// by the others).
+    pub loop_delay: Option<f64>,
     /// Run the moderate-gain second stage.
     pub moderate_gain: bool,
     /// Grid for each of `γ_A, γ_B, γ_C` of `paper`.
@@ -147,6 +166,8 @@ impl Default for SynthesisSettings {
     fn default() -> Self {
         SynthesisSettings {
             margin: 1e-3,
+            relative_margin: DEFAULT_RELATIVE_MARGIN,
+            loop_delay: None,
             moderate_gain: true,
             gamma_grid: vec![0.1, 1.0, 10.0],
             dd_deltas: vec![0.03, 0.1, 0.3, 1.0, 3.0],
@@ -178,9 +199,11 @@ pub struct Synthesis {
     /// `H = Q P1 Q` (`S̄` for `dd`).
     #[serde(skip)]
     pub H: Option<DMatrix<f64>>,
-    /// `R` of `dd`.
+    /// `R` of `dd` and `dd-loop`.
     #[serde(skip)]
     pub R: Option<DMatrix<f64>>,
+    /// The loop-delay bound `h̄` a `dd-loop` certificate covers (every `h(t) ∈ [0, h̄]`).
+    pub loop_delay: Option<f64>,
     /// The constant term `B⁺ f(0)` of the controller.
     #[serde(skip)]
     pub feedforward: nalgebra::DVector<f64>,
@@ -209,8 +232,24 @@ pub fn synthesize(sys: &System, method: Method, settings: &SynthesisSettings) ->
     if method == Method::Paper && settings.gamma_grid.iter().any(|g| !(g.is_finite() && *g > 0.0)) {
         return Err(Error::invalid("gamma_grid", "every value must be finite and > 0"));
     }
-    if method == Method::Dd && settings.dd_deltas.iter().any(|d| !(d.is_finite() && *d > 0.0)) {
+    if matches!(method, Method::Dd | Method::DdLoop) && settings.dd_deltas.iter().any(|d| !(d.is_finite() && *d > 0.0)) {
         return Err(Error::invalid("dd_deltas", "every value must be finite and > 0"));
+    }
+    let r = settings.relative_margin;
+    if !(r.is_finite() && (0.0..1.0).contains(&r) && r * DESIGN_FACTOR < 1.0) {
+        return Err(Error::invalid(
+            "relative_margin",
+            &format!("must be finite, >= 0 and below {:.4} (1/{DESIGN_FACTOR}: the psi block is -(1 - {DESIGN_FACTOR} d) eps I)", 1.0 / DESIGN_FACTOR),
+        ));
+    }
+    match (method, settings.loop_delay) {
+        (Method::DdLoop, None) => return Err(Error::invalid("loop_delay", "required by dd-loop (the bound h on the loop delay, s)")),
+        (Method::DdLoop, Some(h)) if !(h.is_finite() && h >= 0.0) => {
+            return Err(Error::invalid("loop_delay", &format!("must be finite and >= 0, got {h}")))
+        }
+        (Method::DdLoop, _) => {}
+        (_, Some(_)) => return Err(Error::invalid("loop_delay", &format!("only dd-loop designs for a loop delay, not {}", method.name()))),
+        (_, None) => {}
     }
     let start = Instant::now();
     let mut out = Synthesis {
@@ -223,6 +262,7 @@ pub fn synthesize(sys: &System, method: Method, settings: &SynthesisSettings) ->
         P1: None,
         H: None,
         R: None,
+        loop_delay: settings.loop_delay,
         feedforward: sys.b_inverse() * &sys.f0,
         multipliers: BTreeMap::new(),
         verification: None,
@@ -234,7 +274,7 @@ pub fn synthesize(sys: &System, method: Method, settings: &SynthesisSettings) ->
     };
     match method {
         Method::Paper => paper(sys, settings, &mut out)?,
-        Method::Di | Method::Dd => corrected(sys, method, settings, &mut out)?,
+        Method::Di | Method::Dd | Method::DdLoop => corrected(sys, method, settings, &mut out)?,
     }
     if out.status == Status::Feasible {
         let (claim, why) = claim(sys);
@@ -377,6 +417,8 @@ struct Vars {
     Y: Var,
     H: Var,
     extra: Option<(Var, Var)>,
+    /// `S̄_h, R̄_h, S̄12` of `dd-loop`.
+    loop_vars: Option<(Var, Var, Var)>,
     eta: Var,
     mu_a: Option<Var>,
     mu_b: Option<Var>,
@@ -390,8 +432,9 @@ fn uncertainty_rows(sys: &System, md: &mut Model) -> (Option<Var>, Option<Var>) 
     )
 }
 
-/// The `di` LMI expression.
-fn di_lmi(sys: &System, md: &mut Model) -> (Vars, Expr) {
+/// The `di` LMI expression, with the relative margin `rel · diag(Q, Q, ηI)` added to its first
+/// three blocks (the congruence `diag(P, P, ε)` maps it to `rel · diag(P, P, εI)` on `N`).
+fn di_lmi(sys: &System, md: &mut Model, rel: f64) -> (Vars, Expr) {
     let n = sys.nstates();
     let m = sys.ninputs();
     let q = sys.G.ncols();
@@ -402,14 +445,14 @@ fn di_lmi(sys: &System, md: &mut Model) -> (Vars, Expr) {
     let eta = md.scalar("eta");
     let (mu_a, mu_b) = uncertainty_rows(sys, md);
     let (qe, ye, he) = (Q.expr(), Y.expr(), H.expr());
-    let mut Phi = (qe.lmul(&sys.A) + ye.lmul(&sys.B)).sym2() + he.clone();
+    let mut Phi = (qe.lmul(&sys.A) + ye.lmul(&sys.B)).sym2() + he.clone() + qe.clone() * rel;
     let mut row0: Vec<Option<Expr>> = vec![
         None,
         Some(qe.lmul(&sys.A1)),
         Some(eta.times(&sys.G)),
         Some(qe.rmul(&sys.L.transpose())),
     ];
-    let mut diag = vec![-he, -eta.times_identity(q), -eta.times_identity(n)];
+    let mut diag = vec![-he + qe.clone() * rel, -eta.times_identity(q) * (1.0 - rel), -eta.times_identity(n)];
     if let Some(mu) = &mu_a {
         Phi = Phi + mu.times(&(&u.DA * u.DA.transpose()));
         row0.push(Some(qe.rmul(&u.EA.transpose())));
@@ -422,7 +465,7 @@ fn di_lmi(sys: &System, md: &mut Model) -> (Vars, Expr) {
     }
     row0[0] = Some(Phi);
     let lmi = bordered(row0, diag);
-    let vars = Vars { main: Q, Y, H, extra: None, eta, mu_a, mu_b };
+    let vars = Vars { main: Q, Y, H, extra: None, loop_vars: None, eta, mu_a, mu_b };
     (vars, lmi)
 }
 
@@ -438,8 +481,8 @@ fn bordered(row0: Vec<Option<Expr>>, diag: Vec<Expr>) -> Expr {
     Expr::sym_blocks(&rows)
 }
 
-/// The `dd` LMI expression for a given `δ`.
-fn dd_lmi(sys: &System, md: &mut Model, delta: f64) -> (Vars, Expr) {
+/// The `dd` LMI expression for a given `δ`, with the relative margin `rel · diag(P̄, P̄, P̄, ηI)`.
+fn dd_lmi(sys: &System, md: &mut Model, delta: f64, rel: f64) -> (Vars, Expr) {
     let n = sys.nstates();
     let m = sys.ninputs();
     let q = sys.G.ncols();
@@ -454,9 +497,9 @@ fn dd_lmi(sys: &System, md: &mut Model, delta: f64) -> (Vars, Expr) {
     let (mu_a, mu_b) = uncertainty_rows(sys, md);
     let (x, p, sb, rb, y) = (X.expr(), Pb.expr(), Sb.expr(), Rb.expr(), Y.expr());
     let AXBY = x.lmul(&sys.A) + y.lmul(&sys.B);
-    let mut b11 = AXBY.sym2() + sb.clone() - rb.clone();
-    let mut b12 = p - x.clone() + AXBY.t() * delta;
-    let mut b22 = -x.sym2() * delta + rb.clone() * (tau * tau);
+    let mut b11 = AXBY.sym2() + sb.clone() - rb.clone() + p.clone() * rel;
+    let mut b12 = p.clone() - x.clone() + AXBY.t() * delta;
+    let mut b22 = -x.sym2() * delta + rb.clone() * (tau * tau) + p.clone() * rel;
     let b13 = x.lmul(&sys.A1) + rb.clone();
     let b23 = x.lmul(&sys.A1) * delta;
     // Schur rows: L X, then E_A X and E_B Y with their Young multipliers
@@ -484,13 +527,87 @@ fn dd_lmi(sys: &System, md: &mut Model, delta: f64) -> (Vars, Expr) {
     rows[1][1] = Some(b22);
     rows[1][2] = Some(b23);
     rows[1][3] = Some(eta.times(&(&sys.G * delta)));
-    rows[2][2] = Some(-(sb.clone() + rb.clone()));
-    rows[3][3] = Some(-eta.times_identity(q));
+    rows[2][2] = Some(-(sb.clone() + rb.clone()) + p * rel);
+    rows[3][3] = Some(-eta.times_identity(q) * (1.0 - rel));
     for (i, (c, d)) in schur_cols.into_iter().zip(schur_diag).enumerate() {
         rows[0][4 + i] = Some(c);
         rows[4 + i][4 + i] = Some(d);
     }
-    let vars = Vars { main: Pb, Y, H: Sb, extra: Some((X, Rb)), eta, mu_a, mu_b };
+    let vars = Vars { main: Pb, Y, H: Sb, extra: Some((X, Rb)), loop_vars: None, eta, mu_a, mu_b };
+    (vars, Expr::sym_blocks(&rows))
+}
+
+/// The `dd-loop` LMI (`docs/dd-loop.md`, the congruence of `Ψ_h` by `diag(X, X, X, X, X, ηI)`)
+/// for a given `δ` and loop-delay bound `h`, with the relative margin
+/// `rel · diag(P̄, P̄, P̄, P̄, P̄, ηI)`, on blocks `[x, ẋ, x_τ, x_h, x_h̄, ψ]` and the Schur rows.
+fn dd_loop_lmi(sys: &System, md: &mut Model, delta: f64, h: f64, rel: f64) -> (Vars, Expr) {
+    let n = sys.nstates();
+    let m = sys.ninputs();
+    let q = sys.G.ncols();
+    let u = &sys.uncertainty;
+    let tau = sys.tau;
+    let X = md.full("X", n, n);
+    let Pb = md.symmetric("Pbar", n);
+    let Sb = md.symmetric("Sbar", n);
+    let Rb = md.symmetric("Rbar", n);
+    let Shb = md.symmetric("Shbar", n);
+    let Rhb = md.symmetric("Rhbar", n);
+    let S12b = md.full("S12bar", n, n);
+    let Y = md.full("Y", m, n);
+    let eta = md.scalar("eta");
+    let (mu_a, mu_b) = uncertainty_rows(sys, md);
+    let (x, p, sb, rb, y) = (X.expr(), Pb.expr(), Sb.expr(), Rb.expr(), Y.expr());
+    let (sh, rh, s12) = (Shb.expr(), Rhb.expr(), S12b.expr());
+    let AX = x.lmul(&sys.A);
+    let BY = y.lmul(&sys.B);
+    let mut b11 = AX.sym2() + sb.clone() - rb.clone() + sh.clone() - rh.clone() + p.clone() * rel;
+    let mut b12 = p.clone() - x.clone() + AX.t() * delta;
+    let b13 = x.lmul(&sys.A1) + rb.clone();
+    let b14 = BY.clone() + rh.clone() - s12.clone();
+    let b15 = s12.clone();
+    let mut b22 = -x.sym2() * delta + rb.clone() * (tau * tau) + rh.clone() * (h * h) + p.clone() * rel;
+    let b23 = x.lmul(&sys.A1) * delta;
+    let b24 = BY * delta;
+    let b33 = -(sb.clone() + rb.clone()) + p.clone() * rel;
+    let b44 = -(rh.clone() * 2.0) + s12.sym2() + p.clone() * rel;
+    let b45 = rh.clone() - s12.clone();
+    let b55 = -(sh.clone() + rh.clone()) + p * rel;
+    // Schur columns: (block row, column, diagonal)
+    let mut schur: Vec<(usize, Expr, Expr)> = vec![(0, x.t().rmul(&sys.L.transpose()), -eta.times_identity(n))];
+    for (mu, D, row, col, l) in [
+        (&mu_a, &u.DA, 0usize, x.t().rmul(&u.EA.transpose()), u.EA.nrows()),
+        (&mu_b, &u.DB, 3usize, y.t().rmul(&u.EB.transpose()), u.EB.nrows()),
+    ] {
+        if let Some(mu) = mu {
+            let DD = D * D.transpose();
+            b11 = b11 + mu.times(&DD);
+            b12 = b12 + mu.times(&(&DD * delta));
+            b22 = b22 + mu.times(&(&DD * (delta * delta)));
+            schur.push((row, col, -mu.times_identity(l)));
+        }
+    }
+    let k = 6 + schur.len();
+    let mut rows: Vec<Vec<Option<Expr>>> = vec![vec![None; k]; k];
+    rows[0][0] = Some(b11);
+    rows[0][1] = Some(b12);
+    rows[0][2] = Some(b13);
+    rows[0][3] = Some(b14);
+    rows[0][4] = Some(b15);
+    rows[0][5] = Some(eta.times(&sys.G));
+    rows[1][1] = Some(b22);
+    rows[1][2] = Some(b23);
+    rows[1][3] = Some(b24);
+    rows[1][5] = Some(eta.times(&(&sys.G * delta)));
+    rows[2][2] = Some(b33);
+    rows[3][3] = Some(b44);
+    rows[3][4] = Some(b45);
+    rows[4][4] = Some(b55);
+    rows[5][5] = Some(-eta.times_identity(q) * (1.0 - rel));
+    for (i, (r, c, d)) in schur.into_iter().enumerate() {
+        rows[r][6 + i] = Some(c);
+        rows[6 + i][6 + i] = Some(d);
+    }
+    let vars = Vars { main: Pb, Y, H: Sb, extra: Some((X, Rb)), loop_vars: Some((Shb, Rhb, S12b)), eta, mu_a, mu_b };
     (vars, Expr::sym_blocks(&rows))
 }
 
@@ -506,9 +623,11 @@ struct Candidate {
 
 fn build_model(sys: &System, method: Method, delta: f64, settings: &SynthesisSettings, gain_stage: bool) -> (Model, Vars, Option<Var>) {
     let mut md = Model::new();
+    let rel = settings.relative_margin * DESIGN_FACTOR;
     let (vars, lmi) = match method {
-        Method::Dd => dd_lmi(sys, &mut md, delta),
-        _ => di_lmi(sys, &mut md),
+        Method::Dd => dd_lmi(sys, &mut md, delta, rel),
+        Method::DdLoop => dd_loop_lmi(sys, &mut md, delta, settings.loop_delay.unwrap_or(0.0), rel),
+        _ => di_lmi(sys, &mut md, rel),
     };
     md.neg_def(lmi, settings.margin);
     // normalisation of the homogeneous LMI
@@ -516,6 +635,13 @@ fn build_model(sys: &System, method: Method, delta: f64, settings: &SynthesisSet
     if let Some((_, R)) = &vars.extra {
         md.pos_def(R.expr(), settings.margin);
         md.pos_def(vars.H.expr(), settings.margin);
+    }
+    if let Some((Sh, Rh, S12)) = &vars.loop_vars {
+        md.pos_def(Sh.expr(), settings.margin);
+        md.pos_def(Rh.expr(), settings.margin);
+        // the reciprocally convex coupling [R̄_h, S̄12; S̄12ᵀ, R̄_h] ⪰ 0
+        let (rh, s12) = (Rh.expr(), S12.expr());
+        md.psd(Expr::sym_blocks(&[vec![Some(rh.clone()), Some(s12)], vec![None, Some(rh)]]));
     }
     let kappa = gain_stage.then(|| {
         let kappa = md.scalar("kappa");
@@ -532,7 +658,11 @@ fn build_model(sys: &System, method: Method, delta: f64, settings: &SynthesisSet
     (md, vars, kappa)
 }
 
-fn candidate(method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Option<&Var>) -> Option<Candidate> {
+fn sym_part(M: &DMatrix<f64>) -> DMatrix<f64> {
+    (M + M.transpose()) * 0.5
+}
+
+fn candidate(method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Option<&Var>, settings: &SynthesisSettings) -> Option<Candidate> {
     let eta = sol.scalar(&vars.eta);
     let mu_a = vars.mu_a.as_ref().map_or(0.0, |v| sol.scalar(v));
     let mu_b = vars.mu_b.as_ref().map_or(0.0, |v| sol.scalar(v));
@@ -540,23 +670,35 @@ fn candidate(method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Opt
     let H = sol.value(&vars.H);
     let main = sol.value(&vars.main);
     let (cert, dd) = match (&vars.extra, method) {
-        (Some((X, R)), Method::Dd) => {
+        (Some((X, R)), Method::Dd | Method::DdLoop) => {
             let X = sol.value(X);
             let Xi = X.clone().try_inverse()?;
-            let P = Xi.transpose() * &main * &Xi;
-            let S = Xi.transpose() * &H * &Xi;
-            let R = Xi.transpose() * sol.value(R) * &Xi;
+            let back = |M: DMatrix<f64>| Xi.transpose() * M * &Xi;
+            let P = back(main.clone());
+            let S = back(H.clone());
+            let R = back(sol.value(R));
+            let loop_terms = match &vars.loop_vars {
+                Some((Sh, Rh, S12)) => Some(LoopTerms {
+                    h: settings.loop_delay.unwrap_or(0.0),
+                    S: sym_part(&back(sol.value(Sh))),
+                    R: sym_part(&back(sol.value(Rh))),
+                    S12: back(sol.value(S12)),
+                }),
+                None => None,
+            };
             (
                 Certificate {
                     F: &Y * &Xi,
-                    P: (&P + P.transpose()) * 0.5,
-                    P1: (&S + S.transpose()) * 0.5,
-                    R: Some((&R + R.transpose()) * 0.5),
+                    P: sym_part(&P),
+                    P1: sym_part(&S),
+                    R: Some(sym_part(&R)),
                     P2: Some(Xi),
                     delta,
                     epsilon: 1.0 / eta,
                     mu_a,
                     mu_b,
+                    loop_terms,
+                    margin: settings.relative_margin,
                 },
                 true,
             )
@@ -567,7 +709,7 @@ fn candidate(method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Opt
             (
                 Certificate {
                     F: &Y * &P,
-                    P1: (&P1 + P1.transpose()) * 0.5,
+                    P1: sym_part(&P1),
                     P,
                     R: None,
                     P2: None,
@@ -575,6 +717,8 @@ fn candidate(method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Opt
                     epsilon: 1.0 / eta,
                     mu_a,
                     mu_b,
+                    loop_terms: None,
+                    margin: settings.relative_margin,
                 },
                 false,
             )
@@ -594,13 +738,14 @@ fn candidate(method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Opt
 }
 
 fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &mut Synthesis) -> Result<()> {
-    let deltas: Vec<f64> = if method == Method::Dd { settings.dd_deltas.clone() } else { vec![0.0] };
+    let scan = matches!(method, Method::Dd | Method::DdLoop);
+    let deltas: Vec<f64> = if scan { settings.dd_deltas.clone() } else { vec![0.0] };
     // every solved stage gives a candidate; they are verified in order of gain bound κ
     let mut candidates: Vec<Candidate> = Vec::new();
     let mut any_inaccurate = false;
     let mut reduced = 0;
     for &delta in &deltas {
-        let tag = if method == Method::Dd { format!(" delta={delta}") } else { String::new() };
+        let tag = if scan { format!(" delta={delta}") } else { String::new() };
         // stage 1: feasibility
         let (md, vars, _) = build_model(sys, method, delta, settings, false);
         let sol = md.solve(settings.solver)?;
@@ -614,7 +759,7 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
             any_inaccurate = true;
             continue;
         }
-        candidates.extend(candidate(method, delta, &vars, &sol, None));
+        candidates.extend(candidate(method, delta, &vars, &sol, None, settings));
         // stage 2: moderate gain
         if settings.moderate_gain {
             let (md2, vars2, kappa) = build_model(sys, method, delta, settings, true);
@@ -622,7 +767,7 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
             out.iterations += sol2.iterations;
             out.solves.push(format!("{} stage 2{tag}: {}", method.name(), describe(&sol2)));
             if sol2.status.is_solved() {
-                candidates.extend(candidate(method, delta, &vars2, &sol2, kappa.as_ref()));
+                candidates.extend(candidate(method, delta, &vars2, &sol2, kappa.as_ref(), settings));
             }
         }
     }
@@ -639,15 +784,18 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
         }
     }
     let label = match method {
-        Method::Dd => "delay-dependent descriptor LMI",
-        _ => "corrected delay-independent LMI",
+        Method::Dd => "delay-dependent descriptor LMI".to_string(),
+        Method::DdLoop => format!("loop-delay descriptor LMI (h <= {} s)", settings.loop_delay.unwrap_or(0.0)),
+        _ => "corrected delay-independent LMI".to_string(),
     };
     match chosen {
         Some((c, v)) => {
             out.status = if v.verified { Status::Feasible } else { Status::Inaccurate };
             out.reason = if v.verified {
                 format!(
-                    "{label} solved and verified in x coordinates (largest LMI eigenvalue {:.3e}, spectral abscissa {:.4}); |F| = {:.4}",
+                    "{label} solved and verified in x coordinates with relative margin {:.3e} >= the stated {:.1e} (largest LMI eigenvalue {:.3e}, spectral abscissa {:.4}); |F| = {:.4}",
+                    v.achieved_margin,
+                    v.margin,
                     v.lmi_max_eig,
                     v.spectral_abscissa,
                     norm2(&c.cert.F)
@@ -664,7 +812,7 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
                 out.multipliers.insert("mu_b".into(), c.cert.mu_b);
             }
             out.multipliers.insert("kappa".into(), c.kappa);
-            if method == Method::Dd {
+            if scan {
                 out.multipliers.insert("delta".into(), c.delta);
             }
             if v.verified {
@@ -682,13 +830,103 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
                 format!("{label}: the solver did not reach a conclusion ({})", out.solves.join("; "))
             } else {
                 format!(
-                    "{label} is infeasible: the solver returned a certificate of primal infeasibility{}{} (margin {})",
-                    if method == Method::Dd { format!(" for every delta in {:?}", deltas) } else { String::new() },
+                    "{label} is infeasible: the solver returned a certificate of primal infeasibility{}{} (margin {}, relative margin {})",
+                    if scan { format!(" for every delta in {:?}", deltas) } else { String::new() },
                     if reduced > 0 { format!(", {reduced} of {} at reduced accuracy", deltas.len()) } else { String::new() },
-                    settings.margin
+                    settings.margin,
+                    settings.relative_margin
                 )
             };
         }
     }
     Ok(())
+}
+
+/// The search of [`max_loop_delay`]: every probe and the bracket it ended on.
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopSearch {
+    /// The largest `h̄` probed with a verified certificate (the certified margin), or `None`
+    /// when even `h̄ = 0` has none.
+    pub certified: Option<f64>,
+    /// The smallest `h̄` probed without one (`None`: certified up to `upper`).
+    pub refused: Option<f64>,
+    /// The bisection stops when `refused − certified ≤ resolution`.
+    pub resolution: f64,
+    /// The largest `h̄` tried.
+    pub upper: f64,
+    /// `(h̄, verified certificate found)` in the order probed.
+    pub probes: Vec<(f64, bool)>,
+}
+
+/// The largest loop-delay bound `h̄ ≤ upper` with a verified `dd-loop` certificate, by growing
+/// `h̄` from 1 ms by doubling until a probe fails, then bisecting to `resolution`; each probe is a
+/// full stage-1 synthesis and verification (so every `h̄` reported certified has its own verified
+/// certificate). The returned synthesis is the one at the certified `h̄`, with the
+/// moderate-gain stage when `settings` asks for it. Feasibility is assumed monotone in `h̄` for the
+/// bisection only; what is reported holds regardless (the certificate is at that `h̄`).
+pub fn max_loop_delay(sys: &System, settings: &SynthesisSettings, upper: f64, resolution: f64) -> Result<(Synthesis, LoopSearch)> {
+    if !(upper.is_finite() && upper > 0.0) {
+        return Err(Error::invalid("loop_delay_upper", &format!("must be finite and > 0, got {upper}")));
+    }
+    if !(resolution.is_finite() && resolution > 0.0) {
+        return Err(Error::invalid("loop_delay_resolution", &format!("must be finite and > 0, got {resolution}")));
+    }
+    let start = Instant::now();
+    let mut probes = Vec::new();
+    let mut iterations = 0;
+    let mut probe = |h: f64, probes: &mut Vec<(f64, bool)>| -> Result<bool> {
+        let s = SynthesisSettings { loop_delay: Some(h), moderate_gain: false, ..settings.clone() };
+        let r = synthesize(sys, Method::DdLoop, &s)?;
+        iterations += r.iterations;
+        let ok = r.status == Status::Feasible;
+        probes.push((h, ok));
+        Ok(ok)
+    };
+    let mut lo: Option<f64> = None;
+    let mut hi: Option<f64> = None;
+    if probe(0.0, &mut probes)? {
+        lo = Some(0.0);
+        let mut h = 1e-3f64.min(upper);
+        loop {
+            if probe(h, &mut probes)? {
+                lo = Some(h);
+                if h >= upper {
+                    break;
+                }
+                h = (2.0 * h).min(upper);
+            } else {
+                hi = Some(h);
+                break;
+            }
+        }
+        if let (Some(mut l), Some(mut u)) = (lo, hi) {
+            while u - l > resolution {
+                let mid = 0.5 * (l + u);
+                if probe(mid, &mut probes)? {
+                    l = mid;
+                } else {
+                    u = mid;
+                }
+            }
+            lo = Some(l);
+            hi = Some(u);
+        }
+    } else {
+        hi = Some(0.0);
+    }
+    let h = lo.unwrap_or(0.0);
+    let mut out = synthesize(sys, Method::DdLoop, &SynthesisSettings { loop_delay: Some(h), ..settings.clone() })?;
+    out.iterations += iterations;
+    out.solves.insert(
+        0,
+        format!(
+            "dd-loop search: {} probes ({}), certified h = {}, first refused h = {}",
+            probes.len(),
+            probes.iter().map(|(h, ok)| format!("{h:.6}:{}", if *ok { "ok" } else { "no" })).collect::<Vec<_>>().join(" "),
+            lo.map_or("none".into(), |v| format!("{v:.6}")),
+            hi.map_or("none".into(), |v| format!("{v:.6}"))
+        ),
+    );
+    out.solve_time_s = start.elapsed().as_secs_f64();
+    Ok((out, LoopSearch { certified: lo, refused: hi, resolution, upper, probes }))
 }

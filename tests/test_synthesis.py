@@ -64,3 +64,45 @@ def test_spectral_abscissa_from_python():
     assert abs(roots[0][1]) == pytest.approx(1.3372357014306895, abs=1e-12)
     with pytest.raises(ValueError, match="^A1: "):
         riplmi.spectral_abscissa(np.zeros((2, 2)), np.zeros((1, 1)), 1.0)
+
+
+def _relative_margin(N, P, eps, q):
+    # the largest d with N <= -d diag(P, ..., P, eps I), as a generalised eigenvalue problem
+    import scipy.linalg
+
+    k = (N.shape[0] - q) // P.shape[0]
+    D = scipy.linalg.block_diag(*([P] * k + [eps * np.eye(q)]))
+    return -scipy.linalg.eigh(N, D, eigvals_only=True).max()
+
+
+def test_rip_mujoco_certificates_carry_the_stated_margin():
+    # the case: di on rip-mujoco used to hold by about 1e-8 (lambda_min(P1) 1.1e-8); now
+    # every design states a relative margin and its verification checks it
+    s = systems.get("rip-mujoco")
+    for method in ("di", "dd"):
+        r = riplmi.synthesize(s, method=method)
+        v = r.verification
+        assert r.feasible and v["margin"] == riplmi.synthesis.DEFAULT_RELATIVE_MARGIN == 1e-2
+        assert v["achieved_margin"] >= v["margin"]
+    # rebuilt here for di: N of the certificate module from F, P, P1, eps
+    r = riplmi.synthesize(s, method="di")
+    P, P1, F, eps = r.P, r.P1, r.F, r.multipliers["epsilon"]
+    A0 = s.A + s.B @ F
+    n, q = s.nstates, s.G.shape[1]
+    N = np.block([[P @ A0 + A0.T @ P + P1 + eps * s.L.T @ s.L, P @ s.A1, P @ s.G],
+                  [s.A1.T @ P, -P1, np.zeros((n, q))],
+                  [s.G.T @ P, np.zeros((q, n)), -eps * np.eye(q)]])
+    rho = _relative_margin(N, P, eps, q)
+    assert rho >= 1e-2
+    assert rho == pytest.approx(r.verification["achieved_margin"], rel=1e-6)
+    # without a stated margin the same LMI holds only by a few 1e-6: reported, and below 1e-2
+    r0 = riplmi.synthesize(s, method="di", relative_margin=0.0)
+    assert r0.feasible and r0.verification["achieved_margin"] < 1e-4
+
+
+def test_bad_relative_margin_names_the_field():
+    s = systems.get("example-a")
+    with pytest.raises(ValueError, match=r"^relative_margin: "):
+        riplmi.synthesize(s, method="di", relative_margin=-0.1)
+    with pytest.raises(ValueError, match=r"^loop_delay: only dd-loop"):
+        riplmi.synthesize(s, method="di", loop_delay=0.01)

@@ -208,6 +208,12 @@ def test_default_matrix_passes(riplmi_cli, tmp_path):
     assert dde["di-example-a"]["outcome"] == "pass" and dde["di-example-a-nominal"]["outcome"] == "pass"
     m = {row["controller"]: row for row in rep["delay_margins"]}
     assert 0 < m["di"]["measured"] <= 0.2 and 0 < m["di"]["predicted"]
+    # dd-loop: certified <= measured on the ideal plant (the run would fail otherwise), and the
+    # certificate, a sufficient condition, stays below the linearisation's spectral margin
+    dl = m["dd-loop"]
+    assert dl["consistent"] and 0 < dl["certified_actuation_ideal"] <= dl["measured_ideal"]
+    assert dl["certified"] < dl["predicted"]
+    assert m["di"]["certified"] is None
     assert 0 < rep["sweep"]["pass_fraction"] <= 1
 
 

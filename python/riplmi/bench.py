@@ -19,13 +19,18 @@ from riplmi.synthesis import synthesize
 __all__ = ["di_cvxpy", "synth"]
 
 
-def di_cvxpy(sys_: Any, *, margin: float = 1e-3, moderate_gain: bool = True) -> dict[str, Any]:
-    """The corrected delay-independent LMI of ERRATA §3 written in CVXPY, solved by Clarabel.
+def di_cvxpy(sys_: Any, *, margin: float = 1e-3, relative_margin: float | None = None,
+             moderate_gain: bool = True) -> dict[str, Any]:
+    """The corrected delay-independent LMI written in CVXPY, solved by Clarabel.
 
     The same two stages as riplmi: feasibility with ``Q ⪰ I``, then ``min κ`` with
-    ``[κI, Y; Yᵀ, κI] ⪰ 0``. Returns ``status`` (CVXPY's, of the last stage) and ``kappa``,
-    ``F`` when solved.
+    ``[κI, Y; Yᵀ, κI] ⪰ 0``; the same relative margin, ``1.1 · relative_margin · diag(Q, Q, ηI)``
+    added to the first three blocks (default riplmi's stated margin). Returns ``status`` (CVXPY's,
+    of the last stage) and ``kappa``, ``F`` when solved.
     """
+    from riplmi.synthesis import DEFAULT_RELATIVE_MARGIN
+
+    rel = 1.1 * (DEFAULT_RELATIVE_MARGIN if relative_margin is None else relative_margin)
     import cvxpy as cp
 
     A, A1, B, L, G = sys_.A, sys_.A1, sys_.B, sys_.L, sys_.G
@@ -37,9 +42,9 @@ def di_cvxpy(sys_: Any, *, margin: float = 1e-3, moderate_gain: bool = True) -> 
         H = cp.Variable((n, n), symmetric=True)
         Y = cp.Variable((m, n))
         eta = cp.Variable()
-        Phi = A @ Q + Q @ A.T + B @ Y + Y.T @ B.T + H
+        Phi = A @ Q + Q @ A.T + B @ Y + Y.T @ B.T + H + rel * Q
         row = [None, A1 @ Q, eta * G, Q @ L.T]
-        diag = [-H, -eta * np.eye(q), -eta * np.eye(n)]
+        diag = [-H + rel * Q, -(1 - rel) * eta * np.eye(q), -eta * np.eye(n)]
         if DA.size:
             mua = cp.Variable()
             Phi = Phi + mua * (DA @ DA.T)

@@ -79,7 +79,18 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
             f"sup |psi(x)|/|Lx| = {check['sector_ratio']:.4g} > 1 at x = {_vec(check['sector_worst_x'])} "
             f"(incremental ratio {check['incremental_ratio']:.4g}, {check['samples']} samples)"
         )
-    result = synthesize(sys_, args.method)
+    loop_delay = getattr(args, "loop_delay", None)
+    if args.method == "dd-loop" and loop_delay is None:
+        raise UsageError("--loop-delay: required with --method dd-loop (seconds, or 'max' for the largest certified)")
+    if args.method != "dd-loop" and loop_delay is not None:
+        raise UsageError(f"--loop-delay: only --method dd-loop designs for a loop delay, not {args.method}")
+    rel = getattr(args, "relative_margin", None)
+    if loop_delay == "max":
+        from riplmi.synthesis import max_loop_delay
+
+        result = max_loop_delay(sys_, upper=args.loop_delay_upper, relative_margin=rel)
+    else:
+        result = synthesize(sys_, args.method, loop_delay=loop_delay, relative_margin=rel)
     if args.json:
         d = result.to_dict()
         d["system_notes"] = sys_.notes
@@ -97,9 +108,23 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
             f"status   {result.status}",
             f"reason   {result.reason}",
         ]
+        if result.loop_search is not None:
+            ls = result.loop_search
+            cert = "none (no certificate even at h = 0)" if ls["certified"] is None else f"{ls['certified']:.6g} s"
+            refused = f"first refused {ls['refused']:.6g} s" if ls["refused"] is not None else f"certified up to the bound {ls['upper']:g} s"
+            lines.append(f"search   certified loop-delay margin {cert} ({refused}; resolution {ls['resolution']:g} s, "
+                         f"{len(ls['probes'])} probes)")
+        if result.loop_delay is not None:
+            lines.append(f"loop     u(t) = F x(t - h(t)) certified for every 0 <= h(t) <= {result.loop_delay:.6g} s")
         if result.F is not None:
             lines += ["F =", _fmt_matrix(result.F), f"B+ f(0) = {_vec(result.feedforward.tolist())}"]
         if v:
+            am = v.get("achieved_margin")
+            lines.append(
+                f"margin   relative margin {'nan' if am is None else f'{am:.3e}'} (stated {v['margin']:.1e}: the LMI in x "
+                f"coordinates must hold with <= -margin diag(P, ..., P, eps I)); "
+                f"{'met' if (am is not None and am >= v['margin']) else 'NOT met'}"
+            )
             lines.append(
                 "verify   lmi_max_eig={lmi_max_eig:.3e}  P_min_eig={P_min_eig:.3e}  "
                 "P1_min_eig={P1_min_eig:.3e}  spectral_abscissa={spectral_abscissa:.4f}  "
@@ -113,6 +138,12 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
             lines.append(f"note     {note}")
         out.write("\n".join(lines) + "\n")
     return 0 if result.feasible else 1
+
+
+def _loop_delay(text: str) -> float | str:
+    if text == "max":
+        return "max"
+    return _finite("--loop-delay", nonneg=True)(text)
 
 
 def _vec(v: list[float | None]) -> str:
@@ -371,6 +402,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--system", default="example-a",
                    help=f"built-in system ({', '.join(systems.names())}) or a TOML file")
     s.add_argument("--method", default="di", choices=METHODS)
+    s.add_argument("--loop-delay", type=_loop_delay, metavar="H|max",
+                   help="dd-loop: the bound on the loop delay (s) to design for, or 'max' for the largest certified")
+    s.add_argument("--loop-delay-upper", type=_finite("--loop-delay-upper", positive=True), default=0.2, metavar="S",
+                   help="with --loop-delay max: the largest bound tried (default 0.2 s)")
+    s.add_argument("--relative-margin", type=_finite("--relative-margin", nonneg=True), metavar="D",
+                   help="the stated relative margin of the certificate (default 1e-2)")
     system_args(s)
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=synth)

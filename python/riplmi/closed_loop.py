@@ -105,13 +105,18 @@ def resolve_gain(sc: Scenario, tau: float) -> tuple[np.ndarray, np.ndarray, dict
     import copy
     import os
 
+    from riplmi.scenarios import loop_delay_bound
+
     stamp = os.stat(sc.controller).st_mtime_ns if os.path.isfile(sc.controller) else None
-    got = _resolve_gain(sc.controller, sc.design_system, float(sc.lipschitz), float(tau), stamp)
+    loop = None
+    if sc.controller == "dd-loop":
+        loop = loop_delay_bound(sc) if sc.design_loop_delay is None else sc.design_loop_delay
+    got = _resolve_gain(sc.controller, sc.design_system, float(sc.lipschitz), float(tau), stamp, loop)
     return copy.deepcopy(got)
 
 
 @functools.lru_cache(maxsize=64)
-def _resolve_gain(spec: str, design_system: str, lipschitz: float, tau: float, _stamp: Any):
+def _resolve_gain(spec: str, design_system: str, lipschitz: float, tau: float, _stamp: Any, loop_delay: Any = None):
     from riplmi import controller, systems
 
     if design_system == "rip-mujoco":
@@ -121,10 +126,12 @@ def _resolve_gain(spec: str, design_system: str, lipschitz: float, tau: float, _
     if spec == "paper":
         p = controller.printed("rip-paper")
         return p["F"], np.zeros(1), {"source": "paper", "F": p["F"].tolist()}, None
-    g = controller.resolve(spec, design)
+    g = controller.resolve(spec, design, loop_delay=loop_delay)
     info = {"source": g.source, "F": g.F.tolist(), "design_system": design.name}
     if g.synthesis is not None:
         info.update(status=g.synthesis.status, claim=g.synthesis.claim)
+        if g.synthesis.loop_delay is not None:
+            info.update(loop_delay=g.synthesis.loop_delay)
     return g.F, g.feedforward, info, g.functional
 
 

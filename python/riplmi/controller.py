@@ -17,7 +17,7 @@ import numpy as np
 
 from riplmi import _native
 from riplmi._native import RiplmiError, System
-from riplmi.synthesis import Synthesis, synthesize
+from riplmi.synthesis import Synthesis, max_loop_delay, synthesize
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -45,7 +45,7 @@ class Gain:
     feedforward : ndarray, shape (ninputs,)
         ``B⁺ f(0)`` of the system it is applied to.
     source : str
-        ``paper``, ``di``, ``dd`` or the file it came from.
+        ``paper``, ``di``, ``dd``, ``dd-loop`` or the file it came from.
     synthesis : Synthesis or None
         The verified synthesis it came from (then ``P``, ``P1``, ``R`` give ``V(t)``).
     """
@@ -99,18 +99,24 @@ def _from_file(path: str, system: System) -> Gain:
     return Gain(F=F, feedforward=system.b_inverse() @ system.f0, source=path)
 
 
-def resolve(spec: str | np.ndarray, system: System, *, synthesis_system: System | None = None) -> Gain:
+def resolve(spec: str | np.ndarray, system: System, *, synthesis_system: System | None = None,
+            loop_delay: float | str | None = None) -> Gain:
     """The gain named by ``spec`` for ``system``.
 
     Parameters
     ----------
-    spec : {"paper", "di", "dd"}, a path to a TOML/JSON file with ``F``, or an array
+    spec : {"paper", "di", "dd", "dd-loop"}, a path to a TOML/JSON file with ``F``, or an array
     system : System
         The plant the gain will drive.
     synthesis_system : System, optional
         The system to synthesise on (default ``system``), e.g. ``rip-linearized`` for the
         ``rip-paper`` plant.
+    loop_delay : float or "max", optional
+        ``dd-loop`` only (required there): the loop-delay bound ``h̄`` (s) to design for, or
+        ``"max"`` for the design at the largest certified one.
     """
+    if loop_delay is not None and spec != "dd-loop":
+        raise RiplmiError(f"controller: a loop delay is designed for by dd-loop only, not {spec!r}")
     ff = system.b_inverse() @ system.f0
     if isinstance(spec, np.ndarray):
         F = np.array(spec, dtype=float, ndmin=2)
@@ -127,11 +133,21 @@ def resolve(spec: str | np.ndarray, system: System, *, synthesis_system: System 
         if not syn.feasible:
             raise NoController(syn)
         return Gain(F=syn.F, feedforward=ff, source=spec, synthesis=syn)
+    if spec == "dd-loop":
+        if loop_delay is None:
+            raise RiplmiError("controller: dd-loop needs the loop delay to design for (design_loop_delay: seconds or 'max')")
+        if loop_delay == "max":
+            syn = max_loop_delay(synthesis_system or system)
+        else:
+            syn = synthesize(synthesis_system or system, method="dd-loop", loop_delay=float(loop_delay))
+        if not syn.feasible:
+            raise NoController(syn)
+        return Gain(F=syn.F, feedforward=ff, source=spec, synthesis=syn)
     if spec == "paper-lmi":
         raise RiplmiError("controller: LMI (7) as printed is infeasible; use 'paper' for the printed gain")
     if os.path.exists(spec) or spec.endswith((".toml", ".json")):
         return _from_file(spec, system)
-    raise RiplmiError(f"controller: unknown controller '{spec}' (paper, di, dd, or a .toml/.json file with F)")
+    raise RiplmiError(f"controller: unknown controller '{spec}' (paper, di, dd, dd-loop, or a .toml/.json file with F)")
 
 
 def loop_controller(

@@ -1,5 +1,10 @@
-"""Delay margins of a controller, two ways.
+"""Delay margins of a controller, three ways.
 
+Certified (``dd-loop`` designs only): the bound ``h̄`` on the loop delay that the design's
+Lyapunov–Krasovskii certificate covers (every time-varying ``h(t) ∈ [0, h̄]``, docs/dd-loop.md).
+As an actuation-delay margin it is ``h̄`` minus the loop's own bound (one control period, the
+latency, the jitter and the measurement delay, :func:`riplmi.scenarios.loop_delay_bound`), so it
+compares with the measured one.
 Predicted: the largest loop delay ``h`` for which the linearised delay system of ``rip-mujoco``,
 ``ẋ = A x + A1 x(t − τ) + B F x(t − h)``, keeps a negative spectral abscissa (multi-delay
 Chebyshev collocation with Newton refinement, in Rust); scanned in steps, then bisected.
@@ -15,7 +20,7 @@ import numpy as np
 from riplmi import _native, closed_loop, systems
 from riplmi.scenarios import Scenario
 
-__all__ = ["predicted", "measured"]
+__all__ = ["predicted", "measured", "certified"]
 
 
 def _abscissa(sys_, F: np.ndarray, h: float) -> float:
@@ -70,3 +75,16 @@ def measured(sc: Scenario, *, h_max: float = 0.2, resolution: float = 0.001) -> 
         runs += 1
         lo, hi = (mid, hi) if passes(mid) else (lo, mid)
     return {"margin": lo, "runs": runs}
+
+
+def certified(info: dict[str, Any], sc: Scenario) -> dict[str, Any]:
+    """The certified margin of a resolved gain (``closed_loop.resolve_gain``'s info) in scenario
+    ``sc``: ``loop`` the certified bound ``h̄`` on the total loop delay (None without a loop-delay
+    certificate), ``actuation`` the actuation delay it leaves on top of ``sc``'s own loop."""
+    from riplmi.scenarios import loop_delay_bound
+
+    h = info.get("loop_delay")
+    if h is None:
+        return {"loop": None, "actuation": None, "note": "no loop-delay certificate (designed for u = F x(t))"}
+    own = loop_delay_bound(sc.with_(actuation_delay=0.0))
+    return {"loop": h, "actuation": h - own, "own_loop": own}

@@ -21,7 +21,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Scenario", "CRITERIA", "load", "get", "names", "DEFAULT_FILE"]
+__all__ = ["Scenario", "CRITERIA", "load", "get", "names", "DEFAULT_FILE", "loop_delay_bound"]
 
 DEFAULT_FILE = os.path.join(os.path.dirname(__file__), "scenarios.toml")
 
@@ -69,6 +69,9 @@ class Scenario:
     transient: float = 1.0
     controller: str = "di"
     design_system: str = "rip-mujoco"
+    #: ``dd-loop`` only: the loop-delay bound ``h̄`` (s) to design for, ``"max"`` for the largest
+    #: certified one, or None for the scenario's own loop (:func:`loop_delay_bound`).
+    design_loop_delay: float | str | None = None
     lipschitz: float = 1.0
     variant: dict[str, Any] = field(default_factory=dict)
     criteria: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_CRITERIA))
@@ -108,6 +111,13 @@ class Scenario:
                               "(a longer delay is an actuation_delay)")
         if self.jitter >= 1.0 / self.control_rate:
             raise RiplmiError(f"{at}jitter: {self.jitter} s must be below the control period {1.0 / self.control_rate:g} s")
+        d = self.design_loop_delay
+        if d is not None:
+            if self.controller != "dd-loop":
+                raise RiplmiError(f"{at}design_loop_delay: only the dd-loop controller designs for a loop delay, "
+                                  f"not {self.controller!r}")
+            if d != "max" and not (num(d) and d >= 0):
+                raise RiplmiError(f"{at}design_loop_delay: must be a finite number >= 0 (s) or 'max', got {d!r}")
         if self.expect not in ("pass", "fail"):
             raise RiplmiError(f"{at}expect: must be 'pass' or 'fail', got {self.expect!r}")
         for k, v in self.criteria.items():
@@ -191,3 +201,11 @@ def get(name: str) -> Scenario:
     if name not in all_:
         raise RiplmiError(f"scenario: unknown scenario '{name}' (known: {', '.join(all_)})")
     return all_[name]
+
+
+def loop_delay_bound(sc: Scenario) -> float:
+    """The bound ``h̄`` on the loop delay of ``sc`` in the input-delay model ``u(t) = F x(t − h(t))``:
+    the age of the held sample (one control period), the computation latency, the largest
+    sampling jitter, and the measurement and actuation delays. The velocity estimator's own lag is
+    not in it (the certificate treats the estimate as the state)."""
+    return 1.0 / sc.control_rate + sc.latency + sc.jitter + sc.measurement_delay + sc.actuation_delay

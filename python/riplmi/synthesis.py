@@ -1,4 +1,5 @@
-"""Synthesis of ``u = F x − B⁺ f(0)`` by LMI (``paper``, ``di``, ``dd``), verified independently.
+"""Synthesis of ``u = F x − B⁺ f(0)`` by LMI (``paper``, ``di``, ``dd``, ``dd-loop``), verified
+independently, each certificate with a stated relative margin.
 
 The solver runs in Rust (Clarabel's PSD cone); see the crate's ``synthesis`` module for the LMIs
 and ``certificate`` for the verification in ``x`` coordinates.
@@ -15,9 +16,13 @@ import numpy as np
 from riplmi import _native
 from riplmi._native import System
 
-__all__ = ["Synthesis", "synthesize", "METHODS"]
+__all__ = ["Synthesis", "synthesize", "max_loop_delay", "METHODS", "DEFAULT_RELATIVE_MARGIN"]
 
-METHODS = ("paper", "di", "dd")
+METHODS = ("paper", "di", "dd", "dd-loop")
+
+#: The stated relative margin of every certificate unless asked otherwise (the crate's
+#: ``synthesis::DEFAULT_RELATIVE_MARGIN``): the LMI must hold with ``⪯ −δ diag(P, …, P, εI)``.
+DEFAULT_RELATIVE_MARGIN = 1e-2
 
 
 def _arr(v: Any) -> np.ndarray | None:
@@ -41,8 +46,11 @@ class Synthesis:
     feedforward : ndarray, shape (ninputs,)
         ``B⁺ f(0)``.
     verification : dict or None
-        ``lmi_max_eig``, ``P_min_eig``, ``P1_min_eig``, ``spectral_abscissa``, ``verified``,
-        ``failures``.
+        ``lmi_max_eig``, ``P_min_eig``, ``P1_min_eig``, ``spectral_abscissa``, ``margin`` (the
+        stated relative margin), ``achieved_margin`` (the one found in ``x`` coordinates),
+        ``verified``, ``failures``.
+    loop_delay : float or None
+        The loop-delay bound ``h̄`` a ``dd-loop`` certificate covers (every ``h(t) ∈ [0, h̄]``).
     claim : {"asymptotic", "ultimately_bounded", "none"}
     """
 
@@ -63,6 +71,8 @@ class Synthesis:
     solve_time_s: float
     iterations: int
     solves: list[str] = field(default_factory=list)
+    loop_delay: float | None = None
+    loop_search: dict[str, Any] | None = None
 
     @property
     def feasible(self) -> bool:
@@ -77,41 +87,7 @@ class Synthesis:
         return out
 
 
-def synthesize(
-    system: System,
-    method: str = "di",
-    *,
-    margin: float | None = None,
-    moderate_gain: bool = True,
-    gamma_grid: list[float] | None = None,
-    dd_deltas: list[float] | None = None,
-    max_iter: int | None = None,
-    tol: float | None = None,
-) -> Synthesis:
-    """Synthesise and verify a controller for ``system``.
-
-    Parameters
-    ----------
-    system : System
-        From :func:`riplmi.systems.get` or :func:`riplmi.systems.load`.
-    method : {"paper", "di", "dd"}
-        LMI (7) as printed, the corrected delay-independent LMI, or the delay-dependent
-        descriptor LMI.
-    margin : float, optional
-        Strict margin ``δ`` of ``LMI ⪯ −δ I`` (normalised variables), default ``1e-3``.
-    moderate_gain : bool
-        Run the second stage that minimises a bound on ``‖F‖``.
-    gamma_grid : list of float, optional
-        Grid of each ``γ`` of ``paper``.
-    dd_deltas : list of float, optional
-        Values of ``δ`` (``P3 = δ P2``) scanned by ``dd``.
-    max_iter, tol : optional
-        Solver iteration limit and tolerance.
-    """
-    r = _native.synthesize(
-        system, method, margin=margin, moderate_gain=moderate_gain, gamma_grid=gamma_grid,
-        dd_deltas=dd_deltas, max_iter=max_iter, tol=tol,
-    )
+def _from_native(r: Any, loop_search: dict[str, Any] | None = None) -> Synthesis:
     d = json.loads(r.to_json())
     return Synthesis(
         system=d["system"],
@@ -131,4 +107,70 @@ def synthesize(
         solve_time_s=d["solve_time_s"],
         iterations=d["iterations"],
         solves=d["solves"],
+        loop_delay=d.get("loop_delay"),
+        loop_search=loop_search,
     )
+
+
+def synthesize(
+    system: System,
+    method: str = "di",
+    *,
+    margin: float | None = None,
+    relative_margin: float | None = None,
+    loop_delay: float | None = None,
+    moderate_gain: bool = True,
+    gamma_grid: list[float] | None = None,
+    dd_deltas: list[float] | None = None,
+    max_iter: int | None = None,
+    tol: float | None = None,
+) -> Synthesis:
+    """Synthesise and verify a controller for ``system``.
+
+    Parameters
+    ----------
+    system : System
+        From :func:`riplmi.systems.get` or :func:`riplmi.systems.load`.
+    method : {"paper", "di", "dd", "dd-loop"}
+        LMI (7) as printed, the corrected delay-independent LMI, the delay-dependent descriptor
+        LMI, or the descriptor LMI with the loop's input delay ``u = F x(t − h(t))``,
+        ``0 ≤ h(t) ≤ loop_delay`` (``docs/dd-loop.md``).
+    margin : float, optional
+        Strict margin ``δ`` of ``LMI ⪯ −δ I`` (normalised variables), default ``1e-3``.
+    relative_margin : float, optional
+        The stated relative margin of the certificate (default :data:`DEFAULT_RELATIVE_MARGIN`):
+        verified only when the LMI rebuilt in ``x`` coordinates holds with
+        ``⪯ −relative_margin · diag(P, …, P, εI)``.
+    loop_delay : float, optional
+        The bound ``h̄`` (s) on the loop delay; required by ``dd-loop``, refused by the others.
+    moderate_gain : bool
+        Run the second stage that minimises a bound on ``‖F‖``.
+    gamma_grid : list of float, optional
+        Grid of each ``γ`` of ``paper``.
+    dd_deltas : list of float, optional
+        Values of ``δ`` (``P3 = δ P2``) scanned by ``dd`` and ``dd-loop``.
+    max_iter, tol : optional
+        Solver iteration limit and tolerance.
+    """
+    r = _native.synthesize(
+        system, method, margin=margin, relative_margin=relative_margin, loop_delay=loop_delay,
+        moderate_gain=moderate_gain, gamma_grid=gamma_grid, dd_deltas=dd_deltas, max_iter=max_iter, tol=tol,
+    )
+    return _from_native(r)
+
+
+def max_loop_delay(
+    system: System,
+    *,
+    upper: float = 0.2,
+    resolution: float = 1e-4,
+    relative_margin: float | None = None,
+    moderate_gain: bool = True,
+    dd_deltas: list[float] | None = None,
+) -> Synthesis:
+    """The ``dd-loop`` design at the largest loop-delay bound ``h̄ ≤ upper`` with a verified
+    certificate (the certified loop-delay margin), found to ``resolution`` (s) by doubling from
+    1 ms and bisecting; ``.loop_search`` holds ``certified``, ``refused`` and every probe."""
+    r, search = _native.max_loop_delay(system, upper=upper, resolution=resolution, relative_margin=relative_margin,
+                                       moderate_gain=moderate_gain, dd_deltas=dd_deltas)
+    return _from_native(r, json.loads(search))

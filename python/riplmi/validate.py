@@ -43,7 +43,7 @@ _DDE_KEYS = {"kind", "description", "system", "uncertainty_scale", "x0", "contro
              "reason", "required", "expect_outcome"}
 DDE_OUTCOMES = ("converged", "bounded", "diverged")
 _SWEEP_KEYS = {"scenario", "method", "samples", "seed", "duration", "ranges", "grid"}
-_MARGIN_KEYS = {"scenario", "controllers", "duration", "max_delay"}
+_MARGIN_KEYS = {"scenario", "controllers", "duration", "max_delay", "ideal_scenario", "design_loop_delay"}
 
 
 class MatrixError(RiplmiError):
@@ -313,6 +313,9 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
         failed = [r["name"] for r in results if r["required"] and r["outcome"] in ("fail", "error")]
         if sweep is not None and "error" in sweep:
             failed.append("sweep")
+        for m in margins:
+            if m.get("consistent") is False:
+                failed.append(f"margins:{m['controller']}")
         data = {"matrix": matrix.path, "passed": not failed, "failed": failed, "scenarios": results,
                 "delay_margins": margins, "sweep": sweep,
                 "counts": {o: sum(r["outcome"] == o for r in results) for o in ("pass", "fail", "xfail", "xpass", "error")}}
@@ -338,21 +341,47 @@ def _section_scenario(matrix: Matrix, cfg: dict[str, Any]) -> tuple[str, Scenari
 
 
 def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
+    """One row per controller: certified (dd-loop), predicted and measured margins; for a row
+    with a certificate also the measured margin on the ideal plant, and ``consistent`` False when
+    the certified actuation-delay margin exceeds it (a failure of the suite)."""
     from riplmi import closed_loop, margins
 
     cfg = matrix.margins or {}
     name, base = _section_scenario(matrix, cfg)
+    ideal_name, ideal = _section_scenario(matrix, {"scenario": cfg.get("ideal_scenario", "ideal"),
+                                                   "duration": cfg.get("duration")})
+    h_max = float(cfg.get("max_delay", 0.2))
     rows = []
     for ctrl in cfg.get("controllers", ["di"]):
         _progress(progress, f"validate: delay margin of {ctrl}")
-        sc = base.with_(controller=ctrl)
+        extra = {"design_loop_delay": cfg.get("design_loop_delay", "max")} if ctrl == "dd-loop" else {}
+        sc = base.with_(controller=ctrl, **extra)
         try:
-            F = closed_loop.resolve_gain(sc, sc.tau)[0]
+            F, _, info, _ = closed_loop.resolve_gain(sc, sc.tau)
+            cert = margins.certified(info, sc)
             pred = margins.predicted(F, tau=sc.tau)
-            meas = margins.measured(sc, h_max=float(cfg.get("max_delay", 0.2)))
-            rows.append({"controller": ctrl, "scenario": name, "predicted": pred["margin"], "measured": meas["margin"],
-                         "predicted_note": pred.get("note", ""), "measured_note": meas.get("note", ""),
-                         "runs": meas["runs"], "F": np.ravel(F).tolist()})
+            meas = margins.measured(sc, h_max=h_max)
+            row = {"controller": ctrl, "scenario": name, "certified": cert["loop"], "certified_actuation": cert["actuation"],
+                   "predicted": pred["margin"], "measured": meas["margin"],
+                   "certified_note": cert.get("note", ""), "predicted_note": pred.get("note", ""),
+                   "measured_note": meas.get("note", ""), "runs": meas["runs"], "F": np.ravel(F).tolist()}
+            if cert["loop"] is not None:
+                sci = ideal.with_(controller=ctrl, **extra)
+                cert_i = margins.certified(info, sci)
+                meas_i = margins.measured(sci, h_max=h_max)
+                row.update(ideal_scenario=ideal_name, measured_ideal=meas_i["margin"], runs=row["runs"] + meas_i["runs"],
+                           certified_actuation_ideal=cert_i["actuation"])
+                # the certificate promises stability for every loop delay up to h̄; on the ideal plant
+                # MuJoCo must not fail before it (a measured margin of None with a note "passes up
+                # to" is above any bound tried)
+                mi = meas_i["margin"]
+                above = mi is not None and cert_i["actuation"] > mi
+                failed_at_zero = mi is None and "fails without" in meas_i.get("note", "")
+                row["consistent"] = not (above or failed_at_zero)
+                if not row["consistent"]:
+                    row["inconsistency"] = (f"certified actuation-delay margin {cert_i['actuation']:.4g} s above the one "
+                                            f"measured on {ideal_name} ({_f(mi)} s)")
+            rows.append(row)
         except Exception as e:  # noqa: BLE001
             rows.append({"controller": ctrl, "scenario": name, "error": f"{type(e).__name__}: {e}"})
     return rows
@@ -448,16 +477,25 @@ def _markdown(data: dict[str, Any]) -> str:
     L += ["", "Per-scenario descriptions:", ""] + [f"- `{r['name']}`: {r['description']}" for r in data["scenarios"]]
     if data["delay_margins"]:
         L += ["", "## Delay margins (loop delay, s)", "",
-              "Predicted: the largest loop delay h with a negative spectral abscissa of the linearised "
+              "Certified (dd-loop only): the bound h on the total loop delay that the design's Lyapunov-Krasovskii "
+              "certificate covers (every time-varying h(t) in [0, h]); as an actuation delay, h minus the loop's own "
+              "bound (one control period, latency, jitter, measurement delay), which compares with the measured "
+              "margins. Predicted: the largest loop delay h with a negative spectral abscissa of the linearised "
               "`rip-mujoco` delay system `x' = A x + A1 x(t - tau) + B F x(t - h)`. Measured: bisection on the "
-              "actuation delay in MuJoCo (backlash, friction, encoders, saturation) until the scenario fails.", "",
-              "| controller | predicted | measured | runs | note |", "|---|---|---|---|---|"]
+              "actuation delay in MuJoCo (backlash, friction, encoders, saturation) until the scenario fails; on the "
+              "ideal plant for a certified controller. A certified actuation margin above the one measured on the "
+              "ideal plant fails the run.", "",
+              "| controller | certified h | certified actuation | predicted | measured | measured (ideal) | runs | note |",
+              "|---|---|---|---|---|---|---|---|"]
         for m in data["delay_margins"]:
             if "error" in m:
-                L.append(f"| {m['controller']} | - | - | - | error: {m['error']} |")
+                L.append(f"| {m['controller']} | - | - | - | - | - | - | error: {m['error']} |")
             else:
-                L.append(f"| {m['controller']} | {_f(m['predicted'])} | {_f(m['measured'])} | {m['runs']} | "
-                         f"{m['predicted_note']} {m['measured_note']} |")
+                note = " ".join(x for x in (m.get("certified_note", ""), m["predicted_note"], m["measured_note"],
+                                            m.get("inconsistency", "")) if x)
+                L.append(f"| {m['controller']} | {_f(m.get('certified'))} | {_f(m.get('certified_actuation'))} | "
+                         f"{_f(m['predicted'])} | {_f(m['measured'])} | {_f(m.get('measured_ideal'))} | {m['runs']} | "
+                         f"{note} |")
     s = data.get("sweep")
     if s:
         L += ["", "## Robustness sweep", ""]

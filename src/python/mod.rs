@@ -336,15 +336,44 @@ pub fn synthesis_json(s: &Synthesis) -> String {
     v.to_string()
 }
 
-/// Synthesise `u = F x − B⁺ f(0)` for `system` by `method` (`paper`, `di`, `dd`).
+#[allow(clippy::too_many_arguments)]
+fn settings_from(
+    margin: Option<f64>,
+    relative_margin: Option<f64>,
+    loop_delay: Option<f64>,
+    moderate_gain: bool,
+    gamma_grid: Option<Vec<f64>>,
+    dd_deltas: Option<Vec<f64>>,
+    max_iter: Option<u32>,
+    tol: Option<f64>,
+) -> PyResult<SynthesisSettings> {
+    let d = SynthesisSettings::default();
+    let tol = tol.unwrap_or(d.solver.tol);
+    if !(tol.is_finite() && tol > 0.0) {
+        return Err(Error::invalid("tol", "must be finite and > 0").into());
+    }
+    Ok(SynthesisSettings {
+        margin: margin.unwrap_or(d.margin),
+        relative_margin: relative_margin.unwrap_or(d.relative_margin),
+        loop_delay,
+        moderate_gain,
+        gamma_grid: gamma_grid.unwrap_or(d.gamma_grid),
+        dd_deltas: dd_deltas.unwrap_or(d.dd_deltas),
+        solver: SolverSettings { max_iter: max_iter.unwrap_or(d.solver.max_iter), tol },
+    })
+}
+
+/// Synthesise `u = F x − B⁺ f(0)` for `system` by `method` (`paper`, `di`, `dd`, `dd-loop`).
 #[pyfunction]
-#[pyo3(signature = (system, method="di", *, margin=None, moderate_gain=true, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None))]
+#[pyo3(signature = (system, method="di", *, margin=None, relative_margin=None, loop_delay=None, moderate_gain=true, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None))]
 #[allow(clippy::too_many_arguments)]
 fn synthesize(
     py: Python<'_>,
     system: &PySystem,
     method: &str,
     margin: Option<f64>,
+    relative_margin: Option<f64>,
+    loop_delay: Option<f64>,
     moderate_gain: bool,
     gamma_grid: Option<Vec<f64>>,
     dd_deltas: Option<Vec<f64>>,
@@ -352,21 +381,44 @@ fn synthesize(
     tol: Option<f64>,
 ) -> PyResult<PySynthesis> {
     let method = Method::parse(method)?;
-    let d = SynthesisSettings::default();
-    let tol = tol.unwrap_or(d.solver.tol);
-    if !(tol.is_finite() && tol > 0.0) {
-        return Err(Error::invalid("tol", "must be finite and > 0").into());
-    }
-    let settings = SynthesisSettings {
-        margin: margin.unwrap_or(d.margin),
-        moderate_gain,
-        gamma_grid: gamma_grid.unwrap_or(d.gamma_grid),
-        dd_deltas: dd_deltas.unwrap_or(d.dd_deltas),
-        solver: SolverSettings { max_iter: max_iter.unwrap_or(d.solver.max_iter), tol },
-    };
+    let settings = settings_from(margin, relative_margin, loop_delay, moderate_gain, gamma_grid, dd_deltas, max_iter, tol)?;
     let sys = system.inner.clone();
     let r = py.detach(move || synthesis::synthesize(&sys, method, &settings))?;
     Ok(PySynthesis { inner: r })
+}
+
+/// The largest loop-delay bound with a verified `dd-loop` certificate: `(synthesis at it, search
+/// JSON)`.
+#[pyfunction]
+#[pyo3(signature = (system, *, upper=0.2, resolution=1e-4, margin=None, relative_margin=None, moderate_gain=true, dd_deltas=None, max_iter=None, tol=None))]
+#[allow(clippy::too_many_arguments)]
+fn max_loop_delay(
+    py: Python<'_>,
+    system: &PySystem,
+    upper: f64,
+    resolution: f64,
+    margin: Option<f64>,
+    relative_margin: Option<f64>,
+    moderate_gain: bool,
+    dd_deltas: Option<Vec<f64>>,
+    max_iter: Option<u32>,
+    tol: Option<f64>,
+) -> PyResult<(PySynthesis, String)> {
+    let settings = settings_from(margin, relative_margin, None, moderate_gain, None, dd_deltas, max_iter, tol)?;
+    let sys = system.inner.clone();
+    let (r, search) = py.detach(move || synthesis::max_loop_delay(&sys, &settings, upper, resolution))?;
+    Ok((PySynthesis { inner: r }, serde_json::to_string(&search).unwrap_or_default()))
+}
+
+/// Spectral abscissa of `ẋ = (A + Df(0)) x + A1 x(t − τ) + BF x(t − h)` (the loop delay `h`).
+#[pyfunction]
+fn loop_abscissa(system: &PySystem, F: PyReadonlyArray2<f64>, h: f64) -> PyResult<f64> {
+    let F = from_py2(&F);
+    system.inner.check_gain(&F)?;
+    if !(h.is_finite() && h >= 0.0) {
+        return Err(Error::invalid("h", "must be finite and >= 0").into());
+    }
+    Ok(crate::certificate::loop_abscissa(&system.inner, &F, h))
 }
 
 /// Spectral abscissa and rightmost roots of `ẋ = A0 x + A1 x(t − τ)`.
@@ -674,6 +726,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyEstimator>()?;
     m.add_function(wrap_pyfunction!(control_quality, m)?)?;
     m.add_function(wrap_pyfunction!(synthesize, m)?)?;
+    m.add_function(wrap_pyfunction!(max_loop_delay, m)?)?;
+    m.add_function(wrap_pyfunction!(loop_abscissa, m)?)?;
     m.add_function(wrap_pyfunction!(spectral_abscissa, m)?)?;
     m.add_function(wrap_pyfunction!(spectral_abscissa_multi, m)?)?;
     m.add_function(wrap_pyfunction!(builtin_systems, m)?)?;
