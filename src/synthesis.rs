@@ -842,6 +842,22 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
     Ok(())
 }
 
+fn synthesize_check(sys: &System, settings: &SynthesisSettings) -> Result<()> {
+    sys.validate()?;
+    let s = SynthesisSettings { loop_delay: Some(0.0), ..settings.clone() };
+    if !(s.margin.is_finite() && s.margin > 0.0) {
+        return Err(Error::invalid("margin", "must be finite and > 0"));
+    }
+    if s.dd_deltas.iter().any(|d| !(d.is_finite() && *d > 0.0)) {
+        return Err(Error::invalid("dd_deltas", "every value must be finite and > 0"));
+    }
+    let r = s.relative_margin;
+    if !(r.is_finite() && (0.0..1.0).contains(&r) && r * DESIGN_FACTOR < 1.0) {
+        return Err(Error::invalid("relative_margin", &format!("must be finite, >= 0 and below {:.4}", 1.0 / DESIGN_FACTOR)));
+    }
+    Ok(())
+}
+
 /// The search of [`max_loop_delay`]: every probe and the bracket it ended on.
 #[derive(Debug, Clone, Serialize)]
 pub struct LoopSearch {
@@ -860,11 +876,13 @@ pub struct LoopSearch {
 
 /// The largest loop-delay bound `h̄ ≤ upper` with a verified `dd-loop` certificate, by growing
 /// `h̄` from 1 ms by doubling until a probe fails, then bisecting to `resolution`; each probe is a
-/// full stage-1 synthesis and verification (so every `h̄` reported certified has its own verified
-/// certificate). The returned synthesis is the one at the certified `h̄`, with the
+/// stage-1 solve and verification over the `δ` scan, stopping at the first verified certificate
+/// (so every `h̄` reported certified has its own verified certificate). The returned synthesis is the one at the certified `h̄`, with the
 /// moderate-gain stage when `settings` asks for it. Feasibility is assumed monotone in `h̄` for the
 /// bisection only; what is reported holds regardless (the certificate is at that `h̄`).
 pub fn max_loop_delay(sys: &System, settings: &SynthesisSettings, upper: f64, resolution: f64) -> Result<(Synthesis, LoopSearch)> {
+    // the settings' own checks, once (a probe bypasses synthesize)
+    synthesize_check(sys, settings)?;
     if !(upper.is_finite() && upper > 0.0) {
         return Err(Error::invalid("loop_delay_upper", &format!("must be finite and > 0, got {upper}")));
     }
@@ -874,11 +892,24 @@ pub fn max_loop_delay(sys: &System, settings: &SynthesisSettings, upper: f64, re
     let start = Instant::now();
     let mut probes = Vec::new();
     let mut iterations = 0;
+    // a probe: stage 1 over the δ scan, stopping at the first verified certificate
     let mut probe = |h: f64, probes: &mut Vec<(f64, bool)>| -> Result<bool> {
         let s = SynthesisSettings { loop_delay: Some(h), moderate_gain: false, ..settings.clone() };
-        let r = synthesize(sys, Method::DdLoop, &s)?;
-        iterations += r.iterations;
-        let ok = r.status == Status::Feasible;
+        let mut ok = false;
+        for &delta in &s.dd_deltas {
+            let (md, vars, _) = build_model(sys, Method::DdLoop, delta, &s, false);
+            let sol = md.solve(s.solver)?;
+            iterations += sol.iterations;
+            if !sol.status.is_solved() {
+                continue;
+            }
+            if let Some(c) = candidate(Method::DdLoop, delta, &vars, &sol, None, &s) {
+                if verify(sys, &c.cert, true).verified {
+                    ok = true;
+                    break;
+                }
+            }
+        }
         probes.push((h, ok));
         Ok(ok)
     };

@@ -10,9 +10,9 @@ import sys
 import pytest
 
 
-def _riplmi(*args: str) -> subprocess.CompletedProcess[str]:
+def _riplmi(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "riplmi", *args], capture_output=True, text=True, timeout=120,
+        [sys.executable, "-m", "riplmi", *args], capture_output=True, text=True, timeout=timeout,
         env={**os.environ, "PYTHONWARNINGS": "ignore"},
     )
 

@@ -193,7 +193,8 @@ def test_pytest_fixture_runs_a_scenario(rip_scenario):
 @pytest.mark.slow
 def test_default_matrix_passes(riplmi_cli, tmp_path):
     out = tmp_path / "val"
-    p = riplmi_cli("validate", "--out", str(out), "--jobs", "2")
+    # the margins table bisects five controllers in MuJoCo (dd-loop on the ideal plant too)
+    p = riplmi_cli("validate", "--out", str(out), "--jobs", "2", timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
     rep = json.loads((out / "report.json").read_text())
     assert rep["passed"] and rep["counts"]["error"] == 0
