@@ -199,7 +199,8 @@ def test_pytest_fixture_runs_a_scenario(rip_scenario):
 @pytest.mark.slow
 def test_default_matrix_passes(riplmi_cli, tmp_path):
     out = tmp_path / "val"
-    p = riplmi_cli("validate", "--out", str(out), "--jobs", "2")
+    # the margins table bisects five controllers in MuJoCo (dd-loop on the ideal plant too)
+    p = riplmi_cli("validate", "--out", str(out), "--jobs", "2", timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
     rep = json.loads((out / "report.json").read_text())
     assert rep["passed"] and rep["counts"]["error"] == 0
@@ -214,6 +215,12 @@ def test_default_matrix_passes(riplmi_cli, tmp_path):
     assert dde["di-example-a"]["outcome"] == "pass" and dde["di-example-a-nominal"]["outcome"] == "pass"
     m = {row["controller"]: row for row in rep["delay_margins"]}
     assert 0 < m["di"]["measured"] <= 0.2 and 0 < m["di"]["predicted"]
+    # dd-loop: certified <= measured on the ideal plant (the run would fail otherwise), and the
+    # certificate, a sufficient condition, stays below the linearisation's spectral margin
+    dl = m["dd-loop"]
+    assert dl["consistent"] and 0 < dl["certified_actuation_ideal"] <= dl["measured_ideal"]
+    assert dl["certified"] < dl["predicted"]
+    assert m["di"]["certified"] is None
     assert 0 < rep["sweep"]["pass_fraction"] <= 1
 
 
