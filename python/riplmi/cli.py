@@ -266,6 +266,48 @@ def validate(args: argparse.Namespace, out=sys.stdout) -> int:
     return 0 if data["passed"] else 1
 
 
+def sweep_cmd(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi sweep``: a robustness sweep in chunks on an engine, rows in a Parquet dataset,
+    maps in OUT/report; exit 0 when every sample ran (passing or not), 1 when a chunk failed on
+    every retry, 2 bad input, 130 interrupted (what is done is kept: --resume)."""
+    import os as _os
+
+    from riplmi import sweep_run as sr
+
+    if args.rerun is not None:
+        r, sample, row = sr.rerun(args.out, args.rerun, save=args.save)
+        same = "" if row is None else (" (the same as its row)" if (row["passed"], row["reason"]) == (r.passed, r.reason)
+                                       else f" (its row says {row['outcome']}: {row['reason']})")
+        out.write(f"sample {args.rerun} {sample}: {'PASSED' if r.passed else 'FAILED'} ({r.reason}){same}\n")
+        if args.save:
+            out.write(f"  recording: {args.save} (open with: .venv/bin/rerun {args.save})\n")
+        return 0
+    if args.save:
+        raise UsageError("--save: only with --rerun")
+    if args.matrix and args.spec:
+        raise UsageError("--matrix and --spec exclude each other")
+    over = dict(samples=args.samples, seed=args.seed, duration=args.duration, method=args.method)
+    plan = sr.plan_from_file(args.spec, **over) if args.spec else sr.plan_from_matrix(args.matrix, **over)
+    quiet = not sys.stderr.isatty() or _os.environ.get("CI")
+    try:
+        s = sr.run(plan, args.out, engine=args.engine, jobs=args.jobs, chunk=args.chunk, resume=args.resume,
+                   address=args.address, progress=None if quiet else sys.stderr, metric=args.metric)
+    except sr.SweepInterrupted as e:
+        print(f"riplmi sweep: {e}", file=sys.stderr)
+        return 130
+    except sr.SweepFailed as e:
+        print(f"riplmi sweep: {e}; what finished is in {_os.path.join(args.out, 'rows')} (--resume goes on)",
+              file=sys.stderr)
+        return 1
+    rep = s["report"]
+    rate = f", {s['rate']:.1f} rollouts/s" if s["rate"] else ""
+    out.write(f"sweep: {s['samples']} samples ({s['ran']} run, {s['skipped']} already done) on {s['engine']} "
+              f"({s['workers'] or '-'} workers) in {s['wall_s']:.1f} s{rate}; {rep['pass_fraction']:.1%} pass, "
+              f"{rep['counts']['error']} errors; rows in {_os.path.join(args.out, 'rows')}, "
+              f"report in {_os.path.join(args.out, 'report', 'report.md')}\n")
+    return 0
+
+
 def reproduce(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi reproduce --out DIR``: the paper's examples, figures, recordings and report."""
     from riplmi import report
@@ -442,6 +484,30 @@ def _parser() -> argparse.ArgumentParser:
     va.add_argument("--record-all", action="store_true", help="keep a recording of every scenario, not only failures")
     va.set_defaults(func=validate)
 
+    sw = sub.add_parser("sweep", help="a robustness sweep on this machine or a Ray cluster: Parquet rows, maps, resumable")
+    sw.add_argument("--matrix", metavar="FILE", help="the [sweep] section of a matrix file (default: the built-in matrix)")
+    sw.add_argument("--spec", metavar="FILE", help="a sweep spec file (the keys of [sweep] at the top level)")
+    sw.add_argument("--out", default="out/sweep", help="output directory (rows/, report/, sweep.json)")
+    sw.add_argument("--engine", choices=("local", "ray"), default="local",
+                    help="local: threads of this machine (default); ray: one Ray task per chunk")
+    sw.add_argument("--address", metavar="ADDR",
+                    help="with --engine ray: an existing cluster (HOST:PORT, ray://HOST:10001) or auto; "
+                         "none: start a local one")
+    sw.add_argument("--jobs", type=_finite("--jobs", kind=int, positive=True),
+                    help="local: threads; ray without --address: CPUs of the local cluster (default: all cores)")
+    sw.add_argument("--chunk", type=_finite("--chunk", kind=int, positive=True), default=64,
+                    help="samples per chunk (one native batch, one Ray task; default 64)")
+    sw.add_argument("--samples", type=_finite("--samples", kind=int, positive=True), help="override the spec's count")
+    sw.add_argument("--seed", type=_finite("--seed", kind=int, nonneg=True), help="override the spec's seed")
+    sw.add_argument("--duration", type=_finite("--duration", positive=True), help="override the rollouts' duration (s)")
+    sw.add_argument("--method", choices=("monte-carlo", "sobol", "grid"), help="override the spec's sampler")
+    sw.add_argument("--metric", default="max_abs_alpha", help="the metric of the maps (default max_abs_alpha)")
+    sw.add_argument("--resume", action="store_true", help="run only the samples not yet in OUT's dataset")
+    sw.add_argument("--rerun", type=_finite("--rerun", kind=int, nonneg=True), metavar="INDEX",
+                    help="re-run sample INDEX of the sweep in --out (with --save: a recording)")
+    sw.add_argument("--save", metavar="FILE.rrd", help="with --rerun: write a Rerun recording")
+    sw.set_defaults(func=sweep_cmd)
+
     rep = sub.add_parser("reproduce", help="reproduce the paper's examples: figures, recordings, report")
     rep.add_argument("--out", default="out/reproduce", help="output directory")
     rep.set_defaults(func=reproduce)
@@ -458,8 +524,10 @@ def _parser() -> argparse.ArgumentParser:
     chkp.set_defaults(func=plant_check)
 
     b = sub.add_parser("bench", help="benchmarks (print figures; not tests)")
-    b.add_argument("what", choices=["synth", "simulate", "closed_loop", "validate"])
+    b.add_argument("what", choices=["synth", "simulate", "closed_loop", "validate", "sweep"])
     b.add_argument("--repeat", type=_finite("--repeat", kind=int, positive=True), default=20)
+    b.add_argument("--samples", type=_finite("--samples", kind=int, positive=True),
+                   help="sweep: samples of the benchmark sweep (default 512)")
     b.set_defaults(func=_bench)
     return p
 
@@ -467,6 +535,8 @@ def _parser() -> argparse.ArgumentParser:
 def _bench(args: argparse.Namespace, out=sys.stdout) -> int:
     from riplmi import bench
 
+    if args.what == "sweep":
+        return bench.sweep(samples=args.samples or 512, out=out)
     return getattr(bench, args.what)(repeat=args.repeat, out=out)
 
 

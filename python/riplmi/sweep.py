@@ -27,8 +27,9 @@ AXES = ("pendulum_mass_scale", "arm_inertia_scale", "play", "coulomb", "arm_damp
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """A sweep: ``grid`` (every combination of the listed values) or ``monte-carlo`` (``samples``
-    uniform draws on each ``[lo, hi]``, from ``seed``)."""
+    """A sweep: ``grid`` (every combination of the listed values), ``monte-carlo`` (``samples``
+    uniform draws on each ``[lo, hi]``, from ``seed``) or ``sobol`` (``samples`` points of a
+    scrambled Sobol sequence on the ``ranges``, from ``seed``: :mod:`riplmi.samplers`)."""
 
     scenario: str = "balance"
     method: str = "monte-carlo"
@@ -45,6 +46,10 @@ def samples(spec: SweepSpec, seed: int | None = None) -> list[dict[str, float]]:
         g = spec.grid or {}
         keys = list(g)
         return [dict(zip(keys, combo)) for combo in itertools.product(*(g[k] for k in keys))]
+    if spec.method == "sobol":
+        from riplmi.samplers import sobol
+
+        return sobol(spec.ranges or {}, spec.samples, spec.seed if seed is None else seed, TAU_GRID)
     rng = np.random.default_rng(spec.seed if seed is None else seed)
     r = spec.ranges or {}
     draws = {k: rng.uniform(lo, hi, spec.samples) for k, (lo, hi) in r.items()}
