@@ -8,6 +8,9 @@ plant → trajectory → metrics, recording, report.
 from riplmi import systems
 from riplmi._native import RiplmiError, System, spectral_abscissa
 from riplmi._native import __version__
+from riplmi import _blas
+
+_blas.pin()  # the designs must not depend on the BLAS thread count (see riplmi._blas)
 from riplmi.synthesis import Synthesis, synthesize
 
 

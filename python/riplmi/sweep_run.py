@@ -130,8 +130,8 @@ def check_table(t: dict[str, Any], where: str) -> None:
         raise RiplmiError(f"{where}scenario: must be a scenario name")
 
 
-def _plan(table: dict[str, Any], base: Scenario, source: str, *, samples: int | None, seed: int | None,
-          duration: float | None, method: str | None) -> Plan:
+def _plan(table: dict[str, Any], base: Scenario, source: str, *, samples: int | None = None, seed: int | None = None,
+          duration: float | None = None, method: str | None = None) -> Plan:
     t = dict(table)
     if method is not None:
         if method not in METHODS:

@@ -208,9 +208,9 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
             if k not in _SWEEP_KEYS:
                 raise err(["sweep"], k, f"unknown key (known: {', '.join(sorted(_SWEEP_KEYS))})")
         method = sweep.get("method", "monte-carlo")
-        if method not in ("monte-carlo", "grid"):
-            raise err(["sweep"], "method", "must be 'monte-carlo' or 'grid'")
-        axes_key = "ranges" if method == "monte-carlo" else "grid"
+        if method not in ("monte-carlo", "grid", "sobol"):
+            raise err(["sweep"], "method", "must be 'monte-carlo', 'sobol' or 'grid'")
+        axes_key = "grid" if method == "grid" else "ranges"
         axes = sweep.get(axes_key)
         if not isinstance(axes, dict) or not axes:
             raise err(["sweep"], axes_key, "empty: give at least one parameter")
@@ -219,10 +219,10 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
                 raise err(["sweep", axes_key], ax, f"unknown parameter (known: {', '.join(AXES)})")
             if not isinstance(vals, list) or not vals or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
                 raise err(["sweep", axes_key], ax, "empty or not a list of numbers")
-            if method == "monte-carlo" and (len(vals) != 2 or vals[0] > vals[1]):
+            if method != "grid" and (len(vals) != 2 or vals[0] > vals[1]):
                 raise err(["sweep", axes_key], ax, "must be [lo, hi] with lo <= hi")
         n = sweep.get("samples", 64)
-        if method == "monte-carlo" and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+        if method != "grid" and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
             raise err(["sweep"], "samples", "must be a whole number >= 1")
         if sweep.get("scenario", "balance") not in {**builtin, **out}:
             raise err(["sweep"], "scenario", "unknown scenario")
@@ -371,7 +371,7 @@ def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO
         res = sw.run_batch(base, smp, nthread=jobs, progress=None)
     except Exception as e:  # noqa: BLE001
         return {"error": f"{type(e).__name__}: {e}", "samples": len(smp)}
-    axes = list((spec.ranges if spec.method == "monte-carlo" else spec.grid) or {})
+    axes = list((spec.grid if spec.method == "grid" else spec.ranges) or {})
     frac = float(np.mean([r["passed"] for r in res]))
     boundary = {}
     for ax in axes:
