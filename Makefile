@@ -19,3 +19,4 @@ bench: setup
 	.venv/bin/riplmi bench simulate
 	.venv/bin/riplmi bench closed_loop
 	.venv/bin/riplmi bench validate
+	.venv/bin/riplmi bench sweep

@@ -268,3 +268,67 @@ def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
     out.write(f"256-sample sweep, {sc.duration:g} s each\n  2 threads: {tb:7.2f} s\n"
               f"  1 thread:  {ts:7.2f} s   ({ts / tb:.2f}x); {same}/256 identical rows\n")
     return 0
+
+
+def sweep(*, samples: int = 512, out: TextIO = sys.stdout, duration: float = 0.5, chunk: int = 64) -> int:
+    """``riplmi bench sweep``: the same Sobol sweep (``samples`` rollouts of ``duration`` s over
+    pendulum mass and gear play) on the local engine and on a local Ray cluster of as many CPUs
+    as this machine has; rollouts/s of each, the rows compared, Ray's overhead per task, and the
+    throughput that N such nodes would reach by these figures."""
+    import os
+    import shutil
+    import tempfile
+
+    from riplmi import closed_loop, dataset, scenarios, sweep_run
+
+    try:
+        import ray
+    except ImportError:
+        out.write("bench sweep needs ray (pip install 'riplmi[ray]')\n")
+        return 1
+    from riplmi.distributed import noop_overhead
+
+    cores = os.cpu_count() or 1
+    table = {"method": "sobol", "samples": samples, "seed": 0, "duration": duration,
+             "ranges": {"pendulum_mass_scale": [0.6, 1.6], "play": [0.001, 0.08]}}
+    plan = sweep_run._plan(table, scenarios.get("balance"), "bench")
+    tmp = tempfile.mkdtemp(prefix="riplmi-bench-sweep-")
+    try:
+        t0 = time.perf_counter()
+        closed_loop.resolve_gain(plan.scenario, plan.scenario.tau)
+        t_design = time.perf_counter() - t0
+        loc = sweep_run.run(plan, os.path.join(tmp, "local"), engine="local", jobs=cores, chunk=chunk, report=False)
+        t0 = time.perf_counter()
+        ray.init(num_cpus=cores, include_dashboard=False, logging_level="WARNING", log_to_driver=False)
+        t_init = time.perf_counter() - t0
+        try:
+            ry = sweep_run.run(plan, os.path.join(tmp, "ray"), engine="ray", chunk=chunk, report=False)
+            noop = noop_overhead(200)
+        finally:
+            ray.shutdown()
+        same = dataset.read(os.path.join(tmp, "local")).equals(dataset.read(os.path.join(tmp, "ray")))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    ntask = len(ry["tasks"])
+    busy = sum(t["wall_s"] for t in ry["tasks"])
+    per_core = samples / busy  # rollouts/s of one worker while it runs a chunk
+    idle = max(0.0, (ry["wall_s"] * ry["workers"] - busy) / ntask)  # worker time per task outside the chunk
+    write = sum(t["write_s"] for t in ry["tasks"]) / ntask
+    out.write(f"sweep of {samples} rollouts of {duration:g} s (Sobol over pendulum mass and play), chunks of {chunk}, "
+              f"{cores} cores\n")
+    out.write(f"  design (once per process):      {t_design:8.2f} s\n")
+    out.write(f"  local, {cores} threads:            {loc['wall_s']:8.2f} s  {loc['rate']:8.1f} rollouts/s\n")
+    out.write(f"  ray, local cluster of {ry['workers']} CPUs: {ry['wall_s']:8.2f} s  {ry['rate']:8.1f} rollouts/s "
+              f"({ry['rate'] / loc['rate']:.2f} of local; cluster start {t_init:.1f} s, not counted)\n")
+    out.write(f"  rows equal (bit for bit): {same}\n")
+    out.write(f"  ray overhead per task: {1e3 * idle:.1f} ms of worker time outside the chunk (its {chunk} rollouts "
+              f"take {1e3 * busy / ntask:.0f} ms; the first task on a worker includes the design); empty tasks: "
+              f"{1e3 * noop['throughput_s_per_task']:.2f} ms each in a batch, {1e3 * noop['latency_s_per_task']:.2f} ms "
+              f"round trip one at a time; Parquet part write {1e3 * write:.1f} ms\n")
+    driver = chunk / (noop["throughput_s_per_task"] + write)  # rollouts/s one driver can take in
+    out.write(f"  scaling: a worker runs {per_core:.1f} rollouts/s; N nodes of {cores} cores: about "
+              f"min(N x {cores * per_core:.0f}, {driver:.0f}) rollouts/s (the second: one driver's intake at "
+              f"{chunk} rollouts a task)\n")
+    for n in (1, 4, 16, 64):
+        out.write(f"    N = {n:>3}: {min(n * cores * per_core, driver):10.0f} rollouts/s\n")
+    return 0 if same else 1

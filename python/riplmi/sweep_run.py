@@ -335,9 +335,10 @@ def run(plan: Plan, out: str, *, engine: str = "local", jobs: int | None = None,
             gen = eng.run(plan.scenario, chunks)
             t_last = time.perf_counter()
             for rows, stats in gen:
+                t_w = time.perf_counter()
                 dataset.write_part(out, rows, plan.axes)
                 now = time.perf_counter()
-                tasks.append({**stats, "samples": len(rows), "gap_s": now - t_last})
+                tasks.append({**stats, "samples": len(rows), "gap_s": now - t_last, "write_s": now - t_w})
                 t_last = now
                 count += len(rows)
                 bar.update(count)
