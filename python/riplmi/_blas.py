@@ -4,7 +4,7 @@ The crate's SDP solver (Clarabel) runs on the system OpenBLAS, whose threaded ke
 sums differently for different thread counts: the same LMI gave gains that differ in the last
 digits with ``OMP_NUM_THREADS=1`` (as in a Ray worker, which Ray sets to its task's CPUs) and
 without it (all cores), and so sweep rows that differ. The problems are small (a few hundred
-unknowns), where the threads only cost time (measured: a 64-sample sweep 3.6x faster pinned, on
+unknowns), where the threads only cost time (measured: a 64-sample sweep took 8.0 s unpinned, 2.2-2.9 s pinned, on
 2 busy cores). So the OpenBLAS the extension loaded is set to one thread when riplmi is imported
 (``RIPLMI_BLAS_THREADS`` overrides the count, for experiments).
 """
