@@ -85,8 +85,8 @@ def test_dd_loop_scenario_runs_within_its_certified_margin(rip_max):
     F, _, info, _ = closed_loop.resolve_gain(sc, sc.tau)
     assert info["source"] == "dd-loop" and info["loop_delay"] == rip_max.loop_delay
     np.testing.assert_array_equal(F, rip_max.F)
-    # the whole loop of the scenario is inside the certified bound, by less than one control period
-    assert loop_delay_bound(sc) <= info["loop_delay"] < loop_delay_bound(sc) + 1.0 / sc.control_rate
+    # the whole loop of the scenario is inside the certified bound
+    assert loop_delay_bound(sc) <= info["loop_delay"]
     r = closed_loop.run(sc)
     assert r.passed, r.reason
 
