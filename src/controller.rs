@@ -122,6 +122,13 @@ impl LoopController {
             });
         }
         let p = estimator.noutputs();
+        // the delay lines, before they are allocated
+        let (k, md, ad) = (nsim as f64, measurement_delay as f64, actuation_delay as f64);
+        let values = k * (md + 1.0) * p as f64 + k * (ad + 1.0) * m as f64;
+        for (field, steps) in [("measurement_delay", md), ("actuation_delay", ad)] {
+            crate::limits::require(field, steps, "MAX_DELAY_STEPS", crate::limits::MAX_DELAY_STEPS, "a delay line of")?;
+        }
+        crate::limits::require("nsim", values, "MAX_BUFFER_VALUES", crate::limits::MAX_BUFFER_VALUES, "delay lines of nsim * (delay + 1) * width =")?;
         Ok(LoopController {
             yring: vec![0.0; nsim * (measurement_delay + 1) * p],
             uring: vec![0.0; nsim * (actuation_delay + 1) * m],

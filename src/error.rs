@@ -33,6 +33,12 @@ pub enum Error {
     /// The conic solver refused the problem data (a modelling bug, not an infeasibility).
     #[error("solver setup: {0}")]
     Solver(String),
+    /// The input asks for more memory or time than a stated limit (see [`crate::limits`]).
+    #[error("{field}: {message}")]
+    Limit { field: String, message: String },
+    /// The work was interrupted (Ctrl-C, SIGTERM) before it completed.
+    #[error("interrupted")]
+    Interrupted,
 }
 
 impl Error {

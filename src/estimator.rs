@@ -114,7 +114,12 @@ impl Estimator {
         if !(period.is_finite() && period > 0.0) {
             return Err(Error::invalid("period", "must be finite and > 0"));
         }
-        let Cpinv = C.clone().pseudo_inverse(1e-12).map_err(|e| Error::invalid("C", e.to_string()))?;
+        crate::limits::require("delay", delay as f64, "MAX_DELAY_STEPS", crate::limits::MAX_DELAY_STEPS, "a delay line of")?;
+        crate::limits::require("delay", (delay as f64 + 1.0) * n as f64, "MAX_BUFFER_VALUES", crate::limits::MAX_BUFFER_VALUES, "a history of (delay + 1) * n =")?;
+        let Cpinv = crate::linalg::svd(&C, true, true)
+            .ok_or_else(|| Error::invalid("C", "its singular value decomposition did not converge"))?
+            .pseudo_inverse(1e-12)
+            .map_err(|e| Error::invalid("C", e.to_string()))?;
         let mut e = Self::build(EstimatorKind::Observer { Phi, Gamma, Gd, C, K, delay, Cpinv }, n, p, m, period);
         e.ring = vec![0.0; e.nsim * (delay + 1) * n];
         Ok(e)
@@ -130,6 +135,8 @@ impl Estimator {
             return Err(Error::invalid("nsim", "must be >= 1"));
         }
         let ring_per = if self.nsim > 0 { self.ring.len() / self.nsim } else { 0 };
+        let values = nsim as f64 * (ring_per + self.p + self.n) as f64;
+        crate::limits::require("nsim", values, "MAX_BUFFER_VALUES", crate::limits::MAX_BUFFER_VALUES, "estimator histories of")?;
         self.nsim = nsim;
         self.prev = vec![0.0; nsim * self.p];
         self.xhat = vec![0.0; nsim * self.n];

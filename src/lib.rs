@@ -5,6 +5,8 @@
 //! [`certificate`] (independent verification, with [`spectrum`]) → [`controller`].
 
 pub mod error;
+pub mod gainfile;
+pub mod limits;
 pub mod linalg;
 pub mod lmi;
 

@@ -6,7 +6,31 @@
 //! entry `(k, k)` at `k (k + 3) / 2`.
 #![allow(non_snake_case)]
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{Complex, DMatrix, DVector, Schur, SymmetricEigen, SVD};
+
+/// Iteration bound of a dense decomposition of side `n`: generous for convergence (a few
+/// iterations per eigenvalue), finite for data it cannot converge on (NaN, overflow).
+pub fn decomposition_iter(n: usize) -> usize {
+    crate::limits::MAX_DECOMPOSITION_ITER + 100 * n
+}
+
+/// Eigenvalues of a square matrix by a Schur decomposition with a bounded number of
+/// iterations; `None` when it does not converge (or the matrix is not finite).
+pub fn complex_eigenvalues(M: DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
+    if !all_finite(&M) {
+        return None;
+    }
+    let n = M.nrows();
+    Schur::try_new(M, f64::EPSILON, decomposition_iter(n)).map(|s| s.complex_eigenvalues().iter().copied().collect())
+}
+
+/// Singular value decomposition with a bounded number of iterations (`None`: no convergence).
+pub fn svd(X: &DMatrix<f64>, u: bool, v: bool) -> Option<SVD<f64, nalgebra::Dyn, nalgebra::Dyn>> {
+    if !all_finite(X) {
+        return None;
+    }
+    SVD::try_new(X.clone(), u, v, f64::EPSILON, decomposition_iter(X.nrows().max(X.ncols())))
+}
 
 /// Length of `svec` of an `n × n` matrix.
 pub fn svec_len(n: usize) -> usize {
@@ -69,7 +93,14 @@ pub fn sym_eigenvalues(X: &DMatrix<f64>) -> Vec<f64> {
     if X.nrows() == 0 {
         return Vec::new();
     }
-    let mut e: Vec<f64> = sym(X).symmetric_eigenvalues().iter().copied().collect();
+    let n = X.nrows();
+    if !all_finite(X) {
+        return vec![f64::NAN; n];
+    }
+    let Some(eig) = SymmetricEigen::try_new(sym(X), f64::EPSILON, decomposition_iter(n)) else {
+        return vec![f64::NAN; n];
+    };
+    let mut e: Vec<f64> = eig.eigenvalues.iter().copied().collect();
     e.sort_by(|a, b| a.total_cmp(b));
     e
 }
@@ -89,7 +120,7 @@ pub fn norm2(X: &DMatrix<f64>) -> f64 {
     if X.is_empty() {
         return 0.0;
     }
-    X.singular_values().max()
+    svd(X, false, false).map_or(f64::NAN, |s| s.singular_values.max())
 }
 
 /// Moore–Penrose pseudo-inverse, singular values below `rtol · σ_max` treated as zero.
@@ -99,7 +130,9 @@ pub fn pinv(X: &DMatrix<f64>) -> DMatrix<f64> {
         return DMatrix::zeros(n, m);
     }
     let rtol = f64::EPSILON * m.max(n) as f64 * 10.0;
-    let svd = X.clone().svd(true, true);
+    let Some(svd) = svd(X, true, true) else {
+        return DMatrix::from_element(n, m, f64::NAN);
+    };
     let smax = svd.singular_values.max();
     match svd.pseudo_inverse(rtol * smax) {
         Ok(p) => p,
@@ -112,7 +145,10 @@ pub fn rank(X: &DMatrix<f64>) -> usize {
     if X.is_empty() {
         return 0;
     }
-    let sv = X.singular_values();
+    let Some(s) = svd(X, false, false) else {
+        return 0;
+    };
+    let sv = s.singular_values;
     let smax = sv.max();
     if smax == 0.0 {
         return 0;

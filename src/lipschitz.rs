@@ -61,6 +61,23 @@ fn ratio(num: f64, den: f64) -> f64 {
     }
 }
 
+/// Check the arguments of [`check`]: one half-width per state, each `>= 0` (`inf` for a free
+/// coordinate, not NaN), and `samples` between 1 and [`crate::limits::MAX_LIPSCHITZ_SAMPLES`].
+pub fn check_input(sys: &System, half_widths: &[f64], samples: usize) -> crate::Result<()> {
+    use crate::Error;
+    let n = sys.nstates();
+    if half_widths.len() != n {
+        return Err(Error::Dimension { field: "half_widths".into(), expected: format!("length {n}"), got: format!("length {}", half_widths.len()) });
+    }
+    if let Some(h) = half_widths.iter().find(|h| !(**h >= 0.0)) {
+        return Err(Error::invalid("half_widths", format!("every half-width must be >= 0 (inf for a free coordinate), got {h}")));
+    }
+    if samples == 0 {
+        return Err(Error::invalid("samples", "must be >= 1"));
+    }
+    crate::limits::require("samples", samples as f64, "MAX_LIPSCHITZ_SAMPLES", crate::limits::MAX_LIPSCHITZ_SAMPLES, "")
+}
+
 /// Sample the sector and incremental ratios of `sys` on `region` (`samples` points).
 pub fn check(sys: &System, region: &Region, samples: usize) -> LipschitzCheck {
     let n = sys.nstates();
@@ -84,7 +101,9 @@ pub fn check(sys: &System, region: &Region, samples: usize) -> LipschitzCheck {
     let mut rng = SplitMix::new(0x5eed);
     let mut points: Vec<Vec<f64>> = Vec::with_capacity(samples);
     // vertices of the box and the midpoints of its faces
-    for code in 0..3usize.pow(n as u32) {
+    // (3ⁿ of them while that stays small; beyond 12 states only the sampled points)
+    let faces = if n <= 12 { 3usize.pow(n as u32) } else { 0 };
+    for code in 0..faces {
         let mut c = code;
         let x: Vec<f64> = (0..n)
             .map(|i| {

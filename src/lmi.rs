@@ -565,7 +565,10 @@ impl Model {
             .map_err(|e| Error::Solver(format!("{e:?}")))?;
         let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, s)
             .map_err(|e| Error::Solver(e.to_string()))?;
+        // Ctrl-C / SIGTERM (through the hook of crate::limits) stops the solver between iterations
+        solver.set_termination_callback(|_| crate::limits::poll());
         solver.solve();
+        crate::limits::check()?;
         let sol = &solver.solution;
         let status = match sol.status {
             SolverStatus::Solved => SolveStatus::Solved,

@@ -86,10 +86,15 @@ pub fn delay_steps(tau: f64, dt: f64) -> Result<usize> {
     if !(dt.is_finite() && dt > 0.0) {
         return Err(Error::invalid("dt", format!("must be finite and > 0, got {dt}")));
     }
+    if !(tau.is_finite() && tau >= 0.0) {
+        return Err(Error::invalid("tau", format!("must be finite and >= 0, got {tau}")));
+    }
     let d = (tau / dt).round();
     if (d * dt - tau).abs() > 1e-9 * tau.max(dt) {
         return Err(Error::invalid("dt", format!("must divide tau = {tau}: tau / dt = {}", tau / dt)));
     }
+    // the delay history holds d + 2 states and derivatives
+    crate::limits::require("dt", d + 2.0, "MAX_STEPS", crate::limits::MAX_STEPS, "a delay history of tau / dt + 2 =")?;
     Ok(d as usize)
 }
 
@@ -209,6 +214,9 @@ pub fn simulate(sys: &System, ctrl: &Controller, s: &SimSettings, functional: Op
     if s.record_every == 0 {
         return Err(Error::invalid("record_every", "must be >= 1"));
     }
+    // the steps (time) and the recorded samples (memory), before anything is allocated
+    let steps = (s.t_end / s.dt).round();
+    crate::limits::require("t_end", steps, "MAX_STEPS", crate::limits::MAX_STEPS, "t_end / dt =")?;
     if let Some(h) = &s.history {
         if h.shape() != (d + 1, n) {
             return Err(Error::Dimension { field: "history".into(), expected: format!("{} x {n} (tau/dt + 1 rows)", d + 1), got: format!("{} x {}", h.nrows(), h.ncols()) });
@@ -327,6 +335,9 @@ pub fn simulate(sys: &System, ctrl: &Controller, s: &SimSettings, functional: Op
     }
     let mut diverged_at = None;
     for k in 0..=nsteps {
+        if k % 4096 == 0 {
+            crate::limits::check()?;
+        }
         let t = k as f64 * dt;
         // delayed states: grid k − d, half step, grid k − d + 1
         let j0 = k as isize - d as isize;

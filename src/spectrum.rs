@@ -62,7 +62,8 @@ pub fn spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize) ->
         return Spectrum { abscissa: f64::NEG_INFINITY, roots: vec![] };
     }
     let no_delay = tau == 0.0 || A1.iter().all(|&v| v == 0.0);
-    let eig = |M: DMatrix<f64>| -> Vec<Complex<f64>> { M.complex_eigenvalues().iter().copied().collect() };
+    // a decomposition that does not converge (non-finite or overflowing data) gives no roots
+    let eig = |M: DMatrix<f64>| -> Vec<Complex<f64>> { crate::linalg::complex_eigenvalues(M).unwrap_or_default() };
     let mut candidates = if no_delay {
         eig(A0 + A1)
     } else {
@@ -99,8 +100,43 @@ pub fn spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize) ->
         })
         .collect();
     roots.sort_by(|a, b| b.re.total_cmp(&a.re));
-    let abscissa = roots.first().map_or(f64::NEG_INFINITY, |r| r.re);
+    // no root found for n > 0: the decomposition failed (non-finite data), nothing is known
+    let abscissa = roots.first().map_or(f64::NAN, |r| r.re);
     Spectrum { abscissa, roots }
+}
+
+/// Check the input of [`spectrum_multi`] (and [`spectrum`]): square `n × n` matrices, finite,
+/// delays finite and `>= 0`, at least 2 nodes, and a collocation matrix of side `(nodes + 1) n`
+/// within [`crate::limits::MAX_SPECTRUM_SIDE`].
+pub fn check_input(A0: &DMatrix<f64>, delayed: &[(DMatrix<f64>, f64)], nodes: usize) -> crate::Result<()> {
+    use crate::Error;
+    let n = A0.nrows();
+    if A0.ncols() != n {
+        return Err(Error::Dimension { field: "A0".into(), expected: "a square matrix".into(), got: format!("{} x {}", n, A0.ncols()) });
+    }
+    if !crate::linalg::all_finite(A0) {
+        return Err(Error::NonFinite { field: "A0".into() });
+    }
+    for (k, (A, t)) in delayed.iter().enumerate() {
+        let field = if delayed.len() == 1 { "A1".to_string() } else { format!("delayed[{k}]") };
+        if A.shape() != (n, n) {
+            return Err(Error::Dimension { field, expected: format!("{n} x {n} (as A0)"), got: format!("{} x {}", A.nrows(), A.ncols()) });
+        }
+        if !crate::linalg::all_finite(A) {
+            return Err(Error::NonFinite { field });
+        }
+        if !(t.is_finite() && *t >= 0.0) {
+            let f = if delayed.len() == 1 { "tau".to_string() } else { format!("delayed[{k}]") };
+            return Err(Error::invalid(f, format!("delay must be finite and >= 0, got {t}")));
+        }
+    }
+    if nodes < 2 {
+        return Err(Error::invalid("nodes", format!("must be >= 2, got {nodes}")));
+    }
+    let side = (nodes as f64 + 1.0) * n as f64;
+    crate::limits::require("nodes", side, "MAX_SPECTRUM_SIDE", crate::limits::MAX_SPECTRUM_SIDE,
+        "a collocation matrix of side (nodes + 1) * n =")?;
+    Ok(())
 }
 
 /// Spectral abscissa with [`DEFAULT_NODES`] nodes.
@@ -169,7 +205,8 @@ pub fn spectrum_multi(A0: &DMatrix<f64>, delayed: &[(DMatrix<f64>, f64)], nodes:
             }
         }
     }
-    let mut cand: Vec<Complex<f64>> = M.complex_eigenvalues().iter().copied().filter(|z| z.is_finite()).collect();
+    let mut cand: Vec<Complex<f64>> =
+        crate::linalg::complex_eigenvalues(M).unwrap_or_default().into_iter().filter(|z| z.is_finite()).collect();
     cand.sort_by(|a, b| b.re.total_cmp(&a.re));
     let keep = (4 * n).min(cand.len());
     let mut roots: Vec<Complex<f64>> = cand[..keep]
@@ -180,7 +217,7 @@ pub fn spectrum_multi(A0: &DMatrix<f64>, delayed: &[(DMatrix<f64>, f64)], nodes:
         })
         .collect();
     roots.sort_by(|a, b| b.re.total_cmp(&a.re));
-    Spectrum { abscissa: roots.first().map_or(f64::NEG_INFINITY, |r| r.re), roots }
+    Spectrum { abscissa: roots.first().map_or(f64::NAN, |r| r.re), roots }
 }
 
 fn newton_multi(A0: &DMatrix<f64>, terms: &[&(DMatrix<f64>, f64)], s0: Complex<f64>) -> Option<Complex<f64>> {

@@ -200,9 +200,45 @@ pub struct Synthesis {
     pub solves: Vec<String>,
 }
 
+/// Refuse a synthesis larger than the limits of [`crate::limits`] before any solve: the states
+/// (and each inner dimension: inputs, `G`, `D`, `E`) against `MAX_SYNTH_STATES`, the lengths of
+/// the grids (each point is a solve) and the solver's iteration limit.
+pub fn check_size(sys: &System, method: Method, settings: &SynthesisSettings) -> Result<()> {
+    use crate::limits::{require, MAX_SYNTH_STATES};
+    let u = &sys.uncertainty;
+    let dims = [
+        ("A", sys.nstates(), "states"),
+        ("B", sys.ninputs(), "inputs"),
+        ("G", sys.G.ncols(), "columns of G"),
+        ("uncertainty.DA", u.DA.ncols(), "columns of DA"),
+        ("uncertainty.EA", u.EA.nrows(), "rows of EA"),
+        ("uncertainty.DB", u.DB.ncols(), "columns of DB"),
+        ("uncertainty.EB", u.EB.nrows(), "rows of EB"),
+    ];
+    for (field, k, what) in dims {
+        require(field, k as f64, "MAX_SYNTH_STATES", MAX_SYNTH_STATES, &format!("a synthesis with {what}:"))?;
+    }
+    for (field, len, used) in [
+        ("gamma_grid", settings.gamma_grid.len(), method == Method::Paper),
+        ("dd_deltas", settings.dd_deltas.len(), method == Method::Dd),
+    ] {
+        if len == 0 && used {
+            return Err(Error::invalid(field, "must not be empty"));
+        }
+        if len > 64 {
+            return Err(Error::Limit { field: field.into(), message: format!("{len} values exceed the limit of 64 (each is a solve)") });
+        }
+    }
+    if settings.solver.max_iter == 0 || settings.solver.max_iter > 10_000 {
+        return Err(Error::Limit { field: "max_iter".into(), message: format!("must be 1 to 10000, got {}", settings.solver.max_iter) });
+    }
+    Ok(())
+}
+
 /// Synthesise a controller for `sys` with `method`.
 pub fn synthesize(sys: &System, method: Method, settings: &SynthesisSettings) -> Result<Synthesis> {
     sys.validate()?;
+    check_size(sys, method, settings)?;
     if !(settings.margin.is_finite() && settings.margin > 0.0) {
         return Err(Error::invalid("margin", "must be finite and > 0"));
     }

@@ -436,6 +436,15 @@ impl System {
         if n == 0 {
             return Err(Error::invalid("A", "must have at least one state"));
         }
+        {
+            use crate::limits::{require, MAX_INPUTS, MAX_STATES};
+            require("A", n as f64, "MAX_STATES", MAX_STATES, "states:")?;
+            let u = &self.uncertainty;
+            for (field, k) in [("B", self.B.ncols()), ("C", self.C.nrows()), ("G", self.G.ncols()),
+                               ("DA", u.DA.ncols()), ("EA", u.EA.nrows()), ("DB", u.DB.ncols()), ("EB", u.EB.nrows())] {
+                require(field, k as f64, "MAX_INPUTS", MAX_INPUTS, "an inner dimension of")?;
+            }
+        }
         dim("A", &self.A, Some(n), Some(n))?;
         dim("A1", &self.A1, Some(n), Some(n))?;
         dim("B", &self.B, Some(n), None)?;
@@ -663,6 +672,7 @@ impl SystemFile {
 
 /// Parse a system file's text; `path` names it in errors (with TOML's line and column).
 pub fn parse_system_toml(text: &str, path: &str) -> Result<System> {
+    crate::limits::require(path, text.len() as f64, "MAX_FILE_BYTES", crate::limits::MAX_FILE_BYTES, "a file of bytes:")?;
     let file: SystemFile = toml::from_str(text).map_err(|e| Error::Parse {
         path: path.into(),
         message: e.to_string().lines().filter(|l| !l.trim().is_empty()).collect::<Vec<_>>().join(" "),

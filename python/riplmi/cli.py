@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import re
 import sys
 from typing import Any, Sequence
 
@@ -53,13 +55,26 @@ def _finite(name: str, kind: type = float, positive: bool = False, nonneg: bool 
     return parse
 
 
-def _system(args: argparse.Namespace):
-    opts: dict[str, Any] = {}
-    for key in ("uncertainty_scale", "lipschitz", "tau"):
-        v = getattr(args, key, None)
-        if v is not None:
-            opts[key] = v
-    return systems.resolve(args.system, **opts)
+def _given(args: argparse.Namespace) -> dict[str, Any]:
+    return {k: getattr(args, k) for k in ("uncertainty_scale", "lipschitz", "tau") if getattr(args, k, None) is not None}
+
+
+def _check_options_used(args: argparse.Namespace, *specs: str | None) -> None:
+    """An option (``--lipschitz``, ``--uncertainty-scale``) given to systems none of which uses it
+    is an error, not silently ignored."""
+    for k in _given(args):
+        if not any(s is not None and systems.uses(s, k) for s in specs):
+            names = " or ".join(repr(s) for s in specs if s is not None)
+            users = [n for n, o in systems.OPTIONS.items() if k in o]
+            raise UsageError(f"--{k.replace('_', '-')}: not used by {names} (only by {', '.join(users)})")
+
+
+def _system(args: argparse.Namespace, spec: str | None = None, *, also: tuple[str | None, ...] = ()):
+    """The system ``spec`` (default ``--system``) with the options it uses; an option used by
+    neither it nor the systems in ``also`` is an error."""
+    spec = args.system if spec is None else spec
+    _check_options_used(args, spec, *also)
+    return systems.resolve(spec, **{k: v for k, v in _given(args).items() if systems.uses(spec, k)})
 
 
 def _fmt_matrix(M: np.ndarray | None) -> str:
@@ -115,6 +130,11 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
     return 0 if result.feasible else 1
 
 
+def _g(v: Any, spec: str = ".4g") -> str:
+    """A figure for the text output; ``-`` where there is none (a non-finite value is null)."""
+    return "-" if v is None else format(v, spec)
+
+
 def _vec(v: list[float | None]) -> str:
     return "[" + ", ".join("free" if x is None else f"{x:.4g}" for x in v) + "]"
 
@@ -133,24 +153,51 @@ def _x0(text: str) -> list[float]:
     return v
 
 
+#: Options whose value is a comma-separated list of numbers that may start with a minus sign.
+LIST_OPTIONS = ("--x0",)
+
+
+def _join_negative_lists(argv: list[str]) -> list[str]:
+    """``--x0 -5,8,4`` as ``--x0=-5,8,4``: argparse takes a value that starts with ``-`` and is
+    not a plain number for an option, so the README's ``simulate --x0 -5,8,4`` would fail."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in LIST_OPTIONS and i + 1 < len(argv) and re.match(r"^-(\d|\.\d|inf|nan)", argv[i + 1], re.IGNORECASE):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi simulate``: one DDE run; exit 0 when its outcome is ``converged``, 1 when ``bounded``
     or ``diverged`` (or no controller exists)."""
     from riplmi import controller, recording
     from riplmi.simulation import simulate as run
 
-    for path in (args.save, args.plot):
-        if path:
-            recording.check_writable(path)
-    sys_ = _system(args)
-    x0 = args.x0 or DEFAULT_X0.get(sys_.name)
+    from riplmi import checks
+
+    if args.save is not None:
+        checks.out_file("--save", args.save, (".rrd",))
+    if args.plot is not None:
+        checks.out_file("--plot", args.plot, (".png",))
+    if args.t_end <= 0:
+        raise UsageError(f"--t-end: must be > 0 (a run of no length has no outcome), got {args.t_end:g}")
+    if args.design_system is not None:
+        checks.string("--design-system", args.design_system)
+    sys_ = _system(args, also=(args.design_system,))
+    x0 = args.x0 if args.x0 is not None else DEFAULT_X0.get(sys_.name)
     if x0 is None:
         raise UsageError("--x0: required for a system from a file")
     if len(x0) != sys_.nstates:
         raise UsageError(f"--x0: expected {sys_.nstates} values for {sys_.name}, got {len(x0)}")
-    design = systems.resolve(args.design_system, **{k: v for k, v in dict(
-        uncertainty_scale=args.uncertainty_scale, lipschitz=args.lipschitz, tau=args.tau).items() if v is not None}) \
-        if args.design_system else None
+    checks.require("--t-end", round(args.t_end / args.dt), "MAX_STEPS", "--t-end / --dt =")
+    checks.require("--dt", round(sys_.tau / args.dt) + 2, "MAX_STEPS", "a delay history of tau / dt + 2 =")
+    design = _system(args, args.design_system, also=(args.system,)) if args.design_system else None
     try:
         gain = controller.resolve(args.controller, sys_, synthesis_system=design)
     except controller.NoController as e:
@@ -171,15 +218,16 @@ def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
     if args.json:
         out.write(json.dumps(jsonable(m), allow_nan=False) + "\n")
     else:
-        bound = "" if m["ultimate_bound"] is None else f", ultimate bound {m['ultimate_bound']:.4g}"
+        g = _g
+        bound = "" if m["ultimate_bound"] is None else f", ultimate bound {g(m['ultimate_bound'])}"
         out.write(
             f"{title}: {m['outcome']} ({m['test']}: {m['evidence']})\n"
-            f"  |x(T)| = {m['norm_end']:.4g}{bound}, numerical floor {m['floor']:.3g}, max |u| = {m['max_abs_u']:.4g}, "
-            f"spectral abscissa of the linearisation {m['spectral_abscissa']:.4f}\n"
+            f"  |x(T)| = {g(m['norm_end'])}{bound}, numerical floor {g(m['floor'], '.3g')}, max |u| = {g(m['max_abs_u'])}, "
+            f"spectral abscissa of the linearisation {g(m['spectral_abscissa'], '.4f')}\n"
         )
         if "u_rms" in m:
-            out.write(f"  control after {m['transient']:g} s: RMS {m['u_rms']:.4g}, total variation {m['u_tv_per_s']:.4g}/s, "
-                      f"chatter (RMS above ~10 Hz) {m['u_hf_rms']:.4g}\n")
+            out.write(f"  control after {g(m['transient'], 'g')} s: RMS {g(m['u_rms'])}, total variation {g(m['u_tv_per_s'])}/s, "
+                      f"chatter (RMS above ~10 Hz) {g(m['u_hf_rms'])}\n")
     return 0 if m["outcome"] == "converged" else 1
 
 
@@ -187,8 +235,12 @@ def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi run``: a closed-loop scenario of the MuJoCo pendulum; exit 0 when it passed."""
     from riplmi import closed_loop
 
-    if args.spawn and args.connect:
+    if args.spawn and args.connect is not None:
         raise UsageError("--spawn and --connect exclude each other")
+    if args.connect is not None and not args.connect.strip():
+        raise UsageError("--connect: must not be empty (host:port or a rerun+http URL)")
+    if args.gain is not None and not args.gain:
+        raise UsageError("--gain: must not be empty")
     for name in ("tau", "measurement_delay", "actuation_delay"):
         v = getattr(args, name)
         if v is not None and v < 0:
@@ -250,9 +302,12 @@ def validate(args: argparse.Namespace, out=sys.stdout) -> int:
 
     from riplmi import validate as v
 
-    matrix = v.load_matrix(args.matrix or v.DEFAULT_MATRIX, gain=args.gain)
-    if args.gain and not _os.path.exists(args.gain):
+    from riplmi import outdir
+
+    outdir.check_out_dir("--out", args.out)
+    if args.gain is not None and not _os.path.isfile(args.gain):
         raise UsageError(f"--gain: no such file: {args.gain}")
+    matrix = v.load_matrix(args.matrix if args.matrix is not None else v.DEFAULT_MATRIX, gain=args.gain)
     quiet = not sys.stderr.isatty() or _os.environ.get("CI")
     data = v.validate(matrix, args.out, jobs=args.jobs, seed=args.seed, record_all=args.record_all,
                       progress=None if quiet else sys.stderr)
@@ -268,9 +323,11 @@ def validate(args: argparse.Namespace, out=sys.stdout) -> int:
 
 def reproduce(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi reproduce --out DIR``: the paper's examples, figures, recordings and report."""
-    from riplmi import report
+    from riplmi import outdir, report
 
-    summary = report.reproduce(args.out, progress=sys.stderr if sys.stderr.isatty() else None)
+    # the report module's writer, with the checks, the lock and the kept mode of riplmi.outdir
+    progress = sys.stderr if sys.stderr.isatty() else None
+    summary = outdir.write_atomically(args.out, lambda d: report._reproduce_into(d, progress))
     out.write(summary + "\n")
     return 0
 
@@ -305,11 +362,18 @@ def parse_variant(items: list[str]) -> dict[str, Any]:
         if key not in types:
             raise UsageError(f"--variant: unknown parameter '{key}' (known: {', '.join(sorted(types))})")
         t = types[key]
+        if t == "bool":
+            low = value.strip().lower()
+            if low not in ("1", "true", "yes", "on", "0", "false", "no", "off"):
+                raise UsageError(f"--variant: {key}: not a bool (true/false, yes/no, 1/0): {value!r}")
+            out[key] = low in ("1", "true", "yes", "on")
+            continue
         try:
-            out[key] = (value.lower() in ("1", "true", "yes")) if t == "bool" else int(value) if t == "int" else (
-                value if t == "str" else float(value))
+            out[key] = int(value) if t == "int" else (value if t == "str" else float(value))
         except ValueError:
             raise UsageError(f"--variant: {key}: not a {t}: {value!r}") from None
+        if t == "float" and not math.isfinite(out[key]):
+            raise UsageError(f"--variant: {key}: must be finite, got {value!r}")
     return out
 
 
@@ -470,18 +534,50 @@ def _bench(args: argparse.Namespace, out=sys.stdout) -> int:
     return getattr(bench, args.what)(repeat=args.repeat, out=out)
 
 
+def _sigterm(signum, frame):  # noqa: ARG001
+    # SIGTERM (what CI sends on cancel) stops the work as Ctrl-C does: cleanly, nothing half-written
+    raise KeyboardInterrupt
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return text or type(e).__name__
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``riplmi`` command."""
+    """Entry point of the ``riplmi`` command.
+
+    Exit codes: 0 success, 1 a negative result, 2 bad input (one line on stderr naming the field),
+    3 an internal error (one line; ``RIPLMI_TRACEBACK=1`` prints the traceback), 130 interrupted
+    (Ctrl-C or SIGTERM; what was complete is kept, nothing half-written is left)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _sigterm)
     parser = _parser()
-    args = parser.parse_args(argv)
+    raw = list(sys.argv[1:] if argv is None else argv)
+    cmd = "riplmi"
     try:
+        args = parser.parse_args(_join_negative_lists(raw))
+        cmd = f"riplmi {args.command}"
         return int(args.func(args))
     except RiplmiError as e:
-        print(f"riplmi {args.command}: error: {e}", file=sys.stderr)
+        print(f"{cmd}: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"riplmi {args.command}: interrupted (what was recorded is saved)", file=sys.stderr)
+        print(f"{cmd}: interrupted (what was complete is saved, nothing half-written is left)", file=sys.stderr)
         return 130
+    except SystemExit:
+        raise
+    except BrokenPipeError:
+        return 1
+    except Exception as e:  # noqa: BLE001 - a bug, not bad input: one line, the traceback on request
+        if os.environ.get("RIPLMI_TRACEBACK"):
+            raise
+        print(f"{cmd}: internal error: {type(e).__name__}: {_one_line(e)} "
+              "(a bug in riplmi; RIPLMI_TRACEBACK=1 shows where)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

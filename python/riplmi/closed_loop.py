@@ -128,6 +128,32 @@ def _resolve_gain(spec: str, design_system: str, lipschitz: float, tau: float, _
     return g.F, g.feedforward, info, g.functional
 
 
+def check_entry(sc: Scenario, *, save: Any, spawn: Any, connect: Any, progress: Any, stream_every: Any) -> None:
+    """Everything :func:`run` is given, checked before any work: the outputs, and the sizes (the
+    run's physics steps and the delay histories against ``MAX_RUN_STEPS``, the loop's delay lines
+    against ``MAX_DELAY_STEPS``), with the timing on the physics grid (:func:`loop_steps`)."""
+    from riplmi import checks
+    from riplmi.plant import RipVariant
+
+    if save is not None:
+        checks.out_file("--save", save, (".rrd",))
+    checks.flag("spawn", spawn)
+    if connect is not None:
+        checks.string("--connect", connect)
+        if spawn:
+            raise RiplmiError("--spawn and --connect exclude each other")
+    if progress is not None and not callable(getattr(progress, "write", None)):
+        raise RiplmiError(f"progress: must be a text stream (with write), got {type(progress).__name__}")
+    checks.number("stream_every", stream_every, gt=0.0)
+    dt = float(RipVariant(**sc.variant).timestep)
+    for field, seconds in (("duration", sc.duration), ("tau", sc.tau)):
+        checks.require(field, seconds / dt, "MAX_RUN_STEPS", f"{seconds:g} s at the physics timestep {dt:g} s: physics steps")
+    steps = loop_steps(sc, dt)
+    for field in ("measurement_delay", "actuation_delay"):
+        checks.require(field, steps[field], "MAX_DELAY_STEPS", "control periods of delay:")
+        checks.require(field, steps[field] * steps["period"], "MAX_RUN_STEPS", "physics steps of delay:")
+
+
 def loop_steps(sc: Scenario, dt: float) -> dict[str, int]:
     """The loop's timing in whole steps: the control period and the latency in physics steps of
     ``dt``, the measurement and actuation delays in control periods; a one-line error naming the
@@ -226,6 +252,8 @@ def run(
     """
     import mujoco
 
+    if not isinstance(scenario, (str, Scenario)):
+        raise RiplmiError(f"scenario: must be a scenario name or a Scenario, got {type(scenario).__name__}")
     sc = scenarios.get(scenario) if isinstance(scenario, str) else scenario
     timestep = changes.pop("timestep", None)
     unknown = [k for k in changes if k not in scenarios.FIELDS or k == "name"]
@@ -237,9 +265,10 @@ def run(
                   controller=gain_file, **changes)
     from riplmi import recording
 
+    check_entry(sc, save=save, spawn=spawn, connect=connect, progress=progress, stream_every=stream_every)
     if save:
         recording.check_writable(save)
-    url = check_connect(connect) if connect else None
+    url = check_connect(connect) if connect is not None else None
     model, data = plant.load_rip(**sc.variant)
     dt = model.opt.timestep
     steps = loop_steps(sc, dt)

@@ -74,28 +74,15 @@ def printed(system_name: str) -> dict[str, np.ndarray] | None:
 
 
 def _from_file(path: str, system: System) -> Gain:
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except OSError as e:
-        raise RiplmiError(f"controller: cannot read {path}: {e.strerror}") from None
-    try:
-        data: dict[str, Any] = json.loads(raw) if path.endswith(".json") else tomllib.loads(raw.decode())
-    except (ValueError, UnicodeDecodeError) as e:
-        raise RiplmiError(f"controller: {path}: not valid {'JSON' if path.endswith('.json') else 'TOML'}: {e}") from None
-    if "F" not in data or data["F"] is None:
-        raise RiplmiError(f"controller: {path}: no gain 'F' in the file")
-    try:
-        F = np.array(data["F"], dtype=float, ndmin=2)
-    except (TypeError, ValueError):
-        raise RiplmiError(f"controller: {path}: F is not a numeric matrix") from None
+    from riplmi import checks
+
+    text = checks.read_file("controller", path)
+    F = np.array(_native.parse_gain(text, path, json=path.lower().endswith(".json")))
     if F.shape != (system.ninputs, system.nstates):
         raise RiplmiError(
             f"controller: {path}: F is {F.shape[0]} x {F.shape[1]}, the system needs "
             f"{system.ninputs} x {system.nstates}"
         )
-    if not np.all(np.isfinite(F)):
-        raise RiplmiError(f"controller: {path}: F contains a non-finite value")
     return Gain(F=F, feedforward=system.b_inverse() @ system.f0, source=path)
 
 
@@ -111,12 +98,18 @@ def resolve(spec: str | np.ndarray, system: System, *, synthesis_system: System 
         The system to synthesise on (default ``system``), e.g. ``rip-linearized`` for the
         ``rip-paper`` plant.
     """
+    from riplmi import checks
+
+    checks.system("system", system)
+    if synthesis_system is not None:
+        checks.system("synthesis_system", synthesis_system)
     ff = system.b_inverse() @ system.f0
     if isinstance(spec, np.ndarray):
-        F = np.array(spec, dtype=float, ndmin=2)
+        F = checks.matrix("controller", spec)
         if F.shape != (system.ninputs, system.nstates):
             raise RiplmiError(f"controller: F is {F.shape}, the system needs ({system.ninputs}, {system.nstates})")
         return Gain(F=F, feedforward=ff, source="array")
+    spec = checks.string("controller", spec)
     if spec == "paper":
         p = printed(system.name)
         if p is None:
@@ -146,6 +139,14 @@ def loop_controller(
     """The Rust loop controller (``u = sat(F x − B⁺ f(0))`` with delay lines) from a
     :class:`Gain`, a verified :class:`Synthesis` (``riplmi.synthesize(...)``), or a gain array
     (the paper's printed one, or a user's)."""
+    from riplmi import checks
+
+    saturation = checks.number("saturation", saturation, gt=0.0, none=True)
+    for k, v in (("measurement_delay_steps", measurement_delay_steps), ("actuation_delay_steps", actuation_delay_steps)):
+        checks.integer(k, v, ge=0)
+        checks.require(k, v, "MAX_DELAY_STEPS", "a delay line of")
+    checks.integer("nsim", nsim, ge=1)
+    checks.require("nsim", nsim, "MAX_DELAY_STEPS", "loops:")
     if isinstance(source, Synthesis):
         if not source.feasible:
             raise NoController(source)
@@ -153,10 +154,10 @@ def loop_controller(
     elif isinstance(source, Gain):
         F, ff = source.F, source.feedforward
     else:
-        F = np.array(source, dtype=float, ndmin=2)
+        F = checks.matrix("source", source)
         ff = np.zeros(F.shape[0])
     if feedforward is not None:
-        ff = np.asarray(feedforward, dtype=float).ravel()
+        ff = checks.vector("feedforward", feedforward, length=F.shape[0])
     return _native.Controller(np.ascontiguousarray(F, dtype=float), np.ascontiguousarray(ff, dtype=float),
                               saturation=saturation, measurement_delay_steps=measurement_delay_steps,
                               actuation_delay_steps=actuation_delay_steps, nsim=nsim)

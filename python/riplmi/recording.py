@@ -27,6 +27,8 @@ APPLICATION_ID = "riplmi"
 def check_writable(path: str) -> None:
     """Raise a one-line error if ``path`` cannot be written (before any work starts)."""
     d = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise RiplmiError(f"{path}: is a directory, not a file")
     if not os.path.isdir(d):
         raise RiplmiError(f"{path}: directory {d} does not exist")
     if not os.access(d, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):

@@ -268,6 +268,12 @@ def jsonable(o: Any) -> Any:
     return o
 
 
+def _cell(v: Any) -> str:
+    """Text for a Markdown table cell: ``|`` escaped (``|P - P^T|`` would end the cell), line
+    breaks as spaces."""
+    return " ".join(str(v).split()).replace("|", "\\|")
+
+
 def _markdown(data: dict[str, Any]) -> str:
     L: list[str] = ["# Reproduction of the paper's examples", ""]
     L += ["Simulated exactly as printed: RK4 by the method of steps, dt = %g s, Hermite interpolation of the "
@@ -284,11 +290,11 @@ def _markdown(data: dict[str, Any]) -> str:
             claim = "converges (figures)" if r["controller"] == "paper" else "-"
             if not r.get("simulated"):
                 why = "; ".join(f"{s['status']} on {s['design']} x{s['uncertainty_scale']:g}" for s in r.get("synthesis", []))
-                L.append(f"| {r['controller']} | {claim} | no controller: {why} | - | - | - | - | - | - | - | - | - | - |")
+                L.append(f"| {_cell(r['controller'])} | {claim} | no controller: {_cell(why)} | - | - | - | - | - | - | - | - | - | - |")
                 continue
             m = r["metrics"]
             ratios = ", ".join(_fmt(x, ".3g") for x in m["envelope_ratios"]) or "-"
-            L.append(f"| {r['label']} | {claim} | **{m['outcome']}** | {m['test']} | {_fmt(m['t_diverged'])} | {_fmt(m['norm_end'])} | "
+            L.append(f"| {_cell(r['label'])} | {claim} | **{m['outcome']}** | {m['test']} | {_fmt(m['t_diverged'])} | {_fmt(m['norm_end'])} | "
                      f"{_fmt(m['ultimate_bound'])} | {ratios} | {_fmt(m['envelope_rate'], '.3g')} | {_fmt(m['max_abs_u'])} | "
                      f"{_fmt(m.get('u_rms'))}, {_fmt(m.get('u_tv_per_s'))}, {_fmt(m.get('u_hf_rms'))} | {_fmt(m['spectral_abscissa'])} | "
                      f"{'yes' if r['controller'] != 'paper' else 'no (no valid certificate)'} |")
@@ -298,9 +304,9 @@ def _markdown(data: dict[str, Any]) -> str:
     L += ["## LMI status", "", "| system | method | status | claim | reason |", "|---|---|---|---|---|"]
     for sysname, rows in data["lmi"].items():
         for method, r in rows.items():
-            L.append(f"| {sysname} | {method} | {r['status']} | {r['claim']} | {r['reason']} |")
+            L.append(f"| {_cell(sysname)} | {method} | {r['status']} | {r['claim']} | {_cell(r['reason'])} |")
     L += ["", "## Consistency of the printed matrices (ERRATA §7)", "", "| example | check | holds | detail |", "|---|---|---|---|"]
     for c in data["consistency_checks"]:
-        L.append(f"| {c['example']} | {c['check']} | {_fmt(c['holds'])} | {c['detail']} |")
+        L.append(f"| {c['example']} | {_cell(c['check'])} | {_fmt(c['holds'])} | {_cell(c['detail'])} |")
     L.append("")
     return "\n".join(L)

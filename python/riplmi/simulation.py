@@ -60,14 +60,25 @@ def simulate(
     control quality of ``u`` too, as for the MuJoCo runs (``saturated_fraction`` against
     ``saturation``, ``u_tv_per_s``, ``u_rms``, ``u_hf_rms``), over ``t >= transient``.
     """
-    x0 = np.asarray(x0, dtype=float).ravel()
-    for name, v in (("dt", dt), ("t_end", t_end)):
-        if not math.isfinite(v):
-            raise RiplmiError(f"{name}: must be finite, got {v}")
+    from riplmi import checks
+
+    checks.system("system", system)
+    if not isinstance(gain, Gain):
+        raise RiplmiError(f"gain: must be a riplmi.controller.Gain (controller.resolve(...)), got {type(gain).__name__}")
+    x0 = checks.vector("x0", x0, length=system.nstates)
+    dt = checks.number("dt", dt, gt=0.0)
+    # a run of zero length has no outcome to decide
+    t_end = checks.number("t_end", t_end, gt=0.0)
+    checks.require("t_end", round(t_end / dt), "MAX_STEPS", "t_end / dt =")
+    checks.require("dt", round(system.tau / dt) + 2, "MAX_STEPS", "a delay history of tau / dt + 2 =")
+    uncertainty = checks.flag("uncertainty", uncertainty)
+    sgn_smoothing = checks.number("sgn_smoothing", sgn_smoothing, gt=0.0, none=True)
+    divergence_bound = checks.number("divergence_bound", divergence_bound, gt=0.0)
+    record_every = checks.integer("record_every", record_every, ge=1)
+    saturation = checks.number("saturation", saturation, gt=0.0, none=True)
+    transient = checks.number("transient", transient, ge=0.0)
     fun = gain.functional or {}
-    hist = None if history is None else np.ascontiguousarray(np.asarray(history, dtype=float))
-    if hist is not None and hist.ndim != 2:
-        raise RiplmiError("history: expected a 2-D array (tau/dt + 1, nstates)")
+    hist = checks.matrix("history", history, shape=(None, system.nstates), none=True)
     time, states, inputs, outputs, lyap, summary = _native.simulate(
         system, np.ascontiguousarray(gain.F, dtype=float), np.ascontiguousarray(gain.feedforward, dtype=float),
         x0.tolist(), dt=float(dt), t_end=float(t_end), history=hist, uncertainty=uncertainty,

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from riplmi import _native
-from riplmi._native import System
+from riplmi._native import RiplmiError, System
 
 __all__ = ["Synthesis", "synthesize", "METHODS"]
 
@@ -108,9 +108,25 @@ def synthesize(
     max_iter, tol : optional
         Solver iteration limit and tolerance.
     """
+    from riplmi import checks
+
+    checks.system("system", system)
+    method = checks.string("method", method, choices=METHODS)
+    margin = checks.number("margin", margin, gt=0.0, none=True)
+    moderate_gain = checks.flag("moderate_gain", moderate_gain)
+    grids = {}
+    for k, v in (("gamma_grid", gamma_grid), ("dd_deltas", dd_deltas)):
+        if v is not None:
+            if isinstance(v, (str, bytes)) or np.ndim(v) != 1:
+                raise RiplmiError(f"{k}: must be a list of numbers")
+            grids[k] = [checks.number(k, x, gt=0.0) for x in v]
+            if not grids[k]:
+                raise RiplmiError(f"{k}: must not be empty")
+    max_iter = checks.integer("max_iter", max_iter, ge=1, le=10000, none=True)
+    tol = checks.number("tol", tol, gt=0.0, none=True)
     r = _native.synthesize(
-        system, method, margin=margin, moderate_gain=moderate_gain, gamma_grid=gamma_grid,
-        dd_deltas=dd_deltas, max_iter=max_iter, tol=tol,
+        system, method, margin=margin, moderate_gain=moderate_gain, gamma_grid=grids.get("gamma_grid"),
+        dd_deltas=grids.get("dd_deltas"), max_iter=max_iter, tol=tol,
     )
     d = json.loads(r.to_json())
     return Synthesis(

@@ -92,12 +92,19 @@ class Matrix:
 
 def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matrix:
     """Parse and check a matrix file; a :class:`MatrixError` names the file, line and key."""
+    from riplmi import checks
+
+    if not isinstance(path, (str, os.PathLike)) or not os.fspath(path):
+        raise MatrixError(f"--matrix: must be a path, got {path!r}")
+    path = os.fspath(path)
     try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except OSError as e:
-        raise MatrixError(f"{path}: cannot read: {e.strerror}") from None
+        raw = checks.read_file("--matrix", path, binary=True)
+    except RiplmiError as e:
+        raise MatrixError(str(e).replace("--matrix: cannot read ", "").replace("--matrix: ", "", 1)
+                          if "cannot read" in str(e) else str(e)) from None
     text = raw.decode("utf-8", errors="replace")
+    if not text.strip():
+        raise MatrixError(f"{path}: the file is empty: a matrix needs at least one [scenario.NAME] table")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -110,7 +117,17 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
     def err(section: list[str], key: str | None, msg: str) -> MatrixError:
         line = _line_of(text, section, key)
         where = ".".join(section + ([key] if key else []))
-        return MatrixError(f"{path}:{line}: {where}: {msg}")
+        # a key the file does not spell out (a default) has no line: name the file alone
+        return MatrixError(f"{path}:{line}: {where}: {msg}" if line else f"{path}: {where}: {msg}")
+
+    def guard(section: list[str], key: str | None, fn, *a, **kw):
+        """``fn(*a, **kw)``, its one-line RiplmiError as a MatrixError at ``section.key``."""
+        try:
+            return fn(*a, **kw)
+        except MatrixError:
+            raise
+        except RiplmiError as e:
+            raise err(section, key, str(e)) from None
 
     for top in data:
         if top not in ("defaults", "scenario", "margins", "sweep"):
@@ -147,6 +164,7 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
                 raise err(sec, "expect_outcome", f"must be one of {', '.join(DDE_OUTCOMES)}, got {d['expect_outcome']!r}")
             if "description" not in d:
                 raise err(sec, None, "needs a description")
+            _check_dde(d, sec, err, guard, "uncertainty_scale" in t)
             out[name] = d
             continue
         if t.get("kind", "mujoco") != "mujoco":
@@ -186,6 +204,7 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
         try:
             s = replace(base, name=name, **kw)
             s.validate()
+            _check_mujoco(s)
         except RiplmiError as e:
             msg = str(e)
             key = msg.split(":", 1)[0].split(".")[-1]
@@ -193,17 +212,38 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
         out[name] = s
     margins = data.get("margins")
     if margins is not None:
+        if not isinstance(margins, dict):
+            raise err([], "margins", "must be a table [margins]")
         for k in margins:
             if k not in _MARGIN_KEYS:
                 raise err(["margins"], k, f"unknown key (known: {', '.join(sorted(_MARGIN_KEYS))})")
-        if margins.get("scenario", "balance") not in {**builtin, **out}:
+        if not isinstance(margins.get("scenario", "balance"), str) or margins.get("scenario", "balance") not in {**builtin, **out}:
             raise err(["margins"], "scenario", "unknown scenario")
-        if not isinstance(margins.get("controllers", ["di"]), list) or not margins.get("controllers", ["di"]):
+        if isinstance(out.get(margins.get("scenario", "balance")), dict):
+            raise err(["margins"], "scenario", "must be a MuJoCo scenario, not a dde one")
+        ctrls = margins.get("controllers", ["di"])
+        if not isinstance(ctrls, list) or not ctrls:
             raise err(["margins"], "controllers", "must be a non-empty list")
+        for c in ctrls:
+            guard(["margins"], "controllers", _check_rip_controller, "controllers", c)
+        if len(set(map(str, ctrls))) != len(ctrls):
+            raise err(["margins"], "controllers", "lists a controller twice")
+        for k, lo in (("duration", 0.0), ("max_delay", 0.0)):
+            if k in margins:
+                guard(["margins"], k, checks.number, k, margins[k], gt=lo)
+        if "max_delay" in margins:
+            guard(["margins"], "max_delay", checks.require, "max_delay", float(margins["max_delay"]), "MAX_MARGIN_DELAY",
+                  "a delay (s) of")
+        mname, mbase = guard(["margins"], "scenario", _section_scenario, Matrix(path, out, None, None), margins)
+        for c in ctrls:
+            guard(["margins"], "duration", _check_mujoco, mbase.with_(controller=c))
     sweep = data.get("sweep")
     if sweep is not None:
+        from riplmi import sweep as sw
         from riplmi.sweep import AXES
 
+        if not isinstance(sweep, dict):
+            raise err([], "sweep", "must be a table [sweep]")
         for k in sweep:
             if k not in _SWEEP_KEYS:
                 raise err(["sweep"], k, f"unknown key (known: {', '.join(sorted(_SWEEP_KEYS))})")
@@ -224,9 +264,101 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
         n = sweep.get("samples", 64)
         if method == "monte-carlo" and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
             raise err(["sweep"], "samples", "must be a whole number >= 1")
-        if sweep.get("scenario", "balance") not in {**builtin, **out}:
+        if not isinstance(sweep.get("scenario", "balance"), str) or sweep.get("scenario", "balance") not in {**builtin, **out}:
             raise err(["sweep"], "scenario", "unknown scenario")
+        if isinstance(out.get(sweep.get("scenario", "balance")), dict):
+            raise err(["sweep"], "scenario", "must be a MuJoCo scenario, not a dde one")
+        if "seed" in sweep:
+            guard(["sweep"], "seed", checks.integer, "seed", sweep["seed"], ge=0)
+        if "duration" in sweep:
+            guard(["sweep"], "duration", checks.number, "duration", sweep["duration"], gt=0.0)
+        count = n if method == "monte-carlo" else int(np.prod([len(v) for v in axes.values()], dtype=float))
+        guard(["sweep"], "samples" if method == "monte-carlo" else "grid", checks.require,
+              "samples" if method == "monte-carlo" else "grid", count, "MAX_SWEEP_SAMPLES", "samples:")
+        _, sbase = guard(["sweep"], "scenario", _section_scenario, Matrix(path, out, None, None), sweep)
+        guard(["sweep"], "duration", _check_mujoco, sbase)
+        for ax, vals in axes.items():
+            # every value a sample can take must make a scenario that runs (the ends of a range)
+            for v in (vals if method == "grid" else [vals[0], vals[-1]]):
+                if ax == "tau":
+                    if method == "monte-carlo":
+                        v = round(v / sw.TAU_GRID) * sw.TAU_GRID
+                    guard(["sweep", axes_key], ax, _check_tau, sbase, float(v))
+                else:
+                    guard(["sweep", axes_key], ax, lambda v=v: sbase.with_(variant={**sbase.variant, ax: float(v)}))
+    if gain is not None:
+        _check_rip_controller("--gain", gain)
     return Matrix(path=path, scenarios=out, margins=margins, sweep=sweep)
+
+
+def _check_tau(sc: Scenario, tau: float) -> None:
+    if not tau >= 0:
+        raise RiplmiError(f"tau must be >= 0, got {tau:g}")
+    _check_mujoco(sc.with_(tau=tau))
+
+
+def _check_rip_controller(field: str, spec: Any) -> None:
+    """A controller of the MuJoCo pendulum: ``paper``, ``di``, ``dd`` or a gain file with a 1 x 4
+    ``F``; checked before any run."""
+    from riplmi import _native, checks
+
+    spec = checks.string(field, spec)
+    if spec in ("paper", "di", "dd"):
+        return
+    if not (os.path.isfile(spec) or spec.endswith((".toml", ".json"))):
+        raise RiplmiError(f"{field}: unknown controller '{spec}' (paper, di, dd, or a .toml/.json file with F)")
+    text = checks.read_file(field, spec)
+    F = _native.parse_gain(text, spec, json=spec.lower().endswith(".json"))
+    if F.shape != (1, 4):
+        raise RiplmiError(f"{field}: {spec}: F is {F.shape[0]} x {F.shape[1]}, the pendulum needs 1 x 4")
+
+
+def _check_mujoco(sc: Scenario) -> None:
+    """A MuJoCo scenario, checked as :func:`riplmi.closed_loop.run` checks it at its entry (the
+    timing on the physics grid, the sizes), with its controller and design system."""
+    from riplmi import closed_loop, systems
+
+    closed_loop.check_entry(sc, save=None, spawn=False, connect=None, progress=None, stream_every=0.25)
+    _check_rip_controller("controller", sc.controller)
+    if sc.design_system not in systems.names() and not os.path.isfile(sc.design_system):
+        raise RiplmiError(f"design_system: unknown system '{sc.design_system}' (known: {', '.join(systems.names())}, "
+                          "or a .toml file)")
+
+
+def _check_dde(d: dict[str, Any], sec: list[str], err, guard, scale_given: bool) -> None:
+    """A dde entry, checked before any run: its system, ``x0`` against it, ``dt`` dividing the
+    delay, the sizes, the controller, the types of ``expect``/``reason``/``required``."""
+    from riplmi import checks, controller, systems
+
+    if not isinstance(d["system"], str) or not d["system"]:
+        raise err(sec, "system", "must be a system name or a .toml file")
+    if scale_given and d["system"] != "example-a":
+        raise err(sec, "uncertainty_scale", f"system '{d['system']}' does not use it (only example-a does)")
+    if d["system"] == "example-a":
+        s = guard(sec, "uncertainty_scale", systems.get, "example-a", uncertainty_scale=d["uncertainty_scale"])
+    else:
+        s = guard(sec, "system", systems.resolve, d["system"])
+    guard(sec, "x0", checks.vector, "x0", d["x0"], length=s.nstates)
+    dt = guard(sec, "dt", checks.number, "dt", d["dt"], gt=0.0)
+    T = guard(sec, "duration", checks.number, "duration", d["duration"], gt=0.0)
+    k = round(s.tau / dt)
+    if abs(k * dt - s.tau) > 1e-9 * max(s.tau, dt):
+        raise err(sec, "dt", f"must divide the system's tau = {s.tau:g}: tau / dt = {s.tau / dt:g}")
+    guard(sec, "duration", checks.require, "duration", round(T / dt), "MAX_STEPS", "duration / dt =")
+    guard(sec, "dt", checks.require, "dt", k + 2, "MAX_STEPS", "a delay history of tau / dt + 2 =")
+    c = d["controller"]
+    if not isinstance(c, str) or not c:
+        raise err(sec, "controller", "must be paper, di, dd or a gain file")
+    if c == "paper":
+        if controller.printed(s.name) is None:
+            raise err(sec, "controller", f"the paper prints no gain for system '{s.name}'")
+    elif c not in ("di", "dd"):
+        guard(sec, "controller", controller.resolve, c, s)
+    for key, typ in (("reason", str), ("required", bool)):
+        if not isinstance(d[key], typ):
+            raise err(sec, key, f"must be {typ.__name__}, got {type(d[key]).__name__}")
+    if not isinstance(d["description"], str):
+        raise err(sec, "description", "must be a string")
 
 
 def _outcome(expect: str, passed: bool) -> str:
@@ -287,10 +419,16 @@ def _progress(stream: TextIO | None, text: str) -> None:
 def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = None, record_all: bool = False,
              progress: TextIO | None = None) -> dict[str, Any]:
     """Run the matrix and write the reports to ``out_dir``; returns the report data."""
-    from riplmi.report import write_atomically
+    from riplmi import checks
+    from riplmi.outdir import write_atomically
 
-    if not (isinstance(jobs, int) and jobs >= 1):
+    if not isinstance(matrix, Matrix):
+        raise RiplmiError(f"matrix: must be a Matrix (riplmi.validate.load_matrix), got {type(matrix).__name__}")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise RiplmiError(f"--jobs: must be a whole number >= 1, got {jobs!r}")
+    checks.require("--jobs", jobs, "MAX_JOBS", "processes:")
+    checks.integer("--seed", seed, ge=0, none=True)
+    checks.flag("record_all", record_all)
 
     def build(d: str) -> dict[str, Any]:
         rec_dir = os.path.join(d, "recordings")
@@ -311,7 +449,9 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
         if progress is not None:
             progress.write("\n")
         failed = [r["name"] for r in results if r["required"] and r["outcome"] in ("fail", "error")]
-        if sweep is not None and "error" in sweep:
+        # an error in the margins or the sweep fails the run as a crashed scenario does
+        failed += [f"margins:{m['controller']}" for m in margins if "error" in m]
+        if sweep is not None and ("error" in sweep or sweep.get("error_rows")):
             failed.append("sweep")
         data = {"matrix": matrix.path, "passed": not failed, "failed": failed, "scenarios": results,
                 "delay_margins": margins, "sweep": sweep,
@@ -373,6 +513,7 @@ def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO
         return {"error": f"{type(e).__name__}: {e}", "samples": len(smp)}
     axes = list((spec.ranges if spec.method == "monte-carlo" else spec.grid) or {})
     frac = float(np.mean([r["passed"] for r in res]))
+    error_rows = sum(r.get("error") is not None for r in res)
     boundary = {}
     for ax in axes:
         v = np.array([r[ax] for r in res])
@@ -385,7 +526,8 @@ def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO
                         "smallest_failing": float(v[~ok].min()) if (~ok).any() else None}
     figs = _sweep_plots(res, axes, d)
     return {"scenario": name, "method": spec.method, "seed": spec.seed if seed is None else seed, "samples": len(res),
-            "pass_fraction": frac, "axes": axes, "boundary": boundary, "figures": figs, "results": res}
+            "pass_fraction": frac, "error_rows": error_rows, "axes": axes, "boundary": boundary, "figures": figs,
+            "results": res}
 
 
 def _sweep_plots(res: list[dict[str, Any]], axes: list[str], d: str) -> list[str]:
@@ -423,6 +565,12 @@ def _f(v: Any) -> str:
     return str(v)
 
 
+def _cell(v: Any) -> str:
+    """Text for a Markdown table cell: ``|`` escaped, line breaks as spaces (a raw ``|`` ends the
+    cell, ``|alpha| > pi/2`` would break the row)."""
+    return " ".join(str(v).split()).replace("|", "\\|")
+
+
 def _markdown(data: dict[str, Any]) -> str:
     c = data["counts"]
     L = ["# riplmi validation report", "",
@@ -444,7 +592,7 @@ def _markdown(data: dict[str, Any]) -> str:
         why = r["reason"] + (f" (expected to fail: {r.get('expected_reason')})" if r["expect"] == "fail" else "")
         if r.get("recording"):
             why += f"; recording `{r['recording']}`"
-        L.append(f"| `{r['name']}` | **{r['outcome']}** | {crit} | {meas} | {why} |")
+        L.append(f"| `{_cell(r['name'])}` | **{r['outcome']}** | {_cell(crit)} | {_cell(meas)} | {_cell(why)} |")
     L += ["", "Per-scenario descriptions:", ""] + [f"- `{r['name']}`: {r['description']}" for r in data["scenarios"]]
     if data["delay_margins"]:
         L += ["", "## Delay margins (loop delay, s)", "",
@@ -454,22 +602,23 @@ def _markdown(data: dict[str, Any]) -> str:
               "| controller | predicted | measured | runs | note |", "|---|---|---|---|---|"]
         for m in data["delay_margins"]:
             if "error" in m:
-                L.append(f"| {m['controller']} | - | - | - | error: {m['error']} |")
+                L.append(f"| {_cell(m['controller'])} | - | - | - | **error**: {_cell(m['error'])} |")
             else:
-                L.append(f"| {m['controller']} | {_f(m['predicted'])} | {_f(m['measured'])} | {m['runs']} | "
-                         f"{m['predicted_note']} {m['measured_note']} |")
+                L.append(f"| {_cell(m['controller'])} | {_f(m['predicted'])} | {_f(m['measured'])} | {m['runs']} | "
+                         f"{_cell(m['predicted_note'] + ' ' + m['measured_note'])} |")
     s = data.get("sweep")
     if s:
         L += ["", "## Robustness sweep", ""]
         if "error" in s:
-            L.append(f"error: {s['error']}")
+            L.append(f"**error**: {s['error']}")
         else:
             L += [f"{s['method']} over {', '.join(s['axes'])} (seed {s['seed']}), scenario `{s['scenario']}`: "
-                  f"**{s['pass_fraction']:.0%}** of {s['samples']} samples pass.", "",
+                  f"**{s['pass_fraction']:.0%}** of {s['samples']} samples pass."
+                  + (f" **error**: {s['error_rows']} samples could not run (see report.json)." if s.get("error_rows") else ""), "",
                   "| parameter | largest passing | smallest failing | pass fraction by bin |", "|---|---|---|---|"]
             for ax, b in s["boundary"].items():
                 bins = "; ".join(f"[{x['lo']:.3g}, {x['hi']:.3g}]: {_f(x['pass_fraction'])}" for x in b["bins"])
-                L.append(f"| {ax} | {_f(b['largest_passing'])} | {_f(b['smallest_failing'])} | {bins} |")
+                L.append(f"| {_cell(ax)} | {_f(b['largest_passing'])} | {_f(b['smallest_failing'])} | {_cell(bins)} |")
             L += [""] + [f"![{f}]({f})" for f in s["figures"]]
     L.append("")
     return "\n".join(L)
@@ -477,9 +626,13 @@ def _markdown(data: dict[str, Any]) -> str:
 
 def _junit(data: dict[str, Any], path: str) -> None:
     rs = data["scenarios"]
-    suite = ET.Element("testsuite", name="riplmi.validate", tests=str(len(rs)),
+    margins = data.get("delay_margins") or []
+    sweep = data.get("sweep")
+    sweep_error = sweep is not None and ("error" in sweep or bool(sweep.get("error_rows")))
+    suite = ET.Element("testsuite", name="riplmi.validate", tests=str(len(rs) + len(margins) + (sweep is not None)),
                        failures=str(sum(r["outcome"] == "fail" for r in rs)),
-                       errors=str(sum(r["outcome"] == "error" for r in rs)),
+                       errors=str(sum(r["outcome"] == "error" for r in rs) + sum("error" in m for m in margins)
+                                  + sweep_error),
                        skipped=str(sum(r["outcome"] == "xfail" for r in rs)))
     for r in rs:
         tc = ET.SubElement(suite, "testcase", classname="riplmi.validate", name=r["name"],
@@ -492,6 +645,24 @@ def _junit(data: dict[str, Any], path: str) -> None:
             ET.SubElement(tc, "skipped", message=f"expected failure: {r.get('expected_reason', '')}: {r['reason']}")
         elif r["outcome"] == "xpass":
             ET.SubElement(tc, "system-out").text = f"unexpected pass (expected to fail: {r.get('expected_reason', '')})"
+    # the delay margins and the sweep are test cases too: their errors show in CI
+    for m in margins:
+        tc = ET.SubElement(suite, "testcase", classname="riplmi.validate.margins", name=f"margins/{m['controller']}",
+                           time="0.000")
+        if "error" in m:
+            ET.SubElement(tc, "error", message=m["error"])
+        else:
+            ET.SubElement(tc, "system-out").text = (f"predicted {m['predicted']} s, measured {m['measured']} s "
+                                                    f"({m['runs']} runs)")
+    if sweep is not None:
+        tc = ET.SubElement(suite, "testcase", classname="riplmi.validate.sweep", name="sweep", time="0.000")
+        if "error" in sweep:
+            ET.SubElement(tc, "error", message=sweep["error"])
+        elif sweep.get("error_rows"):
+            first = next(r["error"] for r in sweep["results"] if r.get("error") is not None)
+            ET.SubElement(tc, "error", message=f"{sweep['error_rows']} of {sweep['samples']} samples could not run: {first}")
+        else:
+            ET.SubElement(tc, "system-out").text = f"{sweep['pass_fraction']:.0%} of {sweep['samples']} samples pass"
     root = ET.Element("testsuites", name="riplmi")
     root.append(suite)
     ET.indent(root)

@@ -27,8 +27,38 @@ create_exception!(
 
 impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
-        RiplmiError::new_err(e.to_string())
+        match e {
+            Error::Interrupted => pyo3::exceptions::PyKeyboardInterrupt::new_err("interrupted"),
+            e => RiplmiError::new_err(e.to_string()),
+        }
     }
+}
+
+/// Run `f` with the GIL released and Python's signal handlers asked between chunks of the work
+/// (every [`crate::limits::POLL`] at most): Ctrl-C (and SIGTERM, where the caller maps it to
+/// KeyboardInterrupt) stops it within a fraction of a second with the handler's exception.
+fn interruptible<T: Send>(py: Python<'_>, f: impl FnOnce() -> crate::Result<T> + Send) -> PyResult<T> {
+    use std::sync::{Arc, Mutex};
+    let pending: Arc<Mutex<Option<PyErr>>> = Arc::new(Mutex::new(None));
+    let slot = pending.clone();
+    let out = py.detach(move || {
+        let hook = move || {
+            Python::attach(|py| match py.check_signals() {
+                Ok(()) => false,
+                Err(e) => {
+                    if let Ok(mut s) = slot.lock() {
+                        *s = Some(e);
+                    }
+                    true
+                }
+            })
+        };
+        crate::limits::with_hook(hook, f).0
+    });
+    if let Some(e) = pending.lock().ok().and_then(|mut s| s.take()) {
+        return Err(e);
+    }
+    out.map_err(Into::into)
 }
 
 fn to_py2<'py>(py: Python<'py>, M: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
@@ -235,6 +265,7 @@ impl PySystem {
             Some(h) => system::Region { half_widths: h },
             None => self.inner.region.clone().unwrap_or(system::Region { half_widths: vec![10.0; n] }),
         };
+        lipschitz::check_input(&self.inner, &region.half_widths, samples)?;
         let c = lipschitz::check(&self.inner, &region, samples);
         serde_json::to_string(&c).map_err(|e| Error::invalid("lipschitz_check", e.to_string()).into())
     }
@@ -365,7 +396,8 @@ fn synthesize(
         solver: SolverSettings { max_iter: max_iter.unwrap_or(d.solver.max_iter), tol },
     };
     let sys = system.inner.clone();
-    let r = py.detach(move || synthesis::synthesize(&sys, method, &settings))?;
+    synthesis::check_size(&sys, method, &settings)?;
+    let r = interruptible(py, move || synthesis::synthesize(&sys, method, &settings))?;
     Ok(PySynthesis { inner: r })
 }
 
@@ -374,14 +406,9 @@ fn synthesize(
 #[pyo3(signature = (A0, A1, tau, *, nodes=spectrum::DEFAULT_NODES))]
 fn spectral_abscissa(A0: PyReadonlyArray2<f64>, A1: PyReadonlyArray2<f64>, tau: f64, nodes: usize) -> PyResult<(f64, Vec<(f64, f64)>)> {
     let (A0, A1) = (from_py2(&A0), from_py2(&A1));
-    let n = A0.nrows();
-    if A0.ncols() != n || A1.shape() != (n, n) {
-        return Err(Error::Dimension { field: "A1".into(), expected: format!("{n} x {n} (as A0)"), got: format!("{} x {}", A1.nrows(), A1.ncols()) }.into());
-    }
-    if !(tau.is_finite() && tau >= 0.0) {
-        return Err(Error::invalid("tau", "must be finite and >= 0").into());
-    }
-    let s = spectrum::spectrum(&A0, &A1, tau, nodes);
+    let term = [(A1, tau)];
+    spectrum::check_input(&A0, &term, nodes)?;
+    let s = spectrum::spectrum(&A0, &term[0].0, tau, nodes);
     Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }
 
@@ -452,7 +479,7 @@ fn simulate<'py>(
         }
     }
     let sys = system.inner.clone();
-    let tr = py.detach(move || crate::plant::simulate(&sys, &ctrl, &settings, functional.as_ref()))?;
+    let tr = interruptible(py, move || crate::plant::simulate(&sys, &ctrl, &settings, functional.as_ref()))?;
     let N = tr.len();
     let arr = |v: &[f64], cols: usize| -> Bound<'py, PyArray2<f64>> {
         Array2::from_shape_vec((N, cols), v.to_vec()).unwrap_or_else(|_| Array2::zeros((N, cols))).into_pyarray(py)
@@ -591,18 +618,11 @@ impl PyController {
 #[pyo3(signature = (A0, delayed, *, nodes=spectrum::DEFAULT_NODES))]
 fn spectral_abscissa_multi(A0: PyReadonlyArray2<f64>, delayed: Vec<(PyReadonlyArray2<f64>, f64)>, nodes: usize) -> PyResult<(f64, Vec<(f64, f64)>)> {
     let A0 = from_py2(&A0);
-    let n = A0.nrows();
-    let mut terms = Vec::new();
-    for (k, (A, t)) in delayed.iter().enumerate() {
-        let A = from_py2(A);
-        if A.shape() != (n, n) || A0.ncols() != n {
-            return Err(Error::Dimension { field: format!("delayed[{k}]"), expected: format!("{n} x {n}"), got: format!("{} x {}", A.nrows(), A.ncols()) }.into());
-        }
-        if !(t.is_finite() && *t >= 0.0) {
-            return Err(Error::invalid(format!("delayed[{k}]"), "delay must be finite and >= 0").into());
-        }
-        terms.push((A, *t));
+    let terms: Vec<(DMatrix<f64>, f64)> = delayed.iter().map(|(A, t)| (from_py2(A), *t)).collect();
+    if terms.len() > 16 {
+        return Err(Error::Limit { field: "delayed".into(), message: format!("{} delayed terms exceed the limit of 16", terms.len()) }.into());
     }
+    spectrum::check_input(&A0, &terms, nodes)?;
     let s = spectrum::spectrum_multi(&A0, &terms, nodes);
     Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }
@@ -658,6 +678,33 @@ fn control_quality(time: PyReadonlyArray1<f64>, u: PyReadonlyArray2<f64>, transi
     Ok(serde_json::to_string(&q).unwrap_or_default())
 }
 
+/// The gain `F` of a gain file's text (TOML, or JSON when `json`); `path` names it in errors.
+#[pyfunction]
+#[pyo3(signature = (text, path="<string>", json=false))]
+fn parse_gain<'py>(py: Python<'py>, text: &str, path: &str, json: bool) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let fmt = if json { crate::gainfile::Format::Json } else { crate::gainfile::Format::Toml };
+    Ok(to_py2(py, &crate::gainfile::parse_gain(text, path, fmt)?))
+}
+
+/// A limit of `riplmi::limits` by name (`MAX_STEPS`, ...), after `RIPLMI_<NAME>` overrides.
+#[pyfunction]
+fn limit(name: &str) -> PyResult<usize> {
+    use crate::limits as l;
+    let default = match name {
+        "MAX_STEPS" => l::MAX_STEPS,
+        "MAX_STATES" => l::MAX_STATES,
+        "MAX_INPUTS" => l::MAX_INPUTS,
+        "MAX_SYNTH_STATES" => l::MAX_SYNTH_STATES,
+        "MAX_SPECTRUM_SIDE" => l::MAX_SPECTRUM_SIDE,
+        "MAX_LIPSCHITZ_SAMPLES" => l::MAX_LIPSCHITZ_SAMPLES,
+        "MAX_DELAY_STEPS" => l::MAX_DELAY_STEPS,
+        "MAX_BUFFER_VALUES" => l::MAX_BUFFER_VALUES,
+        "MAX_FILE_BYTES" => l::MAX_FILE_BYTES,
+        _ => return Err(Error::Unknown { field: "limit".into(), what: "limit".into(), name: name.into(), known: "MAX_STEPS, MAX_STATES, ...".into() }.into()),
+    };
+    Ok(l::limit(name, default)?)
+}
+
 /// Names of the built-in systems.
 #[pyfunction]
 fn builtin_systems() -> Vec<&'static str> {
@@ -680,6 +727,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(printed, m)?)?;
     m.add_function(wrap_pyfunction!(closed_loop_abscissa, m)?)?;
+    m.add_function(wrap_pyfunction!(parse_gain, m)?)?;
+    m.add_function(wrap_pyfunction!(limit, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
