@@ -102,6 +102,8 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
     except RiplmiError as e:
         raise MatrixError(str(e).replace("--matrix: cannot read ", "").replace("--matrix: ", "", 1)
                           if "cannot read" in str(e) else str(e)) from None
+    if gain is not None:
+        _check_rip_controller("--gain", gain)
     text = raw.decode("utf-8", errors="replace")
     if not text.strip():
         raise MatrixError(f"{path}: the file is empty: a matrix needs at least one [scenario.NAME] table")
@@ -127,7 +129,11 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
         except MatrixError:
             raise
         except RiplmiError as e:
-            raise err(section, key, str(e)) from None
+            msg = str(e)
+            for prefix in (f"{key}: ", f"{key}: {key}: "):
+                if key and msg.startswith(prefix):
+                    msg = msg[len(prefix):]
+            raise err(section, key, msg) from None
 
     for top in data:
         if top not in ("defaults", "scenario", "margins", "sweep"):
@@ -274,7 +280,7 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
             guard(["sweep"], "duration", checks.number, "duration", sweep["duration"], gt=0.0)
         count = n if method == "monte-carlo" else int(np.prod([len(v) for v in axes.values()], dtype=float))
         guard(["sweep"], "samples" if method == "monte-carlo" else "grid", checks.require,
-              "samples" if method == "monte-carlo" else "grid", count, "MAX_SWEEP_SAMPLES", "samples:")
+              "samples" if method == "monte-carlo" else "grid", count, "MAX_SWEEP_SAMPLES", "sweep samples:")
         _, sbase = guard(["sweep"], "scenario", _section_scenario, Matrix(path, out, None, None), sweep)
         guard(["sweep"], "duration", _check_mujoco, sbase)
         for ax, vals in axes.items():
@@ -286,8 +292,6 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
                     guard(["sweep", axes_key], ax, _check_tau, sbase, float(v))
                 else:
                     guard(["sweep", axes_key], ax, lambda v=v: sbase.with_(variant={**sbase.variant, ax: float(v)}))
-    if gain is not None:
-        _check_rip_controller("--gain", gain)
     return Matrix(path=path, scenarios=out, margins=margins, sweep=sweep)
 
 
