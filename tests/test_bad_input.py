@@ -333,13 +333,16 @@ def test_a_signal_stops_a_long_simulation_in_rust(tmp_path, sig):
     assert "Traceback" not in err and leftovers(tmp_path) == [] and not (tmp_path / "s.rrd").exists()
 
 
-def test_sigterm_stops_validate_leaving_no_partial_directory(tmp_path):
-    path = _matrix(tmp_path, '[scenario.a]\nbase = "balance"\nduration = 1000.0\n')
-    p = _start(["validate", "--matrix", path, "--out", "val"], tmp_path)
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_sigterm_stops_validate_leaving_no_partial_directory(tmp_path, jobs):
+    path = _matrix(tmp_path, '[scenario.a]\nbase = "balance"\nduration = 1000.0\n'
+                             '[scenario.b]\nbase = "balance"\nduration = 1000.0\n')
+    p = _start(["validate", "--matrix", path, "--out", "val", "--jobs", jobs], tmp_path)
     time.sleep(6)
+    t = time.monotonic()
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=30)
-    assert p.returncode == 130, err
+    assert p.returncode == 130 and time.monotonic() - t < 5, err
     assert not (tmp_path / "val").exists() and leftovers(tmp_path) == []
 
 

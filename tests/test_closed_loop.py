@@ -190,8 +190,10 @@ def test_connect_streams_to_a_running_server(riplmi_cli, rerun_exe):
     import time
 
     port = _free_port()
+    # `rerun` is a Python wrapper that starts the native viewer as a child: a session of its own,
+    # ended whole below, so that no `rerun --serve-grpc` outlives the test
     server = subprocess.Popen([rerun_exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         for _ in range(100):  # wait until it listens
             try:
@@ -203,8 +205,39 @@ def test_connect_streams_to_a_running_server(riplmi_cli, rerun_exe):
         assert p.returncode == 0, p.stderr
         assert "PASSED" in p.stdout
     finally:
-        server.terminate()
+        import os
+        import signal
+
+        try:
+            os.killpg(server.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
         server.wait(timeout=10)
+        for _ in range(50):  # the native child ends with its group
+            try:
+                os.killpg(server.pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.1)
+        else:
+            os.killpg(server.pid, signal.SIGKILL)
+    assert not _serving(port), "a rerun --serve-grpc outlived the test"
+
+
+def _serving(port: int) -> list[str]:
+    """Processes whose command line serves on ``port``."""
+    import os
+
+    out = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as fh:
+                cmd = fh.read().split(b"\0")
+        except OSError:
+            continue
+        if b"--serve-grpc" in cmd and str(port).encode() in cmd:
+            out.append(pid)
+    return out
 
 
 def test_spawn_without_a_display_is_a_one_line_error(riplmi_cli, monkeypatch):

@@ -26,8 +26,8 @@ base = "balance"
 base = "paper-gain"
 
 [scenario.crashes]
-controller = "/nonexistent/gain.toml"
-description = "a gain file that is not there"
+design_system = "rip-paper"
+description = "di on the paper's (12) as printed: no certificate exists, found only when the run synthesises"
 
 [scenario.dde-10x]
 kind = "dde"
@@ -60,7 +60,7 @@ def test_suite_reports_outcomes_and_keeps_going_after_a_crash(riplmi_cli, tmp_pa
     suite = ET.parse(out / "junit.xml").getroot().find("testsuite")
     cases = {c.get("name"): c for c in suite.findall("testcase")}
     assert set(cases) == set(outcome)
-    assert cases["crashes"].find("error") is not None and "cannot read" in cases["crashes"].find("error").get("message")
+    assert cases["crashes"].find("error") is not None and "no controller" in cases["crashes"].find("error").get("message")
     assert cases["expected-bad"].find("skipped") is not None
     assert cases["ok"].find("failure") is None and cases["ok"].find("error") is None
     assert suite.get("errors") == "1" and suite.get("failures") == "0"
@@ -95,7 +95,8 @@ def test_a_failure_expected_to_pass_fails_the_run(riplmi_cli, tmp_path):
         ('[scenario.a]\nbase = "nope"\n', ":2: scenario.a.base:", "unknown scenario 'nope'"),
         ('[scenario.a]\nbase = "balance"\nvariant = { play = -1.0 }\n', ":3: scenario.a.play:", "must be >= 0"),
         ('[scenario.a]\nbase = "balance"\nx0 = [1, 2\n', "m.toml:3:", "Unclosed array"),
-        ("", ":0: scenario:", "needs at least one"),
+        # an empty file has no line to name (it was reported at line 0)
+        ("", "m.toml: the file is empty", "needs at least one"),
         ('[scenario.d]\nkind = "dde"\ndescription = "x"\nx0 = [1.0, 0.0, 0.0]\nexpect_outcome = "stable"\n',
          ":5: scenario.d.expect_outcome:", "must be one of converged, bounded, diverged"),
         ('[scenario.d]\nkind = "dde"\ndescription = "x"\nx0 = [1.0, 0.0, 0.0]\ntol = 0.01\n',

@@ -111,7 +111,7 @@ def synthesize(
     from riplmi import checks
 
     checks.system("system", system)
-    method = checks.string("method", method, choices=METHODS)
+    method = checks.string("method", method)
     margin = checks.number("margin", margin, gt=0.0, none=True)
     moderate_gain = checks.flag("moderate_gain", moderate_gain)
     grids = {}

@@ -444,10 +444,18 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
                 _progress(progress, f"validate: scenario {i + 1}/{len(items)} {it[0]}")
                 results.append(_run_one(it))
         else:
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("fork")) as pool:
+            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("fork"))
+            try:
                 for i, r in enumerate(pool.map(_run_one, items)):
                     _progress(progress, f"validate: scenario {i + 1}/{len(items)} {r['name']}")
                     results.append(r)
+            except BaseException:
+                # Ctrl-C / SIGTERM: stop the workers now rather than wait for their runs to end
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    proc.terminate()
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+            pool.shutdown(wait=True)
         margins = _margins(matrix, progress) if matrix.margins is not None else []
         sweep = _sweep(matrix, d, jobs, seed, progress) if matrix.sweep is not None else None
         if progress is not None:

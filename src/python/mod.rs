@@ -61,6 +61,25 @@ fn interruptible<T: Send>(py: Python<'_>, f: impl FnOnce() -> crate::Result<T> +
     out.map_err(Into::into)
 }
 
+fn type_name(v: &Bound<'_, PyAny>) -> String {
+    v.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
+}
+
+/// A string argument, or a one-line `RiplmiError` naming the field (not a TypeError).
+fn arg_str(v: &Bound<'_, PyAny>, field: &str) -> PyResult<String> {
+    v.extract::<String>().map_err(|_| Error::invalid(field, format!("must be a string, got {}", type_name(v))).into())
+}
+
+/// An optional real-number argument (None: absent; a bool is no number), as [`arg_str`].
+fn arg_opt_f64(v: Option<&Bound<'_, PyAny>>, field: &str) -> PyResult<Option<f64>> {
+    match v {
+        None => Ok(None),
+        Some(v) if v.is_none() => Ok(None),
+        Some(v) if v.is_instance_of::<pyo3::types::PyBool>() => Err(Error::invalid(field, "must be a number, got bool").into()),
+        Some(v) => v.extract::<f64>().map(Some).map_err(|_| Error::invalid(field, format!("must be a number, got {}", type_name(v))).into()),
+    }
+}
+
 fn to_py2<'py>(py: Python<'py>, M: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
     Array2::from_shape_fn((M.nrows(), M.ncols()), |(i, j)| M[(i, j)]).into_pyarray(py)
 }
@@ -85,17 +104,32 @@ pub struct PySystem {
 impl PySystem {
     /// A built-in system by name.
     #[staticmethod]
-    #[pyo3(signature = (name, *, uncertainty_scale=1.0, lipschitz=1.0, tau=None))]
-    fn builtin(name: &str, uncertainty_scale: f64, lipschitz: f64, tau: Option<f64>) -> PyResult<Self> {
-        let opts = SystemOptions { uncertainty_scale, lipschitz, tau };
-        Ok(PySystem { inner: System::builtin(name, opts)? })
+    #[pyo3(signature = (name, *, uncertainty_scale=None, lipschitz=None, tau=None))]
+    fn builtin(
+        name: &Bound<'_, PyAny>,
+        uncertainty_scale: Option<&Bound<'_, PyAny>>,
+        lipschitz: Option<&Bound<'_, PyAny>>,
+        tau: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let name = arg_str(name, "system")?;
+        let opts = SystemOptions {
+            uncertainty_scale: arg_opt_f64(uncertainty_scale, "uncertainty_scale")?.unwrap_or(1.0),
+            lipschitz: arg_opt_f64(lipschitz, "lipschitz")?.unwrap_or(1.0),
+            tau: arg_opt_f64(tau, "tau")?,
+        };
+        Ok(PySystem { inner: System::builtin(&name, opts)? })
     }
 
     /// A system from the text of a TOML system file.
     #[staticmethod]
-    #[pyo3(signature = (text, path="<string>"))]
-    fn from_toml(text: &str, path: &str) -> PyResult<Self> {
-        Ok(PySystem { inner: system::parse_system_toml(text, path)? })
+    #[pyo3(signature = (text, path=None))]
+    fn from_toml(text: &Bound<'_, PyAny>, path: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let path = match path {
+            Some(p) if !p.is_none() => arg_str(p, "path")?,
+            _ => "<string>".to_string(),
+        };
+        let text = arg_str(text, "text")?;
+        Ok(PySystem { inner: system::parse_system_toml(&text, &path)? })
     }
 
     /// A system from matrices (`f` known only through `L` and `f0`).
