@@ -313,7 +313,12 @@ def _start(args, tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_stops_a_run_within_a_second_and_leaves_no_partial_file(tmp_path, sig):
     p = _start(["run", "--duration", "1000", "--save", "r.rrd"], tmp_path)
-    time.sleep(6)  # into the stepping loop (the first run synthesises and builds the filter)
+    # into the stepping loop: the recording is open (after the synthesis and the filter's design)
+    for _ in range(600):
+        if (tmp_path / "r.rrd.partial").exists() or p.poll() is not None:
+            break
+        time.sleep(0.1)
+    time.sleep(1.0)
     t = time.monotonic()
     p.send_signal(sig)
     _, err = p.communicate(timeout=30)

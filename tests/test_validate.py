@@ -59,7 +59,9 @@ def test_suite_reports_outcomes_and_keeps_going_after_a_crash(riplmi_cli, tmp_pa
     # junit: one testcase per scenario, read back by a parser as a CI system would
     suite = ET.parse(out / "junit.xml").getroot().find("testsuite")
     cases = {c.get("name"): c for c in suite.findall("testcase")}
-    assert set(cases) == set(outcome)
+    # (and one for the sweep: its errors show in CI too)
+    assert set(cases) == set(outcome) | {"sweep"}
+    assert cases["sweep"].find("error") is None
     assert cases["crashes"].find("error") is not None and "no controller" in cases["crashes"].find("error").get("message")
     assert cases["expected-bad"].find("skipped") is not None
     assert cases["ok"].find("failure") is None and cases["ok"].find("error") is None
