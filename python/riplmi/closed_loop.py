@@ -97,6 +97,32 @@ def check_connect(addr: str, timeout: float = 1.0) -> str:
     return url
 
 
+def check_entry(sc: Scenario, *, save: Any, spawn: Any, connect: Any, progress: Any, stream_every: Any) -> None:
+    """Everything :func:`run` is given, checked before any work: the outputs, and the sizes (the
+    run's physics steps and the delay histories against ``MAX_RUN_STEPS``, the loop's delay lines
+    against ``MAX_DELAY_STEPS``), with the timing on the physics grid (:func:`loop_steps`)."""
+    from riplmi import checks
+    from riplmi.plant import RipVariant
+
+    if save is not None:
+        checks.out_file("--save", save, (".rrd",))
+    checks.flag("spawn", spawn)
+    if connect is not None:
+        checks.string("--connect", connect)
+        if spawn:
+            raise RiplmiError("--spawn and --connect exclude each other")
+    if progress is not None and not callable(getattr(progress, "write", None)):
+        raise RiplmiError(f"progress: must be a text stream (with write), got {type(progress).__name__}")
+    checks.number("stream_every", stream_every, gt=0.0)
+    dt = float(RipVariant(**sc.variant).timestep)
+    for field, seconds in (("duration", sc.duration), ("tau", sc.tau)):
+        checks.require(field, seconds / dt, "MAX_RUN_STEPS", f"{seconds:g} s at the physics timestep {dt:g} s: physics steps")
+    steps = loop_steps(sc, dt)
+    for field in ("measurement_delay", "actuation_delay"):
+        checks.require(field, steps[field], "MAX_DELAY_STEPS", "control periods of delay:")
+        checks.require(field, steps[field] * steps["period"], "MAX_RUN_STEPS", "physics steps of delay:")
+
+
 def _lyapunov(time: np.ndarray, X: np.ndarray, tau: float, fun: dict[str, np.ndarray] | None) -> np.ndarray | None:
     """``V = xᵀPx + ∫_{t−τ}^{t} xᵀP1x ds (+ τ ∫∫ ẋᵀRẋ)`` on the run's samples (x(0) before 0)."""
     if fun is None:
@@ -158,6 +184,8 @@ def run(
         ``latency``, ``jitter``, ``sensor_noise``, ``seed``, ...), and ``timestep`` for the
         plant's physics timestep (a variant field).
     """
+    if not isinstance(scenario, (str, Scenario)):
+        raise RiplmiError(f"scenario: must be a scenario name or a Scenario, got {type(scenario).__name__}")
     sc = scenarios.get(scenario) if isinstance(scenario, str) else scenario
     timestep = changes.pop("timestep", None)
     unknown = [k for k in changes if k not in scenarios.FIELDS or k == "name"]
@@ -167,13 +195,14 @@ def run(
         changes["variant"] = {**sc.variant, "timestep": timestep}
     sc = sc.with_(tau=tau, measurement_delay=measurement_delay, actuation_delay=actuation_delay, duration=duration,
                   controller=gain_file, **changes)
+    check_entry(sc, save=save, spawn=spawn, connect=connect, progress=progress, stream_every=stream_every)
     recording = None
     if save or spawn or connect:
         from riplmi import recording
 
         if save:
             recording.check_writable(save)
-    url = check_connect(connect) if connect else None
+    url = check_connect(connect) if connect is not None else None
     setup = engine.prepare(sc)
     ro = engine.rollout(setup, poses=recording is not None)
     rec = recording.RipStream(sc, save=save, spawn=spawn, url=url, gain=setup.gain) if recording is not None else None

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from riplmi import _native
-from riplmi._native import System
+from riplmi._native import RiplmiError, System
 
 __all__ = ["Synthesis", "synthesize", "max_loop_delay", "METHODS", "DEFAULT_RELATIVE_MARGIN"]
 
@@ -152,9 +152,26 @@ def synthesize(
     max_iter, tol : optional
         Solver iteration limit and tolerance.
     """
+    from riplmi import checks
+
+    checks.system("system", system)
+    method = checks.string("method", method)
+    margin = checks.number("margin", margin, gt=0.0, none=True)
+    moderate_gain = checks.flag("moderate_gain", moderate_gain)
+    grids = {}
+    for k, v in (("gamma_grid", gamma_grid), ("dd_deltas", dd_deltas)):
+        if v is not None:
+            if isinstance(v, (str, bytes)) or np.ndim(v) != 1:
+                raise RiplmiError(f"{k}: must be a list of numbers")
+            grids[k] = [checks.number(k, x, gt=0.0) for x in v]
+            if not grids[k]:
+                raise RiplmiError(f"{k}: must not be empty")
+    max_iter = checks.integer("max_iter", max_iter, ge=1, le=10000, none=True)
+    tol = checks.number("tol", tol, gt=0.0, none=True)
     r = _native.synthesize(
         system, method, margin=margin, relative_margin=relative_margin, loop_delay=loop_delay,
-        moderate_gain=moderate_gain, gamma_grid=gamma_grid, dd_deltas=dd_deltas, max_iter=max_iter, tol=tol,
+        moderate_gain=moderate_gain, gamma_grid=grids.get("gamma_grid"), dd_deltas=grids.get("dd_deltas"),
+        max_iter=max_iter, tol=tol,
     )
     return _from_native(r)
 

@@ -27,7 +27,56 @@ create_exception!(
 
 impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
-        RiplmiError::new_err(e.to_string())
+        match e {
+            Error::Interrupted => pyo3::exceptions::PyKeyboardInterrupt::new_err("interrupted"),
+            e => RiplmiError::new_err(e.to_string()),
+        }
+    }
+}
+
+/// Run `f` with the GIL released and Python's signal handlers asked between chunks of the work
+/// (every [`crate::limits::POLL`] at most): Ctrl-C (and SIGTERM, where the caller maps it to
+/// KeyboardInterrupt) stops it within a fraction of a second with the handler's exception.
+fn interruptible<T: Send>(py: Python<'_>, f: impl FnOnce() -> crate::Result<T> + Send) -> PyResult<T> {
+    use std::sync::{Arc, Mutex};
+    let pending: Arc<Mutex<Option<PyErr>>> = Arc::new(Mutex::new(None));
+    let slot = pending.clone();
+    let out = py.detach(move || {
+        let hook = move || {
+            Python::attach(|py| match py.check_signals() {
+                Ok(()) => false,
+                Err(e) => {
+                    if let Ok(mut s) = slot.lock() {
+                        *s = Some(e);
+                    }
+                    true
+                }
+            })
+        };
+        crate::limits::with_hook(hook, f).0
+    });
+    if let Some(e) = pending.lock().ok().and_then(|mut s| s.take()) {
+        return Err(e);
+    }
+    out.map_err(Into::into)
+}
+
+fn type_name(v: &Bound<'_, PyAny>) -> String {
+    v.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
+}
+
+/// A string argument, or a one-line `RiplmiError` naming the field (not a TypeError).
+fn arg_str(v: &Bound<'_, PyAny>, field: &str) -> PyResult<String> {
+    v.extract::<String>().map_err(|_| Error::invalid(field, format!("must be a string, got {}", type_name(v))).into())
+}
+
+/// An optional real-number argument (None: absent; a bool is no number), as [`arg_str`].
+fn arg_opt_f64(v: Option<&Bound<'_, PyAny>>, field: &str) -> PyResult<Option<f64>> {
+    match v {
+        None => Ok(None),
+        Some(v) if v.is_none() => Ok(None),
+        Some(v) if v.is_instance_of::<pyo3::types::PyBool>() => Err(Error::invalid(field, "must be a number, got bool").into()),
+        Some(v) => v.extract::<f64>().map(Some).map_err(|_| Error::invalid(field, format!("must be a number, got {}", type_name(v))).into()),
     }
 }
 
@@ -55,17 +104,32 @@ pub struct PySystem {
 impl PySystem {
     /// A built-in system by name.
     #[staticmethod]
-    #[pyo3(signature = (name, *, uncertainty_scale=1.0, lipschitz=1.0, tau=None))]
-    fn builtin(name: &str, uncertainty_scale: f64, lipschitz: f64, tau: Option<f64>) -> PyResult<Self> {
-        let opts = SystemOptions { uncertainty_scale, lipschitz, tau };
-        Ok(PySystem { inner: System::builtin(name, opts)? })
+    #[pyo3(signature = (name, *, uncertainty_scale=None, lipschitz=None, tau=None))]
+    fn builtin(
+        name: &Bound<'_, PyAny>,
+        uncertainty_scale: Option<&Bound<'_, PyAny>>,
+        lipschitz: Option<&Bound<'_, PyAny>>,
+        tau: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let name = arg_str(name, "system")?;
+        let opts = SystemOptions {
+            uncertainty_scale: arg_opt_f64(uncertainty_scale, "uncertainty_scale")?.unwrap_or(1.0),
+            lipschitz: arg_opt_f64(lipschitz, "lipschitz")?.unwrap_or(1.0),
+            tau: arg_opt_f64(tau, "tau")?,
+        };
+        Ok(PySystem { inner: System::builtin(&name, opts)? })
     }
 
     /// A system from the text of a TOML system file.
     #[staticmethod]
-    #[pyo3(signature = (text, path="<string>"))]
-    fn from_toml(text: &str, path: &str) -> PyResult<Self> {
-        Ok(PySystem { inner: system::parse_system_toml(text, path)? })
+    #[pyo3(signature = (text, path=None))]
+    fn from_toml(text: &Bound<'_, PyAny>, path: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let path = match path {
+            Some(p) if !p.is_none() => arg_str(p, "path")?,
+            _ => "<string>".to_string(),
+        };
+        let text = arg_str(text, "text")?;
+        Ok(PySystem { inner: system::parse_system_toml(&text, &path)? })
     }
 
     /// A system from matrices (`f` known only through `L` and `f0`).
@@ -235,6 +299,7 @@ impl PySystem {
             Some(h) => system::Region { half_widths: h },
             None => self.inner.region.clone().unwrap_or(system::Region { half_widths: vec![10.0; n] }),
         };
+        lipschitz::check_input(&self.inner, &region.half_widths, samples)?;
         let c = lipschitz::check(&self.inner, &region, samples);
         serde_json::to_string(&c).map_err(|e| Error::invalid("lipschitz_check", e.to_string()).into())
     }
@@ -383,7 +448,8 @@ fn synthesize(
     let method = Method::parse(method)?;
     let settings = settings_from(margin, relative_margin, loop_delay, moderate_gain, gamma_grid, dd_deltas, max_iter, tol)?;
     let sys = system.inner.clone();
-    let r = py.detach(move || synthesis::synthesize(&sys, method, &settings))?;
+    synthesis::check_size(&sys, method, &settings)?;
+    let r = interruptible(py, move || synthesis::synthesize(&sys, method, &settings))?;
     Ok(PySynthesis { inner: r })
 }
 
@@ -426,14 +492,9 @@ fn loop_abscissa(system: &PySystem, F: PyReadonlyArray2<f64>, h: f64) -> PyResul
 #[pyo3(signature = (A0, A1, tau, *, nodes=spectrum::DEFAULT_NODES))]
 fn spectral_abscissa(A0: PyReadonlyArray2<f64>, A1: PyReadonlyArray2<f64>, tau: f64, nodes: usize) -> PyResult<(f64, Vec<(f64, f64)>)> {
     let (A0, A1) = (from_py2(&A0), from_py2(&A1));
-    let n = A0.nrows();
-    if A0.ncols() != n || A1.shape() != (n, n) {
-        return Err(Error::Dimension { field: "A1".into(), expected: format!("{n} x {n} (as A0)"), got: format!("{} x {}", A1.nrows(), A1.ncols()) }.into());
-    }
-    if !(tau.is_finite() && tau >= 0.0) {
-        return Err(Error::invalid("tau", "must be finite and >= 0").into());
-    }
-    let s = spectrum::spectrum(&A0, &A1, tau, nodes);
+    let term = [(A1, tau)];
+    spectrum::check_input(&A0, &term, nodes)?;
+    let s = spectrum::spectrum(&A0, &term[0].0, tau, nodes);
     Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }
 
@@ -504,7 +565,7 @@ fn simulate<'py>(
         }
     }
     let sys = system.inner.clone();
-    let tr = py.detach(move || crate::dde::simulate(&sys, &ctrl, &settings, functional.as_ref()))?;
+    let tr = interruptible(py, move || crate::dde::simulate(&sys, &ctrl, &settings, functional.as_ref()))?;
     let N = tr.len();
     let arr = |v: &[f64], cols: usize| -> Bound<'py, PyArray2<f64>> {
         Array2::from_shape_vec((N, cols), v.to_vec()).unwrap_or_else(|_| Array2::zeros((N, cols))).into_pyarray(py)
@@ -658,18 +719,11 @@ impl PyController {
 #[pyo3(signature = (A0, delayed, *, nodes=spectrum::DEFAULT_NODES))]
 fn spectral_abscissa_multi(A0: PyReadonlyArray2<f64>, delayed: Vec<(PyReadonlyArray2<f64>, f64)>, nodes: usize) -> PyResult<(f64, Vec<(f64, f64)>)> {
     let A0 = from_py2(&A0);
-    let n = A0.nrows();
-    let mut terms = Vec::new();
-    for (k, (A, t)) in delayed.iter().enumerate() {
-        let A = from_py2(A);
-        if A.shape() != (n, n) || A0.ncols() != n {
-            return Err(Error::Dimension { field: format!("delayed[{k}]"), expected: format!("{n} x {n}"), got: format!("{} x {}", A.nrows(), A.ncols()) }.into());
-        }
-        if !(t.is_finite() && *t >= 0.0) {
-            return Err(Error::invalid(format!("delayed[{k}]"), "delay must be finite and >= 0").into());
-        }
-        terms.push((A, *t));
+    let terms: Vec<(DMatrix<f64>, f64)> = delayed.iter().map(|(A, t)| (from_py2(A), *t)).collect();
+    if terms.len() > 16 {
+        return Err(Error::Limit { field: "delayed".into(), message: format!("{} delayed terms exceed the limit of 16", terms.len()) }.into());
     }
+    spectrum::check_input(&A0, &terms, nodes)?;
     let s = spectrum::spectrum_multi(&A0, &terms, nodes);
     Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }
@@ -879,6 +933,33 @@ fn run_rollouts(py: Python<'_>, rollouts: Vec<PyRefMut<'_, PyRollout>>, threads:
     py.detach(|| crate::rollout::run_all(&mut refs, threads));
 }
 
+/// The gain `F` of a gain file's text (TOML, or JSON when `json`); `path` names it in errors.
+#[pyfunction]
+#[pyo3(signature = (text, path="<string>", json=false))]
+fn parse_gain<'py>(py: Python<'py>, text: &str, path: &str, json: bool) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let fmt = if json { crate::gainfile::Format::Json } else { crate::gainfile::Format::Toml };
+    Ok(to_py2(py, &crate::gainfile::parse_gain(text, path, fmt)?))
+}
+
+/// A limit of `riplmi::limits` by name (`MAX_STEPS`, ...), after `RIPLMI_<NAME>` overrides.
+#[pyfunction]
+fn limit(name: &str) -> PyResult<usize> {
+    use crate::limits as l;
+    let default = match name {
+        "MAX_STEPS" => l::MAX_STEPS,
+        "MAX_STATES" => l::MAX_STATES,
+        "MAX_INPUTS" => l::MAX_INPUTS,
+        "MAX_SYNTH_STATES" => l::MAX_SYNTH_STATES,
+        "MAX_SPECTRUM_SIDE" => l::MAX_SPECTRUM_SIDE,
+        "MAX_LIPSCHITZ_SAMPLES" => l::MAX_LIPSCHITZ_SAMPLES,
+        "MAX_DELAY_STEPS" => l::MAX_DELAY_STEPS,
+        "MAX_BUFFER_VALUES" => l::MAX_BUFFER_VALUES,
+        "MAX_FILE_BYTES" => l::MAX_FILE_BYTES,
+        _ => return Err(Error::Unknown { field: "limit".into(), what: "limit".into(), name: name.into(), known: "MAX_STEPS, MAX_STATES, ...".into() }.into()),
+    };
+    Ok(l::limit(name, default)?)
+}
+
 /// Names of the built-in systems.
 #[pyfunction]
 fn builtin_systems() -> Vec<&'static str> {
@@ -905,6 +986,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(printed, m)?)?;
     m.add_function(wrap_pyfunction!(closed_loop_abscissa, m)?)?;
+    m.add_function(wrap_pyfunction!(parse_gain, m)?)?;
+    m.add_function(wrap_pyfunction!(limit, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
