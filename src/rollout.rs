@@ -9,7 +9,7 @@
 //! [`LoopController`] (measurement delay line, estimator, law, actuation delay line), whose
 //! command reaches the actuator `latency` steps later and is held; then the stiction level of the
 //! motor hinge is set from its speed and `mj_step` advances the physics. A rollout stops early on
-//! a non-finite state, on the pendulum falling (`|α| > fall_angle`), or on a MuJoCo warning
+//! a non-finite state, on the pendulum falling (`|α| > fall_angle`, α modulo a turn), or on a MuJoCo warning
 //! (checked every 50 steps). Every sample is recorded into preallocated arrays.
 //!
 //! The loop touches MuJoCo only through `mj_step` and the arrays of its `mjModel`/`mjData`
@@ -188,7 +188,7 @@ impl Rollout {
         if controller.noutputs() != p || controller.law.nstates() != 4 || controller.law.ninputs() != 1 {
             return Err(Error::invalid("controller", format!("must take {p} measurements and drive 4 states with 1 input")));
         }
-        let s0 = ((plan.x0[0] + plan.x0[1]) + plan.x0[2]) + plan.x0[3];
+        let s0 = ((wrap_angle(plan.x0[0]) + plan.x0[1]) + plan.x0[2]) + plan.x0[3];
         let cap = plan.steps + 1;
         let npose = plan.poses.map(|(e, _, _)| plan.steps / e.max(1) + 1).unwrap_or(0);
         Ok(Rollout {
@@ -341,7 +341,7 @@ impl Rollout {
                     self.done = true;
                     break;
                 }
-                if x[0].abs() > pl.fall_angle {
+                if wrap_angle(x[0]).abs() > pl.fall_angle {
                     self.stop = Some(Stop::Fell(t));
                     self.done = true;
                     break;

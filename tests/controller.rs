@@ -79,3 +79,51 @@ fn the_measurement_delay_line_carries_what_the_estimator_is_given() {
     let law = Controller::new(DMatrix::zeros(1, 4), DVector::zeros(1), None).unwrap();
     assert!(LoopController::with_estimator(law, Estimator::state(2, 1), 0, 0, 1).is_err());
 }
+
+fn swing() -> riplmi::controller::SwingUp {
+    riplmi::controller::SwingUp { k_energy: 20.0, k_theta: 3.0, k_theta_dot: 0.0, inertia: 0.237, gravity: 6.052, u_max: 10.0 }
+}
+
+#[test]
+fn swing_up_pumps_energy_towards_upright_and_keeps_the_arm_near_home() {
+    use std::f64::consts::PI;
+    let s = swing();
+    let c = 0.237; // C_p
+    // Ė = −C cos α α̇ θ̈, and the arm accelerates with the sign of u
+    let edot_sign = |x: &[f64; 4], u: f64| -c * x[0].cos() * x[1] * u;
+    // hanging and moving: E < 0, the pump adds energy, saturated at the limit
+    let x = [PI, -1.0, 0.0, 0.0];
+    assert!((s.energy(&x) - (0.5 * 0.237 - 2.0 * 6.052)).abs() < 1e-12);
+    let u = s.compute(&x);
+    assert_eq!(u, -10.0);
+    assert!(edot_sign(&x, u) > 0.0);
+    // too much energy near the top: the pump takes it out
+    let x = [0.5, 6.0, 0.0, 0.0];
+    assert!(s.energy(&x) > 0.0 && edot_sign(&x, s.compute(&x)) < 0.0);
+    // at the upright energy only the arm's centring acts
+    let x = [0.0, 0.0, 0.5, 0.0];
+    assert_eq!(s.compute(&x), -1.5);
+    // and the total stays within the actuator limit
+    assert_eq!(s.compute(&[PI, -1.0, -100.0, 0.0]), 10.0);
+}
+
+#[test]
+fn the_catch_switches_with_hysteresis() {
+    use riplmi::controller::{Catch, Mode};
+    use riplmi::estimator::Estimator;
+    let law = Controller::new(DMatrix::from_row_slice(1, 4, &[1.0, 0.0, 0.0, 0.0]), DVector::zeros(1), Some(10.0)).unwrap();
+    let catch = Catch { P: DMatrix::identity(4, 4), level_in: 0.01, level_out: 0.04, swing: swing(), estimator: Estimator::state(4, 1) };
+    let mut lc = LoopController::new(law, 0, 0, 1).unwrap().with_catch(catch).unwrap();
+    let mut u = [0.0];
+    let mut modes = Vec::new();
+    // |x|² = 0.25 (out), 0.0064 (in: caught), 0.0225 (between: kept), 0.09 (past level_out: released)
+    for a in [0.5, 0.08, 0.15, 0.3, 0.15, 0.05] {
+        lc.step_into(0, &[a, 0.0, 0.0, 0.0], &mut u);
+        modes.push(lc.mode(0));
+    }
+    use Mode::*;
+    assert_eq!(modes, vec![SwingUp, Balance, Balance, SwingUp, SwingUp, Balance]);
+    let bad = Catch { P: DMatrix::identity(4, 4), level_in: 0.04, level_out: 0.01, swing: swing(), estimator: Estimator::state(4, 1) };
+    let law = Controller::new(DMatrix::zeros(1, 4), DVector::zeros(1), None).unwrap();
+    assert!(LoopController::new(law, 0, 0, 1).unwrap().with_catch(bad).is_err());
+}

@@ -28,7 +28,7 @@ def run(setup: engine.Setup, *, poses: bool = False) -> tuple[dict[str, np.ndarr
     c = setup.coupling
     mo, p, a = setup.dofs
     x0 = np.array(sc.x0, dtype=float)
-    hist = np.full(d_tau + 1, float(((x0[0] + x0[1]) + x0[2]) + x0[3]))
+    hist = np.full(d_tau + 1, float(((_wrap(x0[0]) + x0[1]) + x0[2]) + x0[3]))
     T, X, Y, U, Cp, PL = (np.empty(n + 1), np.empty((n + 1, 4)), np.empty((n + 1, 4)), np.empty((n + 1, 1)),
                           np.empty(n + 1), np.empty(n + 1))
     pose_every = max(1, int(round(engine.POSE_PERIOD / dt)))
@@ -80,7 +80,7 @@ def run(setup: engine.Setup, *, poses: bool = False) -> tuple[dict[str, np.ndarr
         if not math.isfinite(s):
             stop, last = ("nonfinite", k * dt, []), k
             break
-        if abs(x[0]) > (math.inf if sc.swing_up else engine.FALL_ANGLE):
+        if abs(_wrap(x[0])) > (math.inf if sc.swing_up else engine.FALL_ANGLE):
             stop, last = ("fell", k * dt, []), k
             break
         if k == n:

@@ -193,8 +193,12 @@ def run(
         raise RiplmiError(f"{unknown[0]}: not a scenario field")
     if timestep is not None:
         changes["variant"] = {**sc.variant, "timestep": timestep}
+    if gain_file is not None and changes.get("controller") is not None:
+        raise RiplmiError("gain_file and controller exclude each other")
+    ctrl = gain_file if gain_file is not None else changes.pop("controller", None)
+    changes.pop("controller", None)
     sc = sc.with_(tau=tau, measurement_delay=measurement_delay, actuation_delay=actuation_delay, duration=duration,
-                  controller=gain_file, **changes)
+                  controller=ctrl, **changes)
     check_entry(sc, save=save, spawn=spawn, connect=connect, progress=progress, stream_every=stream_every)
     recording = None
     if save or spawn or connect:
@@ -259,10 +263,10 @@ def finish(setup: "engine.Setup", ro: Any, *, wall_time: float = 0.0) -> RunResu
     sc = setup.sc
     r = ro.record()
     T, X = r["time"], r["states"]
-    V = _lyapunov(T, X, sc.tau, setup.functional) if not sc.swing_up else None
-    # the metrics see the pendulum's angle modulo a turn (the same within ±π)
+    # the metrics and V(t) see the pendulum's angle modulo a turn (the same within ±π)
     Xw = X.copy()
     Xw[:, 0] = X[:, 0] - 2 * np.pi * np.trunc(X[:, 0] / (2 * np.pi) + np.copysign(0.5, X[:, 0]))
+    V = _lyapunov(T, Xw, sc.tau, setup.functional) if not sc.swing_up else None
     m = _metrics.compute(T, Xw, r["inputs"], settle_band=sc.settle_band, transient=sc.transient, u_max=setup.u_max)
     mode = r["mode"]
     if sc.swing_up:

@@ -281,7 +281,7 @@ def record(
     os.replace(tmp, path)
 
 
-def rip_blueprint(*, lyapunov: bool = True, fell_to: Sequence[float] | None = None):
+def rip_blueprint(*, lyapunov: bool = True, fell_to: Sequence[float] | None = None, swing: bool = False):
     """The layout of a closed-loop recording: the rig in 3D and the run's text on the left; on
     the right, two columns of time series, true beside measured, angles apart from rates, the
     play apart from the coupling torque (their scales differ by a thousand), ``V`` (or why it is
@@ -297,6 +297,9 @@ def rip_blueprint(*, lyapunov: bool = True, fell_to: Sequence[float] | None = No
         eye = rrb.EyeControls3D(position=[0.95, -1.2, 0.95], look_target=[0.15, 0.0, 0.5], eye_up=[0, 0, 1])
     lyap = (rrb.TimeSeriesView(origin="/lyapunov", name="Lyapunov–Krasovskii V(t)") if lyapunov else
             rrb.TextDocumentView(origin="/lyapunov/why", name="Lyapunov–Krasovskii V: none (why)"))
+    if swing:
+        # a swing-up: the mode on the timeline and the pendulum's energy against its upright value
+        lyap = rrb.TimeSeriesView(origin="/swing", name="swing-up: mode (1 swing-up, 0 balance), energy E − E_upright (J)")
     bp = rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -484,7 +487,11 @@ class RipStream:
                  f"- controller: {ctrl}; F = {F}",
                  f"- sensing chain: {chain}",
                  f"- plant delay τ = {sc.tau:g} s, x(0) = {_fmt_vec(sc.x0)}, duration {sc.duration:g} s",
-                 f"- V(t): {'recorded' if self.certified else 'none: ' + self._why_no_lyapunov()}",
+                 (f"- swing-up from hanging, caught at {result.metrics.get('catch_time')} s "
+                  f"(level {result.metrics.get('catch_level'):.3g}, certified {result.metrics.get('catch_certified_level'):.3g}); "
+                  "V(t) not computed: far from upright the certificate says nothing"
+                  if getattr(sc, "swing_up", False) and result is not None and result.metrics.get("catch_level") is not None else
+                  f"- V(t): {'recorded' if self.certified else 'none: ' + self._why_no_lyapunov()}"),
                  "", f"riplmi {ver['riplmi']}, MuJoCo {ver['mujoco']}, Rerun {ver['rerun']}", "",
                  "Gear play: the dark tooth is the motor side, drawn %g× further from the arm's light tooth than "
                  "it is." % PLAY_SCALE]
@@ -520,7 +527,16 @@ class RipStream:
             fell_to = np.asarray(P["pendulum_pos"][-1]) + 0.5 * up * _PENDULUM_LENGTH
         if result.lyapunov is not None:
             self._col("lyapunov/V", result.time, result.lyapunov)
-        if (result.lyapunov is not None) != self.certified or fell_to is not None:
+        swing = bool(getattr(self.scenario, "swing_up", False)) and getattr(result, "mode", None) is not None
+        if swing:
+            from riplmi.plant import PARAMS
+
+            a, ad = result.states[:, 0], result.states[:, 1]
+            self._col("swing/mode", result.time, result.mode.astype(float))
+            self._col("swing/energy", result.time, 0.5 * PARAMS["B_p"] * ad**2 + PARAMS["D_p"] * (np.cos(a) - 1.0))
+            self.rec.send_blueprint(rip_blueprint(lyapunov=False, fell_to=fell_to, swing=True), make_active=True,
+                                    make_default=True)
+        elif (result.lyapunov is not None) != self.certified or fell_to is not None:
             # the layout sent at the start guessed wrong about V, or the pendulum fell: send the right one
             self.certified = result.lyapunov is not None
             if not self.certified:

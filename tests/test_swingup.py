@@ -1,0 +1,82 @@
+"""The paper's experiment: swing-up from hanging, the catch, balance; the tap on the rig; a turn of
+the pendulum in the delayed term."""
+
+import math
+
+import numpy as np
+import pytest
+
+import riplmi
+from riplmi import engine, scenarios, swingup
+
+
+def test_paper_start_swings_up_catches_once_and_balances():
+    r = riplmi.run("paper-start")
+    assert r.passed, r.reason
+    m = r.metrics
+    assert r.mode[0] == 1 and r.mode[-1] == 0  # starts swinging, ends balancing
+    assert m["mode_switches"] == 1 and 0 < m["catch_time"] <= 10.0
+    k = int(round(m["catch_time"] / 0.001))
+    assert np.all(r.mode[:k] == 1) and np.all(r.mode[k:] == 0)
+    # the pendulum went over: a whole turn or more away from where it started, upright modulo a turn
+    a = r.states[-1, 0]
+    assert abs(a - 2 * math.pi * round(a / (2 * math.pi))) < 0.05
+    assert m["final_abs_alpha"] < 0.05 and m["max_abs_theta"] <= 6.3
+    # the catch level is a sampled one, above the certified one, and the metrics say so
+    assert m["catch_level"] == 0.05 > m["catch_certified_level"] > 0
+
+
+def test_the_certified_catch_region_catches():
+    c = swingup.catching_levels([1e-4, 0.2], samples=4, seed=1)
+    assert c["certified_level"] > 1e-4  # the probe lies inside the certified ellipsoid
+    by = {row["level"]: row["pass_fraction"] for row in c["levels"]}
+    assert by[1e-4] == 1.0
+    assert by[0.2] < 1.0  # far outside it the law does not always catch
+
+
+def test_random_hanging_starts_report_a_success_fraction():
+    s = swingup.random_starts(3, seed=2, duration=12.0)
+    assert s["samples"] == 3 and 0.0 <= s["success_fraction"] <= 1.0
+    assert all(abs(r["x0"][0] - math.pi) <= 0.3 for r in s["runs"])
+    assert s == swingup.random_starts(3, seed=2, duration=12.0)  # seeded
+
+
+def test_a_full_turn_of_the_pendulum_adds_no_torque_through_the_delayed_term():
+    a = riplmi.run("ideal", duration=3.0, tau=0.5)
+    b = riplmi.run("ideal", duration=3.0, tau=0.5, x0=(0.2 + 2 * math.pi, 0.0, 0.0, 0.0))
+    np.testing.assert_allclose(b.coupling, a.coupling, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.states[:, 0] - 2 * math.pi, a.states[:, 0], rtol=0, atol=1e-9)
+    assert b.passed
+
+
+def test_a_tap_on_the_pendulum_moves_it_and_the_law_recovers():
+    tap = {"time": 2.0, "duration": 0.05, "torque": 3.0, "on": "pendulum"}
+    quiet = riplmi.run("balance", duration=6.0, transient=4.0)
+    hit = riplmi.run("balance", duration=6.0, transient=4.0, disturbance=tap)
+    k = 2000
+    assert hit.states[:k + 1].tobytes() == quiet.states[:k + 1].tobytes()  # nothing before the tap
+    kick = np.abs(hit.states[k:k + 500, 0] - quiet.states[k:k + 500, 0]).max()
+    assert kick > 0.02  # 0.15 N m s on the pendulum
+    assert hit.passed, hit.reason
+    arm = riplmi.run("balance", duration=3.0, disturbance={**tap, "on": "arm"})
+    assert arm.states[:, 2].tobytes() != quiet.states[:3001, 2].tobytes()
+
+
+@pytest.mark.parametrize("bad, needle", [
+    ({"time": 1.0, "torque": 1.0}, "disturbance.duration"),
+    ({"time": 1.0, "duration": 0.1, "torque": 1.0, "on": "base"}, "disturbance.on"),
+    ({"time": -1.0, "duration": 0.1, "torque": 1.0}, "time must be >= 0"),
+    ({"time": 1.0, "duration": 0.1, "torque": 1.0, "force": 2}, "disturbance.force: unknown key"),
+])
+def test_bad_disturbances_are_one_line_errors(bad, needle):
+    with pytest.raises(ValueError, match=needle):
+        scenarios.get("balance").with_(disturbance=bad)
+
+
+def test_swing_up_fields_are_checked():
+    with pytest.raises(ValueError, match="release_factor: must be a finite number > 1"):
+        scenarios.get("paper-start").with_(release_factor=1.0)
+    with pytest.raises(ValueError, match="swing_up: must be true or false"):
+        scenarios.get("balance").with_(swing_up=1)
+    s = engine.prepare(scenarios.get("paper-start").with_(duration=0.1))
+    assert s.catch["level_out"] == pytest.approx(4 * s.catch["level_in"])
