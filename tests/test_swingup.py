@@ -80,3 +80,18 @@ def test_swing_up_fields_are_checked():
         scenarios.get("balance").with_(swing_up=1)
     s = engine.prepare(scenarios.get("paper-start").with_(duration=0.1))
     assert s.catch["level_out"] == pytest.approx(4 * s.catch["level_in"])
+
+
+@pytest.mark.parametrize("table, needle", [
+    ("[swingup]\nsamples = 0\n", "swingup.samples"),
+    ("[swingup]\nscenario = \"balance\"\n", "swing_up = true"),
+    ("[swingup]\nlevels = [-1]\n", "swingup.levels"),
+    ("[swingup]\nfoo = 1\n", "swingup.foo: unknown key"),
+])
+def test_a_bad_swingup_table_is_a_one_line_error(tmp_path, table, needle):
+    from riplmi import validate
+
+    p = tmp_path / "m.toml"
+    p.write_text('[scenario.a]\nbase = "balance"\n' + table)
+    with pytest.raises(ValueError, match=needle):
+        validate.load_matrix(str(p))

@@ -213,7 +213,7 @@ def catch_region(sc: Scenario, functional: dict[str, np.ndarray] | None) -> dict
     if not math.isfinite(level):
         raise RiplmiError("catch_level: the design system states no region; give catch_level > 0")
     return {"P": np.ascontiguousarray(P), "level_in": float(level), "level_out": float(level * sc.release_factor),
-            "certified_level": float(certified), "certified": sc.catch_level <= 0 or sc.catch_level <= certified,
+            "certified_level": float(certified), "certified": bool(sc.catch_level <= 0 or sc.catch_level <= certified),
             "source": source, "region": list(region)}
 
 

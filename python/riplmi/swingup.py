@@ -63,7 +63,7 @@ def random_starts(samples: int = 8, *, seed: int = 0, scenario: str = "paper-sta
     starts = np.column_stack([math.pi + rng.uniform(-0.3, 0.3, samples), rng.uniform(-1, 1, (samples, 3))])
     setups = [engine.prepare(base.with_(x0=tuple(float(v) for v in x))) for x in starts]
     results = [closed_loop.finish(s, ro) for s, ro in zip(setups, engine.run_many(setups, threads=threads))]
-    rows = [{"x0": x.tolist(), "passed": r.passed, "catch_time": r.metrics.get("catch_time"), "reason": r.reason}
+    rows = [{"x0": x.tolist(), "passed": bool(r.passed), "catch_time": r.metrics.get("catch_time"), "reason": r.reason}
             for x, r in zip(starts, results)]
     return {"scenario": scenario, "seed": seed, "samples": samples,
             "success_fraction": float(np.mean([r["passed"] for r in rows])), "runs": rows}

@@ -14,6 +14,7 @@ run). The suite passes when no required scenario ends ``fail`` or ``error``.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import sys
@@ -88,6 +89,7 @@ class Matrix:
     scenarios: dict[str, Any]  # name -> Scenario or a dde dict
     margins: dict[str, Any] | None
     sweep: dict[str, Any] | None
+    swingup: dict[str, Any] | None = None
 
 
 def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matrix:
@@ -136,8 +138,8 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
             raise err(section, key, msg) from None
 
     for top in data:
-        if top not in ("defaults", "scenario", "margins", "sweep"):
-            raise err([], top, "unknown key (known: defaults, scenario, margins, sweep)")
+        if top not in ("defaults", "scenario", "margins", "sweep", "swingup"):
+            raise err([], top, "unknown key (known: defaults, scenario, margins, sweep, swingup)")
     defaults = data.get("defaults", {})
     sc_fields = {f.name for f in fields(Scenario)} - {"name"}
     for k in defaults:
@@ -292,7 +294,30 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
                     guard(["sweep", axes_key], ax, _check_tau, sbase, float(v))
                 else:
                     guard(["sweep", axes_key], ax, lambda v=v: sbase.with_(variant={**sbase.variant, ax: float(v)}))
-    return Matrix(path=path, scenarios=out, margins=margins, sweep=sweep)
+    swingup = data.get("swingup")
+    if swingup is not None:
+        if not isinstance(swingup, dict):
+            raise err([], "swingup", "must be a table [swingup]")
+        known = {"scenario", "samples", "seed", "duration", "levels", "level_samples"}
+        for k in swingup:
+            if k not in known:
+                raise err(["swingup"], k, f"unknown key (known: {', '.join(sorted(known))})")
+        if swingup.get("scenario", "paper-start") not in builtin:
+            raise err(["swingup"], "scenario", "must be a built-in swing-up scenario")
+        if not _scenarios.get(swingup.get("scenario", "paper-start")).swing_up:
+            raise err(["swingup"], "scenario", "must have swing_up = true")
+        for k, hi in (("samples", 64), ("level_samples", 64), ("seed", None)):
+            if k in swingup:
+                v = swingup[k]
+                if isinstance(v, bool) or not isinstance(v, int) or v < (0 if k == "seed" else 1) or (hi and v > hi):
+                    raise err(["swingup"], k, f"must be a whole number {'>= 0' if k == 'seed' else f'in [1, {hi}]'}")
+        if "duration" in swingup:
+            guard(["swingup"], "duration", checks.number, "duration", swingup["duration"], gt=0.0)
+        lv = swingup.get("levels", [])
+        if not isinstance(lv, list) or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < math.inf)
+                                           for v in lv):
+            raise err(["swingup"], "levels", "must be a list of numbers > 0")
+    return Matrix(path=path, scenarios=out, margins=margins, sweep=sweep, swingup=swingup)
 
 
 def _check_tau(sc: Scenario, tau: float) -> None:
@@ -458,6 +483,7 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
             pool.shutdown(wait=True)
         margins = _margins(matrix, progress) if matrix.margins is not None else []
         sweep = _sweep(matrix, d, jobs, seed, progress) if matrix.sweep is not None else None
+        swing = _swingup(matrix, jobs, progress) if matrix.swingup is not None else None
         if progress is not None:
             progress.write("\n")
         failed = [r["name"] for r in results if r["required"] and r["outcome"] in ("fail", "error")]
@@ -465,6 +491,8 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
         failed += [f"margins:{m['controller']}" for m in margins if "error" in m]
         if sweep is not None and ("error" in sweep or sweep.get("error_rows")):
             failed.append("sweep")
+        if swing is not None and "error" in swing:
+            failed.append("swingup")
         for m in margins:
             if m.get("consistent") is False:
                 failed.append(f"margins:{m['controller']}")
@@ -473,7 +501,7 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
         data = {"matrix": os.path.abspath(matrix.path),
                 "matrix_builtin": os.path.abspath(matrix.path) == os.path.abspath(DEFAULT_MATRIX),
                 "versions": versions(), "passed": not failed, "failed": failed, "scenarios": results,
-                "delay_margins": margins, "sweep": sweep,
+                "delay_margins": margins, "sweep": sweep, "swingup": swing,
                 "counts": {o: sum(r["outcome"] == o for r in results) for o in ("pass", "fail", "xfail", "xpass", "error")}}
         with open(os.path.join(d, "report.json"), "w") as fh:
             json.dump(jsonable(data), fh, indent=1, allow_nan=False)
@@ -483,6 +511,28 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
         return data
 
     return write_atomically(out_dir, build)
+
+
+def _swingup(matrix: Matrix, jobs: int, progress: TextIO | None) -> dict[str, Any]:
+    """The swing-up study: the success fraction from random hanging starts, and the catching
+    region by rollouts beside the certified level (:mod:`riplmi.swingup`)."""
+    from riplmi import engine, swingup
+
+    cfg = matrix.swingup or {}
+    name = cfg.get("scenario", "paper-start")
+    _progress(progress, "validate: swing-up from random hanging starts")
+    try:
+        starts = swingup.random_starts(int(cfg.get("samples", 8)), seed=int(cfg.get("seed", 0)), scenario=name,
+                                       threads=jobs, duration=cfg.get("duration"))
+        sc = _scenarios.get(name)
+        used = engine.catch_region(sc, engine.resolve_gain(sc, sc.tau)[3])
+        levels = swingup.catching_levels([float(v) for v in cfg.get("levels", [])], samples=int(cfg.get("level_samples", 8)),
+                                         seed=int(cfg.get("seed", 0)), threads=jobs) if cfg.get("levels") else None
+    except Exception as e:  # noqa: BLE001
+        return {"scenario": name, "error": f"{type(e).__name__}: {e}"}
+    return {"scenario": name, "random_starts": starts, "catch_level": used["level_in"],
+            "certified_level": used["certified_level"], "certified": used["certified"], "region_source": used["source"],
+            "levels": levels}
 
 
 def _section_scenario(matrix: Matrix, cfg: dict[str, Any]) -> tuple[str, Scenario]:
@@ -683,6 +733,7 @@ def _markdown(data: dict[str, Any]) -> str:
                 L.append(f"| {_cell(m['controller'])} | {_f(m.get('certified'))} | {_f(m.get('certified_actuation'))} | "
                          f"{_f(m['predicted'])} | {_f(m['measured'])} | {_f(m.get('measured_ideal'))} | {m['runs']} | "
                          f"{_cell(note)} |")
+    L += _swing_markdown(data.get("swingup"))
     s = data.get("sweep")
     if s:
         L += ["", "## Robustness sweep", ""]
@@ -706,15 +757,42 @@ def _markdown(data: dict[str, Any]) -> str:
     return "\n".join(L)
 
 
+def _swing_markdown(sw: dict[str, Any] | None) -> list[str]:
+    if sw is None:
+        return []
+    L = ["", "## Swing-up, catch, balance", ""]
+    if "error" in sw:
+        return L + [f"**error**: {_cell(sw['error'])}"]
+    rs = sw["random_starts"]
+    L += [f"Scenario `{sw['scenario']}` from {rs['samples']} random hanging starts (seed {rs['seed']}: "
+          "alpha = pi + U[-0.3, 0.3], the rates and the arm U[-1, 1]): "
+          f"**{rs['success_fraction']:.0%}** swing up, catch and balance with the scenario's criteria. "
+          f"The catch: x^T P x <= {sw['catch_level']:.3g} ({sw['region_source']}); the certified level (the largest "
+          f"ellipsoid inside the region where the Lipschitz bound was verified) is {sw['certified_level']:.3g}, so the "
+          f"catch is {'certified for the state' if sw['certified'] else '**not certified**: it uses a level found by rollouts'}.",
+          "", "| start x(0) | passed | catch time (s) |", "|---|---|---|"]
+    for r in rs["runs"]:
+        L.append(f"| {', '.join(f'{v:.3g}' for v in r['x0'])} | {r['passed']} | {_f(r['catch_time'])} |")
+    if sw.get("levels"):
+        lv = sw["levels"]
+        L += ["", f"Catching region by rollouts ({lv['duration']:g} s balance runs of `{lv['scenario']}` from states on "
+              "each level set x^T P x = level):", "", "| level | samples | pass fraction |", "|---|---|---|"]
+        for row in lv["levels"]:
+            L.append(f"| {row['level']:.3g}{' (certified)' if abs(row['level'] - lv['certified_level']) < 1e-12 else ''} | "
+                     f"{row['samples']} | {row['pass_fraction']:.0%} |")
+    return L
+
+
 def _junit(data: dict[str, Any], path: str) -> None:
     rs = data["scenarios"]
     margins = data.get("delay_margins") or []
     sweep = data.get("sweep")
     sweep_error = sweep is not None and ("error" in sweep or bool(sweep.get("error_rows")))
-    suite = ET.Element("testsuite", name="riplmi.validate", tests=str(len(rs) + len(margins) + (sweep is not None)),
+    suite = ET.Element("testsuite", name="riplmi.validate",
+                       tests=str(len(rs) + len(margins) + (sweep is not None) + (data.get("swingup") is not None)),
                        failures=str(sum(r["outcome"] == "fail" for r in rs)),
                        errors=str(sum(r["outcome"] == "error" for r in rs) + sum("error" in m for m in margins)
-                                  + sweep_error),
+                                  + sweep_error + ("error" in (data.get("swingup") or {}))),
                        skipped=str(sum(r["outcome"] == "xfail" for r in rs)))
     for r in rs:
         tc = ET.SubElement(suite, "testcase", classname="riplmi.validate", name=r["name"],
@@ -736,6 +814,14 @@ def _junit(data: dict[str, Any], path: str) -> None:
         else:
             ET.SubElement(tc, "system-out").text = (f"predicted {m['predicted']} s, measured {m['measured']} s "
                                                     f"({m['runs']} runs)")
+    sw = data.get("swingup")
+    if sw is not None:
+        tc = ET.SubElement(suite, "testcase", classname="riplmi.validate.swingup", name="swingup", time="0.000")
+        if "error" in sw:
+            ET.SubElement(tc, "error", message=sw["error"])
+        else:
+            ET.SubElement(tc, "system-out").text = (f"{sw['random_starts']['success_fraction']:.0%} of "
+                                                    f"{sw['random_starts']['samples']} random hanging starts balanced")
     if sweep is not None:
         tc = ET.SubElement(suite, "testcase", classname="riplmi.validate.sweep", name="sweep", time="0.000")
         if "error" in sweep:
