@@ -20,7 +20,7 @@ pub enum Error {
     #[error("{field}: {message}")]
     Invalid { field: String, message: String },
     /// A name that is not known (system, method, ...).
-    #[error("{field}: unknown {what} '{name}' (known: {known})")]
+    #[error("{field}: unknown {what} '{}' (known: {known})", name.escape_debug())]
     Unknown {
         field: String,
         what: String,

@@ -9,6 +9,14 @@ import sys
 
 import pytest
 
+try:  # the property-based tests draw the same examples on every run: CI does not depend on luck
+    from hypothesis import settings as _hyp_settings
+
+    _hyp_settings.register_profile("riplmi", derandomize=True, print_blob=True)
+    _hyp_settings.load_profile("riplmi")
+except ImportError:  # pragma: no cover
+    pass
+
 
 def _riplmi(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     return subprocess.run(

@@ -185,11 +185,21 @@ fn a_loop_controller_with_an_enormous_delay_line_is_refused() {
     assert!(matches!(e, Error::Limit { .. }) && e.to_string().starts_with("measurement_delay:"), "{e}");
 }
 
+/// Example A under the printed gain: it stays bounded, so a long run really runs long (without a
+/// controller it diverges, and stops on its own, in a time that depends on the machine).
+fn example_a_bounded_run(dt: f64, t_end: f64) -> Result<riplmi::trajectory::Trajectory, Error> {
+    let sys = System::builtin("example-a", SystemOptions::default()).unwrap();
+    let ff = sys.b_inverse() * &sys.f0;
+    let ctrl = riplmi::controller::Controller::new(riplmi::paper::example_a().F, ff, None).unwrap();
+    let s = riplmi::dde::SimSettings { dt, t_end, x0: vec![1.0, 0.0, 0.0], ..Default::default() };
+    riplmi::dde::simulate(&sys, &ctrl, &s, None)
+}
+
 #[test]
 fn long_work_stops_when_its_hook_asks() {
     // a run of 10^7 steps (tens of seconds) stops within a poll period once the hook says so
     let t = Instant::now();
-    let (r, stopped) = limits::with_hook(move || t.elapsed() > Duration::from_millis(100), || example_a_run(1e-4, 999.0));
+    let (r, stopped) = limits::with_hook(move || t.elapsed() > Duration::from_millis(100), || example_a_bounded_run(1e-4, 999.0));
     assert!(matches!(r, Err(Error::Interrupted)) && stopped);
     assert!(t.elapsed() < Duration::from_secs(1), "took {:?}", t.elapsed());
     // and the hook is gone afterwards: the next run completes

@@ -144,35 +144,11 @@ def reproduce(out_dir: str, *, progress: TextIO | None = None) -> str:
 
 def write_atomically(out_dir: str, build: Any) -> Any:
     """Run ``build(tmp)`` in a temporary folder beside ``out_dir`` and move what it wrote into
-    ``out_dir`` only when it returns, so that an interrupted run writes nothing half."""
-    parent = os.path.dirname(os.path.abspath(out_dir)) or "."
-    try:
-        os.makedirs(parent, exist_ok=True)
-    except OSError as e:
-        raise RiplmiError(f"--out: cannot create {parent}: {e.strerror}") from None
-    if not os.access(parent, os.W_OK):
-        raise RiplmiError(f"--out: {parent} is not writable")
-    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
-        raise RiplmiError(f"--out: {out_dir} exists and is not a directory")
-    tmp = tempfile.mkdtemp(prefix=".riplmi-partial-", dir=parent)
-    try:
-        result = build(tmp)
-        if os.path.isdir(out_dir) and (not os.listdir(out_dir) or os.path.exists(os.path.join(out_dir, "report.json"))):
-            # an earlier report of ours (or nothing): replace it whole, so no stale file survives
-            old = tempfile.mkdtemp(prefix=".riplmi-old-", dir=parent)
-            os.replace(out_dir, os.path.join(old, "report"))
-            os.replace(tmp, out_dir)
-            shutil.rmtree(old, ignore_errors=True)
-            return result
-        os.makedirs(out_dir, exist_ok=True)
-        for root, _, files in os.walk(tmp):
-            rel = os.path.relpath(root, tmp)
-            os.makedirs(os.path.join(out_dir, rel), exist_ok=True)
-            for f in files:
-                os.replace(os.path.join(root, f), os.path.join(out_dir, rel, f))
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return result
+    ``out_dir`` only when it returns (one implementation: :func:`riplmi.outdir.write_atomically`,
+    with its lock and the directory's mode kept)."""
+    from riplmi import outdir
+
+    return outdir.write_atomically(out_dir, build)
 
 
 def _reproduce_into(d: str, progress: TextIO | None) -> str:

@@ -230,7 +230,7 @@ def get(name: str) -> Scenario:
     """A built-in scenario by name."""
     all_ = load()
     if name not in all_:
-        raise RiplmiError(f"scenario: unknown scenario '{name}' (known: {', '.join(all_)})")
+        raise RiplmiError(f"scenario: unknown scenario {name!r} (known: {', '.join(all_)})")
     return all_[name]
 
 

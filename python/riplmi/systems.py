@@ -63,12 +63,12 @@ def get(
     """
     name = checks.string("system", name)
     if name not in names():
-        raise RiplmiError(f"system: unknown system '{name}' (known: {', '.join(names())})")
+        raise RiplmiError(f"system: unknown system {name!r} (known: {', '.join(names())})")
     opts = {"uncertainty_scale": uncertainty_scale, "lipschitz": lipschitz}
     for k, v in opts.items():
         if v is not None and not uses(name, k):
             users = [n for n, o in OPTIONS.items() if k in o]
-            raise RiplmiError(f"{k}: system '{name}' does not use it (only {', '.join(users)} do)")
+            raise RiplmiError(f"{k}: system {name!r} does not use it (only {', '.join(users)} do)")
     us = checks.number("uncertainty_scale", uncertainty_scale, ge=0.0, none=True)
     ell = checks.number("lipschitz", lipschitz, gt=0.0, none=True)
     tau = checks.number("tau", tau, ge=0.0, none=True)
