@@ -20,6 +20,8 @@ the layout, so the same inputs write the same data (``rerun rrd compare`` passes
 
 from __future__ import annotations
 
+import functools
+
 import hashlib
 import json
 import math
@@ -81,7 +83,13 @@ def color_of(kind: str, i: int = 0) -> tuple[int, int, int]:
 
 
 def versions() -> dict[str, str]:
-    """The versions a result was made with: riplmi, MuJoCo, Rerun."""
+    """The versions a result was made with: riplmi, MuJoCo, Rerun (read once per process: the
+    package metadata takes tens of milliseconds to parse)."""
+    return dict(_versions())
+
+
+@functools.lru_cache(maxsize=1)
+def _versions() -> tuple[tuple[str, str], ...]:
     from importlib import metadata
 
     out = {}
@@ -90,7 +98,7 @@ def versions() -> dict[str, str]:
             out[name] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
-    return out
+    return tuple(out.items())
 
 
 def check_writable(path: str) -> None:

@@ -8,6 +8,7 @@ the metrics. The defaults (below, and in the README) are those of a rig.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
@@ -203,7 +204,17 @@ def _from_table(name: str, table: dict[str, Any], where: str) -> Scenario:
 
 
 def load(path: str = DEFAULT_FILE) -> dict[str, Scenario]:
-    """Every scenario of a TOML file, by name."""
+    """Every scenario of a TOML file, by name (parsed once per process for the file's contents)."""
+    try:
+        st = os.stat(path)
+        key = (os.path.abspath(path), st.st_mtime_ns, st.st_size)
+    except OSError as e:
+        raise RiplmiError(f"{path}: cannot read: {e.strerror}") from None
+    return dict(_load(path, key))
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: str, _key: tuple) -> dict[str, Scenario]:
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
