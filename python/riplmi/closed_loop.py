@@ -21,7 +21,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from riplmi import engine, plant, scenarios
+from riplmi import engine, scenarios
 from riplmi import metrics as _metrics
 from riplmi._native import RiplmiError
 from riplmi.engine import FALL_ANGLE, loop_estimator, loop_steps, resolve_gain
@@ -115,12 +115,12 @@ def check_entry(sc: Scenario, *, save: Any, spawn: Any, connect: Any, progress: 
         raise RiplmiError(f"progress: must be a text stream (with write), got {type(progress).__name__}")
     checks.number("stream_every", stream_every, gt=0.0)
     dt = float(RipVariant(**sc.variant).timestep)
-    for field, seconds in (("duration", sc.duration), ("tau", sc.tau)):
-        checks.require(field, seconds / dt, "MAX_RUN_STEPS", f"{seconds:g} s at the physics timestep {dt:g} s: physics steps")
+    for name, seconds in (("duration", sc.duration), ("tau", sc.tau)):
+        checks.require(name, seconds / dt, "MAX_RUN_STEPS", f"{seconds:g} s at the physics timestep {dt:g} s: physics steps")
     steps = loop_steps(sc, dt)
-    for field in ("measurement_delay", "actuation_delay"):
-        checks.require(field, steps[field], "MAX_DELAY_STEPS", "control periods of delay:")
-        checks.require(field, steps[field] * steps["period"], "MAX_RUN_STEPS", "physics steps of delay:")
+    for name in ("measurement_delay", "actuation_delay"):
+        checks.require(name, steps[name], "MAX_DELAY_STEPS", "control periods of delay:")
+        checks.require(name, steps[name] * steps["period"], "MAX_RUN_STEPS", "physics steps of delay:")
 
 
 def _lyapunov(time: np.ndarray, X: np.ndarray, tau: float, fun: dict[str, np.ndarray] | None) -> np.ndarray | None:
@@ -193,10 +193,11 @@ def run(
         raise RiplmiError(f"{unknown[0]}: not a scenario field")
     if timestep is not None:
         changes["variant"] = {**sc.variant, "timestep": timestep}
-    if gain_file is not None and changes.get("controller") is not None:
-        raise RiplmiError("gain_file and controller exclude each other")
-    ctrl = gain_file if gain_file is not None else changes.pop("controller", None)
-    changes.pop("controller", None)
+    ctrl = changes.pop("controller", None)
+    if gain_file is not None:
+        if ctrl is not None:
+            raise RiplmiError("gain_file and controller exclude each other")
+        ctrl = gain_file
     sc = sc.with_(tau=tau, measurement_delay=measurement_delay, actuation_delay=actuation_delay, duration=duration,
                   controller=ctrl, **changes)
     check_entry(sc, save=save, spawn=spawn, connect=connect, progress=progress, stream_every=stream_every)

@@ -32,11 +32,6 @@ FALL_ANGLE = math.pi / 2
 #: Poses for the 3D view are recorded every so many seconds.
 POSE_PERIOD = 0.01
 
-#: Jitter and noise are drawn in blocks of this many control steps (the same numbers whatever
-#: the length of the run).
-DRAW_BLOCK = 4096
-
-
 def libmujoco() -> tuple[str, int]:
     """The path of the ``libmujoco`` the ``mujoco`` package loaded, and its version number."""
     import mujoco
@@ -52,16 +47,14 @@ def libmujoco() -> tuple[str, int]:
 
 
 def draws(seed: int, jitter: float, noise: float, count: int) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """The sampling delays ``δ ~ U[0, jitter]`` and the angle noises ``N(0, noise²)`` (two a step)
-    of ``count`` control steps, from two seeded streams drawn in blocks of :data:`DRAW_BLOCK`."""
-    blocks = -(-count // DRAW_BLOCK)
-    dj = dn = None
-    if jitter > 0:
-        g = np.random.default_rng([seed, 1])
-        dj = np.concatenate([g.uniform(0.0, jitter, DRAW_BLOCK) for _ in range(blocks)])[:count]
-    if noise > 0:
-        g = np.random.default_rng([seed, 2])
-        dn = np.concatenate([g.normal(0.0, noise, (DRAW_BLOCK, 2)) for _ in range(blocks)])[:count]
+    """The encoders' randomness of ``count`` control steps, the blocks of
+    :func:`riplmi.plant.draw_blocks` joined (the numbers the reference loop's encoders draw)."""
+    if not (jitter > 0 or noise > 0):
+        return None, None
+    gen = plant.draw_blocks(seed, jitter, noise)
+    blocks = [next(gen) for _ in range(-(-count // plant.DRAW_BLOCK))]
+    dj = None if jitter <= 0 else np.concatenate([b[0] for b in blocks])[:count]
+    dn = None if noise <= 0 else np.concatenate([b[1] for b in blocks])[:count]
     return dj, dn
 
 
@@ -83,14 +76,25 @@ def resolve_gain(sc: Scenario, tau: float) -> tuple[np.ndarray, np.ndarray, dict
     return copy.deepcopy(got)
 
 
-@functools.lru_cache(maxsize=64)
-def _resolve_gain(spec: str, design_system: str, lipschitz: float, tau: float, _stamp: Any, loop_delay: Any = None):
-    from riplmi import controller, systems
+def design_of(sc: Scenario) -> "_native.System":
+    """The system a scenario's controller is designed on (``rip-mujoco`` with the scenario's
+    ``ℓ``; any other built-in or file at the scenario's ``τ``)."""
+    return _design(sc.design_system, float(sc.lipschitz), float(sc.tau))
+
+
+def _design(design_system: str, lipschitz: float, tau: float) -> "_native.System":
+    from riplmi import systems
 
     if design_system == "rip-mujoco":
-        design = systems.get(design_system, lipschitz=lipschitz, tau=tau)
-    else:
-        design = systems.resolve(design_system, tau=tau)
+        return systems.get(design_system, lipschitz=lipschitz, tau=tau)
+    return systems.resolve(design_system, tau=tau)
+
+
+@functools.lru_cache(maxsize=64)
+def _resolve_gain(spec: str, design_system: str, lipschitz: float, tau: float, _stamp: Any, loop_delay: Any = None):
+    from riplmi import controller
+
+    design = _design(design_system, lipschitz, tau)
     if spec == "paper":
         p = controller.printed("rip-paper")
         return p["F"], np.zeros(1), {"source": "paper", "F": p["F"].tolist()}, None
@@ -126,13 +130,8 @@ def loop_steps(sc: Scenario, dt: float) -> dict[str, int]:
 
 def loop_estimator(sc: Scenario, model, period: float, gain: np.ndarray):
     """The scenario's native estimator for the RIP's encoders at the control ``period``."""
-    from riplmi import estimator, systems
-
     v = plant.variant_of(model)
-    design = None
-    if sc.estimator == "kalman":
-        design = systems.get(sc.design_system, lipschitz=sc.lipschitz, tau=sc.tau) if sc.design_system == "rip-mujoco" \
-            else systems.resolve(sc.design_system, tau=sc.tau)
+    design = design_of(sc) if sc.estimator == "kalman" else None
     return estimator.build(sc.estimator, period=period, bandwidth=sc.estimator_bandwidth, system=design, tau=sc.tau,
                            counts=(v.encoder_counts_pendulum, v.encoder_counts_arm), noise=sc.sensor_noise,
                            process_noise=sc.process_noise, observer_speed=sc.observer_speed, gain=gain)
@@ -196,12 +195,11 @@ def catch_region(sc: Scenario, functional: dict[str, np.ndarray] | None) -> dict
     catch at that level is the design's region, not a proof. ``catch_level > 0`` replaces it
     (e.g. a level found by rollouts, :func:`riplmi.swingup.catching_levels`); the report says
     which was used."""
-    from riplmi import controller, systems
+    from riplmi import controller
 
     P = None if functional is None else functional.get("P")
     source = "the scenario's certificate"
-    design = systems.get(sc.design_system, lipschitz=sc.lipschitz, tau=sc.tau) if sc.design_system == "rip-mujoco" \
-        else systems.resolve(sc.design_system, tau=sc.tau)
+    design = design_of(sc)
     if P is None:
         P = controller.resolve("di", design).synthesis.P
         source = f"the di certificate on {design.name} (the scenario's gain has none)"

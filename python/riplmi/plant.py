@@ -18,7 +18,7 @@ import math
 import os
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -412,6 +412,22 @@ class Friction:
         self._fl[self._qvel_dof] = self.gp + self.excess * math.exp(-z * z)
 
 
+#: Jitter and noise are drawn in blocks of this many control steps (the same numbers whatever
+#: the length of the run).
+DRAW_BLOCK = 4096
+
+
+def draw_blocks(seed: int, jitter: float, noise: float) -> Iterator[tuple[np.ndarray | None, np.ndarray | None]]:
+    """Endless blocks of :data:`DRAW_BLOCK` control steps of the encoders' randomness: the sampling
+    delays ``δ ~ U[0, jitter]`` and the angle noises ``N(0, noise²)`` (two a step), from two
+    streams seeded by ``seed`` (None for one that is off)."""
+    gj = np.random.default_rng([seed, 1]) if jitter > 0 else None
+    gn = np.random.default_rng([seed, 2]) if noise > 0 else None
+    while True:
+        yield (None if gj is None else gj.uniform(0.0, jitter, DRAW_BLOCK),
+               None if gn is None else gn.normal(0.0, noise, (DRAW_BLOCK, 2)))
+
+
 class Encoders:
     """What a rig's encoders report: the angles ``[α, θ]``, quantised to ``counts`` per
     revolution, the arm encoder on the arm or on the motor (before the play). Optionally, seeded:
@@ -432,18 +448,9 @@ class Encoders:
         self.jitter = float(jitter)
         self.rates = bool(rates)
         # two independent seeded streams, drawn in blocks (the same numbers whatever the run length)
-        self._rng_j = np.random.default_rng([seed, 1]) if jitter > 0 else None
-        self._rng_n = np.random.default_rng([seed, 2]) if noise > 0 else None
-        self._block = 4096
-        self._i = self._block
+        self._blocks = draw_blocks(seed, jitter, noise) if (jitter > 0 or noise > 0) else None
+        self._i = DRAW_BLOCK
         self._dj = self._dn = None
-
-    def _draw(self) -> None:
-        if self._rng_j is not None:
-            self._dj = self._rng_j.uniform(0.0, self.jitter, self._block)
-        if self._rng_n is not None:
-            self._dn = self._rng_n.normal(0.0, self.noise, (self._block, 2))
-        self._i = 0
 
     @staticmethod
     def quantize(angle: float, counts: int) -> float:
@@ -473,9 +480,10 @@ class Encoders:
         ang_t = qpos[m] + (qpos[p] if on_arm else 0.0)
         rate_a = qvel[a]
         rate_t = qvel[m] + (qvel[p] if on_arm else 0.0)
-        if self._rng_j is not None or self._rng_n is not None:
-            if self._i == self._block:
-                self._draw()
+        if self._blocks is not None:
+            if self._i == DRAW_BLOCK:
+                self._dj, self._dn = next(self._blocks)
+                self._i = 0
             i = self._i
             self._i = i + 1
             if self._dj is not None:
