@@ -16,6 +16,7 @@ pub mod lipschitz;
 pub mod spectrum;
 pub mod certificate;
 pub mod synthesis;
+pub mod analysis;
 
 /// The PyO3 bindings (`riplmi._native`), behind the `python` feature.
 #[cfg(feature = "python")]

@@ -148,6 +148,17 @@ impl Expr {
         Expr::constant(&(DMatrix::identity(n, n) * c))
     }
 
+    /// A 1 × 1 expression `s` times a constant matrix: `s · M`.
+    pub fn scalar_times(s: &Expr, M: &DMatrix<f64>) -> Self {
+        assert_eq!(s.shape(), (1, 1), "scalar_times: 1 x 1 expression");
+        Expr {
+            rows: M.nrows(),
+            cols: M.ncols(),
+            constant: M * s.constant[(0, 0)],
+            terms: s.terms.iter().map(|(&k, c)| (k, M * c[(0, 0)])).collect(),
+        }
+    }
+
     /// `(rows, cols)`.
     pub fn shape(&self) -> (usize, usize) {
         (self.rows, self.cols)

@@ -1,0 +1,648 @@
+//! Analysis of a given closed loop: the Lyapunov–Krasovskii certificate of a loop whose gains are
+//! fixed (derived in `docs/loop-analysis.md`).
+//!
+//! The loop is
+//! ```text
+//! ż(t) = A z(t) + A1 z(t − τ) + Σⱼ Aⱼ z(t − hⱼ(t)) + G ψ + Σᵢ Bᵢ wᵢ(t),
+//!        ψᵀψ ≤ zᵀLᵀLz,   0 ≤ hⱼ(t) ≤ h̄ⱼ (any measurable, fast-varying),   ‖wᵢ(t)‖ ≤ w̄ᵢ,
+//! ```
+//! plus norm-bounded uncertainty `D Δ (E₀ z + Σⱼ Eⱼ z(t − hⱼ))`, `ΔᵀΔ ⪯ I`. `z` is whatever the
+//! loop's state is: the plant's `x` with `u = F x(t − h)` (one delay, `A₁ = BF`: the loop-delay
+//! margin of any gain, `di`, `dd` or printed), or `x` with the states of a linear velocity
+//! estimator (the augmented loop, several delays: the sampling of the estimator's input and of its
+//! output). Since `F` is fixed, every term is affine in the functional's matrices and the
+//! descriptor multipliers `P2, P3` are free (no scan over `δ` as in synthesis).
+//!
+//! With a decay rate `α ≥ 0` the functional weighs its integrals by `e^{2α(s−t)}` and the
+//! inequality is `V̇ + 2αV − Σᵢ γᵢ‖wᵢ‖² ≤ 0`: with `w = 0` it proves `V(t) ≤ e^{−2αt} V(0)`; with the
+//! disturbances it bounds `V ≤ e^{−2αt} V(0) + Σᵢ γᵢ w̄ᵢ²/(2α)`, so the state ends in the ellipsoid
+//! `zᵀPz ≤ Σᵢ γᵢ w̄ᵢ²/(2α)` (an ultimate bound; Fridman and Shaked, "On reachable sets for linear
+//! systems with delay and bounded peak inputs", Automatica 39, 2003).
+//!
+//! [`verify`] rebuilds the matrix from the returned matrices (not from the solver's variables),
+//! and checks its stated relative margin (as [`crate::certificate::relative_margin`]), the
+//! reciprocally convex couplings and the positivity of every weight by eigenvalues.
+#![allow(non_snake_case)]
+
+use nalgebra::DMatrix;
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::linalg::{all_finite, min_eig, sym};
+use crate::lmi::{Expr, Model, SolveStatus, SolverSettings, Var};
+use crate::synthesis::DESIGN_FACTOR;
+
+/// The default stated relative margin of an analysis. Lower than a design's
+/// ([`crate::synthesis::DEFAULT_RELATIVE_MARGIN`]): a gain analysed here was designed for another
+/// functional (a `di` gain for `xᵀPx + ∫xᵀP1x`), and asking its loop certificate for the design
+/// margin on every block of `ξ` would refuse loops that hold with room to spare; `1e-3` is still
+/// nine orders above the verification's round-off ([`crate::certificate::VERIFY_RTOL`]).
+pub const DEFAULT_ANALYSIS_MARGIN: f64 = 1e-3;
+
+/// `Aⱼ z(t − hⱼ(t))` with `0 ≤ hⱼ(t) ≤ h̄ⱼ`.
+#[derive(Debug, Clone)]
+pub struct Delayed {
+    pub A: DMatrix<f64>,
+    /// `h̄ⱼ`, seconds.
+    pub h: f64,
+}
+
+/// `D Δ (E₀ z + Σⱼ Eⱼ z(t − hⱼ))`, `ΔᵀΔ ⪯ I`; `E[0]` acts on `z`, `E[j]` on the `j`-th delayed
+/// term (`None`: no term).
+#[derive(Debug, Clone)]
+pub struct Uncertain {
+    pub D: DMatrix<f64>,
+    pub E: Vec<Option<DMatrix<f64>>>,
+}
+
+/// `B w` with `‖w‖ ≤ bound`.
+#[derive(Debug, Clone)]
+pub struct Disturbance {
+    pub B: DMatrix<f64>,
+    pub bound: f64,
+}
+
+/// The closed loop of the module doc.
+#[derive(Debug, Clone)]
+pub struct Loop {
+    pub A: DMatrix<f64>,
+    pub A1: DMatrix<f64>,
+    pub tau: f64,
+    pub delayed: Vec<Delayed>,
+    pub G: DMatrix<f64>,
+    pub L: DMatrix<f64>,
+    pub uncertain: Vec<Uncertain>,
+    pub disturbances: Vec<Disturbance>,
+}
+
+/// The matrices of a certificate (symmetric weights, `S12ⱼ` and `P2, P3` full).
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopCertificate {
+    pub alpha: f64,
+    pub P: Vec<Vec<f64>>,
+    pub S: Vec<Vec<f64>>,
+    pub R: Vec<Vec<f64>>,
+    /// `(S_j, R_j, S12_j)` per delayed term.
+    pub delay_terms: Vec<[Vec<Vec<f64>>; 3]>,
+    pub P2: Vec<Vec<f64>>,
+    pub P3: Vec<Vec<f64>>,
+    pub epsilon: f64,
+    pub nu: Vec<f64>,
+    pub gamma: Vec<f64>,
+    /// The stated relative margin the verification asked for.
+    pub relative_margin: f64,
+    /// The margin found by [`verify`] (`ρ`, the largest `d` with `Ψ ⪯ −d D`).
+    pub margin_found: f64,
+    /// The ultimate bound `c` of `zᵀPz ≤ c` (0 without disturbances).
+    pub level: f64,
+    /// `√(c (P⁻¹)ᵢᵢ)`, the bound on `|zᵢ|` (empty without disturbances).
+    pub bounds: Vec<f64>,
+    pub iterations: u32,
+}
+
+impl Loop {
+    /// The side of `z`.
+    pub fn n(&self) -> usize {
+        self.A.nrows()
+    }
+
+    /// Shapes, finiteness and signs, each error naming its field.
+    pub fn check(&self) -> Result<()> {
+        let n = self.n();
+        let dim = |field: &str, M: &DMatrix<f64>, r: Option<usize>, c: Option<usize>| -> Result<()> {
+            if r.is_some_and(|r| M.nrows() != r) || c.is_some_and(|c| M.ncols() != c) {
+                return Err(Error::Dimension {
+                    field: field.into(),
+                    expected: format!("{} x {}", r.map_or("k".into(), |r| r.to_string()), c.map_or("k".into(), |c| c.to_string())),
+                    got: format!("{} x {}", M.nrows(), M.ncols()),
+                });
+            }
+            if !all_finite(M) {
+                return Err(Error::NonFinite { field: field.into() });
+            }
+            Ok(())
+        };
+        if n == 0 {
+            return Err(Error::invalid("A", "must be a square matrix of side >= 1"));
+        }
+        dim("A", &self.A, Some(n), Some(n))?;
+        dim("A1", &self.A1, Some(n), Some(n))?;
+        dim("G", &self.G, Some(n), None)?;
+        dim("L", &self.L, None, Some(n))?;
+        if !(self.tau.is_finite() && self.tau >= 0.0) {
+            return Err(Error::invalid("tau", "must be finite and >= 0"));
+        }
+        for (j, d) in self.delayed.iter().enumerate() {
+            dim(&format!("delayed[{j}].A"), &d.A, Some(n), Some(n))?;
+            if !(d.h.is_finite() && d.h >= 0.0) {
+                return Err(Error::invalid(format!("delayed[{j}].h"), "must be finite and >= 0"));
+            }
+        }
+        for (k, u) in self.uncertain.iter().enumerate() {
+            dim(&format!("uncertain[{k}].D"), &u.D, Some(n), None)?;
+            if u.E.len() != self.delayed.len() + 1 {
+                return Err(Error::invalid(format!("uncertain[{k}].E"), format!("needs {} entries (z and each delayed term)", self.delayed.len() + 1)));
+            }
+            let rows = u.E.iter().flatten().map(|E| E.nrows()).next();
+            for (j, E) in u.E.iter().enumerate() {
+                if let Some(E) = E {
+                    dim(&format!("uncertain[{k}].E[{j}]"), E, rows, Some(n))?;
+                }
+            }
+            if rows.is_none() {
+                return Err(Error::invalid(format!("uncertain[{k}].E"), "has no term"));
+            }
+        }
+        for (i, w) in self.disturbances.iter().enumerate() {
+            dim(&format!("disturbances[{i}].B"), &w.B, Some(n), None)?;
+            if !(w.bound.is_finite() && w.bound >= 0.0) {
+                return Err(Error::invalid(format!("disturbances[{i}].bound"), "must be finite and >= 0"));
+            }
+        }
+        crate::limits::require("A", n as f64, "MAX_SYNTH_STATES", crate::limits::MAX_SYNTH_STATES, "states of the loop")?;
+        Ok(())
+    }
+}
+
+/// The unknowns of the LMI, as expressions (variables in the solve, constants in [`verify`]).
+struct Unknowns {
+    P: Expr,
+    S: Expr,
+    R: Expr,
+    terms: Vec<(Expr, Expr, Expr)>,
+    P2: Expr,
+    P3: Expr,
+    eps: Expr,
+    nu: Vec<Expr>,
+    gamma: Vec<Expr>,
+}
+
+/// `Ψ` of `docs/loop-analysis.md` on `ξ = [z, ż, z_τ, (z_hⱼ, z_h̄ⱼ)ⱼ, ψ, (wᵢ)ᵢ]` followed by the
+/// Schur rows of the uncertainty, plus `rel · D` (`D = diag(P, …, P, εI, γᵢI)` on the blocks
+/// before the Schur rows).
+fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns) -> Expr {
+    let n = lp.n();
+    let J = lp.delayed.len();
+    let q = lp.G.ncols();
+    let et = (-2.0 * alpha * lp.tau).exp();
+    let nb = 3 + 2 * J; // state-sized blocks
+    let k_psi = nb;
+    let k_w = nb + 1;
+    let k_u = k_w + lp.disturbances.len();
+    let k = k_u + lp.uncertain.len();
+    let mut rows: Vec<Vec<Option<Expr>>> = vec![vec![None; k]; k];
+    let (P, S, R, P2, P3) = (&u.P, &u.S, &u.R, &u.P2, &u.P3);
+    let p2t = P2.t();
+    let p3t = P3.t();
+    let mut b11 = p2t.rmul(&lp.A).sym2() + P.clone() * (2.0 * alpha) + S.clone() - R.clone() * et
+        + u.eps.times_identity_expr(n, &(lp.L.transpose() * &lp.L));
+    let mut b22 = -P3.sym2() + R.clone() * (lp.tau * lp.tau);
+    rows[0][1] = Some(P.clone() - p2t.clone() + P3.lmul(&lp.A.transpose()));
+    rows[0][2] = Some(p2t.rmul(&lp.A1) + R.clone() * et);
+    rows[1][2] = Some(p3t.rmul(&lp.A1));
+    rows[2][2] = Some(-(S.clone() + R.clone()) * et + P.clone() * rel);
+    for (j, d) in lp.delayed.iter().enumerate() {
+        let (Sj, Rj, S12) = &u.terms[j];
+        let ej = (-2.0 * alpha * d.h).exp();
+        let (ih, ib) = (3 + 2 * j, 4 + 2 * j);
+        b11 = b11 + Sj.clone() - Rj.clone() * ej;
+        b22 = b22 + Rj.clone() * (d.h * d.h);
+        rows[0][ih] = Some(p2t.rmul(&d.A) + (Rj.clone() - S12.clone()) * ej);
+        rows[0][ib] = Some(S12.clone() * ej);
+        rows[1][ih] = Some(p3t.rmul(&d.A));
+        rows[ih][ih] = Some((S12.sym2() - Rj.clone() * 2.0) * ej + P.clone() * rel);
+        rows[ih][ib] = Some((Rj.clone() - S12.clone()) * ej);
+        rows[ib][ib] = Some(-(Sj.clone() + Rj.clone()) * ej + P.clone() * rel);
+    }
+    rows[0][k_psi] = Some(p2t.rmul(&lp.G));
+    rows[1][k_psi] = Some(p3t.rmul(&lp.G));
+    rows[k_psi][k_psi] = Some(u.eps.times_identity_expr(q, &DMatrix::identity(q, q)) * (rel - 1.0));
+    for (i, w) in lp.disturbances.iter().enumerate() {
+        let mi = w.B.ncols();
+        rows[0][k_w + i] = Some(p2t.rmul(&w.B));
+        rows[1][k_w + i] = Some(p3t.rmul(&w.B));
+        rows[k_w + i][k_w + i] = Some(u.gamma[i].times_identity_expr(mi, &DMatrix::identity(mi, mi)) * (rel - 1.0));
+    }
+    // uncertainty: ν Eᵀ E on the ξ blocks it acts on, the Schur row [Dᵀ P2, Dᵀ P3, 0, …] with −ν I
+    for (c, un) in lp.uncertain.iter().enumerate() {
+        let r = un.D.ncols();
+        let blocks: Vec<(usize, &DMatrix<f64>)> = un.E.iter().enumerate()
+            .filter_map(|(j, E)| E.as_ref().map(|E| (if j == 0 { 0 } else { 3 + 2 * (j - 1) }, E)))
+            .collect();
+        for &(a, Ea) in &blocks {
+            for &(b, Eb) in &blocks {
+                if a <= b {
+                    let term = u.nu[c].times_identity_expr(n, &(Ea.transpose() * Eb));
+                    if a == 0 && b == 0 {
+                        b11 = b11 + term;
+                    } else {
+                        rows[a][b] = Some(match rows[a][b].take() { Some(e) => e + term, None => term });
+                    }
+                }
+            }
+        }
+        let kk = k_u + c;
+        rows[0][kk] = Some(p2t.rmul(&un.D));
+        rows[1][kk] = Some(p3t.rmul(&un.D));
+        rows[kk][kk] = Some(u.nu[c].times_identity_expr(r, &DMatrix::identity(r, r)) * (rel - 1.0));
+    }
+    rows[0][0] = Some(b11 + P.clone() * rel);
+    rows[1][1] = Some(b22 + P.clone() * rel);
+    Expr::sym_blocks(&rows)
+}
+
+trait ScalarTimes {
+    fn times_identity_expr(&self, n: usize, M: &DMatrix<f64>) -> Expr;
+}
+
+impl ScalarTimes for Expr {
+    /// A 1 × 1 expression `s` times the constant matrix `M` (`n` the side of `M`).
+    fn times_identity_expr(&self, n: usize, M: &DMatrix<f64>) -> Expr {
+        debug_assert_eq!(self.shape(), (1, 1));
+        debug_assert_eq!(M.nrows(), n);
+        Expr::scalar_times(self, M)
+    }
+}
+
+/// What [`certify`] should find.
+#[derive(Debug, Clone, Copy)]
+pub enum Goal {
+    /// Any certificate (normalised by `P ⪰ I`).
+    Feasible,
+    /// The smallest ultimate bound on `|z_index|` (normalised by `Σ γᵢ w̄ᵢ² ≤ 2α`, so `c = 1`).
+    Bound { index: usize },
+}
+
+/// Solve for a certificate of `lp` at decay rate `alpha` with the stated relative margin `rel`;
+/// `Ok(None)` when the solver finds none or the found one fails [`verify`].
+pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettings) -> Result<Option<LoopCertificate>> {
+    lp.check()?;
+    if !(alpha.is_finite() && alpha >= 0.0) {
+        return Err(Error::invalid("alpha", "must be finite and >= 0"));
+    }
+    if !(rel.is_finite() && (0.0..0.5).contains(&rel)) {
+        return Err(Error::invalid("relative_margin", "must be in [0, 0.5)"));
+    }
+    let n = lp.n();
+    if let Goal::Bound { index } = goal {
+        if index >= n {
+            return Err(Error::invalid("index", format!("must be < {n}")));
+        }
+        if !(alpha > 0.0) || lp.disturbances.iter().all(|w| w.bound == 0.0) {
+            return Err(Error::invalid("alpha", "an ultimate bound needs alpha > 0 and a disturbance with a bound > 0"));
+        }
+    }
+    let mut md = Model::new();
+    let sym_v = |md: &mut Model, name: &str| md.symmetric(name, n);
+    let Pv = sym_v(&mut md, "P");
+    let Sv = sym_v(&mut md, "S");
+    let Rv = sym_v(&mut md, "R");
+    let tv: Vec<(Var, Var, Var)> = (0..lp.delayed.len())
+        .map(|j| (md.symmetric(&format!("S{j}"), n), md.symmetric(&format!("R{j}"), n), md.full(&format!("S12_{j}"), n, n)))
+        .collect();
+    let P2v = md.full("P2", n, n);
+    let P3v = md.full("P3", n, n);
+    let epsv = md.scalar("eps");
+    let nuv: Vec<Var> = (0..lp.uncertain.len()).map(|c| md.scalar(&format!("nu{c}"))).collect();
+    let gv: Vec<Var> = (0..lp.disturbances.len()).map(|i| md.scalar(&format!("gamma{i}"))).collect();
+    let un = Unknowns {
+        P: Pv.expr(), S: Sv.expr(), R: Rv.expr(),
+        terms: tv.iter().map(|(a, b, c)| (a.expr(), b.expr(), c.expr())).collect(),
+        P2: P2v.expr(), P3: P3v.expr(), eps: epsv.expr(),
+        nu: nuv.iter().map(Var::expr).collect(), gamma: gv.iter().map(Var::expr).collect(),
+    };
+    let tiny = 1e-9;
+    md.neg_def(psi(lp, alpha, rel * DESIGN_FACTOR, &un), tiny);
+    for e in [&un.S, &un.R] {
+        md.pos_def(e.clone(), tiny);
+    }
+    for (Sj, Rj, S12) in &un.terms {
+        md.pos_def(Sj.clone(), tiny);
+        md.pos_def(Rj.clone(), tiny);
+        md.psd(Expr::sym_blocks(&[vec![Some(Rj.clone()), Some(S12.clone())], vec![None, Some(Rj.clone())]]));
+    }
+    md.pos_def(un.eps.clone(), 0.0);
+    for g in un.nu.iter().chain(&un.gamma) {
+        md.pos_def(g.clone(), 0.0);
+    }
+    let sigma = match goal {
+        Goal::Feasible => {
+            md.pos_def(un.P.clone(), 1.0);
+            None
+        }
+        Goal::Bound { index } => {
+            md.pos_def(un.P.clone(), tiny);
+            // Σ γᵢ w̄ᵢ² ≤ 2α, and σ ≥ e_iᵀ P⁻¹ e_i by [σ, e_iᵀ; e_i, P] ⪰ 0
+            let mut budget = Expr::identity(1, 2.0 * alpha);
+            for (g, w) in un.gamma.iter().zip(&lp.disturbances) {
+                budget = budget - g.clone() * (w.bound * w.bound);
+            }
+            md.psd(budget);
+            let s = md.scalar("sigma");
+            let mut ei = DMatrix::zeros(n, 1);
+            ei[(index, 0)] = 1.0;
+            md.psd(Expr::sym_blocks(&[vec![Some(s.expr()), Some(Expr::constant(&ei.transpose()))], vec![None, Some(un.P.clone())]]));
+            md.minimize(s.expr());
+            Some(s)
+        }
+    };
+    let _ = sigma;
+    let sol = md.solve(solver)?;
+    if !sol.status.is_solved() || matches!(sol.status, SolveStatus::Inaccurate) {
+        return Ok(None);
+    }
+    let v = |x: &Var| sol.value(x);
+    let symv = |x: &Var| sym(&sol.value(x));
+    let mut cert = Certificate {
+        alpha,
+        P: symv(&Pv), S: symv(&Sv), R: symv(&Rv),
+        terms: tv.iter().map(|(a, b, c)| (symv(a), symv(b), v(c))).collect(),
+        P2: v(&P2v), P3: v(&P3v), eps: sol.scalar(&epsv),
+        nu: nuv.iter().map(|x| sol.scalar(x)).collect(),
+        gamma: gv.iter().map(|x| sol.scalar(x)).collect(),
+    };
+    // the solver's tiny negative multipliers are rounded up to 0 (a larger multiplier only
+    // loosens nothing: each is checked in verify)
+    for g in cert.gamma.iter_mut().chain(cert.nu.iter_mut()) {
+        *g = g.max(0.0);
+    }
+    let found = verify(lp, &cert, rel)?;
+    let Some(rho) = found else { return Ok(None) };
+    let level: f64 = cert.gamma.iter().zip(&lp.disturbances).map(|(g, w)| g * w.bound * w.bound).sum::<f64>()
+        / if alpha > 0.0 { 2.0 * alpha } else { f64::NAN };
+    let bounds = if level.is_finite() && level > 0.0 {
+        match crate::linalg::spd_inverse(&cert.P) {
+            Some(Pi) => (0..n).map(|i| (level * Pi[(i, i)]).sqrt()).collect(),
+            None => return Ok(None),
+        }
+    } else {
+        Vec::new()
+    };
+    let rows = crate::linalg::to_rows;
+    Ok(Some(LoopCertificate {
+        alpha,
+        P: rows(&cert.P), S: rows(&cert.S), R: rows(&cert.R),
+        delay_terms: cert.terms.iter().map(|(a, b, c)| [rows(a), rows(b), rows(c)]).collect(),
+        P2: rows(&cert.P2), P3: rows(&cert.P3),
+        epsilon: cert.eps, nu: cert.nu.clone(), gamma: cert.gamma.clone(),
+        relative_margin: rel, margin_found: rho,
+        level: if level.is_finite() { level } else { 0.0 },
+        bounds,
+        iterations: sol.iterations,
+    }))
+}
+
+/// The numbers of a certificate.
+#[derive(Debug, Clone)]
+pub struct Certificate {
+    pub alpha: f64,
+    pub P: DMatrix<f64>,
+    pub S: DMatrix<f64>,
+    pub R: DMatrix<f64>,
+    pub terms: Vec<(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>)>,
+    pub P2: DMatrix<f64>,
+    pub P3: DMatrix<f64>,
+    pub eps: f64,
+    pub nu: Vec<f64>,
+    pub gamma: Vec<f64>,
+}
+
+/// Rebuild `Ψ` from the matrices of `c` and check it: `Ψ ⪯ −ρ D` with `ρ ≥ rel` (`D` of
+/// [`psi`]; the uncertainty's Schur rows are scaled by their `ν`), the couplings
+/// `[Rⱼ, S12ⱼ; *, Rⱼ] ⪰ 0`, and `P, S, R, Sⱼ, Rⱼ ≻ 0`, `ε, νᵢ, γᵢ ≥ 0`. Returns `Some(ρ)` when
+/// all hold.
+pub fn verify(lp: &Loop, c: &Certificate, rel: f64) -> Result<Option<f64>> {
+    lp.check()?;
+    let n = lp.n();
+    let k = |M: &DMatrix<f64>| Expr::constant(M);
+    let un = Unknowns {
+        P: k(&c.P), S: k(&c.S), R: k(&c.R),
+        terms: c.terms.iter().map(|(a, b, s)| (k(a), k(b), k(s))).collect(),
+        P2: k(&c.P2), P3: k(&c.P3), eps: Expr::identity(1, c.eps),
+        nu: c.nu.iter().map(|&v| Expr::identity(1, v)).collect(),
+        gamma: c.gamma.iter().map(|&v| Expr::identity(1, v)).collect(),
+    };
+    if c.terms.len() != lp.delayed.len() || c.nu.len() != lp.uncertain.len() || c.gamma.len() != lp.disturbances.len() {
+        return Err(Error::invalid("certificate", "does not match the loop's terms"));
+    }
+    if !(c.eps >= 0.0) || c.nu.iter().chain(&c.gamma).any(|v| !(*v >= 0.0)) {
+        return Ok(None);
+    }
+    let M = psi(lp, c.alpha, 0.0, &un).value(&[]);
+    if !all_finite(&M) {
+        return Ok(None);
+    }
+    // D = diag(P, …, P, εI, γᵢI, νᵢI): T = diag(L⁻¹, …, ε^{−1/2}, …) with P = L Lᵀ
+    let Some(ch) = c.P.clone().cholesky() else { return Ok(None) };
+    let Some(Linv) = ch.l().try_inverse() else { return Ok(None) };
+    let size = M.nrows();
+    let nb = 3 + 2 * lp.delayed.len();
+    let mut T = DMatrix::zeros(size, size);
+    for b in 0..nb {
+        T.view_mut((b * n, b * n), (n, n)).copy_from(&Linv);
+    }
+    let mut at = nb * n;
+    let scal = |T: &mut DMatrix<f64>, at: &mut usize, len: usize, s: f64| {
+        for i in *at..*at + len {
+            T[(i, i)] = if s > 0.0 { 1.0 / s.sqrt() } else { 0.0 };
+        }
+        *at += len;
+    };
+    scal(&mut T, &mut at, lp.G.ncols(), c.eps);
+    for (w, g) in lp.disturbances.iter().zip(&c.gamma) {
+        scal(&mut T, &mut at, w.B.ncols(), *g);
+    }
+    for (un_, nu) in lp.uncertain.iter().zip(&c.nu) {
+        scal(&mut T, &mut at, un_.D.ncols(), *nu);
+    }
+    // a block whose weight is 0 must itself vanish (ε = 0 with G ≠ 0 is no certificate): keep
+    // its rows unscaled there, so any coupling through it shows in the eigenvalues
+    for i in nb * n..size {
+        if T[(i, i)] == 0.0 {
+            T[(i, i)] = 1.0;
+        }
+    }
+    let Ms = &T * &M * T.transpose();
+    let rho = -crate::linalg::max_eig(&sym(&Ms));
+    let mut ok = rho >= rel && rho > 0.0;
+    let pd = |M: &DMatrix<f64>| min_eig(&sym(M)) > 0.0;
+    ok &= pd(&c.P) && pd(&c.S) && pd(&c.R);
+    for (Sj, Rj, S12) in &c.terms {
+        ok &= pd(Sj) && pd(Rj);
+        let mut C = DMatrix::zeros(2 * n, 2 * n);
+        C.view_mut((0, 0), (n, n)).copy_from(Rj);
+        C.view_mut((n, n), (n, n)).copy_from(Rj);
+        C.view_mut((0, n), (n, n)).copy_from(S12);
+        C.view_mut((n, 0), (n, n)).copy_from(&S12.transpose());
+        ok &= min_eig(&sym(&C)) >= -1e-12 * crate::linalg::norm2(&C);
+    }
+    Ok(if ok { Some(rho) } else { None })
+}
+
+/// The largest `h` in `[0, upper]` (to `resolution`) for which `build(h)` has a certificate,
+/// by doubling from `resolution` and bisection; `None` when `build(0)` has none.
+pub fn max_delay(build: impl Fn(f64) -> Loop, upper: f64, resolution: f64, rel: f64, solver: SolverSettings) -> Result<Option<(f64, LoopCertificate)>> {
+    if !(upper.is_finite() && upper > 0.0) {
+        return Err(Error::invalid("upper", "must be finite and > 0"));
+    }
+    if !(resolution.is_finite() && resolution > 0.0 && resolution < upper) {
+        return Err(Error::invalid("resolution", "must be finite, > 0 and below upper"));
+    }
+    let probe = |h: f64| certify(&build(h), 0.0, rel, Goal::Feasible, solver);
+    let Some(c0) = probe(0.0)? else { return Ok(None) };
+    let (mut lo, mut best) = (0.0, c0);
+    let mut hi = resolution;
+    loop {
+        crate::limits::check()?;
+        match probe(hi)? {
+            Some(c) => {
+                lo = hi;
+                best = c;
+                if hi >= upper {
+                    return Ok(Some((lo, best)));
+                }
+                hi = (2.0 * hi).min(upper);
+            }
+            None => break,
+        }
+    }
+    while hi - lo > resolution {
+        crate::limits::check()?;
+        let mid = 0.5 * (lo + hi);
+        match probe(mid)? {
+            Some(c) => {
+                lo = mid;
+                best = c;
+            }
+            None => hi = mid,
+        }
+    }
+    Ok(Some((lo, best)))
+}
+
+/// The loop of plant (1) under `u(t) = F x(t − h(t))`, `0 ≤ h(t) ≤ h̄` (the sampled loop with
+/// ideal sensors: the sample-and-hold, latency and delays in `h̄`), with the system's uncertainty (`ΔB` acting on the delayed input `F x(t − h)`).
+pub fn gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, disturbances: Vec<Disturbance>) -> Result<Loop> {
+    let n = sys.nstates();
+    check_gain(sys, F)?;
+    let A = sys.A.clone();
+    let BF = &sys.B * F;
+    let u = &sys.uncertainty;
+    let mut uncertain = Vec::new();
+    if u.DA.ncols() > 0 {
+        uncertain.push(Uncertain { D: u.DA.clone(), E: vec![Some(u.EA.clone()), None] });
+    }
+    if u.DB.ncols() > 0 {
+        uncertain.push(Uncertain { D: u.DB.clone(), E: vec![None, Some(&u.EB * F)] });
+    }
+    let lp = Loop { A, A1: sys.A1.clone(), tau: sys.tau, delayed: vec![Delayed { A: BF, h }], G: sys.G.clone(), L: sys.L.clone(), uncertain, disturbances };
+    lp.check()?;
+    Ok(lp)
+}
+
+fn check_gain(sys: &crate::system::System, F: &DMatrix<f64>) -> Result<()> {
+    let (n, m) = (sys.nstates(), sys.ninputs());
+    if F.shape() != (m, n) {
+        return Err(Error::Dimension { field: "F".into(), expected: format!("{m} x {n}"), got: format!("{} x {}", F.nrows(), F.ncols()) });
+    }
+    if !all_finite(F) {
+        return Err(Error::NonFinite { field: "F".into() });
+    }
+    Ok(())
+}
+
+/// Timing of a sampled loop: the delay bounds its signals see (seconds).
+#[derive(Debug, Clone, Copy)]
+pub struct Sampling {
+    /// Control period `T`.
+    pub period: f64,
+    /// Bound on the sampling jitter.
+    pub jitter: f64,
+    /// Measurement delay `d_m`.
+    pub measurement: f64,
+    /// Latency plus actuation delay `ℓ + d_a` (from the sample to the output's first instant).
+    pub output: f64,
+}
+
+/// The loop of plant (1) with positions `y = C_p x` measured (state indices `positions`, each
+/// rate the next index) and the rates by the filtered difference of [`crate::estimator`], cut-off
+/// `ω` (rad/s), augmented with the filter's state (`z = [x; ξ]`, derived in
+/// `docs/loop-analysis.md`): the discrete filter is exactly the zero-order-hold equivalent of
+/// `ξ̇ = −ω ξ + ω y`, `v = κ (y − ξ)`, `κ = (1 − e^{−ωT})/T`, so
+/// ```text
+/// ẋ = A x + A1 x_τ + B K_y C_p x(t − h₁) − B K_ξ ξ(t − h₂) + G ψ,    ξ̇ = −ω ξ + ω C_p x(t − h₃),
+/// K_y = F Π_p + κ F Π_v,  K_ξ = κ F Π_v,
+/// h₁ ≤ d_m + ℓ + d_a + T + j,   h₂ ≤ ℓ + d_a + T + j,   h₃ ≤ d_m + T + j,
+/// ```
+/// with `h₁ = h₂ + d_m` (one sample feeds both terms of the law): without a measurement delay
+/// they are one delay on `z`, which the certificate then need not treat as independent.
+pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &[usize], omega: f64, s: Sampling, disturbances: Vec<Disturbance>) -> Result<Loop> {
+    let n = sys.nstates();
+    check_gain(sys, F)?;
+    if positions.is_empty() || positions.iter().any(|&i| i + 1 >= n) {
+        return Err(Error::invalid("positions", format!("each position index must have a rate after it (< {})", n.saturating_sub(1))));
+    }
+    if !(omega.is_finite() && omega > 0.0) {
+        return Err(Error::invalid("omega", "must be finite and > 0"));
+    }
+    for (field, v, pos) in [("period", s.period, true), ("jitter", s.jitter, false), ("measurement", s.measurement, false), ("output", s.output, false)] {
+        if !(v.is_finite() && (v > 0.0 || (!pos && v == 0.0))) {
+            return Err(Error::invalid(field, if pos { "must be finite and > 0" } else { "must be finite and >= 0" }));
+        }
+    }
+    let p = positions.len();
+    let nz = n + p;
+    let mut Cp = DMatrix::zeros(p, n);
+    let mut Pp = DMatrix::zeros(n, p);
+    let mut Pv = DMatrix::zeros(n, p);
+    for (j, &i) in positions.iter().enumerate() {
+        Cp[(j, i)] = 1.0;
+        Pp[(i, j)] = 1.0;
+        Pv[(i + 1, j)] = 1.0;
+    }
+    let kappa = (1.0 - (-omega * s.period).exp()) / s.period;
+    let Ky = F * &Pp + F * &Pv * kappa;
+    let Kx = F * &Pv * kappa;
+    let top = |M: &DMatrix<f64>, rows: usize, cols: usize, r0: usize, c0: usize| {
+        let mut Z = DMatrix::zeros(rows, cols);
+        Z.view_mut((r0, c0), M.shape()).copy_from(M);
+        Z
+    };
+    let mut A = top(&sys.A, nz, nz, 0, 0);
+    for j in 0..p {
+        A[(n + j, n + j)] = -omega;
+    }
+    let A1 = top(&sys.A1, nz, nz, 0, 0);
+    let full = s.period + s.jitter;
+    let out_x = top(&(&sys.B * &Ky * &Cp), nz, nz, 0, 0);
+    let out_xi = top(&(-(&sys.B * &Kx)), nz, nz, 0, n);
+    let input = Delayed { A: top(&(&Cp * omega), nz, nz, n, 0), h: s.measurement + full };
+    // the law's two terms come from one sample: one delay on z when the measurement is not
+    // delayed, the x-part delayed by d_m more otherwise
+    let shared = s.measurement == 0.0;
+    let delayed = if shared {
+        vec![Delayed { A: &out_x + &out_xi, h: s.output + full }, input]
+    } else {
+        vec![Delayed { A: out_x, h: s.measurement + s.output + full }, Delayed { A: out_xi, h: s.output + full }, input]
+    };
+    let u = &sys.uncertainty;
+    let mut uncertain = Vec::new();
+    if u.DA.ncols() > 0 {
+        uncertain.push(Uncertain { D: top(&u.DA, nz, u.DA.ncols(), 0, 0), E: std::iter::once(Some(top(&u.EA, u.EA.nrows(), nz, 0, 0))).chain(std::iter::repeat(None).take(if shared { 2 } else { 3 })).collect() });
+    }
+    if u.DB.ncols() > 0 {
+        let l = u.EB.nrows();
+        uncertain.push(Uncertain {
+            D: top(&u.DB, nz, u.DB.ncols(), 0, 0),
+            E: if shared {
+                vec![None, Some(top(&(&u.EB * &Ky * &Cp), l, nz, 0, 0) + top(&(-(&u.EB * &Kx)), l, nz, 0, n)), None]
+            } else {
+                vec![None, Some(top(&(&u.EB * &Ky * &Cp), l, nz, 0, 0)), Some(top(&(-(&u.EB * &Kx)), l, nz, 0, n)), None]
+            },
+        });
+    }
+    let disturbances = disturbances.into_iter().map(|w| Disturbance { B: top(&w.B, nz, w.B.ncols(), 0, 0), bound: w.bound }).collect();
+    let lp = Loop { A, A1, tau: sys.tau, delayed, G: top(&sys.G, nz, sys.G.ncols(), 0, 0), L: top(&sys.L, sys.L.nrows(), nz, 0, 0), uncertain, disturbances };
+    lp.check()?;
+    Ok(lp)
+}

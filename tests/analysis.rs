@@ -1,0 +1,205 @@
+//! Fixed-gain analysis (`riplmi::analysis`): known delay margins and ultimate bounds of scalar
+//! loops, agreement with the `dd-loop` synthesis (whose certificate is one point of the analysis
+//! LMI), the augmented loop of the filtered-difference estimator, the verification, bad input.
+#![allow(non_snake_case)]
+
+mod common;
+
+use nalgebra::DMatrix;
+use riplmi::analysis::{DEFAULT_ANALYSIS_MARGIN, certify, filtered_loop, gain_loop, max_delay, verify, Certificate, Delayed, Disturbance, Goal, Loop, Sampling};
+use riplmi::certificate::loop_abscissa;
+use riplmi::lmi::SolverSettings;
+use riplmi::synthesis::{synthesize, Method, Status, SynthesisSettings};
+use riplmi::system::{System, SystemOptions};
+
+const REL: f64 = DEFAULT_ANALYSIS_MARGIN;
+
+fn m1(v: f64) -> DMatrix<f64> {
+    DMatrix::from_element(1, 1, v)
+}
+
+/// `ż = a z − k z(t − h(t))` (no nonlinearity, no plant delay).
+fn scalar(a: f64, k: f64, h: f64) -> Loop {
+    Loop {
+        A: m1(a), A1: m1(0.0), tau: 0.0,
+        delayed: vec![Delayed { A: m1(-k), h }],
+        G: DMatrix::zeros(1, 0), L: DMatrix::zeros(0, 1), uncertain: vec![], disturbances: vec![],
+    }
+}
+
+fn solver() -> SolverSettings {
+    SolverSettings::default()
+}
+
+#[test]
+fn delayed_integrator_margin_is_certified_below_pi_over_two_and_refused_beyond() {
+    // ż = −z(t − h): stable for every constant h < π/2 and unstable beyond, so no sound
+    // certificate exists for h̄ ≥ π/2; a time-varying h(t) only lowers what can be certified
+    let (h, c) = max_delay(|h| scalar(0.0, 1.0, h), 3.0, 1e-3, REL, solver()).unwrap().expect("certified at h = 0");
+    assert!(h < std::f64::consts::FRAC_PI_2, "certified {h} >= pi/2");
+    assert!(h > 0.5, "certified only {h}: Jensen with the reciprocally convex bound gives more than 0.5 here");
+    assert!(c.margin_found >= REL);
+    assert!(certify(&scalar(0.0, 1.0, 1.6), 0.0, REL, Goal::Feasible, solver()).unwrap().is_none());
+}
+
+#[test]
+fn unstable_plant_margin_stays_below_the_constant_delay_limit() {
+    // ż = z − 2 z(t − h): the constant-delay limit solves s = 1 − 2e^{−sh} on the imaginary
+    // axis: ω = √3, h* = atan(√3)/√3 = π/(3√3) ≈ 0.6046
+    let hstar = std::f64::consts::PI / (3.0 * 3f64.sqrt());
+    let (h, _) = max_delay(|h| scalar(1.0, 2.0, h), 2.0, 1e-3, REL, solver()).unwrap().unwrap();
+    assert!(h > 0.0 && h < hstar, "certified {h}, limit {hstar}");
+}
+
+#[test]
+fn ultimate_bound_of_a_stable_scalar_is_the_exact_peak() {
+    // ż = −a z + w, |w| ≤ w̄: |z| → w̄/a (a constant w = w̄), and V = p z² with α = a/2 gives
+    // exactly that bound; the stated relative margin loosens it by a factor 1 + O(δ_r)
+    let (a, wb) = (2.0, 0.3);
+    let lp = Loop {
+        A: m1(-a), A1: m1(0.0), tau: 0.0, delayed: vec![],
+        G: DMatrix::zeros(1, 0), L: DMatrix::zeros(0, 1), uncertain: vec![],
+        disturbances: vec![Disturbance { B: m1(1.0), bound: wb }],
+    };
+    let exact = wb / a;
+    let mut best = f64::INFINITY;
+    for alpha in [0.25, 0.5, 1.0, 1.5] {
+        let c = certify(&lp, alpha, REL, Goal::Bound { index: 0 }, solver()).unwrap().expect("a bound");
+        let b = c.bounds[0];
+        // never below the true peak (a sound bound), and at α: w̄ / (2 √(α (a − α)))
+        assert!(b >= exact * (1.0 - 1e-6), "alpha {alpha}: bound {b} below the exact {exact}");
+        let at_alpha = wb / (2.0 * (alpha * (a - alpha)).sqrt());
+        assert!(b <= at_alpha * (1.0 + 4.0 * REL), "alpha {alpha}: bound {b}, analytic {at_alpha}");
+        best = best.min(b);
+    }
+    assert!(best <= exact * (1.0 + 4.0 * REL), "best {best} vs exact {exact}");
+}
+
+#[test]
+fn ultimate_bound_with_plant_delay_is_not_below_the_constant_disturbance_response() {
+    // ż = −2z + 0.5 z(t − 0.5) + w: a constant w̄ settles at z = w̄/(2 − 0.5)
+    let lp = Loop {
+        A: m1(-2.0), A1: m1(0.5), tau: 0.5, delayed: vec![],
+        G: DMatrix::zeros(1, 0), L: DMatrix::zeros(0, 1), uncertain: vec![],
+        disturbances: vec![Disturbance { B: m1(1.0), bound: 1.0 }],
+    };
+    let c = certify(&lp, 0.5, REL, Goal::Bound { index: 0 }, solver()).unwrap().unwrap();
+    assert!(c.bounds[0] >= 1.0 / 1.5 * (1.0 - 1e-6), "{}", c.bounds[0]);
+    assert!(c.bounds[0].is_finite());
+}
+
+fn builtin(name: &str) -> System {
+    System::builtin(name, SystemOptions::default()).unwrap()
+}
+
+#[test]
+fn dd_loop_designs_are_certified_by_the_analysis_at_their_loop_delay() {
+    // the dd-loop certificate (P3 = δ P2) is one point of the analysis LMI of its own gain; with
+    // uncertainty (example-a) this checks the ΔA and ΔB F x(t − h) terms as well
+    for (name, h) in [("example-a", 0.02), ("rip-linearized", 0.01)] {
+        let sys = builtin(name);
+        let r = synthesize(&sys, Method::DdLoop, &SynthesisSettings { loop_delay: Some(h), ..Default::default() }).unwrap();
+        assert_eq!(r.status, Status::Feasible, "{name}: {}", r.reason);
+        let F = r.F.unwrap();
+        let lp = gain_loop(&sys, &F, h, vec![]).unwrap();
+        let c = certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap();
+        assert!(c.is_some(), "{name}: the analysis finds no certificate where dd-loop found one");
+    }
+}
+
+#[test]
+fn certified_margin_of_a_gain_never_exceeds_its_spectral_margin() {
+    // LMI feasibility at h̄ implies stability at every constant h ≤ h̄
+    let sys = builtin("rip-linearized");
+    let r = synthesize(&sys, Method::Di, &SynthesisSettings::default()).unwrap();
+    let F = r.F.unwrap();
+    let (h, _) = max_delay(|h| gain_loop(&sys, &F, h, vec![]).unwrap(), 1.0, 1e-3, REL, solver()).unwrap().expect("certified at 0");
+    assert!(h > 0.0);
+    assert!(loop_abscissa(&sys, &F, h) < 0.0, "unstable at the certified {h}");
+    // and the spectral edge lies above: scan past h until the abscissa turns positive
+    let mut edge = h;
+    while loop_abscissa(&sys, &F, edge) < 0.0 && edge < 2.0 {
+        edge += 0.005;
+    }
+    assert!(edge > h, "certified {h} not below the spectral edge {edge}");
+}
+
+/// An inverted pendulum `ẍ₁ = 20 x₁ + 5 u` (positions measured: `x₁`, its rate `x₂` exactly
+/// the derivative) and the gain `F = [−10, −2.2]` placing `A + BF` at −5 and −6.
+fn pendulum() -> (System, DMatrix<f64>) {
+    let mut s = common::scalar_delay_system(0.0, 0.0);
+    s.A = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 20.0, 0.0]);
+    s.A1 = DMatrix::zeros(2, 2);
+    s.B = DMatrix::from_row_slice(2, 1, &[0.0, 5.0]);
+    s.C = DMatrix::identity(2, 2);
+    s.L = DMatrix::zeros(2, 2);
+    s.G = DMatrix::zeros(2, 1);
+    s.f0 = nalgebra::DVector::zeros(2);
+    s.uncertainty = riplmi::system::Uncertainty::none(2, 1);
+    (s, DMatrix::from_row_slice(1, 2, &[-10.0, -2.2]))
+}
+
+#[test]
+fn filtered_estimator_loop_is_certified_and_its_lag_costs_margin() {
+    let (sys, F) = pendulum();
+    let s = |out: f64| Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3 + out };
+    let own = 2e-3 + 5e-5 + 1e-3;
+    let margin = |f: f64| {
+        let w = 2.0 * std::f64::consts::PI * f;
+        max_delay(|d| filtered_loop(&sys, &F, &[0], w, s(d), vec![]).unwrap(), 1.0, 1e-4, REL, solver()).unwrap().map(|x| x.0)
+    };
+    let (h_x, _) = max_delay(|h| gain_loop(&sys, &F, h, vec![]).unwrap(), 1.0, 1e-4, REL, solver()).unwrap().unwrap();
+    let (slow, fast) = (margin(2.0).expect("2 Hz filter certified"), margin(10.0).expect("10 Hz filter certified"));
+    assert!(slow < fast, "a slower filter lags more: 2 Hz {slow}, 10 Hz {fast}");
+    assert!(fast + own < h_x, "10 Hz: {fast} + {own} against the state's {h_x}");
+    // the augmented loop at the certified delays is stable (constant delays: collocation)
+    let lp = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 10.0, s(fast), vec![]).unwrap();
+    let d: Vec<(DMatrix<f64>, f64)> = std::iter::once((lp.A1.clone(), lp.tau)).chain(lp.delayed.iter().map(|x| (x.A.clone(), x.h))).collect();
+    assert!(riplmi::spectrum::spectrum_multi(&lp.A, &d, riplmi::spectrum::DEFAULT_NODES).abscissa < 0.0);
+    // with a measurement delay the law's two terms are separate delays; still certified
+    let sm = Sampling { measurement: 1e-3, ..s(0.0) };
+    let lp = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 10.0, sm, vec![]).unwrap();
+    assert_eq!(lp.delayed.len(), 3);
+    assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().is_some());
+}
+
+#[test]
+fn verification_rejects_a_tampered_certificate() {
+    let lp = scalar(0.0, 1.0, 0.5);
+    let c = certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().unwrap();
+    let mat = |rows: &Vec<Vec<f64>>| DMatrix::from_fn(rows.len(), rows[0].len(), |i, j| rows[i][j]);
+    let good = Certificate {
+        alpha: 0.0, P: mat(&c.P), S: mat(&c.S), R: mat(&c.R),
+        terms: c.delay_terms.iter().map(|[a, b, s]| (mat(a), mat(b), mat(s))).collect(),
+        P2: mat(&c.P2), P3: mat(&c.P3), eps: c.epsilon, nu: c.nu.clone(), gamma: c.gamma.clone(),
+    };
+    assert!(verify(&lp, &good, REL).unwrap().is_some());
+    let mut bad = good.clone();
+    bad.P2 = -bad.P2;
+    assert!(verify(&lp, &bad, REL).unwrap().is_none(), "a sign-flipped P2 passed");
+    // the same certificate does not cover a longer delay
+    assert!(verify(&scalar(0.0, 1.0, 1.7), &good, REL).unwrap().is_none());
+}
+
+#[test]
+fn bad_input_names_the_field() {
+    let mut lp = scalar(0.0, 1.0, 0.5);
+    lp.A1 = DMatrix::zeros(2, 2);
+    let e = certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap_err().to_string();
+    assert!(e.contains("A1"), "{e}");
+    let mut lp = scalar(0.0, 1.0, f64::NAN);
+    lp.delayed[0].h = f64::NAN;
+    assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap_err().to_string().contains("delayed[0].h"));
+    let lp = scalar(0.0, 1.0, 0.5);
+    assert!(certify(&lp, -1.0, REL, Goal::Feasible, solver()).unwrap_err().to_string().contains("alpha"));
+    assert!(certify(&lp, 0.5, REL, Goal::Bound { index: 0 }, solver()).unwrap_err().to_string().contains("alpha"));
+    let sys = builtin("rip-linearized");
+    assert!(gain_loop(&sys, &DMatrix::zeros(1, 3), 0.01, vec![]).unwrap_err().to_string().contains("F"));
+    let F = DMatrix::zeros(1, 4);
+    let s = Sampling { period: 0.0, jitter: 0.0, measurement: 0.0, output: 0.0 };
+    assert!(filtered_loop(&sys, &F, &[0, 2], 100.0, s, vec![]).unwrap_err().to_string().contains("period"));
+    let s = Sampling { period: 1e-3, ..s };
+    assert!(filtered_loop(&sys, &F, &[3], 100.0, s, vec![]).unwrap_err().to_string().contains("positions"));
+}
+
+
