@@ -1,10 +1,17 @@
-"""Delay margins of a controller, three ways.
+"""Delay margins of a controller, three ways, and the ultimate bound the friction and the play leave.
 
-Certified (``dd-loop`` designs only): the bound ``h̄`` on the loop delay that the design's
-Lyapunov–Krasovskii certificate covers (every time-varying ``h(t) ∈ [0, h̄]``, docs/dd-loop.md).
-As an actuation-delay margin it is ``h̄`` minus the loop's own bound (one control period, the
-latency, the jitter and the measurement delay, :func:`riplmi.scenarios.loop_delay_bound`), so it
-compares with the measured one.
+Certified: the largest bound ``h̄`` on the loop delay of ``u = F x(t − h(t))`` for which the
+gain's closed loop has a verified Lyapunov–Krasovskii certificate (every time-varying
+``h(t) ∈ [0, h̄]``; the analysis LMI of docs/loop-analysis.md, for any gain: ``di``, ``dd``,
+``dd-loop`` or printed). As an actuation-delay margin it is ``h̄`` minus the loop's own bound
+(one control period, the latency, the jitter and the measurement delay,
+:func:`riplmi.scenarios.loop_delay_bound`), so it compares with the measured one. A ``dd-loop``
+design also has the bound it was designed for (its own certificate). ``certified_filtered``: the
+same through the filtered-difference estimator, augmented into the loop's state.
+Ultimate bound: the Coulomb friction (a torque ``|w| ≤ G_p`` on the arm) and the gear play (the
+motor up to ``±play`` from the arm, a position error of the law ``B F_θ β``) as bounded
+disturbances; the certificate at the loop's delay bound gives an ellipsoid the state ends in, and
+its extent in ``α`` is compared with the limit cycle measured in MuJoCo.
 Predicted: the largest loop delay ``h`` for which the linearised delay system of ``rip-mujoco``,
 ``ẋ = A x + A1 x(t − τ) + B F x(t − h)``, keeps a negative spectral abscissa (multi-delay
 Chebyshev collocation with Newton refinement, in Rust); scanned in steps, then bisected.
@@ -20,7 +27,7 @@ import numpy as np
 from riplmi import _native, closed_loop, systems
 from riplmi.scenarios import Scenario
 
-__all__ = ["predicted", "measured", "certified"]
+__all__ = ["predicted", "measured", "certified", "certified_gain", "ultimate_bound", "limit_cycle"]
 
 
 def _abscissa(sys_, F: np.ndarray, h: float) -> float:
@@ -75,6 +82,77 @@ def measured(sc: Scenario, *, h_max: float = 0.2, resolution: float = 0.001) -> 
         runs += 1
         lo, hi = (mid, hi) if passes(mid) else (lo, mid)
     return {"margin": lo, "runs": runs}
+
+
+def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> dict[str, Any]:
+    """The certified loop-delay margin of gain ``F`` on the scenario's design system: ``loop`` the
+    largest certified ``h̄`` (None: no certificate even at ``h̄ = 0``), ``actuation`` what it
+    leaves on top of the scenario's own loop. With ``estimator="filtered"`` the loop runs
+    through the filtered difference at the scenario's ``estimator_bandwidth`` and ``actuation``
+    is certified directly (``loop`` is then the loop's own bound plus it)."""
+    import json
+
+    from riplmi import engine
+    from riplmi.scenarios import loop_delay_bound
+
+    sys_ = engine.design_of(sc)
+    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    own = loop_delay_bound(sc.with_(actuation_delay=0.0))
+    if estimator == "filtered":
+        filt = ([0, 2], float(sc.estimator_bandwidth), 1.0 / sc.control_rate, float(sc.jitter), float(sc.measurement_delay), float(sc.latency))
+        r = json.loads(_native.loop_margin(sys_, F, filtered=filt))
+        if r["margin"] is None:
+            return {"loop": None, "actuation": None, "own_loop": own,
+                    "note": f"no certificate through the {sc.estimator_bandwidth:g} Hz filtered estimator"}
+        return {"loop": own + r["margin"], "actuation": r["margin"], "own_loop": own}
+    r = json.loads(_native.loop_margin(sys_, F))
+    if r["margin"] is None:
+        return {"loop": None, "actuation": None, "own_loop": own, "note": "no loop certificate even at h = 0"}
+    out = {"loop": r["margin"], "actuation": r["margin"] - own, "own_loop": own}
+    if r["margin"] < own:
+        out["note"] = f"certified h {r['margin']:.4g} s is below the loop's own {own:.4g} s: the sampled loop is not certified"
+    return out
+
+
+def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
+    """The ultimate bound on ``|α|`` that a certificate of ``F`` at the scenario's loop-delay bound
+    gives with the Coulomb friction and the gear play as bounded disturbances (module doc).
+    ``bound`` None: no certificate at that delay (or no disturbance to bound)."""
+    import json
+
+    from riplmi import engine, mujoco_system
+    from riplmi.plant import RipVariant
+    from riplmi.scenarios import loop_delay_bound
+
+    sys_ = engine.design_of(sc)
+    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    v = RipVariant(**sc.variant)
+    friction = float(v.coulomb) + float(v.stiction)
+    play = float(v.play)
+    dist = []
+    if friction > 0:
+        dist.append((np.ascontiguousarray(mujoco_system.torque_channel()), friction))
+    if play > 0:
+        dist.append((np.ascontiguousarray(sys_.B @ F[:, [2]]), play))
+    h = loop_delay_bound(sc)
+    out = {"h": h, "friction": friction, "play": play}
+    if not dist:
+        return {**out, "bound": None, "note": "no friction and no play"}
+    r = json.loads(_native.loop_ultimate_bound(sys_, F, h, dist, index=0))
+    if r["bound"] is None:
+        return {**out, "bound": None, "note": f"no certificate with a decay rate at h = {h:.4g} s"}
+    region = sys_.region
+    in_region = None if region is None else all(b <= r for b, r in zip(r["bounds"], region))
+    return {**out, "bound": r["bound"], "alpha": r["alpha"], "bounds": r["bounds"], "in_region": in_region}
+
+
+def limit_cycle(sc: Scenario, *, duration: float = 10.0) -> dict[str, Any]:
+    """The measured amplitude of ``α`` over the second half of a run of ``sc`` (the limit cycle the
+    friction and the play leave), in MuJoCo."""
+    r = closed_loop.run(sc.with_(duration=max(duration, float(sc.duration))))
+    t, a = np.asarray(r.time), np.asarray(r.states)[:, 0]
+    tail = t >= 0.5 * t[-1]
+    return {"amplitude": float(np.max(np.abs(a[tail]))), "passed": bool(r.passed), "from": float(0.5 * t[-1])}
 
 
 def certified(info: dict[str, Any], sc: Scenario) -> dict[str, Any]:

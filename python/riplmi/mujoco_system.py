@@ -23,7 +23,7 @@ import numpy as np
 from riplmi import plant
 from riplmi._native import System
 
-__all__ = ["rip_mujoco", "lipschitz_check", "residual"]
+__all__ = ["rip_mujoco", "lipschitz_check", "residual", "torque_channel"]
 
 REGION_SAMPLES = 4000
 #: The bisection asks ``‖ψ‖ ≤ REGION_MARGIN · ℓ ‖x‖`` on its samples: a sampled maximum
@@ -42,6 +42,17 @@ def _model():
     plant.set_state(m, d, np.zeros(4))
     mujoco.mj_fullM(m, d, M)
     return m, d, A, B, M
+
+
+def torque_channel() -> np.ndarray:
+    """The state derivative per unit torque on the arm (N m) at upright: ``M⁻¹ e_θ`` in the rows
+    ``α̇`` and ``θ̇`` (a 4 × 1 column), the direction of the Coulomb friction."""
+    m, _, _, _, M = _model()
+    mo, _, a = plant._dofs(m)
+    Mi = np.linalg.inv(M)
+    col = np.zeros((4, 1))
+    col[1, 0], col[3, 0] = Mi[a, mo], Mi[mo, mo]
+    return col
 
 
 def residual(X: np.ndarray) -> np.ndarray:

@@ -44,7 +44,7 @@ _DDE_KEYS = {"kind", "description", "system", "uncertainty_scale", "x0", "contro
              "reason", "required", "expect_outcome"}
 DDE_OUTCOMES = ("converged", "bounded", "diverged")
 _SWEEP_KEYS = {"scenario", "method", "samples", "seed", "duration", "ranges", "grid"}
-_MARGIN_KEYS = {"scenario", "controllers", "duration", "max_delay", "ideal_scenario", "design_loop_delay"}
+_MARGIN_KEYS = {"scenario", "controllers", "duration", "max_delay", "ideal_scenario", "design_loop_delay", "large_play", "limit_cycle_duration"}
 
 
 class MatrixError(RiplmiError):
@@ -236,7 +236,7 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
             guard(["margins"], "controllers", _check_rip_controller, "controllers", c)
         if len(set(map(str, ctrls))) != len(ctrls):
             raise err(["margins"], "controllers", "lists a controller twice")
-        for k, lo in (("duration", 0.0), ("max_delay", 0.0)):
+        for k, lo in (("duration", 0.0), ("max_delay", 0.0), ("large_play", 0.0), ("limit_cycle_duration", 0.0)):
             if k in margins:
                 guard(["margins"], k, checks.number, k, margins[k], gt=lo)
         if "max_delay" in margins:
@@ -565,28 +565,47 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
         try:
             F, _, info, _ = closed_loop.resolve_gain(sc, sc.tau)
             cert = margins.certified(info, sc)
+            ana = margins.certified_gain(F, sc)
+            filt = margins.certified_gain(F, sc, estimator="filtered")
             pred = margins.predicted(F, tau=sc.tau)
             meas = margins.measured(sc, h_max=h_max)
             row = {"controller": ctrl, "scenario": name, "certified": cert["loop"], "certified_actuation": cert["actuation"],
+                   "certified_gain": ana["loop"], "certified_gain_actuation": ana["actuation"],
+                   "certified_filtered_actuation": filt["actuation"],
                    "predicted": pred["margin"], "measured": meas["margin"],
-                   "certified_note": cert.get("note", ""), "predicted_note": pred.get("note", ""),
+                   "certified_note": " ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
+                                                           filt.get("note", "")) if x),
+                   "predicted_note": pred.get("note", ""),
                    "measured_note": meas.get("note", ""), "runs": meas["runs"], "F": np.ravel(F).tolist()}
-            if cert["loop"] is not None:
+            # the largest certified actuation margin of the gain: its design's (dd-loop) or the analysis's
+            best = max((x for x in (cert["actuation"], ana["actuation"]) if x is not None), default=None)
+            if best is not None and best > 0:
                 sci = ideal.with_(controller=ctrl, **extra)
-                cert_i = margins.certified(info, sci)
+                cands = [margins.certified(info, sci)["actuation"], margins.certified_gain(F, sci)["actuation"]]
+                cert_i = max(x for x in cands if x is not None)
                 meas_i = margins.measured(sci, h_max=h_max)
                 row.update(ideal_scenario=ideal_name, measured_ideal=meas_i["margin"], runs=row["runs"] + meas_i["runs"],
-                           certified_actuation_ideal=cert_i["actuation"])
+                           certified_actuation_ideal=cert_i)
                 # the certificate promises stability for every loop delay up to h̄; on the ideal plant
                 # MuJoCo must not fail before it (a measured margin of None with a note "passes up
                 # to" is above any bound tried)
                 mi = meas_i["margin"]
-                above = mi is not None and cert_i["actuation"] > mi
+                above = mi is not None and cert_i > mi
                 failed_at_zero = mi is None and "fails without" in meas_i.get("note", "")
                 row["consistent"] = not (above or failed_at_zero)
                 if not row["consistent"]:
-                    row["inconsistency"] = (f"certified actuation-delay margin {cert_i['actuation']:.4g} s above the one "
+                    row["inconsistency"] = (f"certified actuation-delay margin {cert_i:.4g} s above the one "
                                             f"measured on {ideal_name} ({_f(mi)} s)")
+            ub = []
+            for play in (None, float(cfg.get("large_play", 0.05))):
+                scp = sc if play is None else sc.with_(variant={**sc.variant, "play": play})
+                u = margins.ultimate_bound(F, scp)
+                lc = margins.limit_cycle(scp, duration=float(cfg.get("limit_cycle_duration", 10.0)))
+                ub.append({"play": u["play"], "friction": u["friction"], "h": u["h"], "bound": u["bound"],
+                           "alpha": u.get("alpha"), "in_region": u.get("in_region"), "measured": lc["amplitude"],
+                           "within": None if u["bound"] is None else lc["amplitude"] <= u["bound"],
+                           "note": u.get("note", "")})
+            row["ultimate"] = ub
             rows.append(row)
         except Exception as e:  # noqa: BLE001
             rows.append({"controller": ctrl, "scenario": name, "error": f"{type(e).__name__}: {e}"})
@@ -714,25 +733,44 @@ def _markdown(data: dict[str, Any]) -> str:
     L += ["", "Per-scenario descriptions:", ""] + [f"- `{r['name']}`: {r['description']}" for r in data["scenarios"]]
     if data["delay_margins"]:
         L += ["", "## Delay margins (loop delay, s)", "",
-              "Certified (dd-loop only): the bound h on the total loop delay that the design's Lyapunov-Krasovskii "
-              "certificate covers (every time-varying h(t) in [0, h]); as an actuation delay, h minus the loop's own "
-              "bound (one control period, latency, jitter, measurement delay), which compares with the measured "
-              "margins. Predicted: the largest loop delay h with a negative spectral abscissa of the linearised "
-              "`rip-mujoco` delay system `x' = A x + A1 x(t - tau) + B F x(t - h)`. Measured: bisection on the "
-              "actuation delay in MuJoCo (backlash, friction, encoders, saturation) until the scenario fails; on the "
-              "ideal plant for a certified controller. A certified actuation margin above the one measured on the "
-              "ideal plant fails the run.", "",
-              "| controller | certified h | certified actuation | predicted | measured | measured (ideal) | runs | note |",
-              "|---|---|---|---|---|---|---|---|"]
+              "Certified: the largest bound h on the total loop delay (every time-varying h(t) in [0, h]) with a "
+              "verified Lyapunov-Krasovskii certificate: of the dd-loop design (its own), and of the gain's closed "
+              "loop by the analysis LMI (any gain; docs/loop-analysis.md); as an actuation delay, h minus the loop's "
+              "own bound (one control period, latency, jitter, measurement delay), which compares with the measured "
+              "margins; negative: the sampled loop itself is not certified. Through the filter: the same with the "
+              "filtered-difference estimator in the loop's state. Predicted: the largest loop delay h with a negative "
+              "spectral abscissa of the linearised `rip-mujoco` delay system `x' = A x + A1 x(t - tau) + B F x(t - h)`. "
+              "Measured: bisection on the actuation delay in MuJoCo (backlash, friction, encoders, saturation) until "
+              "the scenario fails; on the ideal plant for a certified controller. A certified actuation margin above "
+              "the one measured on the ideal plant fails the run.", "",
+              "| controller | certified h (design) | certified h (analysis) | certified actuation | through the filter | "
+              "predicted | measured | measured (ideal) | runs | note |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
         for m in data["delay_margins"]:
             if "error" in m:
-                L.append(f"| {_cell(m['controller'])} | - | - | - | - | - | - | **error**: {_cell(m['error'])} |")
+                L.append(f"| {_cell(m['controller'])} | - | - | - | - | - | - | - | - | **error**: {_cell(m['error'])} |")
             else:
                 note = " ".join(x for x in (m.get("certified_note", ""), m["predicted_note"], m["measured_note"],
                                             m.get("inconsistency", "")) if x)
-                L.append(f"| {_cell(m['controller'])} | {_f(m.get('certified'))} | {_f(m.get('certified_actuation'))} | "
+                act = max((x for x in (m.get("certified_actuation"), m.get("certified_gain_actuation")) if x is not None), default=None)
+                L.append(f"| {_cell(m['controller'])} | {_f(m.get('certified'))} | {_f(m.get('certified_gain'))} | {_f(act)} | "
+                         f"{_f(m.get('certified_filtered_actuation'))} | "
                          f"{_f(m['predicted'])} | {_f(m['measured'])} | {_f(m.get('measured_ideal'))} | {m['runs']} | "
                          f"{_cell(note)} |")
+        L += ["", "## Ultimate bounds: the friction and the play as bounded disturbances", "",
+              "The Coulomb friction (a torque up to G_p on the arm) and the gear play (the motor up to +-play from the "
+              "arm: a position error B F_theta beta of the law) enter the analysis LMI as bounded disturbances with a "
+              "decay rate alpha; the certificate at the loop's delay bound then gives an ellipsoid x^T P x <= c the "
+              "state ends in. Predicted: its extent in alpha (rad); measured: max |alpha| over the second half of a "
+              "MuJoCo run (the limit cycle). The play model leaves out the impacts at the stops, so the comparison is "
+              "reported, not required.", "",
+              "| controller | play (rad) | loop delay h | predicted bound on alpha | measured amplitude | within | in the Lipschitz region | note |",
+              "|---|---|---|---|---|---|---|---|"]
+        for m in data["delay_margins"]:
+            for u in m.get("ultimate", []):
+                L.append(f"| {_cell(m['controller'])} | {_f(u['play'])} | {_f(u['h'])} | {_f(u['bound'])} | {_f(u['measured'])} | "
+                         f"{'-' if u['within'] is None else ('yes' if u['within'] else '**no**')} | "
+                         f"{'-' if u.get('in_region') is None else ('yes' if u['in_region'] else 'no')} | {_cell(u['note'])} |")
     L += _swing_markdown(data.get("swingup"))
     s = data.get("sweep")
     if s:

@@ -11,6 +11,8 @@ use pyo3::create_exception;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
+mod analysis;
+
 use crate::error::Error;
 use crate::lipschitz;
 use crate::lmi::SolverSettings;
@@ -976,6 +978,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyEstimator>()?;
     m.add_class::<PyRollout>()?;
     m.add_function(wrap_pyfunction!(run_rollouts, m)?)?;
+    analysis::register(m)?;
     m.add_function(wrap_pyfunction!(control_quality, m)?)?;
     m.add_function(wrap_pyfunction!(synthesize, m)?)?;
     m.add_function(wrap_pyfunction!(max_loop_delay, m)?)?;

@@ -1,0 +1,185 @@
+//! Bindings of [`crate::analysis`]: the certified loop-delay margin and the ultimate bound of a
+//! given gain. Every argument is read through [`matrix`] / [`number`], so a wrong type is a
+//! `RiplmiError` naming the argument.
+#![allow(non_snake_case)]
+
+use nalgebra::DMatrix;
+use numpy::PyReadonlyArray2;
+use pyo3::prelude::*;
+use serde_json::json;
+
+use super::{interruptible, PySystem};
+use crate::analysis::{self, certify, filtered_loop, gain_loop, max_delay, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
+use crate::error::Error;
+use crate::lmi::SolverSettings;
+
+/// A matrix argument: a 2-D float array or a list of equal-length rows.
+fn matrix(v: &Bound<'_, PyAny>, field: &str) -> PyResult<DMatrix<f64>> {
+    if let Ok(a) = v.extract::<PyReadonlyArray2<f64>>() {
+        let a = a.as_array();
+        return Ok(DMatrix::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)]));
+    }
+    let rows: Vec<Vec<f64>> = v.extract().map_err(|_| Error::invalid(field, "must be a 2-D array of numbers"))?;
+    let c = rows.first().map_or(0, Vec::len);
+    if rows.iter().any(|r| r.len() != c) {
+        return Err(Error::invalid(field, "rows of unequal length").into());
+    }
+    Ok(DMatrix::from_fn(rows.len(), c, |i, j| rows[i][j]))
+}
+
+fn number(v: &Bound<'_, PyAny>, field: &str) -> PyResult<f64> {
+    if v.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(Error::invalid(field, "must be a number, not a bool").into());
+    }
+    v.extract::<f64>().map_err(|_| Error::invalid(field, "must be a number").into())
+}
+
+fn opt_number(v: Option<&Bound<'_, PyAny>>, field: &str, default: f64) -> PyResult<f64> {
+    match v {
+        None => Ok(default),
+        Some(v) if v.is_none() => Ok(default),
+        Some(v) => number(v, field),
+    }
+}
+
+fn system_of<'py>(v: &Bound<'py, PyAny>) -> PyResult<PyRef<'py, PySystem>> {
+    v.extract::<PyRef<PySystem>>().map_err(|_| Error::invalid("system", "must be a riplmi.System").into())
+}
+
+fn disturbances_of(v: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Disturbance>> {
+    let Some(v) = v.filter(|v| !v.is_none()) else { return Ok(Vec::new()) };
+    let items: Vec<Bound<'_, PyAny>> = v.extract().map_err(|_| Error::invalid("disturbances", "must be a list of (B, bound) pairs"))?;
+    items.iter().enumerate().map(|(i, it)| {
+        let (B, b): (Bound<'_, PyAny>, Bound<'_, PyAny>) = it.extract().map_err(|_| Error::invalid(format!("disturbances[{i}]"), "must be a (B, bound) pair"))?;
+        Ok(Disturbance { B: matrix(&B, &format!("disturbances[{i}].B"))?, bound: number(&b, &format!("disturbances[{i}].bound"))? })
+    }).collect()
+}
+
+fn rel_of(v: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
+    let r = opt_number(v, "relative_margin", DEFAULT_ANALYSIS_MARGIN)?;
+    if !(r.is_finite() && (0.0..0.5).contains(&r)) {
+        return Err(Error::invalid("relative_margin", "must be in [0, 0.5)").into());
+    }
+    Ok(r)
+}
+
+/// The certified loop-delay margin of gain `F` on `system`, as JSON: with `filtered=None`, the
+/// largest bound `h̄` on the delay of `u = F x(t − h)` with a verified certificate (`margin`);
+/// with `filtered=(positions, bandwidth_hz, period, jitter, measurement, output)`, the loop
+/// through the filtered-difference estimator, `margin` the largest extra output delay certified
+/// on top of `output`. `margin` is null when none is certified at 0.
+#[pyfunction]
+#[pyo3(signature = (system, F, *, filtered=None, upper=None, resolution=None, relative_margin=None))]
+pub fn loop_margin(
+    py: Python<'_>,
+    system: &Bound<'_, PyAny>,
+    F: &Bound<'_, PyAny>,
+    filtered: Option<&Bound<'_, PyAny>>,
+    upper: Option<&Bound<'_, PyAny>>,
+    resolution: Option<&Bound<'_, PyAny>>,
+    relative_margin: Option<&Bound<'_, PyAny>>,
+) -> PyResult<String> {
+    let sys = system_of(system)?.inner.clone();
+    let F = matrix(F, "F")?;
+    let upper = opt_number(upper, "upper", 0.5)?;
+    let resolution = opt_number(resolution, "resolution", 1e-4)?;
+    let rel = rel_of(relative_margin)?;
+    let filt = match filtered.filter(|v| !v.is_none()) {
+        None => None,
+        Some(v) => {
+            let (pos, bw, period, jitter, meas, out): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) =
+                v.extract().map_err(|_| Error::invalid("filtered", "must be (positions, bandwidth_hz, period, jitter, measurement, output)"))?;
+            let positions: Vec<usize> = pos.extract().map_err(|_| Error::invalid("filtered.positions", "must be a list of state indices"))?;
+            let bw = number(&bw, "filtered.bandwidth_hz")?;
+            let s = Sampling { period: number(&period, "filtered.period")?, jitter: number(&jitter, "filtered.jitter")?, measurement: number(&meas, "filtered.measurement")?, output: number(&out, "filtered.output")? };
+            // shapes and signs before any solve
+            filtered_loop(&sys, &F, &positions, 2.0 * std::f64::consts::PI * bw, s, vec![])?;
+            Some((positions, bw, s))
+        }
+    };
+    if filt.is_none() {
+        gain_loop(&sys, &F, 0.0, vec![])?;
+    }
+    let solver = SolverSettings::default();
+    interruptible(py, move || {
+        let found = match &filt {
+            None => max_delay(|h| gain_loop(&sys, &F, h, vec![]).expect("checked"), upper, resolution, rel, solver)?,
+            Some((positions, bw, s)) => {
+                let w = 2.0 * std::f64::consts::PI * bw;
+                max_delay(|d| filtered_loop(&sys, &F, positions, w, Sampling { output: s.output + d, ..*s }, vec![]).expect("checked"), upper, resolution, rel, solver)?
+            }
+        };
+        let kind = if filt.is_some() { "filtered" } else { "state" };
+        Ok(match found {
+            None => json!({"kind": kind, "margin": null, "relative_margin": rel}).to_string(),
+            Some((h, c)) => json!({"kind": kind, "margin": h, "relative_margin": rel, "margin_found": c.margin_found,
+                                   "upper": upper, "resolution": resolution, "reached_upper": h >= upper}).to_string(),
+        })
+    })
+}
+
+/// The smallest ultimate bound on `|x_index|` that a certificate of `u = F x(t − h)`, `h ≤ h̄`,
+/// gives under the bounded `disturbances` (`[(B, bound)]`, `‖w‖ ≤ bound` entering as `B w`),
+/// over the decay rates `alphas`; JSON with `alpha`, `level` (`xᵀPx ≤ level`) and `bounds`
+/// (`|x_i|` for every `i`), or `{"bound": null}` when no rate gives one.
+#[pyfunction]
+#[pyo3(signature = (system, F, h, disturbances, *, index=None, alphas=None, relative_margin=None))]
+pub fn loop_ultimate_bound(
+    py: Python<'_>,
+    system: &Bound<'_, PyAny>,
+    F: &Bound<'_, PyAny>,
+    h: &Bound<'_, PyAny>,
+    disturbances: &Bound<'_, PyAny>,
+    index: Option<&Bound<'_, PyAny>>,
+    alphas: Option<&Bound<'_, PyAny>>,
+    relative_margin: Option<&Bound<'_, PyAny>>,
+) -> PyResult<String> {
+    let sys = system_of(system)?.inner.clone();
+    let F = matrix(F, "F")?;
+    let h = number(h, "h")?;
+    let dist = disturbances_of(Some(disturbances))?;
+    let index: usize = match index.filter(|v| !v.is_none()) {
+        None => 0,
+        Some(v) => v.extract().map_err(|_| Error::invalid("index", "must be a state index (an int >= 0)"))?,
+    };
+    let rel = rel_of(relative_margin)?;
+    let alphas: Vec<f64> = match alphas.filter(|v| !v.is_none()) {
+        None => (0..16).map(|k| 10f64.powf(-3.0 + 0.25 * k as f64)).collect(),
+        Some(v) => v.extract().map_err(|_| Error::invalid("alphas", "must be a list of numbers"))?,
+    };
+    if alphas.is_empty() || alphas.len() > 200 || alphas.iter().any(|a| !(a.is_finite() && *a > 0.0)) {
+        return Err(Error::invalid("alphas", "must be 1 to 200 finite numbers > 0").into());
+    }
+    let lp = gain_loop(&sys, &F, h, dist)?;
+    if index >= lp.n() {
+        return Err(Error::invalid("index", format!("must be < {}", lp.n())).into());
+    }
+    if lp.disturbances.iter().all(|w| w.bound == 0.0) {
+        return Err(Error::invalid("disturbances", "needs at least one with a bound > 0").into());
+    }
+    lp.check()?;
+    let solver = SolverSettings::default();
+    interruptible(py, move || {
+        let mut best: Option<analysis::LoopCertificate> = None;
+        for &a in &alphas {
+            crate::limits::check()?;
+            if let Some(c) = certify(&lp, a, rel, Goal::Bound { index }, solver)? {
+                if best.as_ref().is_none_or(|b| c.bounds[index] < b.bounds[index]) {
+                    best = Some(c);
+                }
+            }
+        }
+        Ok(match best {
+            None => json!({"bound": null, "alphas": alphas}).to_string(),
+            Some(c) => json!({"bound": c.bounds[index], "alpha": c.alpha, "level": c.level, "bounds": c.bounds,
+                              "relative_margin": rel, "margin_found": c.margin_found, "h": h}).to_string(),
+        })
+    })
+}
+
+/// Add the functions above to the module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(loop_margin, m)?)?;
+    m.add_function(wrap_pyfunction!(loop_ultimate_bound, m)?)?;
+    Ok(())
+}
