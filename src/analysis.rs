@@ -523,7 +523,6 @@ pub fn max_delay(build: impl Fn(f64) -> Loop, upper: f64, resolution: f64, rel: 
 /// The loop of plant (1) under `u(t) = F x(t − h(t))`, `0 ≤ h(t) ≤ h̄` (the sampled loop with
 /// ideal sensors: the sample-and-hold, latency and delays in `h̄`), with the system's uncertainty (`ΔB` acting on the delayed input `F x(t − h)`).
 pub fn gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, disturbances: Vec<Disturbance>) -> Result<Loop> {
-    let _n = sys.nstates();
     check_gain(sys, F)?;
     let A = sys.A.clone();
     let BF = &sys.B * F;
@@ -577,7 +576,7 @@ pub struct Sampling {
 /// with `h₁ = h₂ + d_m` (one sample feeds both terms of the law): without a measurement delay
 /// they are one delay on `z`, which the certificate then need not treat as independent.
 pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &[usize], omega: f64, s: Sampling, disturbances: Vec<Disturbance>) -> Result<Loop> {
-    let _n = sys.nstates();
+    let n = sys.nstates();
     check_gain(sys, F)?;
     if positions.is_empty() || positions.iter().any(|&i| i + 1 >= n) {
         return Err(Error::invalid("positions", format!("each position index must have a rate after it (< {})", n.saturating_sub(1))));
