@@ -1,0 +1,115 @@
+"""The analysis LMI from Python: certified loop-delay margins of any gain, the ultimate bound of the
+friction and the play, and their agreement with MuJoCo (docs/loop-analysis.md)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from riplmi import RiplmiError, _native, engine, margins, scenarios
+
+
+@pytest.fixture(scope="module")
+def S():
+    return scenarios.load()
+
+
+def _gain(sc):
+    return engine.resolve_gain(sc, sc.tau)
+
+
+def test_analysis_certifies_at_least_what_the_dd_loop_design_certified(S):
+    # the design's certificate (P3 = δ P2) is one point of the analysis LMI of its own gain
+    sc = S["balance-dd-loop"]
+    F, _, info, _ = _gain(sc)
+    a = margins.certified_gain(F, sc)
+    assert info["loop_delay"] is not None
+    assert a["loop"] >= info["loop_delay"] - 1e-4  # the search's resolution
+    # and the certified loop is stable by the spectrum at the certified delay
+    assert _native.loop_abscissa(engine.design_of(sc), F, a["loop"]) < 0
+
+
+def test_certified_actuation_margin_holds_on_the_ideal_plant(S):
+    # a certificate promises stability for every loop delay up to h: MuJoCo's ideal plant must
+    # still pass at the certified actuation delay
+    sc = S["ideal"].with_(controller="dd", duration=6.0)
+    F, *_ = _gain(sc)
+    a = margins.certified_gain(F, sc)
+    assert a["actuation"] is not None and a["actuation"] > 0
+    meas = margins.measured(sc, h_max=0.2)
+    assert meas["margin"] is not None and a["actuation"] <= meas["margin"]
+
+
+def test_di_gain_is_reported_uncertified_for_the_sampled_loop(S):
+    sc = S["balance"]
+    F, *_ = _gain(sc)
+    a = margins.certified_gain(F, sc)
+    # whatever the figure, a certified h below the loop's own bound must say so
+    if a["loop"] is not None and a["loop"] < a["own_loop"]:
+        assert a["actuation"] < 0 and "not certified" in a["note"]
+
+
+def test_ultimate_bound_is_not_below_the_measured_limit_cycle(S):
+    sc = S["balance-dd"]
+    F, *_ = _gain(sc)
+    u = margins.ultimate_bound(F, sc)
+    assert u["bound"] is not None and u["play"] > 0 and u["friction"] > 0
+    lc = margins.limit_cycle(sc, duration=6.0)
+    assert lc["amplitude"] <= u["bound"]
+    # more play, a larger bound
+    u2 = margins.ultimate_bound(F, sc.with_(variant={**sc.variant, "play": 10 * u["play"]}))
+    assert u2["bound"] is None or u2["bound"] > u["bound"]
+
+
+def test_no_disturbance_no_bound(S):
+    sc = S["ideal"].with_(controller="dd")
+    F, *_ = _gain(sc)
+    assert margins.ultimate_bound(F, sc)["bound"] is None
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(system="x", F=np.zeros((1, 4))), "system"),
+    (dict(F="x"), "F"),
+    (dict(F=np.zeros((1, 3))), "F"),
+    (dict(F=np.full((1, 4), np.nan)), "F"),
+    (dict(upper="long"), "upper"),
+    (dict(relative_margin=2.0), "relative_margin"),
+    (dict(filtered=5), "filtered"),
+    (dict(filtered=([0, 2], "fast", 0.002, 0.0, 0.0, 0.001)), "filtered.bandwidth_hz"),
+    (dict(filtered=([0, 2], 50.0, 0.0, 0.0, 0.0, 0.001)), "period"),
+    (dict(filtered=([3], 50.0, 0.002, 0.0, 0.0, 0.001)), "positions"),
+])
+def test_loop_margin_bad_input_names_the_field(kwargs, field):
+    sys_ = _native.System.builtin("rip-linearized")
+    args = dict(system=sys_, F=np.zeros((1, 4)))
+    args.update(kwargs)
+    with pytest.raises(RiplmiError, match=field):
+        _native.loop_margin(args.pop("system"), args.pop("F"), **args)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(h="x"), "h"),
+    (dict(h=-1.0), "h"),
+    (dict(disturbances=3), "disturbances"),
+    (dict(disturbances=[(np.ones((4, 1)), "big")]), "disturbances\\[0\\].bound"),
+    (dict(disturbances=[(np.ones((3, 1)), 1.0)]), "disturbances\\[0\\].B"),
+    (dict(disturbances=[(np.ones((4, 1)), 0.0)]), "disturbances"),
+    (dict(index=9), "index"),
+    (dict(index="a"), "index"),
+    (dict(alphas=[]), "alphas"),
+    (dict(alphas=[-1.0]), "alphas"),
+])
+def test_ultimate_bound_bad_input_names_the_field(kwargs, field):
+    sys_ = _native.System.builtin("rip-linearized")
+    args = dict(h=0.01, disturbances=[(np.ones((4, 1)), 1.0)])
+    args.update(kwargs)
+    with pytest.raises(RiplmiError, match=field):
+        _native.loop_ultimate_bound(sys_, np.zeros((1, 4)), args.pop("h"), args.pop("disturbances"), **args)
+
+
+def test_margin_json_is_deterministic():
+    sys_ = _native.System.builtin("rip-linearized")
+    r = _native.synthesize(sys_, "dd")
+    a = _native.loop_margin(sys_, r.F, resolution=1e-3)
+    assert a == _native.loop_margin(sys_, r.F, resolution=1e-3)
+    assert json.loads(a)["margin"] > 0
