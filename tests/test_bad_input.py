@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import riplmi
-from riplmi import RiplmiError, controller, systems, validate
+from riplmi import RiplmiError, _native, controller, systems, validate
 from riplmi.simulation import simulate
 
 CLI_TIMEOUT = 60
@@ -196,6 +196,305 @@ def test_limits_can_be_raised_from_the_environment(monkeypatch):
     monkeypatch.setenv("RIPLMI_MAX_STEPS", "lots")
     with pytest.raises(RiplmiError, match="RIPLMI_MAX_STEPS"):
         checks.limit("MAX_STEPS")
+
+
+# --- the native module: every callable, every parameter, arguments of the wrong type ------------
+#
+# Each public function, constructor, static method and method of riplmi._native is found by
+# introspection; VALID holds a valid value for each of its parameters (a callable or a parameter
+# missing there fails test_every_native_parameter_has_a_valid_value, so a new one is covered as soon
+# as it is added). The walk gives one parameter at a time a value of the wrong type or shape, the
+# others valid, and asserts a one-line RiplmiError whose message starts with the parameter's name
+# (never PyO3's TypeError, a panic or a crash).
+
+
+class Kind:
+    """A valid value whose kind is not its Python type's (e.g. a signed integer)."""
+
+    def __init__(self, kind, value):
+        self.kind, self.value = kind, value
+
+
+def _instances():
+    """Instances for the methods, and the valid values of every parameter, by callable."""
+    from riplmi import controller as ctl, engine, scenarios
+
+    s = systems.get("example-a")
+    n, m = s.nstates, s.ninputs
+    g = ctl.resolve("paper", s)
+    F, ff = np.ascontiguousarray(g.F, dtype=float), np.ascontiguousarray(g.feedforward, dtype=float)
+    est4 = _native.Estimator.state(4, 1)
+    c = _native.Controller(np.zeros((1, 4)), np.zeros(1), nsim=2)
+    # a rollout's arguments as the engine gives them (the rough rig: jitter, noise, stiction)
+    seen = {}
+
+    def grab(*a, **k):
+        seen["a"], seen["k"] = a, k
+        return orig(*a, **k)
+
+    orig = _native.Rollout
+    engine._native.Rollout = grab
+    try:
+        ro = engine.rollout(engine.prepare(scenarios.get("rough-rig").with_(duration=0.02)), poses=True)
+    finally:
+        engine._native.Rollout = orig
+    model, data, rctrl = seen["a"]
+    rk = {"model": model, "data": data, "controller": rctrl, **seen["k"], "disturbance": (0.01, 0.015, True, 0.5)}
+    rk["version"] = Kind("int", rk["version"])  # a signed int: -1 is of the right type
+    dt = s.tau / 10
+    eye, z = np.eye(n), np.zeros((n, n))
+    objects = {"System": s, "Synthesis": _native.synthesize(s, "di"), "Controller": c, "Estimator": est4, "Rollout": ro}
+    valid = {
+        "System.builtin": dict(name="example-a", uncertainty_scale=1.0, lipschitz=1.0, tau=s.tau),
+        "System.from_toml": dict(text=s.to_toml(), path="example.toml"),
+        "System.from_matrices": dict(A=s.A, A1=s.A1, B=s.B, C=s.C, L=s.L, tau=s.tau, G=s.G, f0=np.zeros(n), DA=s.DA, EA=s.EA,
+                                     DB=s.DB, EB=s.EB, disturbance_bound=0.0, name="m", notes=["a note"], region=[1.0] * n),
+        "System.f": dict(x=np.zeros(n)),
+        "System.lipschitz_check": dict(half_widths=[1.0] * n, samples=100),
+        "Controller": dict(F=np.zeros((1, 4)), feedforward=np.zeros(1), saturation=1.0, measurement_delay_steps=1,
+                           actuation_delay_steps=1, nsim=2, estimator=est4,
+                           catch=(np.eye(4), 1.0, 2.0, [1.0, 1.0, 1.0, 1.0, 9.8, 1.0], est4)),
+        "Controller.mode": dict(i=1),
+        "Controller.step": dict(x=np.zeros(4), i=1),
+        "Controller.step_into": dict(x=np.zeros(4), out=Kind("out", np.zeros(1)), i=1, seen=Kind("out", np.zeros(4))),
+        "Controller.step_batch": dict(x=np.zeros((2, 4))),
+        "Estimator.state": dict(n=4, ninputs=1),
+        "Estimator.difference": dict(n=4, ninputs=1, positions=[0, 2], period=0.002, cutoff_hz=50.0),
+        "Estimator.observer": dict(Phi=np.eye(2) * 0.5, Gamma=np.array([[1.0], [0.0]]), Gd=np.zeros((2, 2)),
+                                   C=np.array([[1.0, 0.0]]), K=np.array([[0.5], [0.1]]), delay=1, period=0.01),
+        "Estimator.wrapping": dict(wrap=[0]),
+        "Rollout": rk,
+        "Rollout.advance": dict(max_samples=1),
+        "Rollout.record": dict(start=0),
+        "run_rollouts": dict(rollouts=[ro], threads=1),
+        "control_quality": dict(time=np.linspace(0, 1, 11), u=np.zeros((11, 1)), transient=0.1, u_max=1.0, window=0.05),
+        "synthesize": dict(system=s, method="dd-loop", margin=1e-3, relative_margin=1e-3, loop_delay=0.001, moderate_gain=True,
+                           gamma_grid=[1.0, 10.0], dd_deltas=[0.5], max_iter=50, tol=1e-7),
+        "max_loop_delay": dict(system=s, upper=0.01, resolution=0.005, margin=1e-3, relative_margin=1e-3, moderate_gain=True,
+                               dd_deltas=[0.5], max_iter=50, tol=1e-7),
+        "loop_abscissa": dict(system=s, F=F, h=0.001),
+        "closed_loop_abscissa": dict(system=s, F=F),
+        "spectral_abscissa": dict(A0=eye * -1.0, A1=z, tau=1.0, nodes=8),
+        "spectral_abscissa_multi": dict(A0=eye * -1.0, delayed=[(z, 1.0)], nodes=8),
+        "simulate": dict(system=s, F=F, feedforward=ff, x0=[0.1] * n, dt=dt, t_end=2 * dt, history=np.zeros((11, n)),
+                         uncertainty=True, omega_a=3.0, omega_b=2.0, sgn_smoothing=0.01, divergence_bound=1e6, record_every=1,
+                         saturation=10.0, P=eye, P1=eye, R=eye),
+        "printed": dict(system="rip-paper"),
+        "parse_gain": dict(text="F = [[1.0, 2.0, 3.0]]", path="g.toml", json=False),
+        "limit": dict(name="MAX_STEPS"),
+    }
+    return objects, valid
+
+
+@pytest.fixture(scope="module")
+def native_api():
+    return _instances()
+
+
+def _native_callables(objects):
+    """(name, callable, parameters) of every public callable of riplmi._native; ``name`` is
+    ``function``, ``Class`` (its constructor) or ``Class.method``."""
+    import inspect
+
+    out = []
+    for name, obj in sorted(vars(_native).items()):
+        if name.startswith("_"):
+            continue
+        if isinstance(obj, type) and issubclass(obj, BaseException):
+            continue
+        if isinstance(obj, type):
+            out.append((name, obj))
+            for mname, m in sorted(vars(obj).items()):
+                if mname.startswith("_") or type(m).__name__ == "getset_descriptor":
+                    continue
+                if isinstance(m, staticmethod):
+                    out.append((f"{name}.{mname}", getattr(obj, mname)))
+                else:
+                    out.append((f"{name}.{mname}", getattr(objects[name], mname)))
+        elif callable(obj):
+            out.append((name, obj))
+    return [(name, f, list(inspect.signature(f).parameters.values())) for name, f in out]
+
+
+def _wrong_values(kind, value, required):
+    """Values of the wrong type or shape for a parameter of ``kind`` (None where it is required)."""
+    common = [object(), {"a": 1}]
+    if required:
+        common.append(None)
+    if kind == "str":
+        return common + [3, 1.5, b"bytes", ["a"]]
+    if kind == "bool":
+        return common + ["yes", 2, 1.5, [True]]
+    if kind == "count":
+        return common + ["3", 1.5, True, -1, 2**64, 10**30, [1], np.float64(2.0), 1j]
+    if kind == "int":
+        return common + ["3", 1.5, True, 2**40, [1]]
+    if kind == "number":
+        return common + ["1.0", [1.0], np.ones(2), True, 1j, 10**400]
+    if kind == "matrix":
+        return common + ["x", 1.0, np.zeros((2, 2, 2)), np.ones(3), [[1.0, 2.0], [3.0]], [["a", "b"]],
+                        np.array([[1j]]), [[True]]]
+    if kind == "vector":
+        return common + ["x", 1.0, np.zeros((2, 2)), ["a"], [1j], [[1.0, 2.0], [3.0]]]
+    if kind == "out":
+        ro = np.zeros_like(value)
+        ro.flags.writeable = False
+        return common + ["x", list(value), value.astype(np.float32), ro]
+    if kind == "counts":
+        return common + ["ab", 3, [0.5], [-1], ["a"]]
+    if kind == "strings":
+        return common + ["abc", [1], 3]
+    if kind == "object":
+        return common + ["x", 3, _native.RiplmiError]
+    if kind == "tuple":
+        first = [object(), *value[1:]]
+        return common + ["x", 3, tuple(value[:-1]), tuple(first)]
+    if kind == "list":
+        return common + ["x", 3, [object()], [("x",)]]
+    if kind == "mujoco":
+        return common + ["x", 3]
+    raise AssertionError(f"no wrong values for kind {kind!r}")
+
+
+def _kind(v):
+    if isinstance(v, Kind):
+        return v.kind
+    if isinstance(v, bool):
+        return "bool"
+    if isinstance(v, int):
+        return "count"
+    if isinstance(v, float):
+        return "number"
+    if isinstance(v, str):
+        return "str"
+    if isinstance(v, np.ndarray):
+        return "matrix" if v.ndim == 2 else "vector"
+    if isinstance(v, (_native.System, _native.Estimator, _native.Controller, _native.Synthesis)):
+        return "object"
+    if type(v).__module__.startswith("mujoco"):
+        return "mujoco"
+    if isinstance(v, tuple):
+        return "tuple"
+    if isinstance(v, list):
+        if all(isinstance(x, str) for x in v):
+            return "strings"
+        if all(isinstance(x, int) and not isinstance(x, bool) for x in v):
+            return "counts"
+        if all(isinstance(x, float) for x in v):
+            return "vector"
+        return "list"
+    raise AssertionError(f"no kind for {v!r}")
+
+
+def _plain(kw):
+    return {k: (v.value if isinstance(v, Kind) else v) for k, v in kw.items()}
+
+
+def test_every_native_parameter_has_a_valid_value(native_api):
+    """The walk below covers every callable of riplmi._native: a callable or parameter added to the
+    module without a valid value here fails, and the valid values are valid (all together)."""
+    import inspect
+
+    objects, valid = native_api
+    calls = _native_callables(objects)
+    names = {name for name, _, _ in calls}
+    # the API of the issue is all there (the introspection finds it)
+    for want in ["System.builtin", "System.from_toml", "System.from_matrices", "Controller", "Estimator.state",
+                 "Estimator.difference", "Estimator.observer", "Estimator.wrapping", "Rollout", "run_rollouts",
+                 "synthesize", "max_loop_delay", "loop_abscissa", "spectral_abscissa", "spectral_abscissa_multi",
+                 "simulate", "closed_loop_abscissa", "control_quality", "printed", "Controller.step",
+                 "Controller.step_into", "Controller.step_batch", "Controller.mode", "System.f",
+                 "System.lipschitz_check", "parse_gain", "limit"]:
+        assert want in names, want
+    for name, f, params in calls:
+        if any(p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD) for p in params):
+            continue  # the classes made by factories (below)
+        missing = [p.name for p in params if p.name not in valid.get(name, {})]
+        assert not missing, f"add valid values of {name}({', '.join(missing)}) to VALID in _instances"
+        f(**_plain(valid.get(name, {})))  # valid together: the errors below are the wrong argument's
+
+
+def test_the_native_classes_made_by_factories_refuse_a_direct_call(native_api):
+    for cls in (_native.System, _native.Synthesis, _native.Estimator):
+        for args, kw in [((), {}), ((1, "x"), {"A": 2})]:
+            with pytest.raises(RiplmiError) as e:
+                cls(*args, **kw)
+            assert str(e.value).startswith(cls.__name__ + ":") and "\n" not in str(e.value)
+
+
+def test_every_native_parameter_refuses_a_wrong_type_with_a_one_line_error_naming_it(native_api):
+    objects, valid = native_api
+    checked = 0
+    for name, f, params in _native_callables(objects):
+        if any(p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD) for p in params):
+            continue
+        for p in params:
+            good = valid[name][p.name]
+            for bad in _wrong_values(_kind(good), good.value if isinstance(good, Kind) else good,
+                                     p.default is p.empty):
+                kw = {**_plain(valid[name]), p.name: bad}
+                try:
+                    f(**kw)
+                except RiplmiError as e:
+                    msg = str(e)
+                    assert "\n" not in msg and msg.startswith(p.name) and msg[len(p.name)] in ":[. ", \
+                        (name, p.name, bad, msg)
+                except BaseException as e:  # a TypeError, a panic (PanicException), ...
+                    raise AssertionError(f"{name}({p.name}={bad!r}): {type(e).__name__}: {e}") from None
+                else:
+                    raise AssertionError(f"{name}({p.name}={bad!r}) was accepted")
+                checked += 1
+    assert checked > 500, checked
+
+
+@pytest.mark.parametrize("call, needle", [
+    (lambda: riplmi.System.from_matrices(A="x", A1=np.eye(2), B=np.ones((2, 1)), C=np.ones((1, 2)), L=np.eye(2), tau=1.0),
+     "A: must be a matrix of numbers, got str"),
+    (lambda: riplmi._native.spectral_abscissa("a", None, 1.0), "A0: must be a matrix of numbers, got str"),
+    (lambda: riplmi._native.spectral_abscissa(np.eye(2), None, 1.0), "A1: must be a matrix of numbers, got NoneType"),
+    (lambda: riplmi._native.Controller(F=[[1, 2]], feedforward="z"), "feedforward: must be a vector of numbers, got str"),
+    (lambda: riplmi._native.spectral_abscissa(np.zeros((2, 2, 2)), np.eye(2), 1.0),
+     "A0: expected a matrix (a 2-D array), got a 3-D array of shape (2, 2, 2)"),
+    (lambda: riplmi._native.spectral_abscissa(np.eye(2), np.eye(2), 1.0, nodes=2**64), "nodes: must be <= 18446744073709551615"),
+    (lambda: riplmi._native.spectral_abscissa(np.eye(2), np.eye(2), 1.0, nodes=-1), "nodes: must be >= 0, got -1"),
+    (lambda: riplmi._native.Controller(np.zeros((1, 4)), np.zeros(1), nsim=-2), "nsim: must be >= 0, got -2"),
+    (lambda: riplmi._native.Controller(np.zeros((1, 4)), np.zeros(1), measurement_delay_steps=10**30), "measurement_delay_steps: must be <="),
+    (lambda: riplmi._native.Controller(np.zeros((1, 4)), np.zeros(1)).step_into(np.zeros(4), [0.0]), "out: must be a writable"),
+    (lambda: riplmi._native.Estimator.difference(4, 1, [0, -2], 0.01), "positions[1]: must be >= 0, got -2"),
+    (lambda: riplmi._native.run_rollouts("x"), "rollouts: must be a list, got str"),
+    (lambda: riplmi._native.synthesize("example-a"), "system: must be a riplmi System, got str"),
+    (lambda: riplmi._native.limit(3), "name: must be a string, got int"),
+    (lambda: riplmi._native.spectral_abscissa(np.eye(2), np.eye(2), 10**400), "tau: must be a number within the range"),
+    # a type's name is escaped: the message stays one line
+    (lambda: riplmi._native.spectral_abscissa(type("two\nlines", (), {})(), np.eye(2), 1.0), "got two\\nlines"),
+])
+def test_issue_native_wrong_types_raise_riplmi_error_not_type_error(call, needle):
+    with pytest.raises(RiplmiError) as e:
+        call()
+    assert needle in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_native_accepts_what_it_accepted():
+    """Float64 arrays (also non-contiguous), lists of lists, int arrays and ints where floats are
+    wanted give the same results; wrong shapes and non-finite values are still refused."""
+    A0, A1 = np.array([[-2.0, 1.0], [0.0, -3.0]]), np.array([[0.1, 0.0], [0.2, 0.1]])
+    want = _native.spectral_abscissa(A0, A1, 1.0, nodes=12)
+    assert _native.spectral_abscissa(A0.tolist(), A1.tolist(), 1, nodes=np.int64(12)) == want
+    assert _native.spectral_abscissa(np.asfortranarray(A0), A1.T.copy().T, np.float64(1.0), nodes=12) == want
+    assert _native.spectral_abscissa(np.array([[-2, 1], [0, -3]]), A1, 1.0, nodes=12)[0] == pytest.approx(
+        _native.spectral_abscissa(np.array([[-2.0, 1.0], [0.0, -3.0]]), A1, 1.0, nodes=12)[0])
+    c = _native.Controller([[1, 2]], [0.5], saturation=10)
+    assert c.step([1, 1]).tolist() == c.step(np.array([1.0, 1.0])).tolist() == [2.5]
+    out = np.zeros(1)
+    c.step_into(np.array([1.0, 1.0, 9.0])[:2], out)  # a view
+    assert out.tolist() == [2.5]
+    for bad, needle in [(np.full((2, 2), np.nan), "A0: contains a non-finite value"), (np.eye(3), "A1")]:
+        with pytest.raises(RiplmiError, match=needle.replace("(", r"\(")):
+            _native.spectral_abscissa(bad, A1, 1.0)
+    with pytest.raises(RiplmiError, match="feedforward"):
+        _native.Controller(np.zeros((1, 4)), np.zeros(2))
+    with pytest.raises(RiplmiError, match="x: expected"):
+        _native.Controller(np.zeros((1, 4)), np.zeros(1)).step_batch(np.zeros((1, 3)))
 
 
 # --- the suite: errors up front, errors that fail the run, reports ------------------------------
