@@ -273,6 +273,9 @@ def _instances():
         "max_loop_delay": dict(system=s, upper=0.01, resolution=0.005, margin=1e-3, relative_margin=1e-3, moderate_gain=True,
                                dd_deltas=[0.5], max_iter=50, tol=1e-7),
         "loop_abscissa": dict(system=s, F=F, h=0.001),
+        "loop_margin": dict(system=s, F=F, filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), upper=0.01, resolution=0.005, relative_margin=1e-3),
+        "loop_ultimate_bound": dict(system=s, F=F, h=0.001, disturbances=[(np.ones((n, 1)), 0.1)], index=0,
+                                    alphas=[0.5], relative_margin=1e-3),
         "closed_loop_abscissa": dict(system=s, F=F),
         "spectral_abscissa": dict(A0=eye * -1.0, A1=z, tau=1.0, nodes=8),
         "spectral_abscissa_multi": dict(A0=eye * -1.0, delayed=[(z, 1.0)], nodes=8),
@@ -401,7 +404,7 @@ def test_every_native_parameter_has_a_valid_value(native_api):
     # the API of the issue is all there (the introspection finds it)
     for want in ["System.builtin", "System.from_toml", "System.from_matrices", "Controller", "Estimator.state",
                  "Estimator.difference", "Estimator.observer", "Estimator.wrapping", "Rollout", "run_rollouts",
-                 "synthesize", "max_loop_delay", "loop_abscissa", "spectral_abscissa", "spectral_abscissa_multi",
+                 "synthesize", "max_loop_delay", "loop_abscissa", "loop_margin", "loop_ultimate_bound", "spectral_abscissa", "spectral_abscissa_multi",
                  "simulate", "closed_loop_abscissa", "control_quality", "printed", "Controller.step",
                  "Controller.step_into", "Controller.step_batch", "Controller.mode", "System.f",
                  "System.lipschitz_check", "parse_gain", "limit"]:

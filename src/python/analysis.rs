@@ -4,54 +4,37 @@
 #![allow(non_snake_case)]
 
 use nalgebra::DMatrix;
-use numpy::PyReadonlyArray2;
 use pyo3::prelude::*;
 use serde_json::json;
 
+use super::args::{arg_class, arg_f64, arg_items, arg_matrix, arg_opt_f64, arg_usize, arg_usizes, arg_vector};
 use super::{interruptible, PySystem};
 use crate::analysis::{self, certify, filtered_loop, gain_loop, max_delay, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
 use crate::error::Error;
 use crate::lmi::SolverSettings;
 
-/// A matrix argument: a 2-D float array or a list of equal-length rows.
-fn matrix(v: &Bound<'_, PyAny>, field: &str) -> PyResult<DMatrix<f64>> {
-    if let Ok(a) = v.extract::<PyReadonlyArray2<f64>>() {
-        let a = a.as_array();
-        return Ok(DMatrix::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)]));
-    }
-    let rows: Vec<Vec<f64>> = v.extract().map_err(|_| Error::invalid(field, "must be a 2-D array of numbers"))?;
-    let c = rows.first().map_or(0, Vec::len);
-    if rows.iter().any(|r| r.len() != c) {
-        return Err(Error::invalid(field, "rows of unequal length").into());
-    }
-    Ok(DMatrix::from_fn(rows.len(), c, |i, j| rows[i][j]))
-}
-
 fn number(v: &Bound<'_, PyAny>, field: &str) -> PyResult<f64> {
-    if v.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(Error::invalid(field, "must be a number, not a bool").into());
-    }
-    v.extract::<f64>().map_err(|_| Error::invalid(field, "must be a number").into())
+    arg_f64(v, field)
 }
 
 fn opt_number(v: Option<&Bound<'_, PyAny>>, field: &str, default: f64) -> PyResult<f64> {
-    match v {
-        None => Ok(default),
-        Some(v) if v.is_none() => Ok(default),
-        Some(v) => number(v, field),
-    }
+    Ok(arg_opt_f64(v, field)?.unwrap_or(default))
 }
 
-fn system_of<'py>(v: &Bound<'py, PyAny>) -> PyResult<PyRef<'py, PySystem>> {
-    v.extract::<PyRef<PySystem>>().map_err(|_| Error::invalid("system", "must be a riplmi.System").into())
+fn matrix(v: &Bound<'_, PyAny>, field: &str) -> PyResult<DMatrix<f64>> {
+    arg_matrix(v, field)
+}
+
+fn system_of(v: &Bound<'_, PyAny>) -> PyResult<crate::system::System> {
+    Ok(arg_class::<PySystem>(v, "system", "System")?.borrow().inner.clone())
 }
 
 fn disturbances_of(v: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Disturbance>> {
     let Some(v) = v.filter(|v| !v.is_none()) else { return Ok(Vec::new()) };
-    let items: Vec<Bound<'_, PyAny>> = v.extract().map_err(|_| Error::invalid("disturbances", "must be a list of (B, bound) pairs"))?;
+    let items = arg_items(v, "disturbances", None)?;
     items.iter().enumerate().map(|(i, it)| {
-        let (B, b): (Bound<'_, PyAny>, Bound<'_, PyAny>) = it.extract().map_err(|_| Error::invalid(format!("disturbances[{i}]"), "must be a (B, bound) pair"))?;
-        Ok(Disturbance { B: matrix(&B, &format!("disturbances[{i}].B"))?, bound: number(&b, &format!("disturbances[{i}].bound"))? })
+        let pair = arg_items(it, &format!("disturbances[{i}]"), Some(2))?;
+        Ok(Disturbance { B: matrix(&pair[0], &format!("disturbances[{i}].B"))?, bound: number(&pair[1], &format!("disturbances[{i}].bound"))? })
     }).collect()
 }
 
@@ -79,7 +62,7 @@ pub fn loop_margin(
     resolution: Option<&Bound<'_, PyAny>>,
     relative_margin: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
-    let sys = system_of(system)?.inner.clone();
+    let sys = system_of(system)?;
     let F = matrix(F, "F")?;
     let upper = opt_number(upper, "upper", 0.5)?;
     let resolution = opt_number(resolution, "resolution", 1e-4)?;
@@ -87,11 +70,11 @@ pub fn loop_margin(
     let filt = match filtered.filter(|v| !v.is_none()) {
         None => None,
         Some(v) => {
-            let (pos, bw, period, jitter, meas, out): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) =
-                v.extract().map_err(|_| Error::invalid("filtered", "must be (positions, bandwidth_hz, period, jitter, measurement, output)"))?;
-            let positions: Vec<usize> = pos.extract().map_err(|_| Error::invalid("filtered.positions", "must be a list of state indices"))?;
-            let bw = number(&bw, "filtered.bandwidth_hz")?;
-            let s = Sampling { period: number(&period, "filtered.period")?, jitter: number(&jitter, "filtered.jitter")?, measurement: number(&meas, "filtered.measurement")?, output: number(&out, "filtered.output")? };
+            let it = arg_items(v, "filtered", Some(6))?;
+            let (pos, bw, period, jitter, meas, out) = (&it[0], &it[1], &it[2], &it[3], &it[4], &it[5]);
+            let positions = arg_usizes(pos, "filtered.positions")?;
+            let bw = number(bw, "filtered.bandwidth_hz")?;
+            let s = Sampling { period: number(period, "filtered.period")?, jitter: number(jitter, "filtered.jitter")?, measurement: number(meas, "filtered.measurement")?, output: number(out, "filtered.output")? };
             // shapes and signs before any solve
             filtered_loop(&sys, &F, &positions, 2.0 * std::f64::consts::PI * bw, s, vec![])?;
             Some((positions, bw, s))
@@ -134,18 +117,18 @@ pub fn loop_ultimate_bound(
     alphas: Option<&Bound<'_, PyAny>>,
     relative_margin: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
-    let sys = system_of(system)?.inner.clone();
+    let sys = system_of(system)?;
     let F = matrix(F, "F")?;
     let h = number(h, "h")?;
     let dist = disturbances_of(Some(disturbances))?;
     let index: usize = match index.filter(|v| !v.is_none()) {
         None => 0,
-        Some(v) => v.extract().map_err(|_| Error::invalid("index", "must be a state index (an int >= 0)"))?,
+        Some(v) => arg_usize(v, "index")?,
     };
     let rel = rel_of(relative_margin)?;
     let alphas: Vec<f64> = match alphas.filter(|v| !v.is_none()) {
         None => (0..16).map(|k| 10f64.powf(-3.0 + 0.25 * k as f64)).collect(),
-        Some(v) => v.extract().map_err(|_| Error::invalid("alphas", "must be a list of numbers"))?,
+        Some(v) => arg_vector(v, "alphas")?,
     };
     if alphas.is_empty() || alphas.len() > 200 || alphas.iter().any(|a| !(a.is_finite() && *a > 0.0)) {
         return Err(Error::invalid("alphas", "must be 1 to 200 finite numbers > 0").into());
