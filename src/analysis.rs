@@ -265,12 +265,16 @@ impl ScalarTimes for Expr {
 }
 
 /// What [`certify`] should find.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub enum Goal {
     /// Any certificate (normalised by `P ⪰ I`).
     Feasible,
     /// The smallest ultimate bound on `|z_index|` (normalised by `Σ γᵢ w̄ᵢ² ≤ 2α`, so `c = 1`).
     Bound { index: usize },
+    /// The ellipsoid `zᵀPz ≤ 1` (normalised as `Bound`) as deep inside the box `|zᵢ| ≤ rᵢ` as
+    /// it goes: minimise `σ` with `(P⁻¹)ᵢᵢ ≤ σ rᵢ²` for every finite `rᵢ` (`radii` of side `n`);
+    /// `σ ≤ 1` puts the ellipsoid inside the box.
+    Region { radii: Vec<f64> },
 }
 
 /// Solve for a certificate of `lp` at decay rate `alpha` with the stated relative margin `rel`;
@@ -288,9 +292,14 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
         if index >= n {
             return Err(Error::invalid("index", format!("must be < {n}")));
         }
-        if !(alpha > 0.0) || lp.disturbances.iter().all(|w| w.bound == 0.0) {
-            return Err(Error::invalid("alpha", "an ultimate bound needs alpha > 0 and a disturbance with a bound > 0"));
+    }
+    if let Goal::Region { radii } = &goal {
+        if radii.len() != n || radii.iter().any(|r| !(*r > 0.0)) || radii.iter().all(|r| r.is_infinite()) {
+            return Err(Error::invalid("region", format!("must be {n} radii > 0 (inf: free), at least one finite")));
         }
+    }
+    if !matches!(goal, Goal::Feasible) && (!(alpha > 0.0) || lp.disturbances.iter().all(|w| w.bound == 0.0)) {
+        return Err(Error::invalid("alpha", "an ultimate bound needs alpha > 0 and a disturbance with a bound > 0"));
     }
     let mut md = Model::new();
     let sym_v = |md: &mut Model, name: &str| md.symmetric(name, n);
@@ -325,28 +334,37 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     for g in un.nu.iter().chain(&un.gamma) {
         md.pos_def(g.clone(), 0.0);
     }
-    let sigma = match goal {
-        Goal::Feasible => {
-            md.pos_def(un.P.clone(), 1.0);
-            None
+    let bounded = |md: &mut Model| {
+        md.pos_def(un.P.clone(), tiny);
+        // Σ γᵢ w̄ᵢ² ≤ 2α: the level c = 1
+        let mut budget = Expr::identity(1, 2.0 * alpha);
+        for (g, w) in un.gamma.iter().zip(&lp.disturbances) {
+            budget = budget - g.clone() * (w.bound * w.bound);
         }
-        Goal::Bound { index } => {
-            md.pos_def(un.P.clone(), tiny);
-            // Σ γᵢ w̄ᵢ² ≤ 2α, and σ ≥ e_iᵀ P⁻¹ e_i by [σ, e_iᵀ; e_i, P] ⪰ 0
-            let mut budget = Expr::identity(1, 2.0 * alpha);
-            for (g, w) in un.gamma.iter().zip(&lp.disturbances) {
-                budget = budget - g.clone() * (w.bound * w.bound);
-            }
-            md.psd(budget);
-            let s = md.scalar("sigma");
-            let mut ei = DMatrix::zeros(n, 1);
-            ei[(index, 0)] = 1.0;
-            md.psd(Expr::sym_blocks(&[vec![Some(s.expr()), Some(Expr::constant(&ei.transpose()))], vec![None, Some(un.P.clone())]]));
-            md.minimize(s.expr());
-            Some(s)
-        }
+        md.psd(budget);
+        md.scalar("sigma")
     };
-    let _ = sigma;
+    let unit = |i: usize| {
+        let mut e = DMatrix::zeros(n, 1);
+        e[(i, 0)] = 1.0;
+        Expr::constant(&e.transpose())
+    };
+    match &goal {
+        Goal::Feasible => md.pos_def(un.P.clone(), 1.0),
+        Goal::Bound { index } => {
+            // σ ≥ eᵢᵀ P⁻¹ eᵢ by [σ, eᵢᵀ; eᵢ, P] ⪰ 0
+            let s = bounded(&mut md);
+            md.psd(Expr::sym_blocks(&[vec![Some(s.expr()), Some(unit(*index))], vec![None, Some(un.P.clone())]]));
+            md.minimize(s.expr());
+        }
+        Goal::Region { radii } => {
+            let s = bounded(&mut md);
+            for (i, r) in radii.iter().enumerate().filter(|(_, r)| r.is_finite()) {
+                md.psd(Expr::sym_blocks(&[vec![Some(s.times(&DMatrix::from_element(1, 1, r * r))), Some(unit(i))], vec![None, Some(un.P.clone())]]));
+            }
+            md.minimize(s.expr());
+        }
+    }
     let sol = md.solve(solver)?;
     if !sol.status.is_solved() || matches!(sol.status, SolveStatus::Inaccurate) {
         return Ok(None);

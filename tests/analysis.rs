@@ -203,3 +203,22 @@ fn bad_input_names_the_field() {
 }
 
 
+
+#[test]
+fn region_fit_puts_the_ellipsoid_inside_a_box_only_when_the_peak_fits() {
+    // ż = −a z + w: the smallest ellipsoid is |z| ≤ w̄/a, so it fits |z| ≤ 2w̄/a and never |z| ≤ w̄/(2a)
+    let (a, wb) = (2.0, 0.3);
+    let lp = Loop {
+        A: m1(-a), A1: m1(0.0), tau: 0.0, delayed: vec![],
+        G: DMatrix::zeros(1, 0), L: DMatrix::zeros(0, 1), uncertain: vec![],
+        disturbances: vec![Disturbance { B: m1(1.0), bound: wb }],
+    };
+    let ratio = |r: f64| {
+        let c = certify(&lp, 1.0, REL, Goal::Region { radii: vec![r] }, solver()).unwrap().expect("a certificate");
+        c.bounds[0] / r
+    };
+    let wide = ratio(2.0 * wb / a);
+    assert!(wide <= 0.5 * (1.0 + 4.0 * REL) && wide >= 0.5 * (1.0 - 1e-6), "{wide}");
+    assert!(ratio(0.5 * wb / a) >= 2.0 * (1.0 - 1e-6));
+    assert!(certify(&lp, 1.0, REL, Goal::Region { radii: vec![f64::INFINITY] }, solver()).unwrap_err().to_string().contains("region"));
+}

@@ -275,7 +275,7 @@ def _instances():
         "loop_abscissa": dict(system=s, F=F, h=0.001),
         "loop_margin": dict(system=s, F=F, filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), upper=0.01, resolution=0.005, relative_margin=1e-3),
         "loop_ultimate_bound": dict(system=s, F=F, h=0.001, disturbances=[(np.ones((n, 1)), 0.1)], index=0,
-                                    alphas=[0.5], relative_margin=1e-3),
+                                    alphas=[0.5], region=[1.0] * n, relative_margin=1e-3),
         "closed_loop_abscissa": dict(system=s, F=F),
         "spectral_abscissa": dict(A0=eye * -1.0, A1=z, tau=1.0, nodes=8),
         "spectral_abscissa_multi": dict(A0=eye * -1.0, delayed=[(z, 1.0)], nodes=8),

@@ -138,12 +138,19 @@ def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     out = {"h": h, "friction": friction, "play": play}
     if not dist:
         return {**out, "bound": None, "note": "no friction and no play"}
-    r = json.loads(_native.loop_ultimate_bound(sys_, F, h, dist, index=0))
+    region = sys_.region
+    r = json.loads(_native.loop_ultimate_bound(sys_, F, h, dist, index=0, region=region))
     if r["bound"] is None:
         return {**out, "bound": None, "note": f"no certificate with a decay rate at h = {h:.4g} s"}
-    region = sys_.region
-    in_region = None if region is None else all(b <= r for b, r in zip(r["bounds"], region))
-    return {**out, "bound": r["bound"], "alpha": r["alpha"], "bounds": r["bounds"], "in_region": in_region}
+    fit = r.get("region_fit")
+    if fit is not None and fit["inside"]:
+        # an ellipsoid inside the region where L bounds f: the bound holds for every start with V <= 1
+        return {**out, "bound": fit["bound"], "alpha": fit["alpha"], "bounds": fit["bounds"], "in_region": True,
+                "smallest_bound": r["bound"]}
+    note = "" if region is None else (f"the ellipsoid reaches {fit['ratio']:.3g} x past the region where L bounds f"
+                                      if fit is not None else "no ellipsoid found inside the region")
+    return {**out, "bound": r["bound"], "alpha": r["alpha"], "bounds": r["bounds"],
+            "in_region": None if region is None else False, "note": note}
 
 
 def limit_cycle(sc: Scenario, *, duration: float = 10.0) -> dict[str, Any]:

@@ -104,9 +104,12 @@ pub fn loop_margin(
 /// The smallest ultimate bound on `|x_index|` that a certificate of `u = F x(t − h)`, `h ≤ h̄`,
 /// gives under the bounded `disturbances` (`[(B, bound)]`, `‖w‖ ≤ bound` entering as `B w`),
 /// over the decay rates `alphas`; JSON with `alpha`, `level` (`xᵀPx ≤ level`) and `bounds`
-/// (`|x_i|` for every `i`), or `{"bound": null}` when no rate gives one.
+/// (`|x_i|` for every `i`), or `{"bound": null}` when no rate gives one. With `region` (radii,
+/// `inf` for a free coordinate) also `region_fit`: the certificate whose ellipsoid sits deepest
+/// inside the box (`ratio` = max `bound_i / r_i`, `inside` when ≤ 1: then the state that starts
+/// with `V ≤ 1` never leaves the region, so the bound holds without assuming it), or null.
 #[pyfunction]
-#[pyo3(signature = (system, F, h, disturbances, *, index=None, alphas=None, relative_margin=None))]
+#[pyo3(signature = (system, F, h, disturbances, *, index=None, alphas=None, region=None, relative_margin=None))]
 pub fn loop_ultimate_bound(
     py: Python<'_>,
     system: &Bound<'_, PyAny>,
@@ -115,11 +118,16 @@ pub fn loop_ultimate_bound(
     disturbances: &Bound<'_, PyAny>,
     index: Option<&Bound<'_, PyAny>>,
     alphas: Option<&Bound<'_, PyAny>>,
+    region: Option<&Bound<'_, PyAny>>,
     relative_margin: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
     let sys = system_of(system)?;
     let F = matrix(F, "F")?;
     let h = number(h, "h")?;
+    let region: Option<Vec<f64>> = match region.filter(|v| !v.is_none()) {
+        None => None,
+        Some(v) => Some(arg_vector(v, "region")?),
+    };
     let dist = disturbances_of(Some(disturbances))?;
     let index: usize = match index.filter(|v| !v.is_none()) {
         None => 0,
@@ -140,9 +148,31 @@ pub fn loop_ultimate_bound(
     if lp.disturbances.iter().all(|w| w.bound == 0.0) {
         return Err(Error::invalid("disturbances", "needs at least one with a bound > 0").into());
     }
+    if let Some(r) = &region {
+        if r.len() != lp.n() || r.iter().any(|x| !(*x > 0.0)) || r.iter().all(|x| x.is_infinite()) {
+            return Err(Error::invalid("region", format!("must be {} radii > 0 (inf: free), at least one finite", lp.n())).into());
+        }
+    }
     lp.check()?;
     let solver = SolverSettings::default();
     interruptible(py, move || {
+        // the ellipsoid deepest inside the region: max_i bound_i / r_i, ≤ 1 when inside
+        let mut fit: Option<(f64, analysis::LoopCertificate)> = None;
+        if let Some(r) = &region {
+            for &a in &alphas {
+                crate::limits::check()?;
+                if let Some(c) = certify(&lp, a, rel, Goal::Region { radii: r.clone() }, solver)? {
+                    let ratio = c.bounds.iter().zip(r).filter(|(_, r)| r.is_finite()).map(|(b, r)| b / r).fold(0.0, f64::max);
+                    if fit.as_ref().is_none_or(|(q, _)| ratio < *q) {
+                        fit = Some((ratio, c));
+                    }
+                }
+            }
+        }
+        let fit_json = match &fit {
+            None => json!(null),
+            Some((q, c)) => json!({"ratio": q, "inside": *q <= 1.0, "bound": c.bounds[index], "alpha": c.alpha, "bounds": c.bounds}),
+        };
         let mut best: Option<analysis::LoopCertificate> = None;
         for &a in &alphas {
             crate::limits::check()?;
@@ -153,9 +183,9 @@ pub fn loop_ultimate_bound(
             }
         }
         Ok(match best {
-            None => json!({"bound": null, "alphas": alphas}).to_string(),
+            None => json!({"bound": null, "alphas": alphas, "region_fit": fit_json}).to_string(),
             Some(c) => json!({"bound": c.bounds[index], "alpha": c.alpha, "level": c.level, "bounds": c.bounds,
-                              "relative_margin": rel, "margin_found": c.margin_found, "h": h}).to_string(),
+                              "relative_margin": rel, "margin_found": c.margin_found, "h": h, "region_fit": fit_json}).to_string(),
         })
     })
 }
