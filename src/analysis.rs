@@ -663,3 +663,15 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
     lp.check()?;
     Ok(lp)
 }
+
+/// The spectral abscissa of the loop's linear part with every loop delay constant at `0`, half
+/// its bound and its bound (the plant's at `τ`): a necessary condition that a certificate implies
+/// (it covers every constant delay within the bounds), checked independently of the LMI by
+/// collocation ([`crate::spectrum::spectrum_multi`]).
+pub fn spectral_check(lp: &Loop) -> [f64; 3] {
+    [0.0, 0.5, 1.0].map(|f| {
+        let mut d: Vec<(DMatrix<f64>, f64)> = vec![(lp.A1.clone(), lp.tau)];
+        d.extend(lp.delayed.iter().map(|x| (x.A.clone(), f * x.h)));
+        crate::spectrum::spectrum_multi(&lp.A, &d, crate::spectrum::DEFAULT_NODES).abscissa
+    })
+}

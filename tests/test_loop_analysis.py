@@ -112,4 +112,7 @@ def test_margin_json_is_deterministic():
     r = _native.synthesize(sys_, "dd")
     a = _native.loop_margin(sys_, r.F, resolution=1e-3)
     assert a == _native.loop_margin(sys_, r.F, resolution=1e-3)
-    assert json.loads(a)["margin"] > 0
+    m = json.loads(a)
+    assert m["margin"] > 0
+    # the certified loop is stable at constant delays 0, h/2, h by the spectrum (checked independently)
+    assert len(m["abscissa"]) == 3 and all(x < 0 for x in m["abscissa"])

@@ -9,7 +9,7 @@ use serde_json::json;
 
 use super::args::{arg_class, arg_f64, arg_items, arg_matrix, arg_opt_f64, arg_usize, arg_usizes, arg_vector};
 use super::{interruptible, PySystem};
-use crate::analysis::{self, certify, filtered_loop, gain_loop, max_delay, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
+use crate::analysis::{self, certify, filtered_loop, gain_loop, max_delay, spectral_check, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
 use crate::error::Error;
 use crate::lmi::SolverSettings;
 
@@ -85,18 +85,23 @@ pub fn loop_margin(
     }
     let solver = SolverSettings::default();
     interruptible(py, move || {
-        let found = match &filt {
-            None => max_delay(|h| gain_loop(&sys, &F, h, vec![]).expect("checked"), upper, resolution, rel, solver)?,
-            Some((positions, bw, s)) => {
-                let w = 2.0 * std::f64::consts::PI * bw;
-                max_delay(|d| filtered_loop(&sys, &F, positions, w, Sampling { output: s.output + d, ..*s }, vec![]).expect("checked"), upper, resolution, rel, solver)?
-            }
+        let build = |h: f64| match &filt {
+            None => gain_loop(&sys, &F, h, vec![]).expect("checked"),
+            Some((positions, bw, s)) => filtered_loop(&sys, &F, positions, 2.0 * std::f64::consts::PI * bw, Sampling { output: s.output + h, ..*s }, vec![]).expect("checked"),
         };
+        let found = max_delay(build, upper, resolution, rel, solver)?;
         let kind = if filt.is_some() { "filtered" } else { "state" };
         Ok(match found {
             None => json!({"kind": kind, "margin": null, "relative_margin": rel}).to_string(),
-            Some((h, c)) => json!({"kind": kind, "margin": h, "relative_margin": rel, "margin_found": c.margin_found,
-                                   "upper": upper, "resolution": resolution, "reached_upper": h >= upper}).to_string(),
+            Some((h, c)) => {
+                // the certificate covers every constant delay within its bounds: the spectrum must agree
+                let abscissa = spectral_check(&build(h));
+                if abscissa.iter().any(|a| !(*a < 0.0)) {
+                    return Err(Error::Solver(format!("the certificate at h = {h} disagrees with the spectrum (abscissa {abscissa:?}): a bug to report")));
+                }
+                json!({"kind": kind, "margin": h, "relative_margin": rel, "margin_found": c.margin_found,
+                       "abscissa": abscissa, "upper": upper, "resolution": resolution, "reached_upper": h >= upper}).to_string()
+            }
         })
     })
 }
