@@ -101,6 +101,11 @@ pub fn with_hook<T>(hook: impl Fn() -> bool + 'static, f: impl FnOnce() -> T) ->
     (out, stopped)
 }
 
+/// True when a hook is installed on this thread (the work can be interrupted).
+pub fn hooked() -> bool {
+    HOOK.with(|h| h.borrow().is_some())
+}
+
 /// True when the work on this thread should stop (the hook said so, now or before).
 pub fn poll() -> bool {
     if STOPPED.with(|s| *s.borrow()) {

@@ -93,15 +93,17 @@ pub fn check_input(sys: &impl Residual, half_widths: &[f64], samples: usize) -> 
     crate::limits::require("samples", samples as f64, "MAX_LIPSCHITZ_SAMPLES", crate::limits::MAX_LIPSCHITZ_SAMPLES, "")
 }
 
-/// Sample the sector and incremental ratios of `sys` on `region` (`samples` points).
+/// Points between two polls for interruption in [`try_check`] (a few hundred microseconds).
+const POLL_POINTS: usize = 1024;
+
+/// Sample the sector and incremental ratios of `sys` on `region` (`samples` points); an
+/// interrupted check (see [`try_check`]) is reported as not checked.
 pub fn check(sys: &impl Residual, region: &Region, samples: usize) -> LipschitzCheck {
-    let n = sys.nstates();
-    let h: Vec<f64> = region
-        .half_widths
-        .iter()
-        .map(|&r| if r.is_finite() { r } else { 1.0 })
-        .collect();
-    let mut out = LipschitzCheck {
+    try_check(sys, region, samples).unwrap_or_else(|_| unchecked(region))
+}
+
+fn unchecked(region: &Region) -> LipschitzCheck {
+    LipschitzCheck {
         checked: false,
         holds: false,
         sector_ratio: f64::NAN,
@@ -109,9 +111,22 @@ pub fn check(sys: &impl Residual, region: &Region, samples: usize) -> LipschitzC
         incremental_ratio: f64::NAN,
         region: region.half_widths.clone(),
         samples: 0,
-    };
+    }
+}
+
+/// [`check`], or [`crate::Error::Interrupted`] when the hook of [`crate::limits::with_hook`] asks
+/// to stop: the sampling polls it every [`POLL_POINTS`] points (a million samples take seconds).
+pub fn try_check(sys: &impl Residual, region: &Region, samples: usize) -> crate::Result<LipschitzCheck> {
+    let poll = |k: usize| if k % POLL_POINTS == 0 { crate::limits::check() } else { Ok(()) };
+    let n = sys.nstates();
+    let h: Vec<f64> = region
+        .half_widths
+        .iter()
+        .map(|&r| if r.is_finite() { r } else { 1.0 })
+        .collect();
+    let mut out = unchecked(region);
     if sys.psi(&vec![0.0; n]).is_none() || h.len() != n {
-        return out;
+        return Ok(out);
     }
     let mut rng = SplitMix::new(0x5eed);
     let mut points: Vec<Vec<f64>> = Vec::with_capacity(samples);
@@ -119,6 +134,7 @@ pub fn check(sys: &impl Residual, region: &Region, samples: usize) -> LipschitzC
     // (3ⁿ of them while that stays small; beyond 12 states only the sampled points)
     let faces = if n <= 12 { 3usize.pow(n as u32) } else { 0 };
     for code in 0..faces {
+        poll(code)?;
         let mut c = code;
         let x: Vec<f64> = (0..n)
             .map(|i| {
@@ -133,16 +149,25 @@ pub fn check(sys: &impl Residual, region: &Region, samples: usize) -> LipschitzC
     }
     // uniform points, then points shrinking towards the origin
     let half = samples.saturating_sub(points.len()) / 2;
-    for _ in 0..half {
+    for k in 0..half {
+        poll(k)?;
         points.push((0..n).map(|i| (2.0 * rng.uniform() - 1.0) * h[i]).collect());
     }
     while points.len() < samples {
+        poll(points.len())?;
         let scale = 10f64.powf(-8.0 * rng.uniform());
         points.push((0..n).map(|i| (2.0 * rng.uniform() - 1.0) * h[i] * scale).collect());
     }
-    let psi: Vec<DVector<f64>> = points.iter().filter_map(|x| sys.psi(x)).collect();
+    let mut psi: Vec<DVector<f64>> = Vec::with_capacity(points.len());
+    for (k, x) in points.iter().enumerate() {
+        poll(k)?;
+        if let Some(p) = sys.psi(x) {
+            psi.push(p);
+        }
+    }
     let (mut worst, mut worst_x) = (0.0f64, vec![0.0; n]);
-    for (x, p) in points.iter().zip(&psi) {
+    for (k, (x, p)) in points.iter().zip(&psi).enumerate() {
+        poll(k)?;
         let Lx = sys.lipschitz_matrix() * DVector::from_column_slice(x);
         let r = ratio(p.norm(), Lx.norm());
         if r > worst {
@@ -152,6 +177,7 @@ pub fn check(sys: &impl Residual, region: &Region, samples: usize) -> LipschitzC
     }
     let mut incr = 0.0f64;
     for k in 1..points.len() {
+        poll(k)?;
         let j = (k * 7919) % points.len();
         let dx = DVector::from_column_slice(&points[k]) - DVector::from_column_slice(&points[j]);
         let r = ratio((&psi[k] - &psi[j]).norm(), (sys.lipschitz_matrix() * dx).norm());
@@ -163,7 +189,7 @@ pub fn check(sys: &impl Residual, region: &Region, samples: usize) -> LipschitzC
     out.sector_worst_x = worst_x;
     out.incremental_ratio = incr;
     out.samples = points.len();
-    out
+    Ok(out)
 }
 
 /// Largest `r ≤ r_max` (to `1e-4` relative) such that the sector bound holds on `region(r)`,

@@ -369,26 +369,62 @@ impl Rollout {
     }
 }
 
+/// Samples a rollout advances between two looks at the request to stop in [`run_all`] (a few
+/// milliseconds of MuJoCo steps); slices do not change the rollout.
+const SLICE: usize = 2048;
+
 /// Run every rollout to its end on up to `threads` threads (each rollout on one thread).
-pub fn run_all(rollouts: &mut [&mut Rollout], threads: usize) {
+///
+/// Interruptible: this thread asks the hook of [`crate::limits::with_hook`] every
+/// [`crate::limits::POLL`] (the workers advance in slices of [`SLICE`] samples and stop at the
+/// next slice when asked); then [`Error::Interrupted`], the rollouts left where they were.
+pub fn run_all(rollouts: &mut [&mut Rollout], threads: usize) -> Result<()> {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
     let threads = threads.max(1).min(rollouts.len().max(1));
     if threads == 1 {
         for r in rollouts.iter_mut() {
-            r.advance(usize::MAX);
+            while !r.advance(SLICE) {
+                crate::limits::check()?;
+            }
         }
-        return;
+        return Ok(());
     }
-    let next = std::sync::atomic::AtomicUsize::new(0);
+    let next = AtomicUsize::new(0);
+    let (stop, finished) = (AtomicBool::new(false), AtomicUsize::new(0));
     let cells: Vec<std::sync::Mutex<&mut &mut Rollout>> = rollouts.iter_mut().map(std::sync::Mutex::new).collect();
+    let mut interrupted = false;
     std::thread::scope(|s| {
         for _ in 0..threads {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let Some(cell) = cells.get(i) else { break };
-                if let Ok(mut r) = cell.lock() {
-                    r.advance(usize::MAX);
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(cell) = cells.get(i) else { break };
+                    if let Ok(mut r) = cell.lock() {
+                        while !stop.load(Ordering::Relaxed) {
+                            if r.advance(SLICE) {
+                                break;
+                            }
+                        }
+                    }
+                    if stop.load(Ordering::Relaxed) {
+                        break;
+                    }
                 }
+                finished.fetch_add(1, Ordering::Release);
             });
         }
+        // this thread: the hook (Python's signal handlers) while the workers run
+        while finished.load(Ordering::Acquire) < threads {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+            if !interrupted && crate::limits::poll() {
+                interrupted = true;
+                stop.store(true, Ordering::Relaxed);
+            }
+        }
     });
+    if interrupted {
+        Err(Error::Interrupted)
+    } else {
+        Ok(())
+    }
 }

@@ -55,17 +55,66 @@ pub fn newton_root(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, s0: Complex<f
     newton_multi(A0, &[&term], s0)
 }
 
-/// Rightmost roots of `ẋ = A0 x + A1 x(t − τ)` with `nodes` collocation nodes.
+/// Side of a collocation matrix from which its eigenvalues are computed on a worker thread while
+/// the caller polls for interruption (below it, about 20 ms of work, between polls only).
+const THREADED_SIDE: usize = 200;
+
+/// Eigenvalues of `M` (none where the decomposition does not converge: non-finite or overflowing
+/// data), interruptible: where a hook is installed ([`crate::limits::with_hook`]) and `M` is
+/// large, the dense decomposition (up to seconds, and not interruptible itself) runs on a worker
+/// thread while this thread asks the hook every [`crate::limits::POLL`]; on a request to stop it
+/// returns [`crate::Error::Interrupted`] at once, and the worker's result is dropped when it ends.
+fn eigenvalues(M: DMatrix<f64>) -> crate::Result<Vec<Complex<f64>>> {
+    use std::sync::mpsc;
+    crate::limits::check()?;
+    let eig = |M: DMatrix<f64>| crate::linalg::complex_eigenvalues(M).unwrap_or_default();
+    if M.nrows() < THREADED_SIDE || !crate::limits::hooked() {
+        return Ok(eig(M));
+    }
+    let (tx, rx) = mpsc::channel();
+    let cell = std::sync::Arc::new(std::sync::Mutex::new(Some(M)));
+    let work = cell.clone();
+    let spawned = std::thread::Builder::new().name("riplmi-eigenvalues".into()).spawn(move || {
+        if let Some(M) = work.lock().ok().and_then(|mut m| m.take()) {
+            let _ = tx.send(eig(M));
+        }
+    });
+    if spawned.is_err() {
+        // no thread to be had: the decomposition here, uninterrupted
+        let M = cell.lock().ok().and_then(|mut m| m.take()).unwrap_or_else(|| DMatrix::zeros(0, 0));
+        return Ok(eig(M));
+    }
+    loop {
+        match rx.recv_timeout(crate::limits::POLL / 5) {
+            Ok(v) => return Ok(v),
+            Err(mpsc::RecvTimeoutError::Timeout) => crate::limits::check()?,
+            // the worker panicked: nothing is known
+            Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(vec![]),
+        }
+    }
+}
+
+/// The result of an interrupted spectrum: nothing is known.
+fn unknown() -> Spectrum {
+    Spectrum { abscissa: f64::NAN, roots: vec![] }
+}
+
+/// Rightmost roots of `ẋ = A0 x + A1 x(t − τ)` with `nodes` collocation nodes (NaN and no roots
+/// when the work was interrupted: see [`try_spectrum`]).
 pub fn spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize) -> Spectrum {
+    try_spectrum(A0, A1, tau, nodes).unwrap_or_else(|_| unknown())
+}
+
+/// [`spectrum`], or [`crate::Error::Interrupted`] when the hook of [`crate::limits::with_hook`]
+/// asks to stop (the eigenvalue step and the Newton refinements poll it).
+pub fn try_spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize) -> crate::Result<Spectrum> {
     let n = A0.nrows();
     if n == 0 {
-        return Spectrum { abscissa: f64::NEG_INFINITY, roots: vec![] };
+        return Ok(Spectrum { abscissa: f64::NEG_INFINITY, roots: vec![] });
     }
     let no_delay = tau == 0.0 || A1.iter().all(|&v| v == 0.0);
-    // a decomposition that does not converge (non-finite or overflowing data) gives no roots
-    let eig = |M: DMatrix<f64>| -> Vec<Complex<f64>> { crate::linalg::complex_eigenvalues(M).unwrap_or_default() };
     let mut candidates = if no_delay {
-        eig(A0 + A1)
+        eigenvalues(A0 + A1)?
     } else {
         let N = nodes.max(4);
         let D = cheb_diff(N) * (2.0 / tau);
@@ -80,7 +129,7 @@ pub fn spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize) ->
                 }
             }
         }
-        eig(M)
+        eigenvalues(M)?
     };
     candidates.retain(|z| z.is_finite());
     candidates.sort_by(|a, b| b.re.total_cmp(&a.re));
@@ -89,20 +138,21 @@ pub fn spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize) ->
     let mut roots: Vec<Complex<f64>> = candidates[..keep]
         .iter()
         .map(|&z| {
-            if no_delay {
+            crate::limits::check()?;
+            Ok(if no_delay {
                 z
             } else {
                 match newton_root(A0, A1, tau, z) {
                     Some(r) if (r - z).norm() <= 0.1 * (1.0 + z.norm()) => r,
                     _ => z,
                 }
-            }
+            })
         })
-        .collect();
+        .collect::<crate::Result<_>>()?;
     roots.sort_by(|a, b| b.re.total_cmp(&a.re));
     // no root found for n > 0: the decomposition failed (non-finite data), nothing is known
     let abscissa = roots.first().map_or(f64::NAN, |r| r.re);
-    Spectrum { abscissa, roots }
+    Ok(Spectrum { abscissa, roots })
 }
 
 /// Check the input of [`spectrum_multi`] (and [`spectrum`]): square `n × n` matrices, finite,
@@ -146,8 +196,14 @@ pub fn spectral_abscissa(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64) -> f64 
 
 /// Rightmost roots of `ẋ = A0 x + Σₖ Aₖ x(t − τₖ)` (several delays), by the same collocation on
 /// `[−τ_max, 0]`: the delayed values `u(−τₖ)` are the barycentric Lagrange interpolants of the
-/// nodes, and Newton refines on `det(sI − A0 − Σ Aₖ e^{−sτₖ})`.
+/// nodes, and Newton refines on `det(sI − A0 − Σ Aₖ e^{−sτₖ})` (NaN and no roots when the work
+/// was interrupted: see [`try_spectrum_multi`]).
 pub fn spectrum_multi(A0: &DMatrix<f64>, delayed: &[(DMatrix<f64>, f64)], nodes: usize) -> Spectrum {
+    try_spectrum_multi(A0, delayed, nodes).unwrap_or_else(|_| unknown())
+}
+
+/// [`spectrum_multi`], or [`crate::Error::Interrupted`] as [`try_spectrum`].
+pub fn try_spectrum_multi(A0: &DMatrix<f64>, delayed: &[(DMatrix<f64>, f64)], nodes: usize) -> crate::Result<Spectrum> {
     let n = A0.nrows();
     let terms: Vec<&(DMatrix<f64>, f64)> = delayed.iter().filter(|(A, t)| *t > 0.0 && A.iter().any(|&v| v != 0.0)).collect();
     // undelayed terms join A0
@@ -158,10 +214,10 @@ pub fn spectrum_multi(A0: &DMatrix<f64>, delayed: &[(DMatrix<f64>, f64)], nodes:
         }
     }
     if terms.is_empty() || n == 0 {
-        return spectrum(&A00, &DMatrix::zeros(n, n), 0.0, nodes);
+        return try_spectrum(&A00, &DMatrix::zeros(n, n), 0.0, nodes);
     }
     if terms.len() == 1 {
-        return spectrum(&A00, &terms[0].0, terms[0].1, nodes);
+        return try_spectrum(&A00, &terms[0].0, terms[0].1, nodes);
     }
     let tmax = terms.iter().map(|t| t.1).fold(0.0, f64::max);
     let N = nodes.max(4);
@@ -205,19 +261,21 @@ pub fn spectrum_multi(A0: &DMatrix<f64>, delayed: &[(DMatrix<f64>, f64)], nodes:
             }
         }
     }
-    let mut cand: Vec<Complex<f64>> =
-        crate::linalg::complex_eigenvalues(M).unwrap_or_default().into_iter().filter(|z| z.is_finite()).collect();
+    let mut cand: Vec<Complex<f64>> = eigenvalues(M)?.into_iter().filter(|z| z.is_finite()).collect();
     cand.sort_by(|a, b| b.re.total_cmp(&a.re));
     let keep = (4 * n).min(cand.len());
     let mut roots: Vec<Complex<f64>> = cand[..keep]
         .iter()
-        .map(|&z| match newton_multi(&A00, &terms, z) {
-            Some(r) if (r - z).norm() <= 0.1 * (1.0 + z.norm()) => r,
-            _ => z,
+        .map(|&z| {
+            crate::limits::check()?;
+            Ok(match newton_multi(&A00, &terms, z) {
+                Some(r) if (r - z).norm() <= 0.1 * (1.0 + z.norm()) => r,
+                _ => z,
+            })
         })
-        .collect();
+        .collect::<crate::Result<_>>()?;
     roots.sort_by(|a, b| b.re.total_cmp(&a.re));
-    Spectrum { abscissa: roots.first().map_or(f64::NAN, |r| r.re), roots }
+    Ok(Spectrum { abscissa: roots.first().map_or(f64::NAN, |r| r.re), roots })
 }
 
 fn newton_multi(A0: &DMatrix<f64>, terms: &[&(DMatrix<f64>, f64)], s0: Complex<f64>) -> Option<Complex<f64>> {

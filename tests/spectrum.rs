@@ -97,3 +97,42 @@ fn two_delays_reduce_to_one_and_match_the_single_delay_code() {
     let fine = spectrum_multi(&A0, &[(DMatrix::from_element(1, 1, -1.0), 1.0), (DMatrix::from_element(1, 1, -0.2), 0.3)], 64);
     assert!((fine.abscissa - s.abscissa).abs() < 1e-10);
 }
+
+/// A collocation matrix of side 600 (the largest the default limit allows): its dense eigenvalue
+/// step takes about half a second, not interruptible in itself.
+fn big_system() -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = 24;
+    let mut rng = riplmi::lipschitz::SplitMix::new(7);
+    let mut r = move || rng.uniform() - 0.5;
+    let A0 = DMatrix::from_fn(n, n, |i, j| r() - if i == j { 3.0 } else { 0.0 });
+    let A1 = DMatrix::from_fn(n, n, |_, _| 0.1 * r());
+    (A0, A1)
+}
+
+#[test]
+fn the_eigenvalue_step_answers_a_request_to_stop_within_a_poll() {
+    use riplmi::spectrum::{try_spectrum, try_spectrum_multi};
+    use std::time::{Duration, Instant};
+    let (A0, A1) = big_system();
+    // uninterrupted (a hook that never asks to stop): the full result, as without a hook
+    let t = Instant::now();
+    let (full, stopped) = riplmi::limits::with_hook(|| false, || try_spectrum(&A0, &A1, 1.0, 24));
+    let took = t.elapsed();
+    let full = full.expect("not interrupted");
+    assert!(!stopped && full.abscissa.is_finite());
+    assert_eq!(full.abscissa, spectrum(&A0, &A1, 1.0, 24).abscissa);
+    // a hook that asks to stop: Interrupted at its first poll (50 ms), not after the decomposition
+    for multi in [false, true] {
+        let t = Instant::now();
+        let (r, stopped) = riplmi::limits::with_hook(
+            || true,
+            || if multi { try_spectrum_multi(&A0, &[(A1.clone(), 1.0), (A1.clone(), 0.5)], 24) } else { try_spectrum(&A0, &A1, 1.0, 24) },
+        );
+        let waited = t.elapsed();
+        assert!(matches!(r, Err(riplmi::Error::Interrupted)) && stopped, "multi {multi}: {r:?}");
+        assert!(waited < Duration::from_millis(250) && waited < took, "multi {multi}: {waited:?} (the whole step: {took:?})");
+    }
+    // the infallible form reports an interrupted spectrum as unknown
+    let (s, _) = riplmi::limits::with_hook(|| true, || spectrum(&A0, &A1, 1.0, 24));
+    assert!(s.abscissa.is_nan() && s.roots.is_empty());
+}

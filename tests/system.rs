@@ -180,3 +180,22 @@ fn rip_linearized_region_is_tight() {
     };
     assert!(r(2.0) > r(1.0));
 }
+
+#[test]
+fn the_lipschitz_sampling_answers_a_request_to_stop() {
+    use riplmi::lipschitz::try_check;
+    use std::time::{Duration, Instant};
+    let s = example_a_data();
+    let region = Region { half_widths: vec![10.0; 3] };
+    let (full, stopped) = riplmi::limits::with_hook(|| false, || try_check(&s, &region, 20000));
+    let full = full.expect("not interrupted");
+    assert!(!stopped && full.checked && full.samples == 20000);
+    assert_eq!(full.sector_ratio, check(&s, &region, 20000).sector_ratio);
+    // a million samples take seconds; a hook that asks to stop ends them at its first poll
+    let t = Instant::now();
+    let (r, stopped) = riplmi::limits::with_hook(|| true, || try_check(&s, &region, 1_000_000));
+    assert!(matches!(r, Err(Error::Interrupted)) && stopped, "{r:?}");
+    assert!(t.elapsed() < Duration::from_millis(300), "{:?}", t.elapsed());
+    let (c, _) = riplmi::limits::with_hook(|| true, || check(&s, &region, 1_000_000));
+    assert!(!c.checked && c.samples == 0);
+}

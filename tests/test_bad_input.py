@@ -656,6 +656,75 @@ def test_sigterm_stops_validate_leaving_no_partial_directory(tmp_path, jobs):
     assert not (tmp_path / "val").exists() and leftovers(tmp_path) == []
 
 
+#: long native work, each several seconds uninterrupted here: a spectrum of side 1200 (the limit
+#: raised), a million Lipschitz samples, two 300 s rollouts on two threads
+LONG_WORK = {
+    "spectrum": ("import numpy as np\nA = np.random.default_rng(0).standard_normal((48, 48))",
+                 "_native.spectral_abscissa(A, 0.1 * A, 1.0, nodes=24)"),
+    "lipschitz": ("s = _native.System.builtin('example-a')", "s.lipschitz_check(samples=10**6)"),
+    "rollouts": ("from riplmi import engine, scenarios\n"
+                 "rs = [engine.rollout(engine.prepare(scenarios.get('balance').with_(duration=300.0))) for _ in range(2)]",
+                 "_native.run_rollouts(rs, 2)"),
+}
+
+
+@pytest.mark.parametrize("what, sig", [("spectrum", signal.SIGINT), ("lipschitz", signal.SIGTERM),
+                                       ("rollouts", signal.SIGINT), ("rollouts", signal.SIGTERM)])
+def test_long_native_work_answers_a_signal_within_a_second(what, sig):
+    """The eigenvalue step of the spectrum, the Lipschitz sampling and a batch of rollouts poll
+    Python's signal handlers (SIGTERM mapped to KeyboardInterrupt as the CLI does)."""
+    setup, work = LONG_WORK[what]
+    code = (f"import signal, time\nfrom riplmi import _native, cli\nsignal.signal(signal.SIGTERM, cli._sigterm)\n{setup}\n"
+            f"print('ready', flush=True)\nt = time.monotonic()\n{work}\nprint('finished', time.monotonic() - t)\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "RIPLMI_MAX_SPECTRUM_SIDE": "1300", "PYTHONWARNINGS": "ignore"})
+    assert p.stdout.readline().strip() == "ready", p.communicate(timeout=60)[1][-2000:]
+    time.sleep(0.5)
+    t = time.monotonic()
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=60)
+    assert "finished" not in out and err.strip().splitlines()[-1] == "KeyboardInterrupt", (out, err[-2000:])
+    assert time.monotonic() - t < 1.5
+
+
+SWEEP_SPEC = """
+scenario = "balance"
+method = "sobol"
+samples = 8
+seed = 5
+duration = 100.0
+
+[ranges]
+pendulum_mass_scale = [0.8, 1.2]
+"""
+
+
+@pytest.mark.parametrize("engine, sig, within", [("local", signal.SIGTERM, 1.5), ("local", signal.SIGINT, 1.5),
+                                                 ("ray", signal.SIGTERM, 4.0)])
+def test_a_signal_stops_a_sweep_keeping_whole_chunks(tmp_path, engine, sig, within):
+    """In the second chunk (two rollouts of 100 s, seconds of work), a signal stops the sweep at
+    once: exit 130, the first chunk kept as one whole part, nothing half-written. (The Ray engine
+    stops its tasks as fast; shutting down the local cluster it started takes about a second
+    more.)"""
+    if engine == "ray":
+        pytest.importorskip("ray")
+    (tmp_path / "spec.toml").write_text(SWEEP_SPEC)
+    p = _start(["sweep", "--spec", "spec.toml", "--out", "out", "--chunk", "2", "--jobs", "1", "--engine", engine],
+               tmp_path)
+    rows = tmp_path / "out" / "rows"
+    for _ in range(1200):
+        if p.poll() is not None or (rows.is_dir() and any(f.endswith(".parquet") for f in os.listdir(rows))):
+            break
+        time.sleep(0.05)
+    time.sleep(0.5)
+    t = time.monotonic()
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and "interrupted: 2 of 8 samples" in err, err[-2000:]
+    assert time.monotonic() - t < within
+    assert sorted(os.listdir(rows)) == ["part-000000000-000000001.parquet"] and leftovers(tmp_path) == []
+
+
 # --- property-based: hostile inputs of the same kinds ------------------------------------------
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow,

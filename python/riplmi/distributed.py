@@ -23,12 +23,17 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
+import threading
 import time
 from typing import Any, Iterator, Sequence
 
 from riplmi._native import RiplmiError
 
 __all__ = ["RayEngine", "noop_overhead"]
+
+#: longest wait for a task to finish before Python's signal handlers run (s)
+WAIT_S = 0.1
 
 
 def _chunk_task(sc: Any, items: Sequence[tuple[int, dict[str, float]]], nthread: int,
@@ -57,12 +62,16 @@ def _noop(x: int) -> int:
 
 
 def _init(address: str | None, num_cpus: int | None) -> bool:
-    """Connect (or start a local cluster); True when this call started it."""
+    """Connect (or start a local cluster); True when this call started it. The Python handlers of
+    SIGINT and SIGTERM in place before (the CLI's: stop cleanly, exit 130) are put back: Ray's
+    core worker installs its own for SIGTERM, which logs a stack and exits 1."""
     import ray
 
     if ray.is_initialized():
         return False
     quiet = {"logging_level": logging.WARNING, "log_to_driver": False}
+    main = threading.current_thread() is threading.main_thread()
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
     try:
         if address:
             ray.init(address=address, **quiet)
@@ -72,6 +81,10 @@ def _init(address: str | None, num_cpus: int | None) -> bool:
     except (ConnectionError, RuntimeError, ValueError) as e:
         what = f"cannot connect to {address}" if address else "cannot start a local cluster"
         raise RiplmiError(f"--address: {what}: {' '.join(str(e).split())[:300]}") from None
+    finally:
+        for sig, handler in before.items():
+            if callable(handler):
+                signal.signal(sig, handler)
 
 
 class RayEngine:
@@ -115,7 +128,8 @@ class RayEngine:
         try:
             fill()
             while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+                # a short wait: Ctrl-C and SIGTERM are handled between waits
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=WAIT_S)
                 for ref in ready:
                     k, t_sub = pending.pop(ref)
                     try:

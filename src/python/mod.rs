@@ -302,7 +302,7 @@ impl PySystem {
     /// Check `L` against `f` on a box (default: the system's region, or ±10 where global);
     /// returns a JSON object as a string.
     #[pyo3(signature = (half_widths=None, samples=None), text_signature = "($self, half_widths=None, samples=20000)")]
-    fn lipschitz_check(&self, half_widths: Option<&Bound<'_, PyAny>>, samples: Option<&Bound<'_, PyAny>>) -> PyResult<String> {
+    fn lipschitz_check(&self, py: Python<'_>, half_widths: Option<&Bound<'_, PyAny>>, samples: Option<&Bound<'_, PyAny>>) -> PyResult<String> {
         let half_widths = opt(half_widths, |v| arg_vector(v, "half_widths"))?;
         let samples = or(samples, 20000, |v| arg_usize(v, "samples"))?;
         let n = self.inner.nstates();
@@ -314,7 +314,8 @@ impl PySystem {
             None => self.inner.region.clone().unwrap_or(system::Region { half_widths: vec![10.0; n] }),
         };
         lipschitz::check_input(&self.inner, &region.half_widths, samples)?;
-        let c = lipschitz::check(&self.inner, &region, samples);
+        let sys = self.inner.clone();
+        let c = interruptible(py, move || lipschitz::try_check(&sys, &region, samples))?;
         serde_json::to_string(&c).map_err(|e| Error::invalid("lipschitz_check", e.to_string()).into())
     }
     fn __repr__(&self) -> String {
@@ -507,7 +508,7 @@ fn max_loop_delay(
 
 /// Spectral abscissa of `ẋ = (A + Df(0)) x + A1 x(t − τ) + BF x(t − h)` (the loop delay `h`).
 #[pyfunction]
-fn loop_abscissa(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, h: &Bound<'_, PyAny>) -> PyResult<f64> {
+fn loop_abscissa(py: Python<'_>, system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, h: &Bound<'_, PyAny>) -> PyResult<f64> {
     let system = arg_system(system, "system")?;
     let F = arg_matrix(F, "F")?;
     let h = arg_f64(h, "h")?;
@@ -515,19 +516,24 @@ fn loop_abscissa(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, h: &Bound<'_, 
     if !(h.is_finite() && h >= 0.0) {
         return Err(Error::invalid("h", "must be finite and >= 0").into());
     }
-    Ok(crate::certificate::loop_abscissa(system, &F, h))
+    let sys = system.clone();
+    interruptible(py, move || {
+        let a = crate::certificate::loop_abscissa(&sys, &F, h);
+        crate::limits::check().map(|()| a)
+    })
 }
 
 /// Spectral abscissa and rightmost roots of `ẋ = A0 x + A1 x(t − τ)`.
 #[pyfunction]
 #[pyo3(signature = (A0, A1, tau, *, nodes=None), text_signature = "(A0, A1, tau, *, nodes=24)")]
-fn spectral_abscissa(A0: &Bound<'_, PyAny>, A1: &Bound<'_, PyAny>, tau: &Bound<'_, PyAny>, nodes: Option<&Bound<'_, PyAny>>) -> PyResult<(f64, Vec<(f64, f64)>)> {
+fn spectral_abscissa(py: Python<'_>, A0: &Bound<'_, PyAny>, A1: &Bound<'_, PyAny>, tau: &Bound<'_, PyAny>, nodes: Option<&Bound<'_, PyAny>>) -> PyResult<(f64, Vec<(f64, f64)>)> {
     let (A0, A1) = (arg_matrix(A0, "A0")?, arg_matrix(A1, "A1")?);
     let tau = arg_f64(tau, "tau")?;
     let nodes = or(nodes, spectrum::DEFAULT_NODES, |v| arg_usize(v, "nodes"))?;
     let term = [(A1, tau)];
     spectrum::check_input(&A0, &term, nodes)?;
-    let s = spectrum::spectrum(&A0, &term[0].0, tau, nodes);
+    let [(A1, tau)] = term;
+    let s = interruptible(py, move || spectrum::try_spectrum(&A0, &A1, tau, nodes))?;
     Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }
 
@@ -643,11 +649,15 @@ fn printed<'py>(py: Python<'py>, system: &Bound<'py, PyAny>) -> PyResult<Option<
 
 /// Spectral abscissa of the linearised closed loop `ẋ = (A + BF + Df(0)) x + A1 x(t − τ)`.
 #[pyfunction]
-fn closed_loop_abscissa(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>) -> PyResult<f64> {
+fn closed_loop_abscissa(py: Python<'_>, system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>) -> PyResult<f64> {
     let system = arg_system(system, "system")?;
     let F = arg_matrix(F, "F")?;
     system.check_gain(&F)?;
-    Ok(crate::certificate::closed_loop_abscissa(system, &F))
+    let sys = system.clone();
+    interruptible(py, move || {
+        let a = crate::certificate::closed_loop_abscissa(&sys, &F);
+        crate::limits::check().map(|()| a)
+    })
 }
 
 /// `u = sat(F x − feedforward)` in a sampled loop with measurement and actuation delay lines
@@ -821,7 +831,7 @@ fn writable<'py>(v: &Bound<'py, PyAny>, field: &str) -> PyResult<Bound<'py, PyAr
 /// Spectral abscissa and rightmost roots of `ẋ = A0 x + Σ Aₖ x(t − τₖ)`, `delayed = [(Aₖ, τₖ)]`.
 #[pyfunction]
 #[pyo3(signature = (A0, delayed, *, nodes=None), text_signature = "(A0, delayed, *, nodes=24)")]
-fn spectral_abscissa_multi(A0: &Bound<'_, PyAny>, delayed: &Bound<'_, PyAny>, nodes: Option<&Bound<'_, PyAny>>) -> PyResult<(f64, Vec<(f64, f64)>)> {
+fn spectral_abscissa_multi(py: Python<'_>, A0: &Bound<'_, PyAny>, delayed: &Bound<'_, PyAny>, nodes: Option<&Bound<'_, PyAny>>) -> PyResult<(f64, Vec<(f64, f64)>)> {
     let A0 = arg_matrix(A0, "A0")?;
     let items = arg_items(delayed, "delayed", None)?;
     if items.len() > 16 {
@@ -838,7 +848,7 @@ fn spectral_abscissa_multi(A0: &Bound<'_, PyAny>, delayed: &Bound<'_, PyAny>, no
         .collect::<PyResult<Vec<(DMatrix<f64>, f64)>>>()?;
     let nodes = or(nodes, spectrum::DEFAULT_NODES, |v| arg_usize(v, "nodes"))?;
     spectrum::check_input(&A0, &terms, nodes)?;
-    let s = spectrum::spectrum_multi(&A0, &terms, nodes);
+    let s = interruptible(py, move || spectrum::try_spectrum_multi(&A0, &terms, nodes))?;
     Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }
 
@@ -1123,8 +1133,7 @@ fn run_rollouts(py: Python<'_>, rollouts: &Bound<'_, PyAny>, threads: Option<&Bo
         })
         .collect::<PyResult<Vec<PyRefMut<'_, PyRollout>>>>()?;
     let mut refs: Vec<&mut crate::rollout::Rollout> = rs.iter_mut().map(|r| &mut r.inner).collect();
-    py.detach(|| crate::rollout::run_all(&mut refs, threads));
-    Ok(())
+    interruptible(py, move || crate::rollout::run_all(&mut refs, threads))
 }
 
 /// The gain `F` of a gain file's text (TOML, or JSON when `json`); `path` names it in errors.
