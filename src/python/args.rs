@@ -20,7 +20,7 @@ use nalgebra::DMatrix;
 use numpy::{PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyByteArray, PyBytes, PyComplex, PyDict, PyList, PySet, PyString, PyTuple};
+use pyo3::types::{PyBool, PyByteArray, PyBytes, PyComplex, PyDict, PyInt, PyList, PySet, PyString, PyTuple};
 
 use crate::error::Error;
 
@@ -130,9 +130,13 @@ fn arg_int(v: &Bound<'_, PyAny>, field: &str, min: i128, max: i128) -> PyResult<
     if is_bool(v) {
         return Err(invalid(field, "must be a whole number, got bool"));
     }
-    let i = or_invalid(py, py.import("operator").and_then(|op| op.call_method1("index", (v,))), || {
-        Error::invalid(field, format!("must be a whole number, got {}", type_name(v)))
-    })?;
+    let i = if v.is_exact_instance_of::<PyInt>() {
+        v.clone()
+    } else {
+        or_invalid(py, py.import("operator").and_then(|op| op.call_method1("index", (v,))), || {
+            Error::invalid(field, format!("must be a whole number, got {}", type_name(v)))
+        })?
+    };
     match i.extract::<i64>() {
         Ok(k) if (k as i128) < min => Err(invalid(field, format!("must be >= {min}, got {k}"))),
         Ok(k) if (k as i128) > max => Err(invalid(field, format!("must be <= {max}, got {k}"))),
