@@ -210,10 +210,15 @@ def run(
     url = check_connect(connect) if connect is not None else None
     setup = engine.prepare(sc)
     ro = engine.rollout(setup, poses=recording is not None)
-    rec = recording.RipStream(sc, save=save, spawn=spawn, url=url, gain=setup.gain) if recording is not None else None
-    # chunks of simulated time: a live viewer gets each as it is done; Ctrl-C is answered between
-    # chunks (a chunk of 0.25 s takes milliseconds)
+    live = bool(spawn or url)
+    rec = (recording.RipStream(sc, save=save, spawn=spawn, url=url, gain=setup.gain, background=not live)
+           if recording is not None else None)
+    # chunks of simulated time: a live viewer gets each as it is done (every stream_every), a
+    # progress line too; otherwise chunks of _QUIET_CHUNK steps (tens of milliseconds). Ctrl-C
+    # is answered between chunks.
     chunk = max(1, int(round(stream_every / setup.dt)))
+    if not live and progress is None:
+        chunk = max(chunk, _QUIET_CHUNK)
     sent = 0
     wall = _time.perf_counter()
     try:
@@ -233,12 +238,20 @@ def run(
         raise
     if progress is not None:
         progress.write("\n")
-    result = finish(setup, ro, wall_time=_time.perf_counter() - wall)
+    wall = _time.perf_counter() - wall
     if rec is not None:
+        # the series first: the SDK's threads encode them while the metrics are computed
         part = ro.record(sent)
         rec.send(*(part[k] for k in _COLUMNS))
+    result = finish(setup, ro, wall_time=wall)
+    if rec is not None:
         rec.finish(result)
     return result
+
+
+#: Physics steps per call into the rollout when no viewer or progress line waits on chunks: a
+#: few tens of milliseconds, so Ctrl-C is still answered at once.
+_QUIET_CHUNK = 4096
 
 
 #: The record's columns, in the order the recording takes them.

@@ -178,19 +178,94 @@ def _ns(time: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(time, dtype=float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
 
 
-def _send_scalars(rec, path: str, time: np.ndarray, values: np.ndarray) -> None:
-    """A whole series (or a chunk of one) on ``sim_time`` with one ``send_columns``."""
+class _Index:
+    """The ``sim_time`` column of a series, built once and shared by every entity sent on it
+    (the protocol of ``rr.TimeColumn``: a name and an Arrow array)."""
+
+    __slots__ = ("array",)
+
+    def __init__(self, time: np.ndarray):
+        import pyarrow as pa
+
+        self.array = pa.array(_ns(time), type=pa.duration("ns"))
+
+    def timeline_name(self) -> str:
+        return "sim_time"
+
+    def as_arrow_array(self):
+        return self.array
+
+    def __len__(self) -> int:
+        return len(self.array)
+
+
+class _Column:
+    """A component column with one value per row, its Arrow array built straight from NumPy
+    (the protocol of ``rr.ComponentColumn``); the descriptors and Arrow types are the SDK's own
+    (:func:`_layout`), so the data are those ``Scalars.columns`` / ``Transform3D.columns`` send."""
+
+    __slots__ = ("descriptor", "array")
+
+    def __init__(self, descriptor, array):
+        self.descriptor, self.array = descriptor, array
+
+    def component_descriptor(self):
+        return self.descriptor
+
+    def as_arrow_array(self):
+        return self.array
+
+
+@functools.lru_cache(maxsize=1)
+def _layout() -> dict[str, tuple[Any, Any]]:
+    """The descriptor and the Arrow type of each column this module sends, taken once from the
+    SDK's ``columns()`` (so they follow the SDK's version)."""
     import rerun as rr
 
-    if len(time):
-        rec.send_columns(path, indexes=[rr.TimeColumn("sim_time", duration=_ns(time))],
-                         columns=rr.Scalars.columns(scalars=np.ascontiguousarray(values, dtype=float)))
+    out = {}
+    for c in rr.Scalars.columns(scalars=np.zeros(1)):
+        out["scalars"] = (c.component_descriptor(), c.as_arrow_array().type)
+    for c in rr.Transform3D.columns(translation=np.zeros((1, 3)), quaternion=np.array([[0.0, 0.0, 0.0, 1.0]])):
+        d = c.component_descriptor()
+        out["translation" if "translation" in str(d) else "quaternion"] = (d, c.as_arrow_array().type)
+    return out
+
+
+def _list_column(kind: str, values: np.ndarray) -> _Column:
+    """One value (a scalar, or a fixed-size vector row of ``values``) per row, as a list column."""
+    import pyarrow as pa
+
+    descriptor, typ = _layout()[kind]
+    item = typ.value_type
+    n = len(values)
+    if pa.types.is_fixed_size_list(item):
+        flat = pa.array(np.ascontiguousarray(values, dtype=item.value_type.to_pandas_dtype()).ravel(),
+                        type=item.value_type)
+        inner = pa.FixedSizeListArray.from_arrays(flat, type=item)
+    else:
+        inner = pa.array(np.ascontiguousarray(values, dtype=item.to_pandas_dtype()), type=item)
+    offsets = pa.array(np.arange(n + 1, dtype=np.int32))
+    return _Column(descriptor, pa.ListArray.from_arrays(offsets, inner, type=typ))
+
+
+def _send_scalars(rec, path: str, time: "np.ndarray | _Index", values: np.ndarray) -> None:
+    """A whole series (or a chunk of one) on ``sim_time`` with one ``send_columns``; ``time``
+    may be an :class:`_Index` shared by several series."""
+    index = time if isinstance(time, _Index) else _Index(time)
+    if len(index):
+        rec.send_columns(path, indexes=[index], columns=[_list_column("scalars", values)])
+
+
+@functools.lru_cache(maxsize=256)
+def _series_lines(name: str, color: tuple[int, int, int]):
+    # converted to Arrow once per process: a style is logged with every recording
+    import rerun as rr
+
+    return rr.SeriesLines(names=name, colors=[color])
 
 
 def _style(rec, path: str, name: str, color: tuple[int, int, int]) -> None:
-    import rerun as rr
-
-    rec.log(path, rr.SeriesLines(names=name, colors=[color]), static=True)
+    rec.log(path, _series_lines(name, tuple(color)), static=True)
 
 
 def _series(rec, path: str, time: np.ndarray, values: np.ndarray, name: str, color: tuple[int, int, int]) -> None:
@@ -339,6 +414,50 @@ def rip_blueprint(*, lyapunov: bool = True, fell_to: Sequence[float] | None = No
     return _stable_ids(bp, APP_RUN)
 
 
+@functools.lru_cache(maxsize=8)
+def _rig_parts(ra: float, lp: float) -> tuple[tuple[str, Any], ...]:
+    """The static parts of the rig and the shapes of the moving ones (in their body frames), as
+    archetypes converted to Arrow once per process (the same for every recording of a rig)."""
+    import rerun as rr
+
+    c = RIG
+    # the base column stands on the ground; the motor on top of it; the arm turns at z = 0.42 (rip.xml)
+    return (
+        ("rip", rr.ViewCoordinates.RIGHT_HAND_Z_UP),
+        ("rip/ground", rr.Boxes3D(centers=[[0, 0, -0.005]], half_sizes=[[0.22, 0.22, 0.005]], colors=[[60, 62, 70]],
+                                  fill_mode="solid")),
+        ("rip/base", rr.Cylinders3D(lengths=[0.32], radii=[0.08], centers=[[0, 0, 0.16]], colors=[c["base"]],
+                                    fill_mode="solid")),
+        ("rip/motor", rr.Cylinders3D(lengths=[0.08], radii=[0.065], centers=[[0, 0, 0.36]], colors=[c["motor"]],
+                                     fill_mode="solid", labels=["motor"], show_labels=False)),
+        # the motor side of the gear: a hub and a tooth pointing away from the arm, dark
+        ("rip/motor_side", rr.Boxes3D(centers=[[-0.06, 0, 0.405]], half_sizes=[[0.06, 0.012, 0.006]],
+                                      colors=[c["motor_side"]], fill_mode="solid")),
+        ("rip/motor_side/hub", rr.Cylinders3D(lengths=[0.012], radii=[0.035], centers=[[0, 0, 0.405]],
+                                              colors=[c["motor_side"]], fill_mode="solid")),
+        # the arm side: the arm itself and its own tooth above the motor's, light
+        ("rip/arm", rr.Capsules3D(lengths=[ra], radii=[0.016], translations=[[0, 0, 0]],
+                                  quaternions=[[0, math.sqrt(0.5), 0, math.sqrt(0.5)]], colors=[c["arm"]],
+                                  fill_mode="solid")),
+        ("rip/arm/tooth", rr.Boxes3D(centers=[[-0.06, 0, 0.0]], half_sizes=[[0.06, 0.008, 0.006]],
+                                     colors=[c["arm_side"]], fill_mode="solid")),
+        ("rip/pendulum", rr.Capsules3D(lengths=[lp], radii=[0.018], translations=[[0, 0, 0]], colors=[c["pendulum"]],
+                                       fill_mode="solid")),
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def _rip_blueprint_once(lyapunov: bool, fell_to: tuple[float, ...] | None, swing: bool):
+    # one blueprint object per layout and process (the layout's ids are fixed: it can be sent again)
+    return rip_blueprint(lyapunov=lyapunov, fell_to=fell_to, swing=swing)
+
+
+def _send_rip_blueprint(rec, *, lyapunov: bool = True, fell_to: Sequence[float] | None = None,
+                        swing: bool = False) -> None:
+    key = None if fell_to is None else tuple(float(v) for v in np.ravel(fell_to))
+    rec.send_blueprint(_rip_blueprint_once(bool(lyapunov), key, bool(swing)), make_active=True, make_default=True)
+
+
 def _rip_path(group: str, name: str) -> str:
     return f"{group}/{name}"
 
@@ -356,12 +475,13 @@ class RipStream:
 
     Sinks: a file (written as ``FILE.partial`` and moved into place when closed, also after an
     interruption, so what was recorded stays readable), a spawned viewer, or a viewer's URL.
+    With ``background``, what does not depend on the run (blueprint, text, rig, styles) is
+    written by a thread while the caller runs the rollout; every later call waits for it.
     """
 
-    def __init__(self, scenario: Any, *, save: str | None, spawn: bool, url: str | None, gain: dict):
+    def __init__(self, scenario: Any, *, save: str | None, spawn: bool, url: str | None, gain: dict,
+                 background: bool = False):
         import rerun as rr
-
-        from riplmi import plant
 
         self.scenario = scenario
         self.gain = gain
@@ -370,6 +490,7 @@ class RipStream:
         self.save = save
         self.tmp = save + ".partial" if save else None
         self.certified = gain.get("status") == "feasible"
+        self.live = bool(url or spawn)
         sinks = []
         if save:
             sinks.append(rr.FileSink(self.tmp))
@@ -396,7 +517,42 @@ class RipStream:
                 raise RiplmiError("--spawn: the Rerun viewer did not start (no display?); use --save FILE.rrd "
                                   "or --connect ADDR") from None
             rec.set_sinks(*sinks, rr.GrpcSink())
-        rec.send_blueprint(rip_blueprint(lyapunov=self.certified), make_active=True, make_default=True)
+        self.closed = False
+        self._opening: Any = None
+        if background:
+            # the layout, the text and the rig are the same whatever the run does: written while
+            # the rollout runs (it holds no GIL); joined before anything else is sent
+            import threading
+
+            self._failed: BaseException | None = None
+            self._opening = threading.Thread(target=self._open_guarded, args=(meta,), name="riplmi-recording",
+                                             daemon=True)
+            self._opening.start()
+        else:
+            self._open(meta)
+
+    def _open_guarded(self, meta: str) -> None:
+        try:
+            self._open(meta)
+        except BaseException as e:  # noqa: BLE001 - raised again in the caller's thread by _ready
+            self._failed = e
+
+    def _ready(self) -> None:
+        """Wait for the opening part written in the background (and raise what it raised)."""
+        if self._opening is not None:
+            self._opening.join()
+            self._opening = None
+            if self._failed is not None:
+                raise self._failed
+
+    def _open(self, meta: str) -> None:
+        """The blueprint, the run's text, the rig and the series' styles."""
+        import rerun as rr
+
+        from riplmi import plant
+
+        rec, gain = self.rec, self.gain
+        _send_rip_blueprint(rec, lyapunov=self.certified)
         rec.log("run/scenario", rr.TextDocument(meta, media_type="application/json"), static=True)
         rec.log("run/controller/F", rr.TextDocument(json.dumps(gain.get("F"))), static=True)
         rec.log("run/summary", rr.TextDocument(self._summary(None), media_type="text/markdown"), static=True)
@@ -411,7 +567,6 @@ class RipStream:
         for path, nm, c in (("control/u", "u (V)", "u"), ("delay/coupling", "coupling torque (N m)", "coupling"),
                             ("backlash/play_angle", "play angle (rad)", "play"), ("lyapunov/V", "V", "V")):
             _style(rec, path, nm, COLORS[c])
-        self.closed = False
 
     def _why_no_lyapunov(self) -> str:
         g = self.gain
@@ -424,30 +579,9 @@ class RipStream:
 
     def _rig(self, P: dict[str, float]) -> None:
         """The static parts of the rig and the shapes of the moving ones (in their body frames)."""
-        import rerun as rr
-
-        rec, ra, lp, c = self.rec, P["r_a"], P["l_p"], RIG
-        # the base column stands on the ground; the motor on top of it; the arm turns at z = 0.42 (rip.xml)
-        rec.log("rip", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        rec.log("rip/ground", rr.Boxes3D(centers=[[0, 0, -0.005]], half_sizes=[[0.22, 0.22, 0.005]],
-                                         colors=[[60, 62, 70]], fill_mode="solid"), static=True)
-        rec.log("rip/base", rr.Cylinders3D(lengths=[0.32], radii=[0.08], centers=[[0, 0, 0.16]], colors=[c["base"]], fill_mode="solid"),
-                static=True)
-        rec.log("rip/motor", rr.Cylinders3D(lengths=[0.08], radii=[0.065], centers=[[0, 0, 0.36]], colors=[c["motor"]], fill_mode="solid",
-                                            labels=["motor"], show_labels=False), static=True)
-        # the motor side of the gear: a hub and a tooth pointing away from the arm, dark
-        rec.log("rip/motor_side", rr.Boxes3D(centers=[[-0.06, 0, 0.405]], half_sizes=[[0.06, 0.012, 0.006]],
-                                             colors=[c["motor_side"]], fill_mode="solid"), static=True)
-        rec.log("rip/motor_side/hub", rr.Cylinders3D(lengths=[0.012], radii=[0.035], centers=[[0, 0, 0.405]],
-                                                     colors=[c["motor_side"]], fill_mode="solid"), static=True)
-        # the arm side: the arm itself and its own tooth above the motor's, light
-        rec.log("rip/arm", rr.Capsules3D(lengths=[ra], radii=[0.016], translations=[[0, 0, 0]],
-                                         quaternions=[[0, math.sqrt(0.5), 0, math.sqrt(0.5)]], colors=[c["arm"]], fill_mode="solid"),
-                static=True)
-        rec.log("rip/arm/tooth", rr.Boxes3D(centers=[[-0.06, 0, 0.0]], half_sizes=[[0.06, 0.008, 0.006]],
-                                            colors=[c["arm_side"]], fill_mode="solid"), static=True)
-        rec.log("rip/pendulum", rr.Capsules3D(lengths=[lp], radii=[0.018], translations=[[0, 0, 0]],
-                                              colors=[c["pendulum"]], fill_mode="solid"), static=True)
+        rec, ra = self.rec, P["r_a"]
+        for path, part in _rig_parts(ra, P["l_p"]):
+            rec.log(path, part, static=True)
         # the rest pose at t = 0 (temporal: a static pose would hide the motion), so a recording
         # without poses (an interrupted run) still shows the rig
         self._poses({"time": np.zeros(1), "arm_pos": np.array([[0, 0, 0.42]]), "arm_quat": np.array([[1.0, 0, 0, 0]]),
@@ -455,17 +589,18 @@ class RipStream:
                     np.zeros(1))
 
     def _poses(self, P: dict[str, np.ndarray], play: np.ndarray) -> None:
-        import rerun as rr
-
         q_arm = np.asarray(P["arm_quat"], dtype=float)
         # the motor side turns with the arm less the play (about z), drawn PLAY_SCALE times larger
         h = -0.5 * PLAY_SCALE * np.asarray(play, dtype=float)
-        q_motor = _quat_mul(q_arm, np.column_stack([np.cos(h), np.zeros_like(h), np.zeros_like(h), np.sin(h)]))
+        zero = np.zeros_like(h)
+        q_motor = _quat_mul(q_arm, np.column_stack([np.cos(h), zero, zero, np.sin(h)]))
+        index = _Index(P["time"])
         for body, pos, q in (("arm", P["arm_pos"], q_arm), ("pendulum", P["pendulum_pos"], P["pendulum_quat"]),
                              ("motor_side", np.zeros((len(q_arm), 3)), q_motor)):
             q = np.asarray(q, dtype=float)[:, [1, 2, 3, 0]]  # MuJoCo (w, x, y, z) -> Rerun (x, y, z, w)
-            self.rec.send_columns(f"rip/{body}", indexes=[rr.TimeColumn("sim_time", duration=_ns(P["time"]))],
-                                  columns=rr.Transform3D.columns(translation=np.asarray(pos), quaternion=q))
+            self.rec.send_columns(f"rip/{body}", indexes=[index],
+                                  columns=[_list_column("translation", np.asarray(pos, dtype=float)),
+                                           _list_column("quaternion", q)])
 
     def _summary(self, result: Any) -> str:
         sc, g = self.scenario, self.gain
@@ -511,6 +646,8 @@ class RipStream:
     def send(self, T, X, Y, U, C, PL) -> None:
         """Append a chunk of samples: time ``T`` (N,), true state ``X`` (N, 4), what the law saw
         ``Y`` (N, 4), command ``U`` (N, 1), coupling torque ``C`` (N,), play angle ``PL`` (N,)."""
+        self._ready()
+        T = _Index(T)
         for i, nm in enumerate(STATE_NAMES):
             self._col(_rip_path("state", nm), T, X[:, i])
             self._col(_rip_path("measured", nm), T, Y[:, i])
@@ -522,6 +659,7 @@ class RipStream:
         """The 3D poses, ``V(t)``, the result as text and properties, then close."""
         import rerun as rr
 
+        self._ready()
         P = result.poses
         if len(P.get("time", [])):
             play = np.interp(P["time"], result.time, result.play_angle) if len(result.time) else np.zeros(len(P["time"]))
@@ -542,16 +680,14 @@ class RipStream:
             a, ad = result.states[:, 0], result.states[:, 1]
             self._col("swing/mode", result.time, result.mode.astype(float))
             self._col("swing/energy", result.time, 0.5 * PARAMS["B_p"] * ad**2 + PARAMS["D_p"] * (np.cos(a) - 1.0))
-            self.rec.send_blueprint(rip_blueprint(lyapunov=False, fell_to=fell_to, swing=True), make_active=True,
-                                    make_default=True)
+            _send_rip_blueprint(self.rec, lyapunov=False, fell_to=fell_to, swing=True)
         elif (result.lyapunov is not None) != self.certified or fell_to is not None:
             # the layout sent at the start guessed wrong about V, or the pendulum fell: send the right one
             self.certified = result.lyapunov is not None
             if not self.certified:
                 self.rec.log("lyapunov/why", rr.TextDocument(_no_lyapunov_text(self._why_no_lyapunov()),
                                                              media_type="text/markdown"), static=True)
-            self.rec.send_blueprint(rip_blueprint(lyapunov=self.certified, fell_to=fell_to), make_active=True,
-                                    make_default=True)
+            _send_rip_blueprint(self.rec, lyapunov=self.certified, fell_to=fell_to)
         d = _without_wall_time(result.to_dict())
         self.rec.log("run/result", rr.TextDocument(json.dumps(d, default=str), media_type="application/json"),
                      static=True)
@@ -582,10 +718,14 @@ class RipStream:
         if self.closed:
             return
         self.closed = True
-        try:
-            self.rec.flush(timeout_sec=10.0)
-        except RuntimeError as e:  # a viewer that went away: the file (if any) is still written
-            print(f"riplmi: recording: {str(e).splitlines()[0]}", file=sys.stderr)
+        self._ready()
+        if self.live:
+            # a viewer: wait for it at most 10 s (the file alone needs no separate flush: closing
+            # the sink flushes it, blocking, and writes the footer)
+            try:
+                self.rec.flush(timeout_sec=10.0)
+            except RuntimeError as e:  # a viewer that went away: the file (if any) is still written
+                print(f"riplmi: recording: {str(e).splitlines()[0]}", file=sys.stderr)
         self.rec.disconnect()
         if self.tmp and os.path.exists(self.tmp):
             os.replace(self.tmp, self.save)
