@@ -229,18 +229,61 @@ def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
     out.write(f"recording overhead: {100 * (rows[2][1] / rows[3][1] - 1):.0f}%\n")
     cores = os.cpu_count() or 1
     k = 4 * cores
-    per = {}
-    for threads in sorted({1, cores}):
+    thread_counts = sorted({1, cores})
+    raw, per = _sweep_rates(sc, n, k, thread_counts, max(3, repeat // 4))
+    out.write(f"sweep of {k} rollouts (median of {max(3, repeat // 4)}, each beside raw mj_step(nstep) on as many threads, "
+              f"its own MjModel/MjData each):\n")
+    for threads in thread_counts:
+        out.write(f"  {threads} thread{'s' if threads > 1 else ' '} {per[threads]:>9.0f} steps/s, raw {raw[threads]:>9.0f}: "
+                  f"{per[threads] / raw[threads]:.2f} of raw per core; {per[threads] / threads / base:.2f} of the "
+                  f"one-thread open loop per core\n")
+    if cores > 1:
+        out.write(f"  speed-up on {cores} threads: sweep {per[cores] / per[1]:.2f}x, raw mj_step {raw[cores] / raw[1]:.2f}x "
+                  f"(what the machine gave two threads)\n")
+    return 0
+
+
+def _sweep_rates(sc: Any, n: int, k: int, thread_counts: list[int], repeat: int) -> tuple[dict[int, float], dict[int, float]]:
+    """Steps/s of ``k`` rollouts of ``n`` steps by :func:`riplmi.engine.run_many` and of ``k``
+    raw ``mj_step(nstep=n)`` runs from Python threads (MuJoCo releases the GIL), on each thread
+    count, interleaved and repeated (medians): the same work on the same threads, so the ratio
+    per core does not depend on how much of the machine other jobs leave."""
+    import threading
+
+    import mujoco
+
+    from riplmi import engine, plant
+
+    copies = [plant.load_rip(**sc.variant) for _ in range(max(thread_counts))]
+
+    def raw(threads: int) -> float:
+        def work(i: int) -> None:
+            m, d = copies[i]
+            for _ in range(i, k, threads):
+                plant.set_state(m, d, sc.x0)
+                mujoco.mj_step(m, d, nstep=n)
+
+        t0 = time.perf_counter()
+        ts = [threading.Thread(target=work, args=(i,)) for i in range(threads)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        return k * n / (time.perf_counter() - t0)
+
+    def sweep(threads: int) -> float:
         ss = [engine.prepare(sc) for _ in range(k)]
         t0 = time.perf_counter()
         engine.run_many(ss, threads=threads)
-        per[threads] = k * n / (time.perf_counter() - t0)
-    out.write(f"sweep of {k} rollouts: 1 thread {per[1]:.0f} steps/s ({per[1] / base:.2f} of open loop)")
-    if cores > 1:
-        out.write(f"; {cores} threads {per[cores]:.0f} steps/s ({per[cores] / cores / base:.2f} of open loop per core, "
-                  f"speed-up {per[cores] / per[1]:.2f}x)")
-    out.write("\n")
-    return 0
+        return k * n / (time.perf_counter() - t0)
+
+    R: dict[int, list[float]] = {t: [] for t in thread_counts}
+    S: dict[int, list[float]] = {t: [] for t in thread_counts}
+    for _ in range(repeat):
+        for t in thread_counts:
+            R[t].append(raw(t))
+            S[t].append(sweep(t))
+    return ({t: statistics.median(v) for t, v in R.items()}, {t: statistics.median(v) for t, v in S.items()})
 
 
 def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:

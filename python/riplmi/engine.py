@@ -23,7 +23,7 @@ from riplmi import _native, estimator, plant
 from riplmi._native import RiplmiError
 from riplmi.scenarios import Scenario
 
-__all__ = ["FALL_ANGLE", "Setup", "prepare", "rollout", "run_many", "libmujoco", "draws", "POSE_PERIOD", "resolve_gain",
+__all__ = ["FALL_ANGLE", "Setup", "prepare", "rollout", "run_many", "start_many", "Batch", "libmujoco", "draws", "POSE_PERIOD", "resolve_gain",
            "loop_steps", "loop_estimator"]
 
 #: The pendulum has fallen past this |α| (rad).
@@ -32,8 +32,10 @@ FALL_ANGLE = math.pi / 2
 #: Poses for the 3D view are recorded every so many seconds.
 POSE_PERIOD = 0.01
 
+@functools.lru_cache(maxsize=1)
 def libmujoco() -> tuple[str, int]:
-    """The path of the ``libmujoco`` the ``mujoco`` package loaded, and its version number."""
+    """The path of the ``libmujoco`` the ``mujoco`` package loaded, and its version number
+    (looked up once per process: every rollout asks)."""
     import mujoco
 
     d = os.path.dirname(mujoco.__file__)
@@ -248,11 +250,50 @@ def disturbance(sc: Scenario) -> tuple[float, float, bool, float] | None:
             float(d["torque"]))
 
 
+def _check_threads(threads: Any) -> None:
+    if not (isinstance(threads, int) and not isinstance(threads, bool) and threads >= 1):
+        raise RiplmiError(f"threads: must be a whole number >= 1, got {threads!r}")
+
+
 def run_many(setups: list[Setup], *, threads: int = 1) -> list["_native.Rollout"]:
     """The rollouts of many set-up scenarios, run to their ends on ``threads`` threads (one
     ``MjData`` and one ``MjModel`` each)."""
-    if not (isinstance(threads, int) and not isinstance(threads, bool) and threads >= 1):
-        raise RiplmiError(f"threads: must be a whole number >= 1, got {threads!r}")
+    _check_threads(threads)
     rs = [rollout(s) for s in setups]
     _native.run_rollouts(rs, threads)
     return rs
+
+
+class Batch:
+    """Rollouts running on ``threads`` native threads in the background (:func:`start_many`),
+    without the GIL, while the caller sets up the next ones; :meth:`wait` returns them, run to
+    their ends (the same, bit for bit, as :func:`run_many`)."""
+
+    def __init__(self, setups: list[Setup], threads: int):
+        import threading
+
+        _check_threads(threads)
+        self.rollouts = [rollout(s) for s in setups]
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(threads,), name="riplmi-rollouts", daemon=True)
+        self._thread.start()
+
+    def _run(self, threads: int) -> None:
+        try:
+            _native.run_rollouts(self.rollouts, threads)
+        except BaseException as e:  # noqa: BLE001 - raised again by wait()
+            self._error = e
+
+    def wait(self) -> list["_native.Rollout"]:
+        # join in slices: Ctrl-C reaches the main thread between them
+        while self._thread.is_alive():
+            self._thread.join(0.1)
+        if self._error is not None:
+            raise self._error
+        return self.rollouts
+
+
+def start_many(setups: list[Setup], *, threads: int = 1) -> Batch:
+    """:func:`run_many` started in the background: the rollouts run on ``threads`` threads while
+    the caller goes on (e.g. compiles the next samples' models); ``.wait()`` returns them."""
+    return Batch(setups, threads)

@@ -46,8 +46,9 @@ POSITIONS = (0, 2)
 
 def _discretise(A: np.ndarray, B: np.ndarray, A1: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``Φ = e^{AT}``, ``Γ = ∫₀ᵀ e^{As} ds B`` and ``Γ_d = ∫₀ᵀ e^{As} ds A1`` (inputs held)."""
-    from scipy.linalg import expm
+    from riplmi._blas import scipy_linalg
 
+    expm = scipy_linalg().expm
     n, m = A.shape[0], B.shape[1]
     M = np.zeros((2 * n + m, 2 * n + m))
     M[:n, :n], M[:n, n:n + m], M[:n, n + m:] = A, B, A1
@@ -64,8 +65,10 @@ def kalman(A: np.ndarray, B: np.ndarray, A1: np.ndarray, C: np.ndarray, *, perio
     the delayed term folded in at ``τ = 0`` and left out otherwise (there it enters as a known
     input, the filter's own delayed estimate). Returns ``Phi, Gamma, Gd, K, delay``.
     """
-    from scipy.linalg import expm, solve_discrete_are
+    from riplmi._blas import scipy_linalg
 
+    la = scipy_linalg()
+    expm, solve_discrete_are = la.expm, la.solve_discrete_are
     d = int(round(tau / period))  # the model's delay to the nearest control period
     Phi, Gamma, Gd = _discretise(A, B, A1, period)
     n = A.shape[0]

@@ -512,7 +512,10 @@ def linearize(model, data, *, eps: float = 1e-6, dt_lin: float = 1e-6) -> tuple[
     linearisation; the play hinge must be absent (``load_rip(play=0)``).
     """
     import mujoco
-    from scipy.linalg import logm
+
+    from riplmi._blas import scipy_linalg
+
+    logm = scipy_linalg().logm
 
     m_, p, a = _dofs(model)
     if p is not None:

@@ -106,26 +106,45 @@ def run_batch(sc: Scenario, sample_list: Sequence[dict[str, float]], *, nthread:
     closed_loop.resolve_gain(sc, sc.tau)
     rows: list[dict[str, Any] | None] = [None] * len(sample_list)
     pending: list[tuple[int, Any]] = []
-    batch = max(8, 4 * nthread)  # rollouts in memory at once
+    batch = max(8, 4 * nthread)  # rollouts set up at once
+    # a pipeline: while one batch runs on the native threads (no GIL), this thread sets up the
+    # next (compiling each sample's model, its controller) and turns the previous into rows
+    running: tuple[list[tuple[int, Any]], engine.Batch] | None = None
 
-    def flush() -> None:
-        rs = engine.run_many([s for _, s in pending], threads=nthread)
-        for (i, s), ro in zip(pending, rs):
+    def collect(done: list[tuple[int, Any]], rs: list[Any]) -> None:
+        for (i, s), ro in zip(done, rs):
             rows[i] = _row(sample_list[i], closed_loop.finish(s, ro))
-        pending.clear()
         if progress is not None:
             progress.write(f"\rsweep: {sum(r is not None for r in rows)} of {len(sample_list)} samples")
             progress.flush()
 
-    for i, smp in enumerate(sample_list):
-        try:
-            pending.append((i, _setup(sc, smp)))
-        except (RiplmiError, NoController) as e:
-            rows[i] = _row(smp, None, str(e))
-        if len(pending) == batch:
-            flush()
-    if pending:
-        flush()
+    def launch() -> None:
+        # one batch on the native threads at a time: wait for the running one, start the one
+        # set up, then make the rows of the first while the second runs
+        nonlocal running
+        prev = None
+        if running is not None:
+            prev = (running[0], running[1].wait())
+            running = None
+        if pending:
+            running = (list(pending), engine.start_many([s for _, s in pending], threads=nthread))
+            pending.clear()
+        if prev is not None:
+            collect(*prev)
+
+    try:
+        for i, smp in enumerate(sample_list):
+            try:
+                pending.append((i, _setup(sc, smp)))
+            except (RiplmiError, NoController) as e:
+                rows[i] = _row(smp, None, str(e))
+            if len(pending) == batch:
+                launch()
+        launch()  # the last batch set up (if any), and the rows of the one before
+        launch()  # the rows of the last
+    finally:
+        if running is not None:  # interrupted: let the native threads finish before the objects go
+            running[1]._thread.join()
     if progress is not None:
         progress.write("\n")
     return [r for r in rows if r is not None]
