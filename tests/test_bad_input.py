@@ -273,6 +273,7 @@ def _instances():
         "max_loop_delay": dict(system=s, upper=0.01, resolution=0.005, margin=1e-3, relative_margin=1e-3, moderate_gain=True,
                                dd_deltas=[0.5], max_iter=50, tol=1e-7),
         "loop_abscissa": dict(system=s, F=F, h=0.001),
+        "cancel": dict(on=False),
         "loop_margin": dict(system=s, F=F, filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), upper=0.01, resolution=0.005, relative_margin=1e-3),
         "loop_ultimate_bound": dict(system=s, F=F, h=0.001, disturbances=[(np.ones((n, 1)), 0.1)], index=0,
                                     alphas=[0.5], region=[1.0] * n, relative_margin=1e-3),

@@ -275,6 +275,9 @@ class Batch:
         _check_threads(threads)
         self.rollouts = [rollout(s) for s in setups]
         self._error: BaseException | None = None
+        # an Event, not Thread.is_alive(): a join() interrupted by Ctrl-C can leave the thread
+        # marked as stopped while it still runs (CPython before 3.12)
+        self._done = threading.Event()
         self._thread = threading.Thread(target=self._run, args=(threads,), name="riplmi-rollouts", daemon=True)
         self._thread.start()
 
@@ -283,11 +286,27 @@ class Batch:
             _native.run_rollouts(self.rollouts, threads)
         except BaseException as e:  # noqa: BLE001 - raised again by wait()
             self._error = e
+        finally:
+            self._done.set()
+
+    def cancel(self) -> None:
+        """Stop the rollouts at their next check (about 50 ms) and wait for the thread: a thread
+        still inside the extension while the interpreter shuts down would abort it."""
+        if not self._done.is_set():
+            _native.cancel(True)
+            try:
+                self._done.wait()
+            finally:
+                _native.cancel(False)
 
     def wait(self) -> list["_native.Rollout"]:
-        # join in slices: Ctrl-C reaches the main thread between them
-        while self._thread.is_alive():
-            self._thread.join(0.1)
+        # wait in slices: Ctrl-C reaches the main thread between them
+        try:
+            while not self._done.wait(0.1):
+                pass
+        except BaseException:
+            self.cancel()
+            raise
         if self._error is not None:
             raise self._error
         return self.rollouts

@@ -143,8 +143,8 @@ def run_batch(sc: Scenario, sample_list: Sequence[dict[str, float]], *, nthread:
         launch()  # the last batch set up (if any), and the rows of the one before
         launch()  # the rows of the last
     finally:
-        if running is not None:  # interrupted: let the native threads finish before the objects go
-            running[1]._thread.join()
+        if running is not None:  # interrupted: stop the native threads before the objects go
+            running[1].cancel()
     if progress is not None:
         progress.write("\n")
     return [r for r in rows if r is not None]

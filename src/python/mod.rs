@@ -39,6 +39,20 @@ impl From<Error> for PyErr {
     }
 }
 
+/// Set by [`cancel`]: every interruptible call in the process stops at its next check.
+static CANCEL: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Ask every interruptible native call in the process to stop (`on=True`) or let them run again
+/// (`on=False`). Signals reach only Python's main thread: a caller that runs native work on
+/// another thread (`riplmi.engine.Batch`) cancels it this way when the main thread is
+/// interrupted, and joins it before the interpreter exits.
+#[pyfunction]
+fn cancel(on: &Bound<'_, PyAny>) -> PyResult<()> {
+    let on = arg_bool(on, "on")?;
+    CANCEL.store(on, std::sync::atomic::Ordering::SeqCst);
+    Ok(())
+}
+
 /// Run `f` with the GIL released and Python's signal handlers asked between chunks of the work
 /// (every [`crate::limits::POLL`] at most): Ctrl-C (and SIGTERM, where the caller maps it to
 /// KeyboardInterrupt) stops it within a fraction of a second with the handler's exception.
@@ -48,6 +62,11 @@ fn interruptible<T: Send>(py: Python<'_>, f: impl FnOnce() -> crate::Result<T> +
     let slot = pending.clone();
     let out = py.detach(move || {
         let hook = move || {
+            // a cancel request (another thread's Ctrl-C, see `cancel`) stops the work without
+            // touching the interpreter
+            if CANCEL.load(std::sync::atomic::Ordering::SeqCst) {
+                return true;
+            }
             Python::attach(|py| match py.check_signals() {
                 Ok(()) => false,
                 Err(e) => {
@@ -1183,6 +1202,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyEstimator>()?;
     m.add_class::<PyRollout>()?;
     m.add_function(wrap_pyfunction!(run_rollouts, m)?)?;
+    m.add_function(wrap_pyfunction!(cancel, m)?)?;
     analysis::register(m)?;
     m.add_function(wrap_pyfunction!(control_quality, m)?)?;
     m.add_function(wrap_pyfunction!(synthesize, m)?)?;
