@@ -224,6 +224,17 @@ def test_default_matrix_passes(riplmi_cli, tmp_path):
     assert dl["consistent"] and 0 < dl["certified_actuation_ideal"] <= dl["measured_ideal"]
     assert dl["certified"] < dl["predicted"]
     assert m["di"]["certified"] is None
+    # the analysis LMI certifies every gain's loop: dd's within what the ideal plant measures, and
+    # at least the dd-loop design's own bound; di's below its own sampled loop (reported, negative)
+    assert m["dd"]["consistent"] and 0 < m["dd"]["certified_gain_actuation"] <= m["dd"]["measured_ideal"]
+    assert dl["certified_gain"] >= dl["certified"] - 1e-4
+    assert m["di"]["certified_gain_actuation"] is None or m["di"]["certified_gain_actuation"] < 0
+    # the ultimate bounds: the default and the large play for each controller, beside the measured cycle
+    assert [u["play"] for u in m["dd"]["ultimate"]] == [0.005, 0.05]
+    assert all(u["bound"] is None or u["within"] is not None for r in m.values() for u in r.get("ultimate", []))
+    assert rep["margin_figures"] == ["margins.png"] and (out / "margins.png").stat().st_size > 0
+    md = (out / "report.md").read_text()
+    assert "![margins.png](margins.png)" in md and "## Ultimate bounds" in md
     assert 0 < rep["sweep"]["pass_fraction"] <= 1
     # the swing-up study: random hanging starts, and the catching region beside the certified level
     sw = rep["swingup"]

@@ -482,6 +482,7 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
                 raise
             pool.shutdown(wait=True)
         margins = _margins(matrix, progress) if matrix.margins is not None else []
+        margin_figs = _margin_plots(margins, d) if any("error" not in m for m in margins) else []
         sweep = _sweep(matrix, d, jobs, seed, progress) if matrix.sweep is not None else None
         swing = _swingup(matrix, jobs, progress) if matrix.swingup is not None else None
         if progress is not None:
@@ -501,7 +502,7 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
         data = {"matrix": os.path.abspath(matrix.path),
                 "matrix_builtin": os.path.abspath(matrix.path) == os.path.abspath(DEFAULT_MATRIX),
                 "versions": versions(), "passed": not failed, "failed": failed, "scenarios": results,
-                "delay_margins": margins, "sweep": sweep, "swingup": swing,
+                "delay_margins": margins, "margin_figures": margin_figs, "sweep": sweep, "swingup": swing,
                 "counts": {o: sum(r["outcome"] == o for r in results) for o in ("pass", "fail", "xfail", "xpass", "error")}}
         with open(os.path.join(d, "report.json"), "w") as fh:
             json.dump(jsonable(data), fh, indent=1, allow_nan=False)
@@ -571,7 +572,7 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
             meas = margins.measured(sc, h_max=h_max)
             row = {"controller": ctrl, "scenario": name, "certified": cert["loop"], "certified_actuation": cert["actuation"],
                    "certified_gain": ana["loop"], "certified_gain_actuation": ana["actuation"],
-                   "certified_filtered_actuation": filt["actuation"],
+                   "certified_filtered_actuation": filt["actuation"], "own_loop": ana["own_loop"],
                    "predicted": pred["margin"], "measured": meas["margin"],
                    "certified_note": " ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
                                                            filt.get("note", "")) if x),
@@ -662,6 +663,59 @@ def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO
 #: the sweep parameters' units (scales are ratios to the nominal model)
 _AXIS_UNITS = {"pendulum_mass_scale": "x nominal", "arm_inertia_scale": "x nominal", "play": "rad", "coulomb": "N m",
                "arm_damping": "N m s/rad", "pendulum_damping": "N m s/rad", "tau": "s"}
+
+
+def _margin_plots(rows: list[dict[str, Any]], d: str) -> list[str]:
+    """``margins.png``: per controller, the certified, predicted and measured margins as actuation
+    delays (s) on top of the scenario's own loop, and the ultimate bounds against the measured
+    limit cycles."""
+    from riplmi.plots import _pyplot, _save
+
+    plt = _pyplot()
+    rows = [m for m in rows if "error" not in m]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 0.9 + 0.75 * len(rows) + 1.2))
+    kinds = [("certified", "tab:green"), ("through the filter", "tab:olive"), ("predicted", "tab:blue"),
+             ("measured", "tab:orange"), ("measured (ideal)", "tab:red")]
+    hgt = 0.8 / len(kinds)
+    for i, m in enumerate(rows):
+        own = m.get("own_loop") or 0.0
+        cert = max((x for x in (m.get("certified_actuation"), m.get("certified_gain_actuation")) if x is not None), default=None)
+        vals = [cert, m.get("certified_filtered_actuation"), None if m.get("predicted") is None else m["predicted"] - own,
+                m.get("measured"), m.get("measured_ideal")]
+        for k, ((label, colour), v) in enumerate(zip(kinds, vals)):
+            y = i + (k - (len(kinds) - 1) / 2) * hgt
+            if v is None:
+                ax.text(0, y, " none", va="center", fontsize=6, color=colour)
+            else:
+                ax.barh(y, v * 1e3, height=hgt, color=colour, label=label if i == 0 else None)
+    ax.set_yticks(range(len(rows)), [m["controller"] for m in rows])
+    ax.invert_yaxis()
+    ax.axvline(0, color="k", lw=0.6)
+    ax.set_xlabel("actuation-delay margin (ms) on top of the loop's own")
+    ax.grid(True, axis="x", alpha=0.3)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for _, c in kinds]
+    ax.legend(handles, [k for k, _ in kinds], fontsize=7, loc="upper left", bbox_to_anchor=(0, -0.14), ncol=3, frameon=False)
+    ub = [(m["controller"], u) for m in rows for u in m.get("ultimate", [])]
+    for j, (c, u) in enumerate(ub):
+        if u["bound"] is not None:
+            bx.barh(j, u["bound"], height=0.35, color="tab:green" if u.get("in_region") else "tab:gray", align="edge")
+        else:
+            bx.text(0.01, j + 0.17, "no certificate", va="center", fontsize=6, transform=bx.get_yaxis_transform())
+        bx.barh(j - 0.35, u["measured"], height=0.35, color="tab:orange", align="edge")
+    bx.set_yticks(range(len(ub)), [f"{c}, play {u['play']:g}" for c, u in ub], fontsize=7)
+    bx.invert_yaxis()
+    bx.set_xscale("log")
+    bx.set_xlabel("|alpha| (rad)")
+    bx.grid(True, axis="x", alpha=0.3)
+    bx.legend([plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:green", "tab:gray", "tab:orange")],
+              ["predicted bound, inside the Lipschitz region", "predicted bound, past the region (not a proof)",
+               "measured limit cycle (second half of a run)"], fontsize=7, loc="upper left", bbox_to_anchor=(0, -0.14),
+              frameon=False)
+    fig.suptitle("delay margins and ultimate bounds", fontsize=10)
+    fig.tight_layout()
+    _save(fig, os.path.join(d, "margins.png"))
+    plt.close(fig)
+    return ["margins.png"]
 
 
 def _sweep_plots(res: list[dict[str, Any]], axes: list[str], d: str) -> list[str]:
@@ -757,6 +811,8 @@ def _markdown(data: dict[str, Any]) -> str:
                          f"{_f(m.get('certified_filtered_actuation'))} | "
                          f"{_f(m['predicted'])} | {_f(m['measured'])} | {_f(m.get('measured_ideal'))} | {m['runs']} | "
                          f"{_cell(note)} |")
+        if data.get("margin_figures"):
+            L += ["", *[f"![{f}]({f})" for f in data["margin_figures"]]]
         L += ["", "## Ultimate bounds: the friction and the play as bounded disturbances", "",
               "The Coulomb friction (a torque up to G_p on the arm) and the gear play (the motor up to +-play from the "
               "arm: a position error B F_theta beta of the law) enter the analysis LMI as bounded disturbances with a "
