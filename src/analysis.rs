@@ -301,6 +301,15 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     if !matches!(goal, Goal::Feasible) && (!(alpha > 0.0) || lp.disturbances.iter().all(|w| w.bound == 0.0)) {
         return Err(Error::invalid("alpha", "an ultimate bound needs alpha > 0 and a disturbance with a bound > 0"));
     }
+    // solve in coordinates z = T z̃ where the loop's natural Lyapunov matrix is about I (the LMI
+    // is invariant under the change; without it a loop with fast and slow states, a filter at
+    // 50 Hz on a 1 Hz pendulum, leaves the solver with a badly scaled problem), map back, verify
+    // in the original coordinates
+    let T = precondition(lp);
+    let Ti = T.clone().try_inverse().unwrap_or_else(|| DMatrix::identity(n, n));
+    let lt = transformed(lp, &T, &Ti);
+    let lp_orig = lp;
+    let lp = &lt;
     let mut md = Model::new();
     let sym_v = |md: &mut Model, name: &str| md.symmetric(name, n);
     let Pv = sym_v(&mut md, "P");
@@ -344,11 +353,8 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
         md.psd(budget);
         md.scalar("sigma")
     };
-    let unit = |i: usize| {
-        let mut e = DMatrix::zeros(n, 1);
-        e[(i, 0)] = 1.0;
-        Expr::constant(&e.transpose())
-    };
+    // the coordinate zᵢ = eᵢᵀ T z̃
+    let unit = |i: usize| Expr::constant(&T.rows(i, 1).into_owned());
     match &goal {
         Goal::Feasible => md.pos_def(un.P.clone(), 1.0),
         Goal::Bound { index } => {
@@ -371,11 +377,15 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     }
     let v = |x: &Var| sol.value(x);
     let symv = |x: &Var| sym(&sol.value(x));
+    // back to z: every matrix of the functional and the multipliers P2, P3 by the congruence T⁻¹
+    let back = |M: DMatrix<f64>| Ti.transpose() * M * &Ti;
+    let sback = |M: DMatrix<f64>| sym(&back(M));
+    let lp = lp_orig;
     let mut cert = Certificate {
         alpha,
-        P: symv(&Pv), S: symv(&Sv), R: symv(&Rv),
-        terms: tv.iter().map(|(a, b, c)| (symv(a), symv(b), v(c))).collect(),
-        P2: v(&P2v), P3: v(&P3v), eps: sol.scalar(&epsv),
+        P: sback(symv(&Pv)), S: sback(symv(&Sv)), R: sback(symv(&Rv)),
+        terms: tv.iter().map(|(a, b, c)| (sback(symv(a)), sback(symv(b)), back(v(c)))).collect(),
+        P2: back(v(&P2v)), P3: back(v(&P3v)), eps: sol.scalar(&epsv),
         nu: nuv.iter().map(|x| sol.scalar(x)).collect(),
         gamma: gv.iter().map(|x| sol.scalar(x)).collect(),
     };
@@ -408,6 +418,54 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
         bounds,
         iterations: sol.iterations,
     }))
+}
+
+/// A change of coordinates `z = T z̃` after which the loop's natural Lyapunov matrix is `I`: `T =
+/// L⁻ᵀ` with `P₀ = L Lᵀ` solving `A₀ᵀP₀ + P₀A₀ = −I` for the loop with its delays at 0 (`A₀ = A +
+/// A1 + Σ Aⱼ`, else without `A1`), scaled to `‖T‖ = 1`; the identity when neither is stable.
+fn precondition(lp: &Loop) -> DMatrix<f64> {
+    let n = lp.n();
+    let sum_delayed = lp.delayed.iter().fold(lp.A.clone(), |acc, d| acc + &d.A);
+    for A0 in [&sum_delayed + &lp.A1, sum_delayed] {
+        if let Some(P0) = lyapunov(&A0) {
+            if let Some(ch) = sym(&P0).cholesky() {
+                if let Some(Li) = ch.l().try_inverse() {
+                    let T = Li.transpose();
+                    let s = crate::linalg::norm2(&T);
+                    if s.is_finite() && s > 0.0 {
+                        return T / s;
+                    }
+                }
+            }
+        }
+    }
+    DMatrix::identity(n, n)
+}
+
+/// `P` with `AᵀP + PA = −I` when `A` is stable (by the Kronecker form; `n ≤ 16` here), else None.
+fn lyapunov(A: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = A.nrows();
+    let I = DMatrix::<f64>::identity(n, n);
+    let K = I.kronecker(&A.transpose()) + A.transpose().kronecker(&I);
+    let rhs = nalgebra::DVector::from_iterator(n * n, (-&I).iter().copied());
+    let x = K.lu().solve(&rhs)?;
+    let P = DMatrix::from_column_slice(n, n, x.as_slice());
+    (all_finite(&P) && min_eig(&sym(&P)) > 0.0).then_some(P)
+}
+
+/// The loop in the coordinates `z = T z̃` (`Ti = T⁻¹`).
+fn transformed(lp: &Loop, T: &DMatrix<f64>, Ti: &DMatrix<f64>) -> Loop {
+    let sim = |M: &DMatrix<f64>| Ti * M * T;
+    Loop {
+        A: sim(&lp.A),
+        A1: sim(&lp.A1),
+        tau: lp.tau,
+        delayed: lp.delayed.iter().map(|d| Delayed { A: sim(&d.A), h: d.h }).collect(),
+        G: Ti * &lp.G,
+        L: &lp.L * T,
+        uncertain: lp.uncertain.iter().map(|u| Uncertain { D: Ti * &u.D, E: u.E.iter().map(|e| e.as_ref().map(|e| e * T)).collect() }).collect(),
+        disturbances: lp.disturbances.iter().map(|w| Disturbance { B: Ti * &w.B, bound: w.bound }).collect(),
+    }
 }
 
 /// The numbers of a certificate.

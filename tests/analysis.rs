@@ -222,3 +222,14 @@ fn region_fit_puts_the_ellipsoid_inside_a_box_only_when_the_peak_fits() {
     assert!(ratio(0.5 * wb / a) >= 2.0 * (1.0 - 1e-6));
     assert!(certify(&lp, 1.0, REL, Goal::Region { radii: vec![f64::INFINITY] }, solver()).unwrap_err().to_string().contains("region"));
 }
+
+#[test]
+fn preconditioning_lets_a_fast_filter_loop_be_solved() {
+    // a 50 Hz filter on the pendulum: eigenvalues from −5 to −314 rad/s; without the change of
+    // coordinates the solver stopped on numerical errors; the certificate is verified in z
+    let (sys, F) = pendulum();
+    let s = Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3 };
+    let lp = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 50.0, s, vec![]).unwrap();
+    let c = certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().expect("certified");
+    assert!(c.margin_found >= REL);
+}

@@ -29,6 +29,9 @@ from riplmi.scenarios import Scenario
 
 __all__ = ["predicted", "measured", "certified", "certified_gain", "ultimate_bound", "limit_cycle"]
 
+#: Lower filter bandwidths (Hz) tried when the scenario's has no certificate, fastest first.
+FILTER_BANDWIDTHS = (20.0, 10.0, 5.0, 2.0)
+
 
 def _abscissa(sys_, F: np.ndarray, h: float) -> float:
     BF = sys_.B @ F
@@ -99,12 +102,22 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
     F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
     own = loop_delay_bound(sc.with_(actuation_delay=0.0))
     if estimator == "filtered":
-        filt = ([0, 2], float(sc.estimator_bandwidth), 1.0 / sc.control_rate, float(sc.jitter), float(sc.measurement_delay), float(sc.latency))
-        r = json.loads(_native.loop_margin(sys_, F, filtered=filt))
+        # the scenario's bandwidth, and when that has no certificate the fastest of a few lower
+        # ones that has one (the certificate's reach, reported beside the design's choice)
+        bw0 = float(sc.estimator_bandwidth)
+        for bw in [bw0] + [b for b in FILTER_BANDWIDTHS if b < bw0]:
+            filt = ([0, 2], bw, 1.0 / sc.control_rate, float(sc.jitter), float(sc.measurement_delay), float(sc.latency))
+            r = json.loads(_native.loop_margin(sys_, F, filtered=filt))
+            if r["margin"] is not None:
+                break
         if r["margin"] is None:
-            return {"loop": None, "actuation": None, "own_loop": own,
-                    "note": f"no certificate through the {sc.estimator_bandwidth:g} Hz filtered estimator"}
-        return {"loop": own + r["margin"], "actuation": r["margin"], "own_loop": own}
+            return {"loop": None, "actuation": None, "own_loop": own, "bandwidth": None,
+                    "note": f"no certificate through the filtered estimator at {bw0:g} Hz nor below (down to {FILTER_BANDWIDTHS[-1]:g} Hz)"}
+        out = {"loop": own + r["margin"], "actuation": r["margin"], "own_loop": own, "bandwidth": bw}
+        if bw != bw0:
+            out["note"] = f"through the filter: certified at {bw:g} Hz, not at the scenario's {bw0:g} Hz"
+            out["actuation_at_scenario"] = None
+        return out
     r = json.loads(_native.loop_margin(sys_, F))
     if r["margin"] is None:
         return {"loop": None, "actuation": None, "own_loop": own, "note": "no loop certificate even at h = 0"}
@@ -148,7 +161,7 @@ def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
         return {**out, "bound": fit["bound"], "alpha": fit["alpha"], "bounds": fit["bounds"], "in_region": True,
                 "smallest_bound": r["bound"]}
     note = "" if region is None else (f"the ellipsoid reaches {fit['ratio']:.3g} x past the region where L bounds f"
-                                      if fit is not None else "no ellipsoid found inside the region")
+                                      if fit is not None else "the search for an ellipsoid inside the region found no certificate")
     return {**out, "bound": r["bound"], "alpha": r["alpha"], "bounds": r["bounds"],
             "in_region": None if region is None else False, "note": note}
 

@@ -572,7 +572,8 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
             meas = margins.measured(sc, h_max=h_max)
             row = {"controller": ctrl, "scenario": name, "certified": cert["loop"], "certified_actuation": cert["actuation"],
                    "certified_gain": ana["loop"], "certified_gain_actuation": ana["actuation"],
-                   "certified_filtered_actuation": filt["actuation"], "own_loop": ana["own_loop"],
+                   "certified_filtered_actuation": filt["actuation"], "certified_filtered_bandwidth": filt.get("bandwidth"),
+                   "own_loop": ana["own_loop"],
                    "predicted": pred["margin"], "measured": meas["margin"],
                    "certified_note": " ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
                                                            filt.get("note", "")) if x),
@@ -792,7 +793,8 @@ def _markdown(data: dict[str, Any]) -> str:
               "loop by the analysis LMI (any gain; docs/loop-analysis.md); as an actuation delay, h minus the loop's "
               "own bound (one control period, latency, jitter, measurement delay), which compares with the measured "
               "margins; negative: the sampled loop itself is not certified. Through the filter: the same with the "
-              "filtered-difference estimator in the loop's state. Predicted: the largest loop delay h with a negative "
+              "filtered-difference estimator in the loop's state, at the scenario's bandwidth or, when that has none, "
+              "the fastest lower one that has (its bandwidth shown). Predicted: the largest loop delay h with a negative "
               "spectral abscissa of the linearised `rip-mujoco` delay system `x' = A x + A1 x(t - tau) + B F x(t - h)`. "
               "Measured: bisection on the actuation delay in MuJoCo (backlash, friction, encoders, saturation) until "
               "the scenario fails; on the ideal plant for a certified controller. A certified actuation margin above "
@@ -808,7 +810,8 @@ def _markdown(data: dict[str, Any]) -> str:
                                             m.get("inconsistency", "")) if x)
                 act = max((x for x in (m.get("certified_actuation"), m.get("certified_gain_actuation")) if x is not None), default=None)
                 L.append(f"| {_cell(m['controller'])} | {_f(m.get('certified'))} | {_f(m.get('certified_gain'))} | {_f(act)} | "
-                         f"{_f(m.get('certified_filtered_actuation'))} | "
+                         f"{_f(m.get('certified_filtered_actuation'))}"
+                         f"{'' if m.get('certified_filtered_bandwidth') is None else ' at ' + _f(m['certified_filtered_bandwidth']) + ' Hz'} | "
                          f"{_f(m['predicted'])} | {_f(m['measured'])} | {_f(m.get('measured_ideal'))} | {m['runs']} | "
                          f"{_cell(note)} |")
         if data.get("margin_figures"):
