@@ -1,9 +1,8 @@
 //! Bindings of [`crate::analysis`]: the certified loop-delay margin and the ultimate bound of a
-//! given gain. Every argument is read through [`matrix`] / [`number`], so a wrong type is a
+//! given gain. Every argument is read through the converters of `args.rs`, so a wrong type is a
 //! `RiplmiError` naming the argument.
 #![allow(non_snake_case)]
 
-use nalgebra::DMatrix;
 use pyo3::prelude::*;
 use serde_json::json;
 
@@ -13,16 +12,8 @@ use crate::analysis::{self, certify, filtered_loop, gain_loop, max_delay, spectr
 use crate::error::Error;
 use crate::lmi::SolverSettings;
 
-fn number(v: &Bound<'_, PyAny>, field: &str) -> PyResult<f64> {
-    arg_f64(v, field)
-}
-
 fn opt_number(v: Option<&Bound<'_, PyAny>>, field: &str, default: f64) -> PyResult<f64> {
     Ok(arg_opt_f64(v, field)?.unwrap_or(default))
-}
-
-fn matrix(v: &Bound<'_, PyAny>, field: &str) -> PyResult<DMatrix<f64>> {
-    arg_matrix(v, field)
 }
 
 fn system_of(v: &Bound<'_, PyAny>) -> PyResult<crate::system::System> {
@@ -34,7 +25,7 @@ fn disturbances_of(v: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Disturbance>> {
     let items = arg_items(v, "disturbances", None)?;
     items.iter().enumerate().map(|(i, it)| {
         let pair = arg_items(it, &format!("disturbances[{i}]"), Some(2))?;
-        Ok(Disturbance { B: matrix(&pair[0], &format!("disturbances[{i}].B"))?, bound: number(&pair[1], &format!("disturbances[{i}].bound"))? })
+        Ok(Disturbance { B: arg_matrix(&pair[0], &format!("disturbances[{i}].B"))?, bound: arg_f64(&pair[1], &format!("disturbances[{i}].bound"))? })
     }).collect()
 }
 
@@ -63,7 +54,7 @@ pub fn loop_margin(
     relative_margin: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
     let sys = system_of(system)?;
-    let F = matrix(F, "F")?;
+    let F = arg_matrix(F, "F")?;
     let upper = opt_number(upper, "upper", 0.5)?;
     let resolution = opt_number(resolution, "resolution", 1e-4)?;
     let rel = rel_of(relative_margin)?;
@@ -73,8 +64,8 @@ pub fn loop_margin(
             let it = arg_items(v, "filtered", Some(6))?;
             let (pos, bw, period, jitter, meas, out) = (&it[0], &it[1], &it[2], &it[3], &it[4], &it[5]);
             let positions = arg_usizes(pos, "filtered.positions")?;
-            let bw = number(bw, "filtered.bandwidth_hz")?;
-            let s = Sampling { period: number(period, "filtered.period")?, jitter: number(jitter, "filtered.jitter")?, measurement: number(meas, "filtered.measurement")?, output: number(out, "filtered.output")? };
+            let bw = arg_f64(bw, "filtered.bandwidth_hz")?;
+            let s = Sampling { period: arg_f64(period, "filtered.period")?, jitter: arg_f64(jitter, "filtered.jitter")?, measurement: arg_f64(meas, "filtered.measurement")?, output: arg_f64(out, "filtered.output")? };
             // shapes and signs before any solve
             filtered_loop(&sys, &F, &positions, 2.0 * std::f64::consts::PI * bw, s, vec![])?;
             Some((positions, bw, s))
@@ -127,8 +118,8 @@ pub fn loop_ultimate_bound(
     relative_margin: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
     let sys = system_of(system)?;
-    let F = matrix(F, "F")?;
-    let h = number(h, "h")?;
+    let F = arg_matrix(F, "F")?;
+    let h = arg_f64(h, "h")?;
     let region: Option<Vec<f64>> = match region.filter(|v| !v.is_none()) {
         None => None,
         Some(v) => Some(arg_vector(v, "region")?),
