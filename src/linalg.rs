@@ -14,14 +14,108 @@ pub fn decomposition_iter(n: usize) -> usize {
     crate::limits::MAX_DECOMPOSITION_ITER + 100 * n
 }
 
-/// Eigenvalues of a square matrix by a Schur decomposition with a bounded number of
-/// iterations; `None` when it does not converge (or the matrix is not finite).
+extern "C" {
+    // LAPACK of the system OpenBLAS that build.rs links (for clarabel): balancing, Hessenberg
+    // reduction and the double-shift QR algorithm of small matrices
+    fn dgebal_(job: *const u8, n: *const i32, a: *mut f64, lda: *const i32, ilo: *mut i32, ihi: *mut i32,
+               scale: *mut f64, info: *mut i32, len_job: usize);
+    fn dgehrd_(n: *const i32, ilo: *const i32, ihi: *const i32, a: *mut f64, lda: *const i32, tau: *mut f64,
+               work: *mut f64, lwork: *const i32, info: *mut i32);
+    fn dgesvd_(jobu: *const u8, jobvt: *const u8, m: *const i32, n: *const i32, a: *mut f64, lda: *const i32,
+               s: *mut f64, u: *mut f64, ldu: *const i32, vt: *mut f64, ldvt: *const i32, work: *mut f64,
+               lwork: *const i32, info: *mut i32, len_jobu: usize, len_jobvt: usize);
+    fn dlahqr_(wantt: *const i32, wantz: *const i32, n: *const i32, ilo: *const i32, ihi: *const i32, h: *mut f64,
+               ldh: *const i32, wr: *mut f64, wi: *mut f64, iloz: *const i32, ihiz: *const i32, z: *mut f64,
+               ldz: *const i32, info: *mut i32);
+}
+
+/// Eigenvalues of a square matrix; `None` when the QR iteration does not converge or the matrix
+/// is not finite. LAPACK: balancing (`dgebal`), Hessenberg reduction (`dgehrd`) and the
+/// double-shift QR algorithm (`dlahqr`, whose iterations LAPACK bounds by `30 max(10, n)` per
+/// eigenvalue), what `dgeev` does for a side up to 75; above it `dgeev` switches to its
+/// multishift QR, which on the verification's collocation matrices (side 75 to 100) was twice
+/// as slow as nalgebra's [`Schur`] and four times as slow as `dlahqr`. [`Schur`] with a bounded
+/// number of iterations when LAPACK reports a failure.
 pub fn complex_eigenvalues(M: DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
     if !all_finite(&M) {
         return None;
     }
     let n = M.nrows();
+    if n == 0 {
+        return Some(Vec::new());
+    }
+    if let Some(v) = lapack_eigenvalues(M.clone()) {
+        return Some(v);
+    }
     Schur::try_new(M, f64::EPSILON, decomposition_iter(n)).map(|s| s.complex_eigenvalues().iter().copied().collect())
+}
+
+fn lapack_eigenvalues(mut M: DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
+    let n = M.nrows();
+    let ni = i32::try_from(n).ok()?;
+    let (mut ilo, mut ihi, mut info) = (1i32, ni, 0i32);
+    let mut scale = vec![0.0; n];
+    let (mut wr, mut wi) = (vec![0.0; n], vec![0.0; n]);
+    let mut tau = vec![0.0; n.max(2) - 1];
+    let lwork = i32::try_from(64 * n).ok()?;
+    let mut work = vec![0.0; 64 * n];
+    let (no, one) = (0i32, 1i32);
+    let mut z = [0.0f64; 1];
+    // SAFETY: column-major n × n data with leading dimension n; every output has the length
+    // LAPACK documents (scale, wr, wi: n; tau: n − 1; work: lwork ≥ n); no Schur vectors asked
+    unsafe {
+        dgebal_(b"B".as_ptr(), &ni, M.as_mut_ptr(), &ni, &mut ilo, &mut ihi, scale.as_mut_ptr(), &mut info, 1);
+        if info != 0 {
+            return None;
+        }
+        dgehrd_(&ni, &ilo, &ihi, M.as_mut_ptr(), &ni, tau.as_mut_ptr(), work.as_mut_ptr(), &lwork, &mut info);
+        if info != 0 {
+            return None;
+        }
+        // dlahqr reads only the Hessenberg part; the reflectors below it are left as dgehrd wrote them
+        for j in 0..n {
+            for i in j + 2..n {
+                M[(i, j)] = 0.0;
+            }
+        }
+        dlahqr_(&no, &no, &ni, &ilo, &ihi, M.as_mut_ptr(), &ni, wr.as_mut_ptr(), wi.as_mut_ptr(), &one, &one,
+                z.as_mut_ptr(), &one, &mut info);
+    }
+    if info != 0 {
+        return None;
+    }
+    // the eigenvalues dgebal isolated (rows outside ilo..ihi) are diagonal entries (as in dhseqr)
+    for i in (0..(ilo - 1) as usize).chain(ihi as usize..n) {
+        wr[i] = M[(i, i)];
+        wi[i] = 0.0;
+    }
+    Some(wr.into_iter().zip(wi).map(|(re, im)| Complex::new(re, im)).collect())
+}
+
+/// `X = U Σ Vᵀ` of a square matrix by LAPACK's `dgesvd` (the system OpenBLAS): `(U, σ, Vᵀ)`,
+/// the singular values in decreasing order; `None` when it does not converge or `X` is not
+/// finite. (nalgebra's [`SVD`] returned wrong factors for `A1` of `rip-mujoco`, a rank-one
+/// matrix with two zero rows: a singular value of 5.4 where the norm is 2.8.)
+pub fn lapack_svd(X: &DMatrix<f64>) -> Option<(DMatrix<f64>, Vec<f64>, DMatrix<f64>)> {
+    let n = X.nrows();
+    if X.ncols() != n || n == 0 || !all_finite(X) {
+        return None;
+    }
+    let ni = i32::try_from(n).ok()?;
+    let mut A = X.clone();
+    let (mut U, mut Vt) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+    let mut sv = vec![0.0; n];
+    let lwork = 64 * n + 16;
+    let lw = i32::try_from(lwork).ok()?;
+    let mut work = vec![0.0; lwork];
+    let mut info = 0i32;
+    // SAFETY: column-major n × n input and outputs with leading dimension n, singular values of
+    // length n, a workspace above dgesvd's minimum max(3n + n, 5n)
+    unsafe {
+        dgesvd_(b"A".as_ptr(), b"A".as_ptr(), &ni, &ni, A.as_mut_ptr(), &ni, sv.as_mut_ptr(), U.as_mut_ptr(), &ni,
+                Vt.as_mut_ptr(), &ni, work.as_mut_ptr(), &lw, &mut info, 1, 1);
+    }
+    (info == 0).then_some((U, sv, Vt))
 }
 
 /// Singular value decomposition with a bounded number of iterations (`None`: no convergence).

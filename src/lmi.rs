@@ -6,7 +6,8 @@
 //! A constraint `M(x) ⪰ 0` becomes Clarabel's `A x + s = b`, `s ∈ 𝕊₊` with `b = svec(C)` and
 //! column `k` of `A` equal to `−svec(Mₖ)` (see [`crate::linalg::svec`] for the convention);
 //! `M(x) ⪯ −δ I` is `−M(x) − δ I ⪰ 0`. 1 × 1 constraints go to the non-negative cone, equalities
-//! to the zero cone. The objective is linear: minimise `cᵀ x`.
+//! to the zero cone, norm bounds `‖(x₁, …, x_k)‖ ≤ t` ([`Model::norm_bound`]) to a second-order
+//! cone. The objective is linear: minimise `cᵀ x`.
 #![allow(non_snake_case)]
 
 use std::collections::BTreeMap;
@@ -182,6 +183,21 @@ impl Expr {
             cols: M.ncols(),
             constant: &self.constant * M,
             terms: self.terms.iter().map(|(&k, T)| (k, T * M)).collect(),
+        }
+    }
+
+    /// The entry `(i, j)`, as a 1 × 1 expression.
+    pub fn entry(&self, i: usize, j: usize) -> Self {
+        Expr {
+            rows: 1,
+            cols: 1,
+            constant: DMatrix::from_element(1, 1, self.constant[(i, j)]),
+            terms: self
+                .terms
+                .iter()
+                .filter(|(_, M)| M[(i, j)] != 0.0)
+                .map(|(&k, M)| (k, DMatrix::from_element(1, 1, M[(i, j)])))
+                .collect(),
         }
     }
 
@@ -410,6 +426,7 @@ pub struct Model {
     vars: Vec<Var>,
     nscalars: usize,
     psd: Vec<Expr>,
+    soc: Vec<Vec<Expr>>,
     eq: Vec<(Expr, f64)>,
     objective: Option<Expr>,
 }
@@ -476,6 +493,17 @@ impl Model {
         self.psd(-e - Expr::identity(n, delta));
     }
 
+    /// `‖(x₁, …, x_k)‖ ≤ t` (a second-order cone) for 1 × 1 expressions `t` and the `xᵢ`: the
+    /// same as the `(k + 1) × (k + 1)` constraint `[t, xᵀ; x, t I] ⪰ 0`, at the cost of a cone
+    /// of dimension `k + 1` instead of a PSD cone of that side.
+    pub fn norm_bound(&mut self, t: Expr, x: Vec<Expr>) {
+        assert_eq!(t.shape(), (1, 1), "norm_bound: 1 x 1 bound");
+        assert!(x.iter().all(|e| e.shape() == (1, 1)), "norm_bound: 1 x 1 entries");
+        let mut v = vec![t];
+        v.extend(x);
+        self.soc.push(v);
+    }
+
     /// `e = value` for a 1 × 1 expression.
     pub fn equal(&mut self, e: Expr, value: f64) {
         assert_eq!(e.shape(), (1, 1), "equal: 1 x 1 expression");
@@ -527,6 +555,18 @@ impl Model {
                 row += 1;
             }
             cones.push(SupportedConeT::NonnegativeConeT(scalars.len()));
+        }
+        for cone in &self.soc {
+            for e in cone {
+                for (&k, M) in &e.terms {
+                    I.push(row);
+                    J.push(k);
+                    V.push(-M[(0, 0)]);
+                }
+                b.push(e.constant[(0, 0)]);
+                row += 1;
+            }
+            cones.push(SupportedConeT::SecondOrderConeT(cone.len()));
         }
         let mut buf = Vec::new();
         for e in self.psd.iter().filter(|e| e.rows > 1) {

@@ -69,18 +69,23 @@ pub fn spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize) ->
     } else {
         let N = nodes.max(4);
         let D = cheb_diff(N) * (2.0 / tau);
-        let size = (N + 1) * n;
-        let mut M = DMatrix::zeros(size, size);
-        M.view_mut((0, 0), (n, n)).copy_from(A0);
-        M.view_mut((0, N * n), (n, n)).copy_from(A1);
-        for i in 1..=N {
-            for j in 0..=N {
-                for k in 0..n {
-                    M[(i * n + k, j * n + k)] = D[(i, j)];
+        eig(match low_rank(A1) {
+            Some((U, W)) => reduced_collocation(A0, &U, &W, &D),
+            None => {
+                let size = (N + 1) * n;
+                let mut M = DMatrix::zeros(size, size);
+                M.view_mut((0, 0), (n, n)).copy_from(A0);
+                M.view_mut((0, N * n), (n, n)).copy_from(A1);
+                for i in 1..=N {
+                    for j in 0..=N {
+                        for k in 0..n {
+                            M[(i * n + k, j * n + k)] = D[(i, j)];
+                        }
+                    }
                 }
+                M
             }
-        }
-        eig(M)
+        })
     };
     candidates.retain(|z| z.is_finite());
     candidates.sort_by(|a, b| b.re.total_cmp(&a.re));
@@ -103,6 +108,52 @@ pub fn spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize) ->
     // no root found for n > 0: the decomposition failed (non-finite data), nothing is known
     let abscissa = roots.first().map_or(f64::NAN, |r| r.re);
     Spectrum { abscissa, roots }
+}
+
+/// `A1 = U Wᵀ` with `U, W` of `r < n` columns when `A1` has numerical rank `r < n` (singular
+/// values above `n ε σ_max`, the round-off of `A1` itself), else `None`. The factors are checked:
+/// `‖A1 − U Wᵀ‖` must be within that round-off, or the full collocation is used.
+fn low_rank(A1: &DMatrix<f64>) -> Option<(DMatrix<f64>, DMatrix<f64>)> {
+    let n = A1.nrows();
+    let (u, sv, vt) = crate::linalg::lapack_svd(A1)?;
+    let smax = sv.first().copied().unwrap_or(0.0);
+    let tol = n as f64 * f64::EPSILON * smax;
+    let r = sv.iter().take_while(|&&s| s > tol).count();
+    if r == 0 || r >= n {
+        return None;
+    }
+    let U = DMatrix::from_fn(n, r, |i, k| u[(i, k)] * sv[k]);
+    let W = DMatrix::from_fn(n, r, |i, k| vt[(k, i)]);
+    let residual = (A1 - &U * W.transpose()).abs().max();
+    let scale = A1.abs().max();
+    (residual <= 16.0 * n as f64 * f64::EPSILON * scale.max(smax)).then_some((U, W))
+}
+
+/// The collocation matrix for a delayed term of low rank, `A1 = U Wᵀ` (`r` columns): with
+/// `z_i = Wᵀ u(θ_i)` at the nodes `i ≥ 1`, the generator's equations `λ u(θ_i) = Σ_j D_ij u(θ_j)`
+/// (`i ≥ 1`) and `λ u(0) = A0 u(0) + U z_N` close on `(u(0), z_1, …, z_N)`, a matrix of side
+/// `n + N r` instead of `(N + 1) n`. Both have characteristic polynomial
+/// `det(λ I − D̃)^k · det(λ I − A0 − ρ(λ) A1)` (`D̃` the differentiation matrix on the nodes
+/// `1..N`, `ρ` the collocation's rational approximant of `e^{−λτ}`, `k = n` or `r`), so the same
+/// eigenvalues, up to the multiplicity of the spurious ones of `D̃` (far in the left half-plane).
+fn reduced_collocation(A0: &DMatrix<f64>, U: &DMatrix<f64>, W: &DMatrix<f64>, D: &DMatrix<f64>) -> DMatrix<f64> {
+    let (n, r) = (A0.nrows(), U.ncols());
+    let N = D.nrows() - 1;
+    let size = n + N * r;
+    let mut M = DMatrix::zeros(size, size);
+    M.view_mut((0, 0), (n, n)).copy_from(A0);
+    M.view_mut((0, n + (N - 1) * r), (n, r)).copy_from(U);
+    let Wt = W.transpose();
+    for i in 1..=N {
+        let row = n + (i - 1) * r;
+        M.view_mut((row, 0), (r, n)).copy_from(&(&Wt * D[(i, 0)]));
+        for j in 1..=N {
+            for k in 0..r {
+                M[(row + k, n + (j - 1) * r + k)] = D[(i, j)];
+            }
+        }
+    }
+    M
 }
 
 /// Check the input of [`spectrum_multi`] (and [`spectrum`]): square `n × n` matrices, finite,

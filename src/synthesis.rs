@@ -652,6 +652,8 @@ struct Candidate {
     cert: Certificate,
     H: DMatrix<f64>,
     dd: bool,
+    /// From the moderate-gain stage.
+    stage2: bool,
     kappa: f64,
     delta: f64,
     eta: f64,
@@ -683,11 +685,16 @@ fn build_model(sys: &System, method: Method, delta: f64, settings: &SynthesisSet
         let kappa = md.scalar("kappa");
         let (m, n) = (sys.ninputs(), sys.nstates());
         let y = vars.Y.expr();
-        let bound = Expr::sym_blocks(&[
-            vec![Some(kappa.times_identity(m)), Some(y.clone())],
-            vec![None, Some(kappa.times_identity(n))],
-        ]);
-        md.psd(bound);
+        if m == 1 {
+            // ‖Y‖ ≤ κ for a row Y: a second-order cone, the same set as the PSD block below
+            md.norm_bound(kappa.expr(), (0..n).map(|j| y.entry(0, j)).collect());
+        } else {
+            let bound = Expr::sym_blocks(&[
+                vec![Some(kappa.times_identity(m)), Some(y.clone())],
+                vec![None, Some(kappa.times_identity(n))],
+            ]);
+            md.psd(bound);
+        }
         md.minimize(kappa.expr());
         kappa
     });
@@ -765,6 +772,7 @@ fn candidate(method: Method, delta: f64, vars: &Vars, sol: &Solution, kappa: Opt
     }
     Some(Candidate {
         kappa: kappa.map_or(norm2(&Y), |k| sol.scalar(k)),
+        stage2: kappa.is_some(),
         cert,
         H,
         dd,
@@ -780,43 +788,77 @@ fn corrected(sys: &System, method: Method, settings: &SynthesisSettings, out: &m
     let mut candidates: Vec<Candidate> = Vec::new();
     let mut any_inaccurate = false;
     let mut reduced = 0;
-    for &delta in &deltas {
-        let tag = if scan { format!(" delta={delta}") } else { String::new() };
-        // stage 1: feasibility
+    // With the moderate-gain stage, it is solved first: its constraints are stage 1's plus
+    // `[κI, Y; Yᵀ, κI] ⪰ 0`, which any `Y` meets for a large enough `κ`, so it is feasible
+    // exactly when stage 1 is, and its optimum has the smallest gain bound of every point stage 1
+    // could return (`κ₂ ≤ ‖Y₁‖`). Stage 1 is solved only where it could still matter: for a `δ`
+    // whose stage 2 did not conclude, or whose stage-2 candidate failed verification (it is then
+    // verified in its place in the order of `κ`). So the certificate chosen is the one the eager
+    // order (stage 1, then stage 2, for every `δ`) chose, with one solve per `δ` when stage 2
+    // verifies.
+    let mut pending: Vec<(f64, String)> = Vec::new(); // δ whose stage 1 is still unsolved
+    let stage1 = |delta: f64, tag: &str, out: &mut Synthesis, any_inaccurate: &mut bool, reduced: &mut usize| -> Result<Option<Candidate>> {
         let (md, vars, _) = build_model(sys, method, delta, settings, false);
         let sol = md.solve(settings.solver)?;
         out.iterations += sol.iterations;
         out.solves.push(format!("{} stage 1{tag}: {}", method.name(), describe(&sol)));
         if sol.status.is_infeasible() {
-            reduced += usize::from(sol.status == SolveStatus::AlmostInfeasible);
-            continue;
+            *reduced += usize::from(sol.status == SolveStatus::AlmostInfeasible);
+            return Ok(None);
         }
         if !sol.status.is_solved() {
-            any_inaccurate = true;
+            *any_inaccurate = true;
+            return Ok(None);
+        }
+        Ok(candidate(method, delta, &vars, &sol, None, settings))
+    };
+    for &delta in &deltas {
+        let tag = if scan { format!(" delta={delta}") } else { String::new() };
+        if !settings.moderate_gain {
+            candidates.extend(stage1(delta, &tag, out, &mut any_inaccurate, &mut reduced)?);
             continue;
         }
-        candidates.extend(candidate(method, delta, &vars, &sol, None, settings));
-        // stage 2: moderate gain
-        if settings.moderate_gain {
-            let (md2, vars2, kappa) = build_model(sys, method, delta, settings, true);
-            let sol2 = md2.solve(settings.solver)?;
-            out.iterations += sol2.iterations;
-            out.solves.push(format!("{} stage 2{tag}: {}", method.name(), describe(&sol2)));
-            if sol2.status.is_solved() {
-                candidates.extend(candidate(method, delta, &vars2, &sol2, kappa.as_ref(), settings));
+        // stage 2: moderate gain (feasible exactly when stage 1 is)
+        let (md2, vars2, kappa) = build_model(sys, method, delta, settings, true);
+        let sol2 = md2.solve(settings.solver)?;
+        out.iterations += sol2.iterations;
+        out.solves.push(format!("{} stage 2{tag}: {}", method.name(), describe(&sol2)));
+        if sol2.status.is_infeasible() {
+            reduced += usize::from(sol2.status == SolveStatus::AlmostInfeasible);
+            continue;
+        }
+        match sol2.status.is_solved().then(|| candidate(method, delta, &vars2, &sol2, kappa.as_ref(), settings)).flatten() {
+            Some(c) => {
+                candidates.push(c);
+                pending.push((delta, tag));
             }
+            // no stage-2 candidate: stage 1 decides this δ, as before
+            None => candidates.extend(stage1(delta, &tag, out, &mut any_inaccurate, &mut reduced)?),
         }
     }
     candidates.sort_by(|a, b| a.kappa.total_cmp(&b.kappa));
     let mut chosen: Option<(Candidate, Verification)> = None;
-    for c in candidates {
+    let mut queue: std::collections::VecDeque<Candidate> = candidates.into();
+    while let Some(c) = queue.pop_front() {
         let v = verify(sys, &c.cert, c.dd);
         let ok = v.verified;
+        let failed_stage2 = !ok && c.stage2;
+        let delta = c.delta;
         if chosen.is_none() || ok {
             chosen = Some((c, v));
         }
         if ok {
             break;
+        }
+        if failed_stage2 {
+            // its stage 1, solved now, in its place by κ (never below this one: κ₂ ≤ ‖Y₁‖)
+            if let Some(i) = pending.iter().position(|(d, _)| *d == delta) {
+                let (d, tag) = pending.remove(i);
+                if let Some(c1) = stage1(d, &tag, out, &mut any_inaccurate, &mut reduced)? {
+                    let at = queue.iter().position(|q| q.kappa > c1.kappa).unwrap_or(queue.len());
+                    queue.insert(at, c1);
+                }
+            }
         }
     }
     let label = match method {

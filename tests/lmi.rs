@@ -134,3 +134,28 @@ fn block_assembly_matches_hand_assembly() {
     assert!((e.value(&x) - want).abs().max() < 1e-15);
     assert_eq!(m.nscalars(), 6);
 }
+
+#[test]
+fn norm_bound_is_the_bordered_psd_block() {
+    // min t s.t. ‖y‖ ≤ t with y fixed by equalities: t* = ‖y‖, by the second-order cone and by
+    // the PSD block [t, yᵀ; y, t I] ⪰ 0 alike
+    let y0 = [3.0, -4.0, 12.0];
+    let mut soc = Model::new();
+    let mut psd = Model::new();
+    for (m, by_soc) in [(&mut soc, true), (&mut psd, false)] {
+        let t = m.scalar("t");
+        let y = m.full("y", 1, 3);
+        for (j, v) in y0.iter().enumerate() {
+            m.equal(y.expr().entry(0, j), *v);
+        }
+        if by_soc {
+            m.norm_bound(t.expr(), (0..3).map(|j| y.expr().entry(0, j)).collect());
+        } else {
+            m.psd(Expr::sym_blocks(&[vec![Some(t.times_identity(1)), Some(y.expr())], vec![None, Some(t.times_identity(3))]]));
+        }
+        m.minimize(t.expr());
+        let s = m.solve(SolverSettings::default()).unwrap();
+        assert_eq!(s.status, SolveStatus::Solved);
+        assert!((s.scalar(&t) - 13.0).abs() < TOL, "{} (second-order cone: {by_soc})", s.scalar(&t));
+    }
+}

@@ -2,7 +2,7 @@
 #![allow(non_snake_case)]
 
 use nalgebra::{Complex, DMatrix};
-use riplmi::spectrum::{newton_root, spectral_abscissa, spectrum};
+use riplmi::spectrum::{newton_root, spectral_abscissa, spectrum, DEFAULT_NODES};
 
 /// Principal branch of Lambert's W at a complex point, by Newton from a series guess.
 fn lambert_w(z: Complex<f64>) -> Complex<f64> {
@@ -96,4 +96,21 @@ fn two_delays_reduce_to_one_and_match_the_single_delay_code() {
     // it is the rightmost: a finer collocation finds the same abscissa
     let fine = spectrum_multi(&A0, &[(DMatrix::from_element(1, 1, -1.0), 1.0), (DMatrix::from_element(1, 1, -0.2), 0.3)], 64);
     assert!((fine.abscissa - s.abscissa).abs() < 1e-10);
+}
+
+#[test]
+fn a_delayed_term_of_low_rank_gives_the_same_roots() {
+    // ẋ₁ = −x₁ − x₁(t − τ), ẋ₂ = −2 x₂ + x₁ − 0.5 x₁(t − τ): A1 of rank 1 (the reduced collocation
+    // matrix), its roots those of the scalar equation (the full one) and −2
+    for tau in [0.3, 1.0, 2.5] {
+        let scalar = spectrum(&DMatrix::from_element(1, 1, -1.0), &DMatrix::from_element(1, 1, -1.0), tau, DEFAULT_NODES);
+        let A0 = DMatrix::from_row_slice(2, 2, &[-1.0, 0.0, 1.0, -2.0]);
+        let A1 = DMatrix::from_row_slice(2, 2, &[-1.0, 0.0, -0.5, 0.0]);
+        let both = spectrum(&A0, &A1, tau, DEFAULT_NODES);
+        let want = scalar.abscissa.max(-2.0);
+        assert!((both.abscissa - want).abs() < 1e-12, "tau {tau}: {} vs {want}", both.abscissa);
+        for r in scalar.roots.iter().take(2) {
+            assert!(both.roots.iter().any(|z| (z - r).norm() < 1e-10), "tau {tau}: root {r} missing");
+        }
+    }
 }
