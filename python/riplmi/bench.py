@@ -1,7 +1,8 @@
 """Benchmarks that print figures (never timed tests).
 
-``synth``: the same ``di`` problems (both stages) solved end to end by riplmi (Rust: modelling,
-Clarabel, verification) and by CVXPY + Clarabel (modelling and solve only), in one run.
+``synth``: the same ``di`` designs solved end to end by riplmi (Rust: modelling, Clarabel,
+verification; the moderate-gain stage alone when it verifies, which gives the certificate both
+stages gave) and by CVXPY + Clarabel (both stages, modelling and solve only), in one run.
 """
 
 from __future__ import annotations
@@ -110,7 +111,8 @@ def synth(*, repeat: int = 20, out: TextIO = sys.stdout) -> int:
         out.write("bench synth needs cvxpy (pip install cvxpy)\n")
         return 2
     cases = [("example-a", systems.get("example-a")), ("rip-linearized", systems.get("rip-linearized"))]
-    out.write(f"di synthesis, both stages, median of {repeat} runs (riplmi includes verification)\n")
+    out.write(f"di synthesis, the same design (riplmi: stage 2 alone when it verifies, and the verification; "
+              f"CVXPY: both stages), median of {repeat} runs\n")
     out.write(f"{'system':<16}{'riplmi ms':>12}{'cvxpy ms':>12}{'ratio':>10}\n")
     for name, s in cases:
         synthesize(s, "di")
