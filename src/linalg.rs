@@ -24,6 +24,9 @@ extern "C" {
     fn dgesvd_(jobu: *const u8, jobvt: *const u8, m: *const i32, n: *const i32, a: *mut f64, lda: *const i32,
                s: *mut f64, u: *mut f64, ldu: *const i32, vt: *mut f64, ldvt: *const i32, work: *mut f64,
                lwork: *const i32, info: *mut i32, len_jobu: usize, len_jobvt: usize);
+    fn dhseqr_(job: *const u8, compz: *const u8, n: *const i32, ilo: *const i32, ihi: *const i32, h: *mut f64,
+               ldh: *const i32, wr: *mut f64, wi: *mut f64, z: *mut f64, ldz: *const i32, work: *mut f64,
+               lwork: *const i32, info: *mut i32, len_job: usize, len_compz: usize);
     fn dlahqr_(wantt: *const i32, wantz: *const i32, n: *const i32, ilo: *const i32, ihi: *const i32, h: *mut f64,
                ldh: *const i32, wr: *mut f64, wi: *mut f64, iloz: *const i32, ihiz: *const i32, z: *mut f64,
                ldz: *const i32, info: *mut i32);
@@ -34,8 +37,9 @@ extern "C" {
 /// double-shift QR algorithm (`dlahqr`, whose iterations LAPACK bounds by `30 max(10, n)` per
 /// eigenvalue), what `dgeev` does for a side up to 75; above it `dgeev` switches to its
 /// multishift QR, which on the verification's collocation matrices (side 75 to 100) was twice
-/// as slow as nalgebra's [`Schur`] and four times as slow as `dlahqr`. [`Schur`] with a bounded
-/// number of iterations when LAPACK reports a failure.
+/// as slow as nalgebra's [`Schur`] and four times as slow as `dlahqr`; it is used from a side of
+/// [`LARGE_QR`] on, where it is the faster. [`Schur`] with a bounded number of iterations when
+/// LAPACK reports a failure.
 pub fn complex_eigenvalues(M: DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
     if !all_finite(&M) {
         return None;
@@ -49,6 +53,11 @@ pub fn complex_eigenvalues(M: DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
     }
     Schur::try_new(M, f64::EPSILON, decomposition_iter(n)).map(|s| s.complex_eigenvalues().iter().copied().collect())
 }
+
+/// From this side on, [`complex_eigenvalues`] uses LAPACK's multishift QR (`dhseqr`), below it
+/// the double-shift one (`dlahqr`), which is the faster on the verification's matrices (side 75
+/// to 100: 1.3 ms against 4.3 ms for `dgeev` at 100) but scales worse.
+const LARGE_QR: usize = 250;
 
 fn lapack_eigenvalues(mut M: DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
     let n = M.nrows();
@@ -78,8 +87,14 @@ fn lapack_eigenvalues(mut M: DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
                 M[(i, j)] = 0.0;
             }
         }
-        dlahqr_(&no, &no, &ni, &ilo, &ihi, M.as_mut_ptr(), &ni, wr.as_mut_ptr(), wi.as_mut_ptr(), &one, &one,
-                z.as_mut_ptr(), &one, &mut info);
+        if n < LARGE_QR {
+            dlahqr_(&no, &no, &ni, &ilo, &ihi, M.as_mut_ptr(), &ni, wr.as_mut_ptr(), wi.as_mut_ptr(), &one, &one,
+                    z.as_mut_ptr(), &one, &mut info);
+        } else {
+            // large: the multishift QR with aggressive early deflation (it fills in the isolated ones)
+            dhseqr_(b"E".as_ptr(), b"N".as_ptr(), &ni, &ilo, &ihi, M.as_mut_ptr(), &ni, wr.as_mut_ptr(),
+                    wi.as_mut_ptr(), z.as_mut_ptr(), &one, work.as_mut_ptr(), &lwork, &mut info, 1, 1);
+        }
     }
     if info != 0 {
         return None;

@@ -44,7 +44,7 @@ _DDE_KEYS = {"kind", "description", "system", "uncertainty_scale", "x0", "contro
              "reason", "required", "expect_outcome"}
 DDE_OUTCOMES = ("converged", "bounded", "diverged")
 _SWEEP_KEYS = {"scenario", "method", "samples", "seed", "duration", "ranges", "grid"}
-_MARGIN_KEYS = {"scenario", "controllers", "duration", "max_delay", "ideal_scenario", "design_loop_delay"}
+_MARGIN_KEYS = {"scenario", "controllers", "duration", "max_delay", "ideal_scenario", "design_loop_delay", "large_play", "limit_cycle_duration"}
 
 
 class MatrixError(RiplmiError):
@@ -236,7 +236,7 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
             guard(["margins"], "controllers", _check_rip_controller, "controllers", c)
         if len(set(map(str, ctrls))) != len(ctrls):
             raise err(["margins"], "controllers", "lists a controller twice")
-        for k, lo in (("duration", 0.0), ("max_delay", 0.0)):
+        for k, lo in (("duration", 0.0), ("max_delay", 0.0), ("large_play", 0.0), ("limit_cycle_duration", 0.0)):
             if k in margins:
                 guard(["margins"], k, checks.number, k, margins[k], gt=lo)
         if "max_delay" in margins:
@@ -482,6 +482,7 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
                 raise
             pool.shutdown(wait=True)
         margins = _margins(matrix, progress) if matrix.margins is not None else []
+        margin_figs = _margin_plots(margins, d) if any("error" not in m for m in margins) else []
         sweep = _sweep(matrix, d, jobs, seed, progress) if matrix.sweep is not None else None
         swing = _swingup(matrix, jobs, progress) if matrix.swingup is not None else None
         if progress is not None:
@@ -501,7 +502,7 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
         data = {"matrix": os.path.abspath(matrix.path),
                 "matrix_builtin": os.path.abspath(matrix.path) == os.path.abspath(DEFAULT_MATRIX),
                 "versions": versions(), "passed": not failed, "failed": failed, "scenarios": results,
-                "delay_margins": margins, "sweep": sweep, "swingup": swing,
+                "delay_margins": margins, "margin_figures": margin_figs, "sweep": sweep, "swingup": swing,
                 "counts": {o: sum(r["outcome"] == o for r in results) for o in ("pass", "fail", "xfail", "xpass", "error")}}
         with open(os.path.join(d, "report.json"), "w") as fh:
             json.dump(jsonable(data), fh, indent=1, allow_nan=False)
@@ -565,28 +566,47 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
         try:
             F, _, info, _ = closed_loop.resolve_gain(sc, sc.tau)
             cert = margins.certified(info, sc)
+            ana = margins.certified_gain(F, sc)
+            filt = margins.certified_gain(F, sc, estimator="filtered")
             pred = margins.predicted(F, tau=sc.tau)
             meas = margins.measured(sc, h_max=h_max)
             row = {"controller": ctrl, "scenario": name, "certified": cert["loop"], "certified_actuation": cert["actuation"],
+                   "certified_gain": ana["loop"], "certified_gain_actuation": ana["actuation"],
+                   "certified_filtered_actuation": filt["actuation"], "own_loop": ana["own_loop"],
                    "predicted": pred["margin"], "measured": meas["margin"],
-                   "certified_note": cert.get("note", ""), "predicted_note": pred.get("note", ""),
+                   "certified_note": " ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
+                                                           filt.get("note", "")) if x),
+                   "predicted_note": pred.get("note", ""),
                    "measured_note": meas.get("note", ""), "runs": meas["runs"], "F": np.ravel(F).tolist()}
-            if cert["loop"] is not None:
+            # the largest certified actuation margin of the gain: its design's (dd-loop) or the analysis's
+            best = max((x for x in (cert["actuation"], ana["actuation"]) if x is not None), default=None)
+            if best is not None and best > 0:
                 sci = ideal.with_(controller=ctrl, **extra)
-                cert_i = margins.certified(info, sci)
+                cands = [margins.certified(info, sci)["actuation"], margins.certified_gain(F, sci)["actuation"]]
+                cert_i = max(x for x in cands if x is not None)
                 meas_i = margins.measured(sci, h_max=h_max)
                 row.update(ideal_scenario=ideal_name, measured_ideal=meas_i["margin"], runs=row["runs"] + meas_i["runs"],
-                           certified_actuation_ideal=cert_i["actuation"])
+                           certified_actuation_ideal=cert_i)
                 # the certificate promises stability for every loop delay up to h̄; on the ideal plant
                 # MuJoCo must not fail before it (a measured margin of None with a note "passes up
                 # to" is above any bound tried)
                 mi = meas_i["margin"]
-                above = mi is not None and cert_i["actuation"] > mi
+                above = mi is not None and cert_i > mi
                 failed_at_zero = mi is None and "fails without" in meas_i.get("note", "")
                 row["consistent"] = not (above or failed_at_zero)
                 if not row["consistent"]:
-                    row["inconsistency"] = (f"certified actuation-delay margin {cert_i['actuation']:.4g} s above the one "
+                    row["inconsistency"] = (f"certified actuation-delay margin {cert_i:.4g} s above the one "
                                             f"measured on {ideal_name} ({_f(mi)} s)")
+            ub = []
+            for play in (None, float(cfg.get("large_play", 0.05))):
+                scp = sc if play is None else sc.with_(variant={**sc.variant, "play": play})
+                u = margins.ultimate_bound(F, scp)
+                lc = margins.limit_cycle(scp, duration=float(cfg.get("limit_cycle_duration", 10.0)))
+                ub.append({"play": u["play"], "friction": u["friction"], "h": u["h"], "bound": u["bound"],
+                           "alpha": u.get("alpha"), "in_region": u.get("in_region"), "measured": lc["amplitude"],
+                           "within": None if u["bound"] is None else lc["amplitude"] <= u["bound"],
+                           "note": u.get("note", "")})
+            row["ultimate"] = ub
             rows.append(row)
         except Exception as e:  # noqa: BLE001
             rows.append({"controller": ctrl, "scenario": name, "error": f"{type(e).__name__}: {e}"})
@@ -643,6 +663,59 @@ def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO
 #: the sweep parameters' units (scales are ratios to the nominal model)
 _AXIS_UNITS = {"pendulum_mass_scale": "x nominal", "arm_inertia_scale": "x nominal", "play": "rad", "coulomb": "N m",
                "arm_damping": "N m s/rad", "pendulum_damping": "N m s/rad", "tau": "s"}
+
+
+def _margin_plots(rows: list[dict[str, Any]], d: str) -> list[str]:
+    """``margins.png``: per controller, the certified, predicted and measured margins as actuation
+    delays (s) on top of the scenario's own loop, and the ultimate bounds against the measured
+    limit cycles."""
+    from riplmi.plots import _pyplot, _save
+
+    plt = _pyplot()
+    rows = [m for m in rows if "error" not in m]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 0.9 + 0.75 * len(rows) + 1.2))
+    kinds = [("certified", "tab:green"), ("through the filter", "tab:olive"), ("predicted", "tab:blue"),
+             ("measured", "tab:orange"), ("measured (ideal)", "tab:red")]
+    hgt = 0.8 / len(kinds)
+    for i, m in enumerate(rows):
+        own = m.get("own_loop") or 0.0
+        cert = max((x for x in (m.get("certified_actuation"), m.get("certified_gain_actuation")) if x is not None), default=None)
+        vals = [cert, m.get("certified_filtered_actuation"), None if m.get("predicted") is None else m["predicted"] - own,
+                m.get("measured"), m.get("measured_ideal")]
+        for k, ((label, colour), v) in enumerate(zip(kinds, vals)):
+            y = i + (k - (len(kinds) - 1) / 2) * hgt
+            if v is None:
+                ax.text(0, y, " none", va="center", fontsize=6, color=colour)
+            else:
+                ax.barh(y, v * 1e3, height=hgt, color=colour, label=label if i == 0 else None)
+    ax.set_yticks(range(len(rows)), [m["controller"] for m in rows])
+    ax.invert_yaxis()
+    ax.axvline(0, color="k", lw=0.6)
+    ax.set_xlabel("actuation-delay margin (ms) on top of the loop's own")
+    ax.grid(True, axis="x", alpha=0.3)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for _, c in kinds]
+    ax.legend(handles, [k for k, _ in kinds], fontsize=7, loc="upper left", bbox_to_anchor=(0, -0.14), ncol=3, frameon=False)
+    ub = [(m["controller"], u) for m in rows for u in m.get("ultimate", [])]
+    for j, (c, u) in enumerate(ub):
+        if u["bound"] is not None:
+            bx.barh(j, u["bound"], height=0.35, color="tab:green" if u.get("in_region") else "tab:gray", align="edge")
+        else:
+            bx.text(0.01, j + 0.17, "no certificate", va="center", fontsize=6, transform=bx.get_yaxis_transform())
+        bx.barh(j - 0.35, u["measured"], height=0.35, color="tab:orange", align="edge")
+    bx.set_yticks(range(len(ub)), [f"{c}, play {u['play']:g}" for c, u in ub], fontsize=7)
+    bx.invert_yaxis()
+    bx.set_xscale("log")
+    bx.set_xlabel("|alpha| (rad)")
+    bx.grid(True, axis="x", alpha=0.3)
+    bx.legend([plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:green", "tab:gray", "tab:orange")],
+              ["predicted bound, inside the Lipschitz region", "predicted bound, past the region (not a proof)",
+               "measured limit cycle (second half of a run)"], fontsize=7, loc="upper left", bbox_to_anchor=(0, -0.14),
+              frameon=False)
+    fig.suptitle("delay margins and ultimate bounds", fontsize=10)
+    fig.tight_layout()
+    _save(fig, os.path.join(d, "margins.png"))
+    plt.close(fig)
+    return ["margins.png"]
 
 
 def _sweep_plots(res: list[dict[str, Any]], axes: list[str], d: str) -> list[str]:
@@ -714,25 +787,46 @@ def _markdown(data: dict[str, Any]) -> str:
     L += ["", "Per-scenario descriptions:", ""] + [f"- `{r['name']}`: {r['description']}" for r in data["scenarios"]]
     if data["delay_margins"]:
         L += ["", "## Delay margins (loop delay, s)", "",
-              "Certified (dd-loop only): the bound h on the total loop delay that the design's Lyapunov-Krasovskii "
-              "certificate covers (every time-varying h(t) in [0, h]); as an actuation delay, h minus the loop's own "
-              "bound (one control period, latency, jitter, measurement delay), which compares with the measured "
-              "margins. Predicted: the largest loop delay h with a negative spectral abscissa of the linearised "
-              "`rip-mujoco` delay system `x' = A x + A1 x(t - tau) + B F x(t - h)`. Measured: bisection on the "
-              "actuation delay in MuJoCo (backlash, friction, encoders, saturation) until the scenario fails; on the "
-              "ideal plant for a certified controller. A certified actuation margin above the one measured on the "
-              "ideal plant fails the run.", "",
-              "| controller | certified h | certified actuation | predicted | measured | measured (ideal) | runs | note |",
-              "|---|---|---|---|---|---|---|---|"]
+              "Certified: the largest bound h on the total loop delay (every time-varying h(t) in [0, h]) with a "
+              "verified Lyapunov-Krasovskii certificate: of the dd-loop design (its own), and of the gain's closed "
+              "loop by the analysis LMI (any gain; docs/loop-analysis.md); as an actuation delay, h minus the loop's "
+              "own bound (one control period, latency, jitter, measurement delay), which compares with the measured "
+              "margins; negative: the sampled loop itself is not certified. Through the filter: the same with the "
+              "filtered-difference estimator in the loop's state. Predicted: the largest loop delay h with a negative "
+              "spectral abscissa of the linearised `rip-mujoco` delay system `x' = A x + A1 x(t - tau) + B F x(t - h)`. "
+              "Measured: bisection on the actuation delay in MuJoCo (backlash, friction, encoders, saturation) until "
+              "the scenario fails; on the ideal plant for a certified controller. A certified actuation margin above "
+              "the one measured on the ideal plant fails the run.", "",
+              "| controller | certified h (design) | certified h (analysis) | certified actuation | through the filter | "
+              "predicted | measured | measured (ideal) | runs | note |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
         for m in data["delay_margins"]:
             if "error" in m:
-                L.append(f"| {_cell(m['controller'])} | - | - | - | - | - | - | **error**: {_cell(m['error'])} |")
+                L.append(f"| {_cell(m['controller'])} | - | - | - | - | - | - | - | - | **error**: {_cell(m['error'])} |")
             else:
                 note = " ".join(x for x in (m.get("certified_note", ""), m["predicted_note"], m["measured_note"],
                                             m.get("inconsistency", "")) if x)
-                L.append(f"| {_cell(m['controller'])} | {_f(m.get('certified'))} | {_f(m.get('certified_actuation'))} | "
+                act = max((x for x in (m.get("certified_actuation"), m.get("certified_gain_actuation")) if x is not None), default=None)
+                L.append(f"| {_cell(m['controller'])} | {_f(m.get('certified'))} | {_f(m.get('certified_gain'))} | {_f(act)} | "
+                         f"{_f(m.get('certified_filtered_actuation'))} | "
                          f"{_f(m['predicted'])} | {_f(m['measured'])} | {_f(m.get('measured_ideal'))} | {m['runs']} | "
                          f"{_cell(note)} |")
+        if data.get("margin_figures"):
+            L += ["", *[f"![{f}]({f})" for f in data["margin_figures"]]]
+        L += ["", "## Ultimate bounds: the friction and the play as bounded disturbances", "",
+              "The Coulomb friction (a torque up to G_p on the arm) and the gear play (the motor up to +-play from the "
+              "arm: a position error B F_theta beta of the law) enter the analysis LMI as bounded disturbances with a "
+              "decay rate alpha; the certificate at the loop's delay bound then gives an ellipsoid x^T P x <= c the "
+              "state ends in. Predicted: its extent in alpha (rad); measured: max |alpha| over the second half of a "
+              "MuJoCo run (the limit cycle). The play model leaves out the impacts at the stops, so the comparison is "
+              "reported, not required.", "",
+              "| controller | play (rad) | loop delay h | predicted bound on alpha | measured amplitude | within | in the Lipschitz region | note |",
+              "|---|---|---|---|---|---|---|---|"]
+        for m in data["delay_margins"]:
+            for u in m.get("ultimate", []):
+                L.append(f"| {_cell(m['controller'])} | {_f(u['play'])} | {_f(u['h'])} | {_f(u['bound'])} | {_f(u['measured'])} | "
+                         f"{'-' if u['within'] is None else ('yes' if u['within'] else '**no**')} | "
+                         f"{'-' if u.get('in_region') is None else ('yes' if u['in_region'] else 'no')} | {_cell(u['note'])} |")
     L += _swing_markdown(data.get("swingup"))
     s = data.get("sweep")
     if s:
