@@ -111,15 +111,25 @@ def synth(*, repeat: int = 20, out: TextIO = sys.stdout) -> int:
         out.write("bench synth needs cvxpy (pip install cvxpy)\n")
         return 2
     cases = [("example-a", systems.get("example-a")), ("rip-linearized", systems.get("rip-linearized"))]
+    pairs = max(5, repeat // 2)
     out.write(f"di synthesis, the same design (riplmi: stage 2 alone when it verifies, and the verification; "
-              f"CVXPY: both stages), median of {repeat} runs\n")
+              f"CVXPY: both stages); {pairs} pairs, each riplmi (median of {max(1, repeat // pairs)}) right beside "
+              f"CVXPY (one run), medians\n")
     out.write(f"{'system':<16}{'riplmi ms':>12}{'cvxpy ms':>12}{'ratio':>10}\n")
     for name, s in cases:
         synthesize(s, "di")
         di_cvxpy(s)
-        t_r = _median_time(lambda: synthesize(s, "di"), repeat)
-        t_c = _median_time(lambda: di_cvxpy(s), max(3, repeat // 4))
-        out.write(f"{name:<16}{t_r * 1e3:>12.2f}{t_c * 1e3:>12.1f}{t_c / t_r:>9.1f}x\n")
+        # interleaved, so that both sides see the same load of a shared machine; the ratio is the
+        # median of the pairs' ratios
+        rs, cs, ratios = [], [], []
+        for _ in range(pairs):
+            t_r = _median_time(lambda: synthesize(s, "di"), max(1, repeat // pairs))
+            t_c = _median_time(lambda: di_cvxpy(s), 1)
+            rs.append(t_r)
+            cs.append(t_c)
+            ratios.append(t_c / t_r)
+        out.write(f"{name:<16}{statistics.median(rs) * 1e3:>12.2f}{statistics.median(cs) * 1e3:>12.1f}"
+                  f"{statistics.median(ratios):>9.1f}x\n")
     return 0
 
 
