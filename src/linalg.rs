@@ -232,21 +232,36 @@ pub fn norm2(X: &DMatrix<f64>) -> f64 {
     svd(X, false, false).map_or(f64::NAN, |s| s.singular_values.max())
 }
 
-/// Moore–Penrose pseudo-inverse, singular values below `rtol · σ_max` treated as zero.
+/// `X` (`m × n`) padded with zeros to a square matrix of side `max(m, n)`.
+fn padded(X: &DMatrix<f64>) -> DMatrix<f64> {
+    let (m, n) = X.shape();
+    let k = m.max(n);
+    let mut Z = DMatrix::zeros(k, k);
+    Z.view_mut((0, 0), (m, n)).copy_from(X);
+    Z
+}
+
+/// Moore–Penrose pseudo-inverse, singular values below `rtol · σ_max` treated as zero (by
+/// LAPACK's SVD of `X` padded to a square: nalgebra's factors were wrong on rip-mujoco's `A1`).
 pub fn pinv(X: &DMatrix<f64>) -> DMatrix<f64> {
     let (m, n) = X.shape();
     if X.is_empty() || norm2(X) == 0.0 {
         return DMatrix::zeros(n, m);
     }
     let rtol = f64::EPSILON * m.max(n) as f64 * 10.0;
-    let Some(svd) = svd(X, true, true) else {
+    let Some((U, sv, Vt)) = lapack_svd(&padded(X)) else {
         return DMatrix::from_element(n, m, f64::NAN);
     };
-    let smax = svd.singular_values.max();
-    match svd.pseudo_inverse(rtol * smax) {
-        Ok(p) => p,
-        Err(_) => DMatrix::zeros(n, m),
+    let smax = sv[0];
+    let k = sv.len();
+    let mut S = DMatrix::zeros(k, k);
+    for (i, &s) in sv.iter().enumerate() {
+        if s > rtol * smax {
+            S[(i, i)] = 1.0 / s;
+        }
     }
+    let Xp = Vt.transpose() * S * U.transpose();
+    Xp.view((0, 0), (n, m)).into_owned()
 }
 
 /// Numerical rank (singular values above `rtol · σ_max`).
@@ -254,11 +269,10 @@ pub fn rank(X: &DMatrix<f64>) -> usize {
     if X.is_empty() {
         return 0;
     }
-    let Some(s) = svd(X, false, false) else {
+    let Some((_, sv, _)) = lapack_svd(&padded(X)) else {
         return 0;
     };
-    let sv = s.singular_values;
-    let smax = sv.max();
+    let smax = sv[0];
     if smax == 0.0 {
         return 0;
     }
