@@ -116,3 +116,17 @@ def test_margin_json_is_deterministic():
     assert m["margin"] > 0
     # the certified loop is stable at constant delays 0, h/2, h by the spectrum (checked independently)
     assert len(m["abscissa"]) == 3 and all(x < 0 for x in m["abscissa"])
+
+
+def test_margin_cli_reports_the_certified_margin_and_exit_codes(riplmi_cli):
+    p = riplmi_cli("margin", "--system", "rip-linearized", "--controller", "dd", "--json")
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    # certified below the spectral edge of the same loop (the spectrum is exact for constant delays)
+    assert 0 < r["certified"] < r["spectral"]
+    assert r == json.loads(riplmi_cli("margin", "--system", "rip-linearized", "--controller", "dd", "--json").stdout)
+    # the printed gain of the paper's RIP leaves even the linearisation unstable: nothing certified
+    assert riplmi_cli("margin", "--system", "rip-paper", "--controller", "paper").returncode == 1
+    for bad in (["--controller", "nope"], ["--positions", "3", "--filtered", "10"], ["--filtered", "-1"], ["--period", "0"]):
+        p = riplmi_cli("margin", *bad)
+        assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, (bad, p.stderr)

@@ -174,6 +174,16 @@ def _box(h: list[float | None]) -> str:
     return " x ".join("free" if x is None or not math.isfinite(x) else f"[-{x:.4g}, {x:.4g}]" for x in h)
 
 
+def _index_list(text: str) -> list[int]:
+    try:
+        v = [int(p) for p in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated state indices, got {text!r}") from None
+    if not v or any(i < 0 for i in v) or len(set(v)) != len(v):
+        raise argparse.ArgumentTypeError(f"expected distinct indices >= 0, got {text!r}")
+    return v
+
+
 def _x0(text: str) -> list[float]:
     try:
         v = [float(p) for p in text.split(",")]
@@ -202,6 +212,55 @@ def _join_negative_lists(argv: list[str]) -> list[str]:
         out.append(a)
         i += 1
     return out
+
+
+def margin(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi margin``: the certified loop-delay margin of a gain (the analysis LMI,
+    docs/loop-analysis.md) beside the spectral one; exit 0 when a loop delay is certified, 1 when
+    none is, 2 bad input."""
+    from riplmi import _native, controller
+
+    sys_ = _system(args)
+    loop_delay = args.design_loop_delay
+    try:
+        gain = controller.resolve(args.controller, sys_, loop_delay=loop_delay)
+    except controller.NoController as e:
+        print(f"riplmi margin: {e}", file=sys.stderr)
+        return 1
+    F = np.ascontiguousarray(np.atleast_2d(gain.F), dtype=float)
+    filt = None
+    if args.filtered is not None:
+        positions = args.positions if args.positions is not None else [0, 2]
+        if any(not (0 <= i < sys_.nstates - 1) for i in positions):
+            raise UsageError(f"--positions: each index must have a rate after it (0 to {sys_.nstates - 2})")
+        filt = (positions, args.filtered, args.period, args.jitter, 0.0, args.latency)
+    res = json.loads(_native.loop_margin(sys_, F, filtered=filt, upper=args.upper))
+    own = args.period + args.jitter + args.latency
+    spectral = None
+    if filt is None:
+        # the spectral edge of the same linear loop (constant delays), in steps of upper / 200
+        h, step = 0.0, max(args.upper / 200, 1e-4)
+        while h <= args.upper and _native.loop_abscissa(sys_, F, h) < 0:
+            h += step
+        spectral = None if h == 0.0 else round(h - step, 6)
+    report = {"system": sys_.name, "controller": gain.source, "F": F.ravel().tolist(), "kind": res["kind"],
+              "certified": res["margin"], "own_loop": own if filt is None else None,
+              "spectral": spectral, "relative_margin": res["relative_margin"]}
+    if args.json:
+        out.write(json.dumps(report) + "\n")
+    else:
+        what = ("the loop delay h of u = F x(t - h), 0 <= h(t) <= h" if filt is None else
+                f"the extra output delay through the {args.filtered:g} Hz filtered estimator "
+                f"({args.period * 1e3:g} ms period, {args.latency * 1e3:g} ms latency, {args.jitter * 1e6:g} us jitter)")
+        out.write(f"{sys_.name}, controller {gain.source}: certified {what}: "
+                  f"{'none' if res['margin'] is None else format(res['margin'], '.4g') + ' s'}\n")
+        if filt is None and res["margin"] is not None:
+            verdict = "covers" if res["margin"] >= own else "does NOT cover"
+            out.write(f"  a {1 / args.period:g} Hz loop with {args.latency * 1e3:g} ms latency and {args.jitter * 1e6:g} us jitter "
+                      f"has h <= {own:.4g} s: the certificate {verdict} it\n")
+        if spectral is not None:
+            out.write(f"  spectral (constant delay, linear part): stable up to about {spectral:.4g} s\n")
+    return 0 if res["margin"] is not None else 1
 
 
 def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
@@ -517,6 +576,23 @@ def _parser() -> argparse.ArgumentParser:
     system_args(s)
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=synth)
+
+    mg = sub.add_parser("margin", help="the certified loop-delay margin of a gain (any method or a gain file)")
+    mg.add_argument("--system", default="rip-linearized",
+                    help=f"built-in system ({', '.join(systems.names())}) or a TOML file")
+    mg.add_argument("--controller", default="dd", help="paper, di, dd, dd-loop, or a TOML/JSON file with F")
+    mg.add_argument("--design-loop-delay", type=_loop_delay, metavar="H|max",
+                    help="with --controller dd-loop: the loop delay it is designed for")
+    mg.add_argument("--filtered", type=_finite("--filtered", positive=True), metavar="HZ",
+                    help="certify the loop through the filtered-difference estimator at this bandwidth")
+    mg.add_argument("--positions", type=_index_list, metavar="I,J", help="with --filtered: the measured positions (default 0,2)")
+    mg.add_argument("--period", type=_finite("--period", positive=True), default=0.002, help="control period (s; default 0.002)")
+    mg.add_argument("--latency", type=_finite("--latency", nonneg=True), default=0.001, help="computation latency (s; default 0.001)")
+    mg.add_argument("--jitter", type=_finite("--jitter", nonneg=True), default=5e-5, help="sampling jitter bound (s; default 5e-5)")
+    mg.add_argument("--upper", type=_finite("--upper", positive=True), default=0.5, help="the largest delay tried (s)")
+    system_args(mg)
+    mg.add_argument("--json", action="store_true", help="print one JSON object")
+    mg.set_defaults(func=margin)
 
     sy = sub.add_parser("system", help="inspect systems")
     sysub = sy.add_subparsers(dest="system_command", required=True, metavar="ACTION")
