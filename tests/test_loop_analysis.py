@@ -130,3 +130,12 @@ def test_margin_cli_reports_the_certified_margin_and_exit_codes(riplmi_cli):
     for bad in (["--controller", "nope"], ["--positions", "3", "--filtered", "10"], ["--filtered", "-1"], ["--period", "0"]):
         p = riplmi_cli("margin", *bad)
         assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, (bad, p.stderr)
+
+
+def test_pivot_friction_enlarges_the_ultimate_bound(S):
+    # every bounded torque the plant has enters the bound: the pendulum's pivot friction too
+    sc = S["balance-dd"]
+    F, *_ = _gain(sc)
+    base = margins.ultimate_bound(F, sc)
+    more = margins.ultimate_bound(F, sc.with_(variant={**sc.variant, "pendulum_coulomb": 0.002}))
+    assert more["pivot_friction"] == 0.002 and more["bound"] > base["bound"]

@@ -8,7 +8,8 @@ gain's closed loop has a verified Lyapunov–Krasovskii certificate (every time-
 :func:`riplmi.scenarios.loop_delay_bound`), so it compares with the measured one. A ``dd-loop``
 design also has the bound it was designed for (its own certificate). ``certified_filtered``: the
 same through the filtered-difference estimator, augmented into the loop's state.
-Ultimate bound: the Coulomb friction (a torque ``|w| ≤ G_p`` on the arm) and the gear play (the
+Ultimate bound: the Coulomb friction (a torque ``|w| ≤ G_p`` plus the stiction on the arm, and
+the pivot's Coulomb torque on the pendulum) and the gear play (the
 motor up to ``±play`` from the arm, a position error of the law ``B F_θ β``) as bounded
 disturbances; the certificate at the loop's delay bound gives an ellipsoid the state ends in, and
 its extent in ``α`` is compared with the limit cycle measured in MuJoCo.
@@ -141,14 +142,17 @@ def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
     v = RipVariant(**sc.variant)
     friction = float(v.coulomb) + float(v.stiction)
+    pivot = float(v.pendulum_coulomb)
     play = float(v.play)
     dist = []
     if friction > 0:
-        dist.append((np.ascontiguousarray(mujoco_system.torque_channel()), friction))
+        dist.append((np.ascontiguousarray(mujoco_system.torque_channel("arm")), friction))
+    if pivot > 0:
+        dist.append((np.ascontiguousarray(mujoco_system.torque_channel("pendulum")), pivot))
     if play > 0:
         dist.append((np.ascontiguousarray(sys_.B @ F[:, [2]]), play))
     h = loop_delay_bound(sc)
-    out = {"h": h, "friction": friction, "play": play}
+    out = {"h": h, "friction": friction, "pivot_friction": pivot, "play": play}
     if not dist:
         return {**out, "bound": None, "note": "no friction and no play"}
     region = sys_.region

@@ -44,14 +44,18 @@ def _model():
     return m, d, A, B, M
 
 
-def torque_channel() -> np.ndarray:
-    """The state derivative per unit torque on the arm (N m) at upright: ``M⁻¹ e_θ`` in the rows
-    ``α̇`` and ``θ̇`` (a 4 × 1 column), the direction of the Coulomb friction."""
+def torque_channel(on: str = "arm") -> np.ndarray:
+    """The state derivative per unit torque (N m) at upright on the arm (``on="arm"``, the
+    direction of the arm's Coulomb friction) or on the pendulum's axis (``"pendulum"``): ``M⁻¹ e``
+    in the rows ``α̇`` and ``θ̇`` (a 4 × 1 column)."""
     m, _, _, _, M = _model()
     mo, _, a = plant._dofs(m)
+    if on not in ("arm", "pendulum"):
+        raise ValueError(f"on: 'arm' or 'pendulum', got {on!r}")
+    j = mo if on == "arm" else a
     Mi = np.linalg.inv(M)
     col = np.zeros((4, 1))
-    col[1, 0], col[3, 0] = Mi[a, mo], Mi[mo, mo]
+    col[1, 0], col[3, 0] = Mi[a, j], Mi[mo, j]
     return col
 
 
