@@ -139,3 +139,16 @@ def test_pivot_friction_enlarges_the_ultimate_bound(S):
     base = margins.ultimate_bound(F, sc)
     more = margins.ultimate_bound(F, sc.with_(variant={**sc.variant, "pendulum_coulomb": 0.002}))
     assert more["pivot_friction"] == 0.002 and more["bound"] > base["bound"]
+
+
+def test_run_says_what_the_certificate_covers_of_its_loop(riplmi_cli, S):
+    # the line agrees with the analysis: di's certified h is below the loop's own bound, dd's above
+    for name in ("balance", "balance-dd"):
+        sc = S[name]
+        F, *_ = _gain(sc)
+        c = margins.certified_gain(F, sc)
+        p = riplmi_cli("run", "--scenario", name, "--duration", "1")
+        line = [ln for ln in p.stdout.splitlines() if "certificate of the loop" in ln]
+        assert len(line) == 1, p.stdout
+        covered = c["loop"] is not None and c["loop"] >= scenarios.loop_delay_bound(sc)
+        assert ("NOT covered" not in line[0]) == covered and "kalman estimator is not in it" in line[0]

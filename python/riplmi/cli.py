@@ -356,10 +356,31 @@ def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:
             f"  control after {m['transient']:g} s: saturated {100 * m['saturated_fraction']:.3g}% of the time, "
             f"total variation {m['u_tv_per_s']:.4g}/s, RMS {m['u_rms']:.4g}, chatter (RMS above ~10 Hz) {m['u_hf_rms']:.4g}\n"
             f"  loop: {sc_chain(r.scenario)}\n"
+            f"  {_loop_certificate_line(r)}\n"
         )
         if args.save:
             out.write(f"  recording: {args.save} (open with: .venv/bin/rerun {args.save})\n")
     return 0 if r.passed else 1
+
+
+def _loop_certificate_line(r) -> str:
+    """What the analysis LMI certifies of the run's sampled loop (its gain, the loop's delay
+    bound): a verdict from MuJoCo is not a proof, and a design's certificate for ``u = F x(t)``
+    does not cover the sampled loop by itself."""
+    from riplmi import margins
+    from riplmi.scenarios import loop_delay_bound
+
+    try:
+        c = margins.certified_gain(np.asarray(r.gain.get("F"), dtype=float), r.scenario)
+    except RiplmiError as e:
+        return f"certificate of the loop: none ({e})"
+    own = loop_delay_bound(r.scenario)
+    if c["loop"] is None:
+        return "certificate of the loop: none for this gain (the analysis LMI finds none even at h = 0)"
+    covers = c["loop"] >= own
+    est = "" if r.scenario.estimator == "ideal" else f"; the {r.scenario.estimator} estimator is not in it"
+    return (f"certificate of the loop: u = F x(t - h) certified for h <= {c['loop'] * 1e3:.3g} ms; this loop has "
+            f"h <= {own * 1e3:.3g} ms: {'covered' if covers else 'NOT covered'}{est}")
 
 
 def sc_chain(sc) -> str:
