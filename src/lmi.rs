@@ -553,30 +553,26 @@ impl Model {
             }
             cones.push(SupportedConeT::ZeroConeT(self.eq.len()));
         }
-        // scalar constraints first, as one non-negative cone
-        let scalars: Vec<&Expr> = self.psd.iter().filter(|e| e.rows == 1).collect();
-        if !scalars.is_empty() {
-            for e in &scalars {
+        // one row `s = c + Σ xₖ mₖ` per 1 × 1 expression: the scalar constraints first, as one
+        // non-negative cone, then the second-order cones
+        let mut scalar_rows = |exprs: &[&Expr], row: &mut usize| {
+            for e in exprs {
                 for (&k, M) in &e.terms {
-                    I.push(row);
+                    I.push(*row);
                     J.push(k);
                     V.push(-M[(0, 0)]);
                 }
                 b.push(e.constant[(0, 0)]);
-                row += 1;
+                *row += 1;
             }
+        };
+        let scalars: Vec<&Expr> = self.psd.iter().filter(|e| e.rows == 1).collect();
+        if !scalars.is_empty() {
+            scalar_rows(&scalars, &mut row);
             cones.push(SupportedConeT::NonnegativeConeT(scalars.len()));
         }
         for cone in &self.soc {
-            for e in cone {
-                for (&k, M) in &e.terms {
-                    I.push(row);
-                    J.push(k);
-                    V.push(-M[(0, 0)]);
-                }
-                b.push(e.constant[(0, 0)]);
-                row += 1;
-            }
+            scalar_rows(&cone.iter().collect::<Vec<_>>(), &mut row);
             cones.push(SupportedConeT::SecondOrderConeT(cone.len()));
         }
         let mut buf = Vec::new();

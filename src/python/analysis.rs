@@ -6,22 +6,13 @@
 use pyo3::prelude::*;
 use serde_json::json;
 
-use super::args::{arg_class, arg_f64, arg_items, arg_matrix, arg_opt_f64, arg_usize, arg_usizes, arg_vector};
-use super::{interruptible, PySystem};
+use super::args::{arg_f64, arg_items, arg_matrix, arg_usize, arg_usizes, arg_vector, opt, or};
+use super::{arg_system, interruptible};
 use crate::analysis::{self, certify, filtered_loop, gain_loop, max_delay, spectral_check, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
 use crate::error::Error;
 use crate::lmi::SolverSettings;
 
-fn opt_number(v: Option<&Bound<'_, PyAny>>, field: &str, default: f64) -> PyResult<f64> {
-    Ok(arg_opt_f64(v, field)?.unwrap_or(default))
-}
-
-fn system_of(v: &Bound<'_, PyAny>) -> PyResult<crate::system::System> {
-    Ok(arg_class::<PySystem>(v, "system", "System")?.borrow().inner.clone())
-}
-
-fn disturbances_of(v: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Disturbance>> {
-    let Some(v) = v.filter(|v| !v.is_none()) else { return Ok(Vec::new()) };
+fn disturbances_of(v: &Bound<'_, PyAny>) -> PyResult<Vec<Disturbance>> {
     let items = arg_items(v, "disturbances", None)?;
     items.iter().enumerate().map(|(i, it)| {
         let pair = arg_items(it, &format!("disturbances[{i}]"), Some(2))?;
@@ -30,7 +21,7 @@ fn disturbances_of(v: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Disturbance>> {
 }
 
 fn rel_of(v: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
-    let r = opt_number(v, "relative_margin", DEFAULT_ANALYSIS_MARGIN)?;
+    let r = or(v, DEFAULT_ANALYSIS_MARGIN, |v| arg_f64(v, "relative_margin"))?;
     if !(r.is_finite() && (0.0..0.5).contains(&r)) {
         return Err(Error::invalid("relative_margin", "must be in [0, 0.5)").into());
     }
@@ -53,14 +44,12 @@ pub fn loop_margin(
     resolution: Option<&Bound<'_, PyAny>>,
     relative_margin: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
-    let sys = system_of(system)?;
+    let sys = arg_system(system, "system")?.clone();
     let F = arg_matrix(F, "F")?;
-    let upper = opt_number(upper, "upper", 0.5)?;
-    let resolution = opt_number(resolution, "resolution", 1e-4)?;
+    let upper = or(upper, 0.5, |v| arg_f64(v, "upper"))?;
+    let resolution = or(resolution, 1e-4, |v| arg_f64(v, "resolution"))?;
     let rel = rel_of(relative_margin)?;
-    let filt = match filtered.filter(|v| !v.is_none()) {
-        None => None,
-        Some(v) => {
+    let filt = opt(filtered, |v| {
             let it = arg_items(v, "filtered", Some(6))?;
             let (pos, bw, period, jitter, meas, out) = (&it[0], &it[1], &it[2], &it[3], &it[4], &it[5]);
             let positions = arg_usizes(pos, "filtered.positions")?;
@@ -68,9 +57,8 @@ pub fn loop_margin(
             let s = Sampling { period: arg_f64(period, "filtered.period")?, jitter: arg_f64(jitter, "filtered.jitter")?, measurement: arg_f64(meas, "filtered.measurement")?, output: arg_f64(out, "filtered.output")? };
             // shapes and signs before any solve
             filtered_loop(&sys, &F, &positions, 2.0 * std::f64::consts::PI * bw, s, vec![])?;
-            Some((positions, bw, s))
-        }
-    };
+            Ok((positions, bw, s))
+    })?;
     if filt.is_none() {
         gain_loop(&sys, &F, 0.0, vec![])?;
     }
@@ -117,23 +105,15 @@ pub fn loop_ultimate_bound(
     region: Option<&Bound<'_, PyAny>>,
     relative_margin: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
-    let sys = system_of(system)?;
+    let sys = arg_system(system, "system")?.clone();
     let F = arg_matrix(F, "F")?;
     let h = arg_f64(h, "h")?;
-    let region: Option<Vec<f64>> = match region.filter(|v| !v.is_none()) {
-        None => None,
-        Some(v) => Some(arg_vector(v, "region")?),
-    };
-    let dist = disturbances_of(Some(disturbances))?;
-    let index: usize = match index.filter(|v| !v.is_none()) {
-        None => 0,
-        Some(v) => arg_usize(v, "index")?,
-    };
+    let region = opt(region, |v| arg_vector(v, "region"))?;
+    let dist = disturbances_of(disturbances)?;
+    let index = or(index, 0, |v| arg_usize(v, "index"))?;
     let rel = rel_of(relative_margin)?;
-    let alphas: Vec<f64> = match alphas.filter(|v| !v.is_none()) {
-        None => (0..16).map(|k| 10f64.powf(-3.0 + 0.25 * k as f64)).collect(),
-        Some(v) => arg_vector(v, "alphas")?,
-    };
+    let alphas = opt(alphas, |v| arg_vector(v, "alphas"))?
+        .unwrap_or_else(|| (0..16).map(|k| 10f64.powf(-3.0 + 0.25 * k as f64)).collect());
     if alphas.is_empty() || alphas.len() > 200 || alphas.iter().any(|a| !(a.is_finite() && *a > 0.0)) {
         return Err(Error::invalid("alphas", "must be 1 to 200 finite numbers > 0").into());
     }
@@ -144,12 +124,7 @@ pub fn loop_ultimate_bound(
     if lp.disturbances.iter().all(|w| w.bound == 0.0) {
         return Err(Error::invalid("disturbances", "needs at least one with a bound > 0").into());
     }
-    if let Some(r) = &region {
-        if r.len() != lp.n() || r.iter().any(|x| !(*x > 0.0)) || r.iter().all(|x| x.is_infinite()) {
-            return Err(Error::invalid("region", format!("must be {} radii > 0 (inf: free), at least one finite", lp.n())).into());
-        }
-    }
-    lp.check()?;
+    // (the radii are checked by certify, before its first solve)
     let solver = SolverSettings::default();
     interruptible(py, move || {
         // the ellipsoid deepest inside the region: max_i bound_i / r_i, ≤ 1 when inside
