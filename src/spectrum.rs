@@ -59,6 +59,65 @@ pub fn newton_root(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, s0: Complex<f
 /// the caller polls for interruption (below it, about 20 ms of work, between polls only).
 const THREADED_SIDE: usize = 200;
 
+/// The eigenvalue workers still running. One left inside LAPACK when the process exits (the
+/// caller was interrupted and went on) deadlocks OpenBLAS's own shutdown (`blas_thread_shutdown`,
+/// run by the loader's finalisers, joins its pool while the worker uses it): a C `atexit` handler,
+/// which runs before those finalisers, waits for them (each ends within one decomposition, below a
+/// second at the size limit).
+mod workers {
+    use std::sync::{Condvar, Mutex, Once};
+    use std::time::Duration;
+
+    static COUNT: Mutex<usize> = Mutex::new(0);
+    static DONE: Condvar = Condvar::new();
+    static REGISTER: Once = Once::new();
+
+    extern "C" {
+        fn atexit(f: extern "C" fn()) -> i32;
+    }
+
+    extern "C" fn wait_for_workers() {
+        let Ok(mut n) = COUNT.lock() else { return };
+        // bounded: a worker that never ends must not keep the process alive
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        while *n > 0 {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() {
+                return;
+            }
+            match DONE.wait_timeout(n, left) {
+                Ok((g, _)) => n = g,
+                Err(_) => return,
+            }
+        }
+    }
+
+    /// One running worker, counted from its start to its drop.
+    pub struct Running(());
+
+    impl Running {
+        pub fn start() -> Self {
+            // SAFETY: registers a plain C callback that only touches this module's statics
+            REGISTER.call_once(|| unsafe {
+                atexit(wait_for_workers);
+            });
+            if let Ok(mut n) = COUNT.lock() {
+                *n += 1;
+            }
+            Running(())
+        }
+    }
+
+    impl Drop for Running {
+        fn drop(&mut self) {
+            if let Ok(mut n) = COUNT.lock() {
+                *n = n.saturating_sub(1);
+            }
+            DONE.notify_all();
+        }
+    }
+}
+
 /// Eigenvalues of `M` (none where the decomposition does not converge: non-finite or overflowing
 /// data), interruptible: where a hook is installed ([`crate::limits::with_hook`]) and `M` is
 /// large, the dense decomposition (up to seconds, and not interruptible itself) runs on a worker
@@ -74,7 +133,9 @@ fn eigenvalues(M: DMatrix<f64>) -> crate::Result<Vec<Complex<f64>>> {
     let (tx, rx) = mpsc::channel();
     let cell = std::sync::Arc::new(std::sync::Mutex::new(Some(M)));
     let work = cell.clone();
+    let guard = workers::Running::start();
     let spawned = std::thread::Builder::new().name("riplmi-eigenvalues".into()).spawn(move || {
+        let _running = guard;
         if let Some(M) = work.lock().ok().and_then(|mut m| m.take()) {
             let _ = tx.send(eig(M));
         }

@@ -153,3 +153,32 @@ fn the_eigenvalue_step_answers_a_request_to_stop_within_a_poll() {
     let (s, _) = riplmi::limits::with_hook(|| true, || spectrum(&A0, &A1, 1.0, 24));
     assert!(s.abscissa.is_nan() && s.roots.is_empty());
 }
+
+#[test]
+fn a_process_exits_after_an_interrupted_eigenvalue_step() {
+    // the interrupted step's worker may still be inside LAPACK when the process exits; OpenBLAS's
+    // shutdown then deadlocked (about one exit in three here) unless the exit waits for it
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+    let exe = std::env::current_exe().unwrap();
+    for _ in 0..6 {
+        let mut child = Command::new(&exe)
+            .args(["the_eigenvalue_step_answers_a_request_to_stop_within_a_poll", "--exact", "--test-threads=1"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let t = Instant::now();
+        loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                assert!(status.success());
+                break;
+            }
+            if t.elapsed() > Duration::from_secs(30) {
+                let _ = child.kill();
+                panic!("the process did not exit within 30 s of its test");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
