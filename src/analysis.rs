@@ -39,12 +39,81 @@ use crate::synthesis::DESIGN_FACTOR;
 /// nine orders above the verification's round-off ([`crate::certificate::VERIFY_RTOL`]).
 pub const DEFAULT_ANALYSIS_MARGIN: f64 = 1e-3;
 
-/// `Aⱼ z(t − hⱼ(t))` with `0 ≤ hⱼ(t) ≤ h̄ⱼ`.
+/// `Aⱼ z(t − hⱼ(t))` with `h̲ⱼ ≤ hⱼ(t) ≤ h̄ⱼ` (an interval delay when `h̲ⱼ > 0`: a sample held
+/// over a period, taken a constant time back).
 #[derive(Debug, Clone)]
 pub struct Delayed {
     pub A: DMatrix<f64>,
     /// `h̄ⱼ`, seconds.
     pub h: f64,
+    /// `h̲ⱼ`, seconds (0: the delay may vanish).
+    pub lower: f64,
+}
+
+impl Delayed {
+    /// `0 ≤ hⱼ(t) ≤ h`.
+    pub fn upto(A: DMatrix<f64>, h: f64) -> Self {
+        Delayed { A, h, lower: 0.0 }
+    }
+
+    /// `lower ≤ hⱼ(t) ≤ h`.
+    pub fn within(A: DMatrix<f64>, lower: f64, h: f64) -> Self {
+        Delayed { A, h, lower }
+    }
+}
+
+/// Where the interval `[h̲ⱼ, h̄ⱼ]` of delay `j` starts: at `z` (`h̲ⱼ = 0`), at the plant's `z_τ`
+/// (`h̲ⱼ = τ`), or at a block `z(t − h̲ⱼ)` of its own, with a segment `[t − h̲ⱼ, t]` of its own in
+/// the functional (`Own(i)`: the `i`-th such block).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Anchor {
+    Now,
+    Tau,
+    Own(usize),
+}
+
+fn anchors(lp: &Loop) -> Vec<Anchor> {
+    let mut own = 0;
+    lp.delayed
+        .iter()
+        .map(|d| {
+            if d.lower == 0.0 {
+                Anchor::Now
+            } else if (d.lower - lp.tau).abs() <= 1e-12 * lp.tau.max(1.0) {
+                Anchor::Tau
+            } else {
+                own += 1;
+                Anchor::Own(own - 1)
+            }
+        })
+        .collect()
+}
+
+/// The lower ends `h̲ⱼ` of the delays with a block of their own, in order.
+fn own_anchors(lp: &Loop) -> Vec<f64> {
+    anchors(lp).iter().zip(&lp.delayed).filter(|(a, _)| matches!(a, Anchor::Own(_))).map(|(_, d)| d.lower).collect()
+}
+
+/// The block layout of `ξ`: `[z, ż, z_τ, (z(t − h̲ₐ))ₐ, (z_hⱼ, z_h̄ⱼ)ⱼ]`, then `ψ`, `w`, the
+/// uncertainty's rows.
+struct Layout {
+    own: usize,
+}
+
+impl Layout {
+    fn of(lp: &Loop) -> Self {
+        Layout { own: own_anchors(lp).len() }
+    }
+    fn anchor(&self, a: usize) -> usize {
+        3 + a
+    }
+    fn delay(&self, j: usize) -> usize {
+        3 + self.own + 2 * j
+    }
+    /// State-sized blocks.
+    fn states(&self, lp: &Loop) -> usize {
+        3 + self.own + 2 * lp.delayed.len()
+    }
 }
 
 /// `D Δ (E₀ z + Σⱼ Eⱼ z(t − hⱼ))`, `ΔᵀΔ ⪯ I`; `E[0]` acts on `z`, `E[j]` on the `j`-th delayed
@@ -84,6 +153,8 @@ pub struct LoopCertificate {
     pub R: Vec<Vec<f64>>,
     /// `(S_j, R_j, S12_j)` per delayed term.
     pub delay_terms: Vec<[Vec<Vec<f64>>; 3]>,
+    /// `(S_a, R_a)` per interval delay whose lower end has a segment of its own.
+    pub anchor_terms: Vec<[Vec<Vec<f64>>; 2]>,
     pub P2: Vec<Vec<f64>>,
     pub P3: Vec<Vec<f64>>,
     pub epsilon: f64,
@@ -137,6 +208,9 @@ impl Loop {
             if !(d.h.is_finite() && d.h >= 0.0) {
                 return Err(Error::invalid(format!("delayed[{j}].h"), "must be finite and >= 0"));
             }
+            if !(d.lower.is_finite() && d.lower >= 0.0 && d.lower <= d.h) {
+                return Err(Error::invalid(format!("delayed[{j}].lower"), "must be finite, >= 0 and <= h"));
+            }
         }
         for (k, u) in self.uncertain.iter().enumerate() {
             dim(&format!("uncertain[{k}].D"), &u.D, Some(n), None)?;
@@ -170,6 +244,8 @@ struct Unknowns {
     S: Expr,
     R: Expr,
     terms: Vec<(Expr, Expr, Expr)>,
+    /// `(Sₐ, Rₐ)` of each own anchor's segment.
+    anchors: Vec<(Expr, Expr)>,
     P2: Expr,
     P3: Expr,
     eps: Expr,
@@ -177,42 +253,70 @@ struct Unknowns {
     gamma: Vec<Expr>,
 }
 
-/// `Ψ` of `docs/loop-analysis.md` on `ξ = [z, ż, z_τ, (z_hⱼ, z_h̄ⱼ)ⱼ, ψ, (wᵢ)ᵢ]` followed by the
-/// Schur rows of the uncertainty, plus `rel · D` (`D = diag(P, …, P, εI, γᵢI)` on the blocks
-/// before the Schur rows).
+/// `Ψ` of `docs/loop-analysis.md` on `ξ = [z, ż, z_τ, (z(t − h̲ₐ))ₐ, (z_hⱼ, z_h̄ⱼ)ⱼ, ψ, (wᵢ)ᵢ]`
+/// followed by the Schur rows of the uncertainty, plus `rel · D` (`D = diag(P, …, P, εI, γᵢI)` on
+/// the blocks before the Schur rows).
 fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns) -> Expr {
     let n = lp.n();
-    let J = lp.delayed.len();
+    let lay = Layout::of(lp);
     let q = lp.G.ncols();
-    let et = (-2.0 * alpha * lp.tau).exp();
-    let nb = 3 + 2 * J; // state-sized blocks
+    let nb = lay.states(lp);
     let k_psi = nb;
     let k_w = nb + 1;
     let k_u = k_w + lp.disturbances.len();
     let k = k_u + lp.uncertain.len();
     let mut rows: Vec<Vec<Option<Expr>>> = vec![vec![None; k]; k];
+    // block (a, b) += e (its transpose at (b, a) when a > b)
+    let add = |rows: &mut Vec<Vec<Option<Expr>>>, a: usize, b: usize, e: Expr| {
+        let (a, b, e) = if a <= b { (a, b, e) } else { (b, a, e.t()) };
+        rows[a][b] = Some(match rows[a][b].take() { Some(x) => x + e, None => e });
+    };
     let (P, S, R, P2, P3) = (&u.P, &u.S, &u.R, &u.P2, &u.P3);
     let p2t = P2.t();
     let p3t = P3.t();
-    let mut b11 = p2t.rmul(&lp.A).sym2() + P.clone() * (2.0 * alpha) + S.clone() - R.clone() * et
-        + u.eps.times_identity_expr(n, &(lp.L.transpose() * &lp.L));
-    let mut b22 = -P3.sym2() + R.clone() * (lp.tau * lp.tau);
-    rows[0][1] = Some(P.clone() - p2t.clone() + P3.lmul(&lp.A.transpose()));
-    rows[0][2] = Some(p2t.rmul(&lp.A1) + R.clone() * et);
-    rows[1][2] = Some(p3t.rmul(&lp.A1));
-    rows[2][2] = Some(-(S.clone() + R.clone()) * et + P.clone() * rel);
-    for (j, d) in lp.delayed.iter().enumerate() {
+    add(&mut rows, 0, 0, p2t.rmul(&lp.A).sym2() + P.clone() * (2.0 * alpha)
+        + u.eps.times_identity_expr(n, &(lp.L.transpose() * &lp.L)));
+    add(&mut rows, 1, 1, -P3.sym2());
+    add(&mut rows, 0, 1, P.clone() - p2t.clone() + P3.lmul(&lp.A.transpose()));
+    add(&mut rows, 0, 2, p2t.rmul(&lp.A1));
+    add(&mut rows, 1, 2, p3t.rmul(&lp.A1));
+    // the constant delays, τ and the own anchors' h̲ₐ, in increasing order c₁ ≤ c₂ ≤ …: a chain
+    // of segments [t − cᵢ, t − cᵢ₋₁] (c₀ = 0), each with its own (Sᵢ, Rᵢ) and Jensen's bound, so
+    // that nearby delays (an observer's model delay beside the plant's τ) stay close in the
+    // certificate; the plant's segment is (S, R), an own anchor's (Sₐ, Rₐ)
+    let mut points: Vec<(f64, usize, &Expr, &Expr)> = vec![(lp.tau, 2, S, R)];
+    points.extend(own_anchors(lp).into_iter().enumerate().map(|(a, c)| (c, lay.anchor(a), &u.anchors[a].0, &u.anchors[a].1)));
+    points.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+    let (mut c0, mut b0) = (0.0, 0);
+    for (c, b, Sc, Rc) in points {
+        let (etop, ebot) = ((-2.0 * alpha * c0).exp(), (-2.0 * alpha * c).exp());
+        add(&mut rows, b0, b0, Sc.clone() * etop - Rc.clone() * ebot);
+        add(&mut rows, b0, b, Rc.clone() * ebot);
+        add(&mut rows, b, b, -(Sc.clone() + Rc.clone()) * ebot);
+        add(&mut rows, 1, 1, Rc.clone() * ((c - c0) * (c - c0)));
+        (c0, b0) = (c, b);
+    }
+    for ((j, d), anchor) in lp.delayed.iter().enumerate().zip(anchors(lp)) {
         let (Sj, Rj, S12) = &u.terms[j];
+        // the segment [t − h̄ⱼ, t − h̲ⱼ], its top z(t − h̲ⱼ) the anchor's block
+        let top = match anchor {
+            Anchor::Now => 0,
+            Anchor::Tau => 2,
+            Anchor::Own(a) => lay.anchor(a),
+        };
+        let etop = (-2.0 * alpha * d.lower).exp();
         let ej = (-2.0 * alpha * d.h).exp();
-        let (ih, ib) = (3 + 2 * j, 4 + 2 * j);
-        b11 = b11 + Sj.clone() - Rj.clone() * ej;
-        b22 = b22 + Rj.clone() * (d.h * d.h);
-        rows[0][ih] = Some(p2t.rmul(&d.A) + (Rj.clone() - S12.clone()) * ej);
-        rows[0][ib] = Some(S12.clone() * ej);
-        rows[1][ih] = Some(p3t.rmul(&d.A));
-        rows[ih][ih] = Some((S12.sym2() - Rj.clone() * 2.0) * ej + P.clone() * rel);
-        rows[ih][ib] = Some((Rj.clone() - S12.clone()) * ej);
-        rows[ib][ib] = Some(-(Sj.clone() + Rj.clone()) * ej + P.clone() * rel);
+        let width = d.h - d.lower;
+        let (ih, ib) = (lay.delay(j), lay.delay(j) + 1);
+        add(&mut rows, top, top, Sj.clone() * etop - Rj.clone() * ej);
+        add(&mut rows, 1, 1, Rj.clone() * (width * width));
+        add(&mut rows, 0, ih, p2t.rmul(&d.A));
+        add(&mut rows, top, ih, (Rj.clone() - S12.clone()) * ej);
+        add(&mut rows, top, ib, S12.clone() * ej);
+        add(&mut rows, 1, ih, p3t.rmul(&d.A));
+        add(&mut rows, ih, ih, (S12.sym2() - Rj.clone() * 2.0) * ej);
+        add(&mut rows, ih, ib, (Rj.clone() - S12.clone()) * ej);
+        add(&mut rows, ib, ib, -(Sj.clone() + Rj.clone()) * ej);
     }
     rows[0][k_psi] = Some(p2t.rmul(&lp.G));
     rows[1][k_psi] = Some(p3t.rmul(&lp.G));
@@ -227,17 +331,12 @@ fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns) -> Expr {
     for (c, un) in lp.uncertain.iter().enumerate() {
         let r = un.D.ncols();
         let blocks: Vec<(usize, &DMatrix<f64>)> = un.E.iter().enumerate()
-            .filter_map(|(j, E)| E.as_ref().map(|E| (if j == 0 { 0 } else { 3 + 2 * (j - 1) }, E)))
+            .filter_map(|(j, E)| E.as_ref().map(|E| (if j == 0 { 0 } else { lay.delay(j - 1) }, E)))
             .collect();
         for &(a, Ea) in &blocks {
             for &(b, Eb) in &blocks {
                 if a <= b {
-                    let term = u.nu[c].times_identity_expr(n, &(Ea.transpose() * Eb));
-                    if a == 0 && b == 0 {
-                        b11 = b11 + term;
-                    } else {
-                        rows[a][b] = Some(match rows[a][b].take() { Some(e) => e + term, None => term });
-                    }
+                    add(&mut rows, a, b, u.nu[c].times_identity_expr(n, &(Ea.transpose() * Eb)));
                 }
             }
         }
@@ -246,8 +345,10 @@ fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns) -> Expr {
         rows[1][kk] = Some(p3t.rmul(&un.D));
         rows[kk][kk] = Some(u.nu[c].times_identity_expr(r, &DMatrix::identity(r, r)) * (rel - 1.0));
     }
-    rows[0][0] = Some(b11 + P.clone() * rel);
-    rows[1][1] = Some(b22 + P.clone() * rel);
+    // the stated margin on every state-sized block (the z_h̄ⱼ blocks and all others alike)
+    for i in 0..nb {
+        add(&mut rows, i, i, P.clone() * rel);
+    }
     Expr::sym_blocks(&rows)
 }
 
@@ -318,6 +419,9 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     let tv: Vec<(Var, Var, Var)> = (0..lp.delayed.len())
         .map(|j| (md.symmetric(&format!("S{j}"), n), md.symmetric(&format!("R{j}"), n), md.full(&format!("S12_{j}"), n, n)))
         .collect();
+    let av: Vec<(Var, Var)> = (0..own_anchors(lp).len())
+        .map(|a| (md.symmetric(&format!("Sa{a}"), n), md.symmetric(&format!("Ra{a}"), n)))
+        .collect();
     let P2v = md.full("P2", n, n);
     let P3v = md.full("P3", n, n);
     let epsv = md.scalar("eps");
@@ -326,6 +430,7 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     let un = Unknowns {
         P: Pv.expr(), S: Sv.expr(), R: Rv.expr(),
         terms: tv.iter().map(|(a, b, c)| (a.expr(), b.expr(), c.expr())).collect(),
+        anchors: av.iter().map(|(a, b)| (a.expr(), b.expr())).collect(),
         P2: P2v.expr(), P3: P3v.expr(), eps: epsv.expr(),
         nu: nuv.iter().map(Var::expr).collect(), gamma: gv.iter().map(Var::expr).collect(),
     };
@@ -333,6 +438,10 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     md.neg_def(psi(lp, alpha, rel * DESIGN_FACTOR, &un), tiny);
     for e in [&un.S, &un.R] {
         md.pos_def(e.clone(), tiny);
+    }
+    for (Sa, Ra) in &un.anchors {
+        md.pos_def(Sa.clone(), tiny);
+        md.pos_def(Ra.clone(), tiny);
     }
     for (Sj, Rj, S12) in &un.terms {
         md.pos_def(Sj.clone(), tiny);
@@ -385,6 +494,7 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
         alpha,
         P: sback(symv(&Pv)), S: sback(symv(&Sv)), R: sback(symv(&Rv)),
         terms: tv.iter().map(|(a, b, c)| (sback(symv(a)), sback(symv(b)), back(v(c)))).collect(),
+        anchors: av.iter().map(|(a, b)| (sback(symv(a)), sback(symv(b)))).collect(),
         P2: back(v(&P2v)), P3: back(v(&P3v)), eps: sol.scalar(&epsv),
         nu: nuv.iter().map(|x| sol.scalar(x)).collect(),
         gamma: gv.iter().map(|x| sol.scalar(x)).collect(),
@@ -411,6 +521,7 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
         alpha,
         P: rows(&cert.P), S: rows(&cert.S), R: rows(&cert.R),
         delay_terms: cert.terms.iter().map(|(a, b, c)| [rows(a), rows(b), rows(c)]).collect(),
+        anchor_terms: cert.anchors.iter().map(|(a, b)| [rows(a), rows(b)]).collect(),
         P2: rows(&cert.P2), P3: rows(&cert.P3),
         epsilon: cert.eps, nu: cert.nu.clone(), gamma: cert.gamma.clone(),
         relative_margin: rel, margin_found: rho,
@@ -460,7 +571,7 @@ fn transformed(lp: &Loop, T: &DMatrix<f64>, Ti: &DMatrix<f64>) -> Loop {
         A: sim(&lp.A),
         A1: sim(&lp.A1),
         tau: lp.tau,
-        delayed: lp.delayed.iter().map(|d| Delayed { A: sim(&d.A), h: d.h }).collect(),
+        delayed: lp.delayed.iter().map(|d| Delayed { A: sim(&d.A), h: d.h, lower: d.lower }).collect(),
         G: Ti * &lp.G,
         L: &lp.L * T,
         uncertain: lp.uncertain.iter().map(|u| Uncertain { D: Ti * &u.D, E: u.E.iter().map(|e| e.as_ref().map(|e| e * T)).collect() }).collect(),
@@ -476,6 +587,8 @@ pub struct Certificate {
     pub S: DMatrix<f64>,
     pub R: DMatrix<f64>,
     pub terms: Vec<(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>)>,
+    /// `(Sₐ, Rₐ)` per own anchor (see [`Delayed`]).
+    pub anchors: Vec<(DMatrix<f64>, DMatrix<f64>)>,
     pub P2: DMatrix<f64>,
     pub P3: DMatrix<f64>,
     pub eps: f64,
@@ -494,11 +607,12 @@ pub fn verify(lp: &Loop, c: &Certificate, rel: f64) -> Result<Option<f64>> {
     let un = Unknowns {
         P: k(&c.P), S: k(&c.S), R: k(&c.R),
         terms: c.terms.iter().map(|(a, b, s)| (k(a), k(b), k(s))).collect(),
+        anchors: c.anchors.iter().map(|(a, b)| (k(a), k(b))).collect(),
         P2: k(&c.P2), P3: k(&c.P3), eps: Expr::identity(1, c.eps),
         nu: c.nu.iter().map(|&v| Expr::identity(1, v)).collect(),
         gamma: c.gamma.iter().map(|&v| Expr::identity(1, v)).collect(),
     };
-    if c.terms.len() != lp.delayed.len() || c.nu.len() != lp.uncertain.len() || c.gamma.len() != lp.disturbances.len() {
+    if c.terms.len() != lp.delayed.len() || c.anchors.len() != own_anchors(lp).len() || c.nu.len() != lp.uncertain.len() || c.gamma.len() != lp.disturbances.len() {
         return Err(Error::invalid("certificate", "does not match the loop's terms"));
     }
     if !(c.eps >= 0.0) || c.nu.iter().chain(&c.gamma).any(|v| !(*v >= 0.0)) {
@@ -512,7 +626,7 @@ pub fn verify(lp: &Loop, c: &Certificate, rel: f64) -> Result<Option<f64>> {
     let Some(ch) = c.P.clone().cholesky() else { return Ok(None) };
     let Some(Linv) = ch.l().try_inverse() else { return Ok(None) };
     let size = M.nrows();
-    let nb = 3 + 2 * lp.delayed.len();
+    let nb = Layout::of(lp).states(lp);
     let mut T = DMatrix::zeros(size, size);
     for b in 0..nb {
         T.view_mut((b * n, b * n), (n, n)).copy_from(&Linv);
@@ -543,6 +657,9 @@ pub fn verify(lp: &Loop, c: &Certificate, rel: f64) -> Result<Option<f64>> {
     let mut ok = rho >= rel && rho > 0.0;
     let pd = |M: &DMatrix<f64>| min_eig(&sym(M)) > 0.0;
     ok &= pd(&c.P) && pd(&c.S) && pd(&c.R);
+    for (Sa, Ra) in &c.anchors {
+        ok &= pd(Sa) && pd(Ra);
+    }
     for (Sj, Rj, S12) in &c.terms {
         ok &= pd(Sj) && pd(Rj);
         let mut C = DMatrix::zeros(2 * n, 2 * n);
@@ -610,7 +727,7 @@ pub fn gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, disturba
     if u.DB.ncols() > 0 {
         uncertain.push(Uncertain { D: u.DB.clone(), E: vec![None, Some(&u.EB * F)] });
     }
-    let lp = Loop { A, A1: sys.A1.clone(), tau: sys.tau, delayed: vec![Delayed { A: BF, h }], G: sys.G.clone(), L: sys.L.clone(), uncertain, disturbances };
+    let lp = Loop { A, A1: sys.A1.clone(), tau: sys.tau, delayed: vec![Delayed::upto(BF, h)], G: sys.G.clone(), L: sys.L.clone(), uncertain, disturbances };
     lp.check()?;
     Ok(lp)
 }
@@ -660,11 +777,7 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
     if !(omega.is_finite() && omega > 0.0) {
         return Err(Error::invalid("omega", "must be finite and > 0"));
     }
-    for (field, v, pos) in [("period", s.period, true), ("jitter", s.jitter, false), ("measurement", s.measurement, false), ("output", s.output, false)] {
-        if !(v.is_finite() && (v > 0.0 || (!pos && v == 0.0))) {
-            return Err(Error::invalid(field, if pos { "must be finite and > 0" } else { "must be finite and >= 0" }));
-        }
-    }
+    check_sampling(&s)?;
     let p = positions.len();
     let nz = n + p;
     let mut Cp = DMatrix::zeros(p, n);
@@ -691,14 +804,14 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
     let full = s.period + s.jitter;
     let out_x = top(&(&sys.B * &Ky * &Cp), nz, nz, 0, 0);
     let out_xi = top(&(-(&sys.B * &Kx)), nz, nz, 0, n);
-    let input = Delayed { A: top(&(&Cp * omega), nz, nz, n, 0), h: s.measurement + full };
+    let input = Delayed::upto(top(&(&Cp * omega), nz, nz, n, 0), s.measurement + full);
     // the law's two terms come from one sample: one delay on z when the measurement is not
     // delayed, the x-part delayed by d_m more otherwise
     let shared = s.measurement == 0.0;
     let delayed = if shared {
-        vec![Delayed { A: &out_x + &out_xi, h: s.output + full }, input]
+        vec![Delayed::upto(&out_x + &out_xi, s.output + full), input]
     } else {
-        vec![Delayed { A: out_x, h: s.measurement + s.output + full }, Delayed { A: out_xi, h: s.output + full }, input]
+        vec![Delayed::upto(out_x, s.measurement + s.output + full), Delayed::upto(out_xi, s.output + full), input]
     };
     let u = &sys.uncertainty;
     let mut uncertain = Vec::new();
@@ -722,14 +835,154 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
     Ok(lp)
 }
 
-/// The spectral abscissa of the loop's linear part with every loop delay constant at `0`, half
-/// its bound and its bound (the plant's at `τ`): a necessary condition that a certificate implies
+/// A discrete observer in the current-estimator form of [`crate::estimator`]:
+/// `x̂ₖ = (I − KC)(Φ x̂ₖ₋₁ + Γ uₖ₋₁ + Γ_d x̂ₖ₋₁₋d) + K yₖ`, `yₖ = C x(tₖ − d_m)`.
+#[derive(Debug, Clone)]
+pub struct Observer {
+    pub Phi: DMatrix<f64>,
+    pub Gamma: DMatrix<f64>,
+    pub Gd: DMatrix<f64>,
+    pub C: DMatrix<f64>,
+    pub K: DMatrix<f64>,
+    /// `d`, control periods.
+    pub delay: usize,
+}
+
+/// The loop of plant (1) through the observer `ob` (the Kalman filter of the scenarios), the law
+/// `uₖ = F x̂ₖ` held from `tₖ + ℓ + d_a` on, augmented with the observer's state (`z = [x; ξ]`,
+/// derived in `docs/loop-analysis.md`). With `x̄ₖ = x̂ₖ − K yₖ` the observer is the proper map
+/// `x̄ₖ = Φₑ x̄ₖ₋₁ + (I − KC)(Φ K yₖ₋₁ + Γ uₖ₋₁ + Γ_d (x̄ₖ₋₁₋d + K yₖ₋₁₋d))`, `Φₑ = (I − KC)Φ`,
+/// which is exactly the zero-order-hold equivalent, at the period `T`, of
+/// `ξ̇ = M ξ + W⁻¹(I − KC)(Φ K y_h + Γ u_h + Γ_d (ξ + K y)_{h,d})` with `M = log(Φₑ)/T` and
+/// `W = ∫₀ᵀ e^{Ms} ds = M⁻¹(Φₑ − I)`: `ξ(tₖ) = x̄ₖ`. The held signals are delays: the last sample
+/// `≤ T + j` back (`+ d_m` for the measured part), the observer's delayed term in
+/// `[dT − j, dT + T + j]` (an interval delay), the law's output `≤ ℓ + d_a + T + j`. An observer
+/// whose error map has a real eigenvalue `≤ 0` has no real logarithm, hence no such equivalent:
+/// an error naming it.
+pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observer, s: Sampling, disturbances: Vec<Disturbance>) -> Result<Loop> {
+    let (n, m) = (sys.nstates(), sys.ninputs());
+    check_gain(sys, F)?;
+    check_sampling(&s)?;
+    let p = ob.C.nrows();
+    for (field, M, r, c) in [("Phi", &ob.Phi, n, n), ("Gamma", &ob.Gamma, n, m), ("Gd", &ob.Gd, n, n), ("C", &ob.C, p, n), ("K", &ob.K, n, p)] {
+        if M.shape() != (r, c) {
+            return Err(Error::Dimension { field: field.into(), expected: format!("{r} x {c}"), got: format!("{} x {}", M.nrows(), M.ncols()) });
+        }
+        if !all_finite(M) {
+            return Err(Error::NonFinite { field: field.into() });
+        }
+    }
+    if p == 0 {
+        return Err(Error::invalid("C", "must have at least one row"));
+    }
+    let T = s.period;
+    let I = DMatrix::<f64>::identity(n, n);
+    // d = 0: the delayed term is the last estimate itself
+    let (Phi, Gd) = if ob.delay == 0 { (&ob.Phi + &ob.Gd, DMatrix::zeros(n, n)) } else { (ob.Phi.clone(), ob.Gd.clone()) };
+    let E = &I - &ob.K * &ob.C;
+    let Phie = &E * &Phi;
+    let logm = crate::linalg::logm(&Phie).ok_or_else(|| {
+        Error::invalid("K", "the observer's error map (I - KC) Phi has a real eigenvalue <= 0: no continuous-time equivalent, no certificate of this loop")
+    })?;
+    let M = logm / T;
+    let Winv = (&Phie - &I)
+        .try_inverse()
+        .map(|X| X * &M)
+        .ok_or_else(|| Error::invalid("K", "the observer's error map (I - KC) Phi has an eigenvalue 1 (an undetected mode)"))?;
+    let Jy = &Winv * &E * &Phi * &ob.K;
+    let Ju = &Winv * &E * &ob.Gamma;
+    let Jdx = &Winv * &E * &Gd;
+    let Jdy = &Jdx * &ob.K;
+    let nz = 2 * n;
+    let place = |blocks: &[(&DMatrix<f64>, usize, usize)], rows: usize, cols: usize| {
+        let mut Z = DMatrix::zeros(rows, cols);
+        for (M, r0, c0) in blocks {
+            Z.view_mut((*r0, *c0), M.shape()).copy_from(M);
+        }
+        Z
+    };
+    let C = &ob.C;
+    let FKC = F * &ob.K * C;
+    let full = T + s.jitter;
+    let dT = ob.delay as f64 * T;
+    let lower = |extra: f64| (dT + extra - s.jitter).max(0.0);
+    // the law: u = F ξ(t − h_u) + F K C x(t − h_u − d_m); the observer's inputs at the last
+    // sample (y and the law's u), and at the sample d periods before it
+    let u_x = place(&[(&(&sys.B * &FKC), 0, 0)], nz, nz);
+    let u_xi = place(&[(&(&sys.B * F), 0, n)], nz, nz);
+    let e_x = place(&[(&((&Jy + &Ju * F * &ob.K) * C), n, 0)], nz, nz);
+    let e_xi = place(&[(&(&Ju * F), n, n)], nz, nz);
+    let d_x = place(&[(&(&Jdy * C), n, 0)], nz, nz);
+    let d_xi = place(&[(&Jdx, n, n)], nz, nz);
+    let shared = s.measurement == 0.0;
+    let mut delayed = Vec::new();
+    let mut law = Vec::new(); // indices of the law's terms, for ΔB
+    if shared {
+        law.push((delayed.len(), FKC.clone(), F.clone()));
+        delayed.push(Delayed::upto(&u_x + &u_xi, s.output + full));
+        delayed.push(Delayed::upto(&e_x + &e_xi, full));
+        if ob.delay > 0 {
+            delayed.push(Delayed::within(&d_x + &d_xi, lower(0.0), dT + full));
+        }
+    } else {
+        law.push((delayed.len(), FKC.clone(), DMatrix::zeros(m, n)));
+        delayed.push(Delayed::upto(u_x, s.measurement + s.output + full));
+        law.push((delayed.len(), DMatrix::zeros(m, n), F.clone()));
+        delayed.push(Delayed::upto(u_xi, s.output + full));
+        delayed.push(Delayed::upto(e_x, s.measurement + full));
+        delayed.push(Delayed::upto(e_xi, full));
+        if ob.delay > 0 {
+            delayed.push(Delayed::within(d_x, lower(s.measurement), dT + s.measurement + full));
+            delayed.push(Delayed::within(d_xi, lower(0.0), dT + full));
+        }
+    }
+    let u = &sys.uncertainty;
+    let mut uncertain = Vec::new();
+    if u.DA.ncols() > 0 {
+        let mut Es = vec![None; delayed.len() + 1];
+        Es[0] = Some(place(&[(&u.EA, 0, 0)], u.EA.nrows(), nz));
+        uncertain.push(Uncertain { D: place(&[(&u.DA, 0, 0)], nz, u.DA.ncols()), E: Es });
+    }
+    if u.DB.ncols() > 0 {
+        let l = u.EB.nrows();
+        let mut Es = vec![None; delayed.len() + 1];
+        for (j, Kx, Kxi) in &law {
+            Es[j + 1] = Some(place(&[(&(&u.EB * Kx), 0, 0), (&(&u.EB * Kxi), 0, n)], l, nz));
+        }
+        uncertain.push(Uncertain { D: place(&[(&u.DB, 0, 0)], nz, u.DB.ncols()), E: Es });
+    }
+    let disturbances = disturbances.into_iter().map(|w| Disturbance { B: place(&[(&w.B, 0, 0)], nz, w.B.ncols()), bound: w.bound }).collect();
+    let lp = Loop {
+        A: place(&[(&sys.A, 0, 0), (&M, n, n)], nz, nz),
+        A1: place(&[(&sys.A1, 0, 0)], nz, nz),
+        tau: sys.tau,
+        delayed,
+        G: place(&[(&sys.G, 0, 0)], nz, sys.G.ncols()),
+        L: place(&[(&sys.L, 0, 0)], sys.L.nrows(), nz),
+        uncertain,
+        disturbances,
+    };
+    lp.check()?;
+    Ok(lp)
+}
+
+fn check_sampling(s: &Sampling) -> Result<()> {
+    for (field, v, pos) in [("period", s.period, true), ("jitter", s.jitter, false), ("measurement", s.measurement, false), ("output", s.output, false)] {
+        if !(v.is_finite() && (v > 0.0 || (!pos && v == 0.0))) {
+            return Err(Error::invalid(field, if pos { "must be finite and > 0" } else { "must be finite and >= 0" }));
+        }
+    }
+    Ok(())
+}
+
+/// The spectral abscissa of the loop's linear part with every loop delay constant at its lower
+/// end, the middle of its interval and its bound (the plant's at `τ`): a necessary condition that a certificate implies
 /// (it covers every constant delay within the bounds), checked independently of the LMI by
 /// collocation ([`crate::spectrum::spectrum_multi`]).
 pub fn spectral_check(lp: &Loop) -> [f64; 3] {
     [0.0, 0.5, 1.0].map(|f| {
         let mut d: Vec<(DMatrix<f64>, f64)> = vec![(lp.A1.clone(), lp.tau)];
-        d.extend(lp.delayed.iter().map(|x| (x.A.clone(), f * x.h)));
+        d.extend(lp.delayed.iter().map(|x| (x.A.clone(), x.lower + f * (x.h - x.lower))));
         crate::spectrum::spectrum_multi(&lp.A, &d, crate::spectrum::DEFAULT_NODES).abscissa
     })
 }

@@ -307,3 +307,78 @@ pub fn to_rows(X: &DMatrix<f64>) -> Vec<Vec<f64>> {
         .collect()
 }
 
+
+/// `‖X‖₁`, the largest column sum of magnitudes.
+fn norm1(X: &DMatrix<f64>) -> f64 {
+    X.column_iter().map(|c| c.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max)
+}
+
+/// `e^X` by scaling and squaring with a Taylor polynomial (`‖X/2ˢ‖₁ ≤ 1/2`, 18 terms: a
+/// truncation below `10⁻¹⁹` relative), for the small matrices of the loop analysis.
+pub fn expm(X: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = X.nrows();
+    let nrm = norm1(X);
+    let s = if nrm > 0.5 { (nrm / 0.5).log2().ceil() as i32 } else { 0 };
+    let Y = X / 2f64.powi(s);
+    let mut term = DMatrix::<f64>::identity(n, n);
+    let mut sum = term.clone();
+    for k in 1..=18 {
+        term = &term * &Y / k as f64;
+        sum += &term;
+    }
+    for _ in 0..s {
+        sum = &sum * &sum;
+    }
+    sum
+}
+
+/// The principal real logarithm of `X` (`e^{log X} = X`, eigenvalues of `log X` with imaginary
+/// parts in `(−π, π)`), by inverse scaling and squaring (Kenney and Laub, "Condition estimates
+/// for matrix functions", SIAM J. Matrix Anal. Appl. 10, 1989): square roots by the
+/// Denman–Beavers iteration until `‖X^{1/2ᵏ} − I‖₁ ≤ 0.1`, the series of `log(I + E)` there, times
+/// `2ᵏ`. `None` where no real logarithm exists (an eigenvalue on the closed negative real axis) or
+/// the result does not reproduce `X` (`‖e^{log X} − X‖₁ > 10⁻¹⁰ ‖X‖₁`).
+pub fn logm(X: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = X.nrows();
+    if n == 0 || X.ncols() != n || !all_finite(X) {
+        return None;
+    }
+    let ev = complex_eigenvalues(X.clone())?;
+    let scale = ev.iter().map(|z| z.norm()).fold(0.0, f64::max);
+    if ev.iter().any(|z| z.re <= 0.0 && z.im.abs() <= 1e-12 * scale.max(f64::MIN_POSITIVE)) {
+        return None;
+    }
+    let I = DMatrix::<f64>::identity(n, n);
+    let mut Y = X.clone();
+    let mut k = 0;
+    while norm1(&(&Y - &I)) > 0.1 {
+        if k == 64 {
+            return None;
+        }
+        // Denman–Beavers: Yᵢ → X^{1/2}, Zᵢ → X^{−1/2}
+        let mut Z = I.clone();
+        for _ in 0..100 {
+            let Yi = Y.clone().try_inverse()?;
+            let Zi = Z.clone().try_inverse()?;
+            let Yn = (&Y + &Zi) * 0.5;
+            Z = (&Z + &Yi) * 0.5;
+            let step = norm1(&(&Yn - &Y));
+            Y = Yn;
+            if step <= 1e-15 * norm1(&Y) {
+                break;
+            }
+        }
+        k += 1;
+    }
+    // log(I + E) = Σ (−1)^{j+1} Eʲ / j, ‖E‖₁ ≤ 0.1: 0.1⁴⁰/40 is far below the round-off
+    let E = &Y - &I;
+    let mut pow = E.clone();
+    let mut L = E.clone();
+    for j in 2..=40 {
+        pow = &pow * &E;
+        let sign = if j % 2 == 0 { -1.0 } else { 1.0 };
+        L += &pow * (sign / j as f64);
+    }
+    let L = L * 2f64.powi(k);
+    (all_finite(&L) && norm1(&(expm(&L) - X)) <= 1e-10 * norm1(X)).then_some(L)
+}

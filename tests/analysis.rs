@@ -6,7 +6,7 @@
 mod common;
 
 use nalgebra::DMatrix;
-use riplmi::analysis::{DEFAULT_ANALYSIS_MARGIN, certify, filtered_loop, gain_loop, max_delay, verify, Certificate, Delayed, Disturbance, Goal, Loop, Sampling};
+use riplmi::analysis::{DEFAULT_ANALYSIS_MARGIN, certify, filtered_loop, gain_loop, max_delay, verify, Certificate, Delayed, Disturbance, Goal, Loop, Observer, Sampling};
 use riplmi::certificate::loop_abscissa;
 use riplmi::lmi::SolverSettings;
 use riplmi::synthesis::{synthesize, Method, Status, SynthesisSettings};
@@ -22,7 +22,7 @@ fn m1(v: f64) -> DMatrix<f64> {
 fn scalar(a: f64, k: f64, h: f64) -> Loop {
     Loop {
         A: m1(a), A1: m1(0.0), tau: 0.0,
-        delayed: vec![Delayed { A: m1(-k), h }],
+        delayed: vec![Delayed::upto(m1(-k), h)],
         G: DMatrix::zeros(1, 0), L: DMatrix::zeros(0, 1), uncertain: vec![], disturbances: vec![],
     }
 }
@@ -171,6 +171,7 @@ fn verification_rejects_a_tampered_certificate() {
     let good = Certificate {
         alpha: 0.0, P: mat(&c.P), S: mat(&c.S), R: mat(&c.R),
         terms: c.delay_terms.iter().map(|[a, b, s]| (mat(a), mat(b), mat(s))).collect(),
+        anchors: c.anchor_terms.iter().map(|[a, b]| (mat(a), mat(b))).collect(),
         P2: mat(&c.P2), P3: mat(&c.P3), eps: c.epsilon, nu: c.nu.clone(), gamma: c.gamma.clone(),
     };
     assert!(verify(&lp, &good, REL).unwrap().is_some());
@@ -232,4 +233,140 @@ fn preconditioning_lets_a_fast_filter_loop_be_solved() {
     let lp = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 50.0, s, vec![]).unwrap();
     let c = certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().expect("certified");
     assert!(c.margin_found >= REL);
+}
+
+#[test]
+fn an_interval_delay_is_certified_beyond_what_its_upper_bound_alone_allows() {
+    // ż = −z(t − h(t)): with h(t) ∈ [0, b] a certificate stops below the 3/2 of time-varying
+    // delays; with h(t) ∈ [1, b] the lower end is used and b goes further, and never past π/2,
+    // where the constant delay b itself is unstable
+    let (b0, _) = max_delay(|b| scalar(0.0, 1.0, b), 3.0, 1e-3, REL, solver()).unwrap().unwrap();
+    let interval = |w: f64| Loop { delayed: vec![Delayed::within(m1(-1.0), 1.0, 1.0 + w)], ..scalar(0.0, 1.0, 0.0) };
+    let (w, c) = max_delay(interval, 1.0, 1e-3, REL, solver()).unwrap().expect("the constant delay 1 is certified");
+    let b1 = 1.0 + w;
+    assert!(b1 < std::f64::consts::FRAC_PI_2, "certified [1, {b1}], past pi/2");
+    assert!(b1 > b0 + 0.02, "the interval [1, {b1}] certifies no more than [0, {b0}]");
+    assert_eq!(c.anchor_terms.len(), 1, "the lower end 1 has a segment of its own");
+}
+
+#[test]
+fn an_interval_delay_beside_the_plant_delay_is_chained_to_it() {
+    // ż = −½ z(t − τ) − ½ z(t − h(t)), τ = 1: at h = τ this is ż = −z(t − 1), stable; an interval
+    // [τ, τ + w] starts at the plant's own block, and one that starts a hair before τ (an
+    // observer's model delay rounded to its period) keeps its segment chained to τ's, so the two
+    // certify about the same width; each certified width has a stable constant-delay loop
+    let plant = |lower: f64, w: f64| Loop {
+        A: m1(0.0), A1: m1(-0.5), tau: 1.0,
+        delayed: vec![Delayed::within(m1(-0.5), lower, 1.0 + w)],
+        G: DMatrix::zeros(1, 0), L: DMatrix::zeros(0, 1), uncertain: vec![], disturbances: vec![],
+    };
+    let (w_tau, c) = max_delay(|w| plant(1.0, w), 1.0, 1e-3, REL, solver()).unwrap().expect("certified at h = tau");
+    assert!(w_tau > 0.05, "only [tau, tau + {w_tau}]");
+    assert!(c.anchor_terms.is_empty(), "lower = tau uses the plant's block");
+    let (w_near, c) = max_delay(|w| plant(1.0 - 1e-4, w), 1.0, 1e-3, REL, solver()).unwrap().expect("certified near tau");
+    assert_eq!(c.anchor_terms.len(), 1);
+    assert!((w_near - w_tau).abs() < 0.05 * w_tau, "a lower end 1e-4 below tau: width {w_near} against {w_tau}");
+    for (lower, w) in [(1.0, w_tau), (1.0 - 1e-4, w_near)] {
+        for a in riplmi::analysis::spectral_check(&plant(lower, w)) {
+            assert!(a < 0.0, "certified [{lower}, {}] has a constant delay with abscissa {a}", 1.0 + w);
+        }
+    }
+}
+
+/// `ẍ = 9x − ½ẋ + u` (an upright pendulum), its position measured; the gain places `A + BF` at
+/// −3, −3.
+fn upright() -> (System, DMatrix<f64>) {
+    let (mut s, _) = pendulum();
+    s.A = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 9.0, -0.5]);
+    s.B = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+    s.C = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+    (s, DMatrix::from_row_slice(1, 2, &[-18.0, -5.5]))
+}
+
+/// The observer of `sys` at period `T`: `Φ, Γ` the exact zero-order-hold model, gain `K`.
+fn observer_of(sys: &System, T: f64, K: &[f64], Gd: DMatrix<f64>, delay: usize) -> Observer {
+    let n = sys.nstates();
+    let mut M = DMatrix::zeros(n + 1, n + 1);
+    M.view_mut((0, 0), (n, n)).copy_from(&sys.A);
+    M.view_mut((0, n), (n, 1)).copy_from(&sys.B);
+    let E = riplmi::linalg::expm(&(M * T));
+    Observer { Phi: E.view((0, 0), (n, n)).into_owned(), Gamma: E.view((0, n), (n, 1)).into_owned(), Gd, C: sys.C.clone(),
+               K: DMatrix::from_column_slice(n, 1, K), delay }
+}
+
+fn nominal(T: f64) -> Sampling {
+    Sampling { period: T, jitter: 0.0, measurement: 0.0, output: 0.0 }
+}
+
+#[test]
+fn the_observer_loop_is_exactly_the_sampled_loop_over_a_period() {
+    // held over [tₖ, tₖ₊₁) (no latency): the law's and the observer's inputs are the samples zₖ,
+    // the observer's delayed term the sample z_{k−d}; integrating the continuous loop over one
+    // period must give the discrete recursion of the estimator and the ZOH plant, to round-off
+    let (sys, F) = upright();
+    let T = 0.01;
+    let Gd = DMatrix::from_row_slice(2, 2, &[0.01, 0.02, -0.03, 0.04]);
+    let ob = observer_of(&sys, T, &[0.2, 1.0], Gd.clone(), 3);
+    let lp = riplmi::analysis::observer_loop(&sys, &F, &ob, nominal(T), vec![]).unwrap();
+    assert_eq!(lp.delayed.len(), 3);
+    assert!((lp.delayed[2].lower - 3.0 * T).abs() < 1e-15 && (lp.delayed[2].h - 4.0 * T).abs() < 1e-15);
+    let nz = 4;
+    let mut big = DMatrix::zeros(3 * nz, 3 * nz);
+    big.view_mut((0, 0), (nz, nz)).copy_from(&lp.A);
+    big.view_mut((0, nz), (nz, nz)).copy_from(&(&lp.delayed[0].A + &lp.delayed[1].A));
+    big.view_mut((0, 2 * nz), (nz, nz)).copy_from(&lp.delayed[2].A);
+    let X = riplmi::linalg::expm(&(big * T));
+    let now = X.view((0, 0), (nz, nz)) + X.view((0, nz), (nz, nz));
+    let del = X.view((0, 2 * nz), (nz, nz)).into_owned();
+    // the discrete loop on [xₖ; x̄ₖ], x̄ₖ = x̂ₖ − K yₖ
+    let (Phi, Gam, K, C) = (&ob.Phi, &ob.Gamma, &ob.K, &ob.C);
+    let E = DMatrix::<f64>::identity(2, 2) - K * C;
+    let mut d_now = DMatrix::zeros(nz, nz);
+    d_now.view_mut((0, 0), (2, 2)).copy_from(&(Phi + Gam * &F * K * C));
+    d_now.view_mut((0, 2), (2, 2)).copy_from(&(Gam * &F));
+    d_now.view_mut((2, 0), (2, 2)).copy_from(&(&E * Phi * K * C + &E * Gam * &F * K * C));
+    d_now.view_mut((2, 2), (2, 2)).copy_from(&(&E * Phi + &E * Gam * &F));
+    let mut d_del = DMatrix::zeros(nz, nz);
+    d_del.view_mut((2, 0), (2, 2)).copy_from(&(&E * &Gd * K * C));
+    d_del.view_mut((2, 2), (2, 2)).copy_from(&(&E * &Gd));
+    // the logarithm is accurate to about 1e-13 here; the products and the exponential add a few ulps
+    let err_now = (&now - &d_now).norm() / d_now.norm();
+    let err_del = (&del - &d_del).norm() / d_now.norm();
+    assert!(err_now < 1e-10 && err_del < 1e-10, "continuous equivalent off by {err_now:e}, {err_del:e}");
+}
+
+#[test]
+fn the_observer_loop_is_certified_only_where_the_sampled_loop_is_stable() {
+    let (sys, F) = upright();
+    // T = 10 ms: the sampled loop's spectral radius is e^{−0.03}; certified
+    let ob = observer_of(&sys, 0.01, &[0.2, 1.0], DMatrix::zeros(2, 2), 0);
+    let lp = riplmi::analysis::observer_loop(&sys, &F, &ob, nominal(0.01), vec![]).unwrap();
+    assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().is_some(), "the stable sampled loop is not certified");
+    // T = 150 ms with the same gain K: the observer's error map has the eigenvalue 1.049, the
+    // sampled loop diverges; no certificate may exist
+    let ob = observer_of(&sys, 0.15, &[0.2, 1.0], DMatrix::zeros(2, 2), 0);
+    let E = DMatrix::<f64>::identity(2, 2) - &ob.K * &ob.C;
+    let rho = riplmi::linalg::complex_eigenvalues(&E * &ob.Phi).unwrap().iter().map(|z| z.norm()).fold(0.0, f64::max);
+    assert!(rho > 1.0);
+    let lp = riplmi::analysis::observer_loop(&sys, &F, &ob, nominal(0.15), vec![]).unwrap();
+    assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().is_none(), "a diverging sampled loop was certified");
+}
+
+#[test]
+fn an_observer_without_a_continuous_equivalent_is_refused_by_name() {
+    let (sys, F) = upright();
+    // K = [1.5, 0]: (I − KC)Φ has the eigenvalue ≈ −0.5 (the position estimate overshoots)
+    let ob = observer_of(&sys, 0.01, &[1.5, 0.0], DMatrix::zeros(2, 2), 0);
+    let e = riplmi::analysis::observer_loop(&sys, &F, &ob, nominal(0.01), vec![]).unwrap_err().to_string();
+    assert!(e.contains("K") && e.contains("real eigenvalue"), "{e}");
+    let mut bad = observer_of(&sys, 0.01, &[0.2, 1.0], DMatrix::zeros(2, 2), 0);
+    bad.Gd = DMatrix::zeros(3, 3);
+    let e = riplmi::analysis::observer_loop(&sys, &F, &bad, nominal(0.01), vec![]).unwrap_err().to_string();
+    assert!(e.contains("Gd"), "{e}");
+    let ok = observer_of(&sys, 0.01, &[0.2, 1.0], DMatrix::zeros(2, 2), 0);
+    let e = riplmi::analysis::observer_loop(&sys, &F, &ok, Sampling { period: -1.0, ..nominal(0.01) }, vec![]).unwrap_err().to_string();
+    assert!(e.contains("period"), "{e}");
+    let mut lp = scalar(0.0, 1.0, 0.5);
+    lp.delayed[0].lower = 0.7;
+    assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap_err().to_string().contains("delayed[0].lower"));
 }

@@ -243,6 +243,11 @@ def _instances():
     rk["version"] = Kind("int", rk["version"])  # a signed int: -1 is of the right type
     dt = s.tau / 10
     eye, z = np.eye(n), np.zeros((n, n))
+    # an observer of the 4-state system (a small gain on the two measured positions: a real
+    # logarithm of its error map exists)
+    Cm = np.zeros((2, n))
+    Cm[0, 0] = Cm[1, 2] = 1.0
+    observer = (np.eye(n) + 0.002 * s.A, 0.002 * s.B, np.zeros((n, n)), Cm, 0.1 * Cm.T, 0, 0.002, 0.0, 0.0, 0.001)
     objects = {"System": s, "Synthesis": _native.synthesize(s, "di"), "Controller": c, "Estimator": est4, "Rollout": ro}
     valid = {
         "System.builtin": dict(name="example-a", uncertainty_scale=1.0, lipschitz=1.0, tau=s.tau),
@@ -274,7 +279,10 @@ def _instances():
                                dd_deltas=[0.5], max_iter=50, tol=1e-7),
         "loop_abscissa": dict(system=s, F=F, h=0.001),
         "cancel": dict(on=False),
-        "loop_margin": dict(system=s, F=F, filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), upper=0.01, resolution=0.005, relative_margin=1e-3),
+        "loop_margin": dict(system=s, F=F, filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer, upper=0.01,
+                            resolution=0.005, relative_margin=1e-3),
+        "loop_certified": dict(system=s, F=F, filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer, h=0.001,
+                               relative_margin=1e-3),
         "loop_ultimate_bound": dict(system=s, F=F, h=0.001, disturbances=[(np.ones((n, 1)), 0.1)], index=0,
                                     alphas=[0.5], region=[1.0] * n, relative_margin=1e-3),
         "closed_loop_abscissa": dict(system=s, F=F),
@@ -390,6 +398,16 @@ def _kind(v):
     raise AssertionError(f"no kind for {v!r}")
 
 
+#: Keyword arguments that exclude each other: a valid call gives one of each group, and a wrong
+#: value of one is tried with the others left out.
+EXCLUSIVE = {"loop_margin": ("filtered", "observer"), "loop_certified": ("filtered", "observer")}
+
+
+def _without_rivals(name, kw, keep):
+    group = EXCLUSIVE.get(name, ())
+    return {k: v for k, v in kw.items() if k not in group or k == keep}
+
+
 def _plain(kw):
     return {k: (v.value if isinstance(v, Kind) else v) for k, v in kw.items()}
 
@@ -405,7 +423,7 @@ def test_every_native_parameter_has_a_valid_value(native_api):
     # the API of the issue is all there (the introspection finds it)
     for want in ["System.builtin", "System.from_toml", "System.from_matrices", "Controller", "Estimator.state",
                  "Estimator.difference", "Estimator.observer", "Estimator.wrapping", "Rollout", "run_rollouts",
-                 "synthesize", "max_loop_delay", "loop_abscissa", "loop_margin", "loop_ultimate_bound", "spectral_abscissa", "spectral_abscissa_multi",
+                 "synthesize", "max_loop_delay", "loop_abscissa", "loop_margin", "loop_certified", "loop_ultimate_bound", "spectral_abscissa", "spectral_abscissa_multi",
                  "simulate", "closed_loop_abscissa", "control_quality", "printed", "Controller.step",
                  "Controller.step_into", "Controller.step_batch", "Controller.mode", "System.f",
                  "System.lipschitz_check", "parse_gain", "limit"]:
@@ -415,7 +433,9 @@ def test_every_native_parameter_has_a_valid_value(native_api):
             continue  # the classes made by factories (below)
         missing = [p.name for p in params if p.name not in valid.get(name, {})]
         assert not missing, f"add valid values of {name}({', '.join(missing)}) to VALID in _instances"
-        f(**_plain(valid.get(name, {})))  # valid together: the errors below are the wrong argument's
+        group = EXCLUSIVE.get(name, (None,))
+        for keep in group:  # valid together: the errors below are the wrong argument's
+            f(**_plain(_without_rivals(name, valid.get(name, {}), keep)))
 
 
 def test_the_native_classes_made_by_factories_refuse_a_direct_call(native_api):
@@ -436,7 +456,7 @@ def test_every_native_parameter_refuses_a_wrong_type_with_a_one_line_error_namin
             good = valid[name][p.name]
             for bad in _wrong_values(_kind(good), good.value if isinstance(good, Kind) else good,
                                      p.default is p.empty):
-                kw = {**_plain(valid[name]), p.name: bad}
+                kw = {**_plain(_without_rivals(name, valid[name], p.name if p.name in EXCLUSIVE.get(name, ()) else EXCLUSIVE.get(name, (None,))[0])), p.name: bad}
                 try:
                     f(**kw)
                 except RiplmiError as e:

@@ -378,9 +378,19 @@ def _loop_certificate_line(r) -> str:
     if c["loop"] is None:
         return "certificate of the loop: none for this gain (the analysis LMI finds none even at h = 0)"
     covers = c["loop"] >= own
-    est = "" if r.scenario.estimator == "ideal" else f"; the {r.scenario.estimator} estimator is not in it"
-    return (f"certificate of the loop: u = F x(t - h) certified for h <= {c['loop'] * 1e3:.3g} ms; this loop has "
-            f"h <= {own * 1e3:.3g} ms: {'covered' if covers else 'NOT covered'}{est}")
+    line = (f"certificate of the loop: u = F x(t - h) certified for h <= {c['loop'] * 1e3:.3g} ms; this loop has "
+            f"h <= {own * 1e3:.3g} ms: {'covered' if covers else 'NOT covered'}")
+    if r.scenario.estimator == "kalman":
+        if sys.stderr.isatty():
+            print("riplmi run: certifying the loop through its Kalman filter (one LMI, a few seconds)", file=sys.stderr)
+        try:
+            k = margins.kalman_covers(np.asarray(r.gain.get("F"), dtype=float), r.scenario)
+            line += f"; through its Kalman filter: {'covered' if k['certified'] else 'NOT covered'}"
+        except RiplmiError as e:
+            line += f"; through its Kalman filter: no certificate ({e})"
+    elif r.scenario.estimator != "ideal":
+        line += f"; the {r.scenario.estimator} estimator is not in it"
+    return line
 
 
 def sc_chain(sc) -> str:

@@ -139,6 +139,14 @@ def loop_estimator(sc: Scenario, model, period: float, gain: np.ndarray):
                            process_noise=sc.process_noise, observer_speed=sc.observer_speed, gain=gain)
 
 
+def loop_observer(sc: Scenario, model, period: float, gain: np.ndarray) -> dict[str, object]:
+    """The matrices of the scenario's ``kalman`` estimator (:func:`riplmi.estimator.observer_model`)."""
+    v = plant.variant_of(model)
+    return estimator.observer_model(period=period, system=design_of(sc), tau=sc.tau,
+                                    counts=(v.encoder_counts_pendulum, v.encoder_counts_arm), noise=sc.sensor_noise,
+                                    process_noise=sc.process_noise, observer_speed=sc.observer_speed, gain=gain)
+
+
 @dataclass
 class Setup:
     """A scenario resolved for the loop."""

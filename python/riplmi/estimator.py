@@ -33,7 +33,7 @@ import numpy as np
 from riplmi import _native
 from riplmi._native import RiplmiError
 
-__all__ = ["KINDS", "OBSERVER_SPEED", "build", "kalman", "observer_poles"]
+__all__ = ["KINDS", "OBSERVER_SPEED", "build", "kalman", "observer_model", "observer_poles"]
 
 KINDS = ("kalman", "filtered", "difference", "ideal")
 
@@ -125,6 +125,35 @@ def _by_speed_cached(key, period, tau, speed, rates):
     return kalman(A, B, A1, C, period=period, tau=tau, measurement_var=var, process_noise=q, rates=rates), q
 
 
+def observer_model(*, period: float, nstates: int = 4, system: "_native.System | None" = None,
+                   gain: np.ndarray | None = None, tau: float = 0.0, counts: tuple[int, int] = (0, 0),
+                   noise: float = 0.0, process_noise: float = 0.0,
+                   observer_speed: float = OBSERVER_SPEED) -> dict[str, object]:
+    """The ``kalman`` estimator's matrices for the RIP's measured angles: ``Phi, Gamma, Gd, K,
+    delay`` of :func:`kalman` and the measurement matrix ``C`` (what :func:`build` runs, and what
+    the loop analysis certifies)."""
+    if system is None:
+        raise RiplmiError("estimator: kalman needs the design system's model")
+    if not (isinstance(process_noise, (int, float)) and math.isfinite(process_noise) and process_noise >= 0):
+        raise RiplmiError(f"process_noise: must be finite and >= 0 (0: from observer_speed), got {process_noise!r}")
+    C = np.zeros((len(POSITIONS), nstates))
+    for j, i in enumerate(POSITIONS):
+        C[j, i] = 1.0
+    q = [2 * math.pi / c if c else 0.0 for c in counts]
+    var = np.array([qi * qi / 12.0 + noise * noise for qi in q])
+    rates = tuple(i + 1 for i in POSITIONS)
+    if process_noise > 0:
+        k = kalman(system.A, system.B, system.A1, C, period=period, tau=tau, measurement_var=var,
+                   process_noise=float(process_noise), rates=rates)
+    else:
+        if gain is None:
+            raise RiplmiError("estimator: the observer_speed rule needs the gain F")
+        k, _ = _by_speed(system.A, system.B, system.A1, C, np.asarray(gain, dtype=float), period=period, tau=tau,
+                         var=var, speed=float(observer_speed), rates=rates)
+    k["C"] = C
+    return k
+
+
 def build(kind: str, **kw) -> "_native.Estimator":
     """The native estimator of ``kind`` for the RIP's measured angles (see the module doc), with
     the pendulum's angle estimated modulo a turn (a pendulum that swings over counts turns)."""
@@ -144,23 +173,7 @@ def _build(kind: str, *, period: float, nstates: int = 4, ninputs: int = 1, band
             raise RiplmiError(f"estimator_bandwidth: must be > 0 and below the Nyquist rate {0.5 / period:g} Hz, got {bandwidth!r}")
         return _native.Estimator.difference(nstates, ninputs, list(POSITIONS), period, cutoff_hz=float(bandwidth))
     if kind == "kalman":
-        if system is None:
-            raise RiplmiError("estimator: kalman needs the design system's model")
-        if not (isinstance(process_noise, (int, float)) and math.isfinite(process_noise) and process_noise >= 0):
-            raise RiplmiError(f"process_noise: must be finite and >= 0 (0: from observer_speed), got {process_noise!r}")
-        C = np.zeros((len(POSITIONS), nstates))
-        for j, i in enumerate(POSITIONS):
-            C[j, i] = 1.0
-        q = [2 * math.pi / c if c else 0.0 for c in counts]
-        var = np.array([qi * qi / 12.0 + noise * noise for qi in q])
-        rates = tuple(i + 1 for i in POSITIONS)
-        if process_noise > 0:
-            k = kalman(system.A, system.B, system.A1, C, period=period, tau=tau, measurement_var=var,
-                       process_noise=float(process_noise), rates=rates)
-        else:
-            if gain is None:
-                raise RiplmiError("estimator: the observer_speed rule needs the gain F")
-            k, _ = _by_speed(system.A, system.B, system.A1, C, np.asarray(gain, dtype=float), period=period, tau=tau,
-                             var=var, speed=float(observer_speed), rates=rates)
-        return _native.Estimator.observer(k["Phi"], k["Gamma"], k["Gd"], C, k["K"], k["delay"], period)
+        k = observer_model(period=period, nstates=nstates, system=system, gain=gain, tau=tau, counts=counts,
+                           noise=noise, process_noise=process_noise, observer_speed=observer_speed)
+        return _native.Estimator.observer(k["Phi"], k["Gamma"], k["Gd"], k["C"], k["K"], k["delay"], period)
     raise RiplmiError(f"estimator: unknown estimator {kind!r} (known: {', '.join(KINDS)})")

@@ -28,7 +28,7 @@ import numpy as np
 from riplmi import _native, closed_loop, systems
 from riplmi.scenarios import Scenario
 
-__all__ = ["predicted", "measured", "certified", "certified_gain", "ultimate_bound", "limit_cycle"]
+__all__ = ["predicted", "measured", "certified", "certified_gain", "kalman_covers", "ultimate_bound", "limit_cycle"]
 
 #: Lower filter bandwidths (Hz) tried when the scenario's has no certificate, fastest first.
 FILTER_BANDWIDTHS = (20.0, 10.0, 5.0, 2.0)
@@ -88,12 +88,42 @@ def measured(sc: Scenario, *, h_max: float = 0.2, resolution: float = 0.001) -> 
     return {"margin": lo, "runs": runs}
 
 
+#: Resolution (s) of the certified margin through the Kalman filter: each probe is one solve of an
+#: LMI of side about 80 (seconds each), so the search stops at a millisecond.
+KALMAN_RESOLUTION = 1e-3
+
+
+def observer_of(F: np.ndarray, sc: Scenario) -> tuple:
+    """The ``observer`` argument of ``_native.loop_margin`` for the scenario's Kalman filter: its
+    matrices (designed for gain ``F`` as the loop designs it) and the loop's timing (the output
+    delay is the latency plus the actuation delay)."""
+    from riplmi import engine, plant
+
+    model, _ = plant.load_rip(**sc.variant)
+    T = 1.0 / sc.control_rate
+    k = engine.loop_observer(sc, model, T, F)
+    return (k["Phi"], k["Gamma"], k["Gd"], k["C"], k["K"], int(k["delay"]), T, float(sc.jitter),
+            float(sc.measurement_delay), float(sc.latency) + float(sc.actuation_delay))
+
+
+def kalman_covers(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
+    """Whether the scenario's own sampled loop through its Kalman filter (the latency, jitter,
+    measurement and actuation delays as they are) has a verified certificate: one solve."""
+    import json
+
+    from riplmi import engine
+
+    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    return json.loads(_native.loop_certified(engine.design_of(sc), F, observer=observer_of(F, sc)))
+
+
 def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> dict[str, Any]:
     """The certified loop-delay margin of gain ``F`` on the scenario's design system: ``loop`` the
     largest certified ``h̄`` (None: no certificate even at ``h̄ = 0``), ``actuation`` what it
     leaves on top of the scenario's own loop. With ``estimator="filtered"`` the loop runs
-    through the filtered difference at the scenario's ``estimator_bandwidth`` and ``actuation``
-    is certified directly (``loop`` is then the loop's own bound plus it)."""
+    through the filtered difference at the scenario's ``estimator_bandwidth``, with
+    ``estimator="kalman"`` through the scenario's Kalman filter, and ``actuation`` is certified
+    directly (``loop`` is then the loop's own bound plus it)."""
     import json
 
     from riplmi import engine
@@ -119,6 +149,13 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
             out["note"] = f"through the filter: certified at {bw:g} Hz, not at the scenario's {bw0:g} Hz"
             out["actuation_at_scenario"] = None
         return out
+    if estimator == "kalman":
+        r = json.loads(_native.loop_margin(sys_, F, observer=observer_of(F, sc.with_(actuation_delay=0.0)),
+                                           resolution=KALMAN_RESOLUTION))
+        if r["margin"] is None:
+            return {"loop": None, "actuation": None, "own_loop": own,
+                    "note": "no certificate through the Kalman filter even without actuation delay"}
+        return {"loop": own + r["margin"], "actuation": r["margin"], "own_loop": own}
     r = json.loads(_native.loop_margin(sys_, F))
     if r["margin"] is None:
         return {"loop": None, "actuation": None, "own_loop": own, "note": "no loop certificate even at h = 0"}

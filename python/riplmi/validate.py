@@ -568,15 +568,18 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
             cert = margins.certified(info, sc)
             ana = margins.certified_gain(F, sc)
             filt = margins.certified_gain(F, sc, estimator="filtered")
+            _progress(progress, f"validate: {ctrl} through the Kalman filter (an LMI of side 80 per probe)")
+            kal = margins.certified_gain(F, sc, estimator="kalman") if sc.estimator == "kalman" else {"actuation": None}
             pred = margins.predicted(F, tau=sc.tau)
             meas = margins.measured(sc, h_max=h_max)
             row = {"controller": ctrl, "scenario": name, "certified": cert["loop"], "certified_actuation": cert["actuation"],
                    "certified_gain": ana["loop"], "certified_gain_actuation": ana["actuation"],
                    "certified_filtered_actuation": filt["actuation"], "certified_filtered_bandwidth": filt.get("bandwidth"),
+                   "certified_kalman_actuation": kal["actuation"],
                    "own_loop": ana["own_loop"],
                    "predicted": pred["margin"], "measured": meas["margin"],
                    "certified_note": " ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
-                                                           filt.get("note", "")) if x),
+                                                           filt.get("note", ""), kal.get("note", "")) if x),
                    "predicted_note": pred.get("note", ""),
                    "measured_note": meas.get("note", ""), "runs": meas["runs"], "F": np.ravel(F).tolist()}
             # the largest certified actuation margin of the gain: its design's (dd-loop) or the analysis's
@@ -598,6 +601,20 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
                 if not row["consistent"]:
                     row["inconsistency"] = (f"certified actuation-delay margin {cert_i:.4g} s above the one "
                                             f"measured on {ideal_name} ({_f(mi)} s)")
+            # through the Kalman filter: the same promise, checked on the plant without the play and
+            # the friction (which the certificate leaves out) but with the scenario's encoders, filter,
+            # latency and jitter (the filter's gain depends on them)
+            ka = kal["actuation"]
+            if ka is not None and ka > 0:
+                sck = sc.with_(variant={**sc.variant, "play": 0.0, "coulomb": 0.0, "stiction": 0.0, "pendulum_coulomb": 0.0})
+                meas_k = margins.measured(sck, h_max=h_max)
+                mk = meas_k["margin"]
+                row.update(measured_kalman_frictionless=mk, runs=row["runs"] + meas_k["runs"])
+                if (mk is not None and ka > mk) or (mk is None and "fails without" in meas_k.get("note", "")):
+                    row["consistent"] = False
+                    row["inconsistency"] = " ".join(x for x in (row.get("inconsistency", ""), (
+                        f"certified actuation-delay margin through the Kalman filter {ka:.4g} s above the one measured "
+                        f"without play and friction ({_f(mk)} s)")) if x)
             ub = []
             for play in (None, float(cfg.get("large_play", 0.05))):
                 scp = sc if play is None else sc.with_(variant={**sc.variant, "play": play})
@@ -675,13 +692,14 @@ def _margin_plots(rows: list[dict[str, Any]], d: str) -> list[str]:
     plt = _pyplot()
     rows = [m for m in rows if "error" not in m]
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 0.9 + 0.75 * len(rows) + 1.2))
-    kinds = [("certified", "tab:green"), ("through the filter", "tab:olive"), ("predicted", "tab:blue"),
-             ("measured", "tab:orange"), ("measured (ideal)", "tab:red")]
+    kinds = [("certified", "tab:green"), ("through the filter", "tab:olive"), ("through the Kalman filter", "tab:cyan"),
+             ("predicted", "tab:blue"), ("measured", "tab:orange"), ("measured (ideal)", "tab:red")]
     hgt = 0.8 / len(kinds)
     for i, m in enumerate(rows):
         own = m.get("own_loop") or 0.0
         cert = max((x for x in (m.get("certified_actuation"), m.get("certified_gain_actuation")) if x is not None), default=None)
-        vals = [cert, m.get("certified_filtered_actuation"), None if m.get("predicted") is None else m["predicted"] - own,
+        vals = [cert, m.get("certified_filtered_actuation"), m.get("certified_kalman_actuation"),
+                None if m.get("predicted") is None else m["predicted"] - own,
                 m.get("measured"), m.get("measured_ideal")]
         for k, ((label, colour), v) in enumerate(zip(kinds, vals)):
             y = i + (k - (len(kinds) - 1) / 2) * hgt
@@ -794,17 +812,20 @@ def _markdown(data: dict[str, Any]) -> str:
               "own bound (one control period, latency, jitter, measurement delay), which compares with the measured "
               "margins; negative: the sampled loop itself is not certified. Through the filter: the same with the "
               "filtered-difference estimator in the loop's state, at the scenario's bandwidth or, when that has none, "
-              "the fastest lower one that has (its bandwidth shown). Predicted: the largest loop delay h with a negative "
+              "the fastest lower one that has (its bandwidth shown). Through the Kalman filter: the same with the "
+              "scenario's Kalman filter in the loop's state (its exact continuous-time equivalent; the model's delayed "
+              "term an interval delay), to a millisecond, and checked in MuJoCo with the filter but without the play and "
+              "the friction (the certificate leaves them out; a certified margin above the measured one fails the run). Predicted: the largest loop delay h with a negative "
               "spectral abscissa of the linearised `rip-mujoco` delay system `x' = A x + A1 x(t - tau) + B F x(t - h)`. "
               "Measured: bisection on the actuation delay in MuJoCo (backlash, friction, encoders, saturation) until "
               "the scenario fails; on the ideal plant for a certified controller. A certified actuation margin above "
               "the one measured on the ideal plant fails the run.", "",
               "| controller | certified h (design) | certified h (analysis) | certified actuation | through the filter | "
-              "predicted | measured | measured (ideal) | runs | note |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "through the Kalman filter | predicted | measured | measured (ideal) | runs | note |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
         for m in data["delay_margins"]:
             if "error" in m:
-                L.append(f"| {_cell(m['controller'])} | - | - | - | - | - | - | - | - | **error**: {_cell(m['error'])} |")
+                L.append(f"| {_cell(m['controller'])} | - | - | - | - | - | - | - | - | - | **error**: {_cell(m['error'])} |")
             else:
                 note = " ".join(x for x in (m.get("certified_note", ""), m["predicted_note"], m["measured_note"],
                                             m.get("inconsistency", "")) if x)
@@ -812,6 +833,8 @@ def _markdown(data: dict[str, Any]) -> str:
                 L.append(f"| {_cell(m['controller'])} | {_f(m.get('certified'))} | {_f(m.get('certified_gain'))} | {_f(act)} | "
                          f"{_f(m.get('certified_filtered_actuation'))}"
                          f"{'' if m.get('certified_filtered_bandwidth') is None else ' at ' + _f(m['certified_filtered_bandwidth']) + ' Hz'} | "
+                         f"{_f(m.get('certified_kalman_actuation'))}"
+                         f"{'' if m.get('measured_kalman_frictionless') is None else ' (measured without play and friction: ' + _f(m['measured_kalman_frictionless']) + ')'} | "
                          f"{_f(m['predicted'])} | {_f(m['measured'])} | {_f(m.get('measured_ideal'))} | {m['runs']} | "
                          f"{_cell(note)} |")
         if data.get("margin_figures"):

@@ -8,7 +8,7 @@ use serde_json::json;
 
 use super::args::{arg_f64, arg_items, arg_matrix, arg_usize, arg_usizes, arg_vector, opt, or};
 use super::{arg_system, interruptible};
-use crate::analysis::{self, certify, filtered_loop, gain_loop, max_delay, spectral_check, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
+use crate::analysis::{self, certify, filtered_loop, gain_loop, observer_loop, max_delay, spectral_check, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
 use crate::error::Error;
 use crate::lmi::SolverSettings;
 
@@ -28,58 +28,137 @@ fn rel_of(v: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
     Ok(r)
 }
 
-/// The certified loop-delay margin of gain `F` on `system`, as JSON: with `filtered=None`, the
-/// largest bound `h̄` on the delay of `u = F x(t − h)` with a verified certificate (`margin`);
-/// with `filtered=(positions, bandwidth_hz, period, jitter, measurement, output)`, the loop
-/// through the filtered-difference estimator, `margin` the largest extra output delay certified
-/// on top of `output`. `margin` is null when none is certified at 0.
+/// The loop a margin is certified for.
+enum Through {
+    State,
+    Filtered(Vec<usize>, f64, Sampling),
+    Observer(analysis::Observer, Sampling),
+}
+
+fn sampling_of(it: &[Bound<'_, PyAny>], name: &str) -> PyResult<Sampling> {
+    Ok(Sampling {
+        period: arg_f64(&it[0], &format!("{name}.period"))?,
+        jitter: arg_f64(&it[1], &format!("{name}.jitter"))?,
+        measurement: arg_f64(&it[2], &format!("{name}.measurement"))?,
+        output: arg_f64(&it[3], &format!("{name}.output"))?,
+    })
+}
+
+/// The loop of gain `F` on `system` (`filtered`, `observer` as in [`loop_margin`]) as a function
+/// of the extra output delay `h`, checked at `h = 0` (shapes, signs, the observer's equivalent)
+/// before any solve; and its kind.
+#[allow(clippy::type_complexity)]
+fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, filtered: Option<&Bound<'_, PyAny>>, observer: Option<&Bound<'_, PyAny>>)
+    -> PyResult<(Box<dyn Fn(f64) -> crate::error::Result<analysis::Loop> + Send>, &'static str)> {
+    let sys = arg_system(system, "system")?.clone();
+    let F = arg_matrix(F, "F")?;
+    let filt = opt(filtered, |v| {
+        let it = arg_items(v, "filtered", Some(6))?;
+        let positions = arg_usizes(&it[0], "filtered.positions")?;
+        let bw = arg_f64(&it[1], "filtered.bandwidth_hz")?;
+        Ok(Through::Filtered(positions, bw, sampling_of(&it[2..], "filtered")?))
+    })?;
+    let obs = opt(observer, |v| {
+        let it = arg_items(v, "observer", Some(10))?;
+        let ob = analysis::Observer {
+            Phi: arg_matrix(&it[0], "observer.Phi")?,
+            Gamma: arg_matrix(&it[1], "observer.Gamma")?,
+            Gd: arg_matrix(&it[2], "observer.Gd")?,
+            C: arg_matrix(&it[3], "observer.C")?,
+            K: arg_matrix(&it[4], "observer.K")?,
+            delay: arg_usize(&it[5], "observer.delay")?,
+        };
+        Ok(Through::Observer(ob, sampling_of(&it[6..], "observer")?))
+    })?;
+    let (through, kind) = match (filt, obs) {
+        (Some(_), Some(_)) => return Err(Error::invalid("observer", "give filtered or observer, not both").into()),
+        (Some(t), None) => (t, "filtered"),
+        (None, Some(t)) => (t, "observer"),
+        (None, None) => (Through::State, "state"),
+    };
+    let build = move |h: f64| -> crate::error::Result<analysis::Loop> {
+        match &through {
+            Through::State => gain_loop(&sys, &F, h, vec![]),
+            Through::Filtered(positions, bw, s) => filtered_loop(&sys, &F, positions, 2.0 * std::f64::consts::PI * bw, Sampling { output: s.output + h, ..*s }, vec![]),
+            Through::Observer(ob, s) => observer_loop(&sys, &F, ob, Sampling { output: s.output + h, ..*s }, vec![]),
+        }
+    };
+    build(0.0)?;
+    Ok((Box::new(build), kind))
+}
+
+/// The certified loop-delay margin of gain `F` on `system`, as JSON: with neither `filtered` nor
+/// `observer`, the largest bound `h̄` on the delay of `u = F x(t − h)` with a verified
+/// certificate (`margin`); with `filtered=(positions, bandwidth_hz, period, jitter, measurement,
+/// output)`, the loop through the filtered-difference estimator, and with
+/// `observer=(Phi, Gamma, Gd, C, K, delay, period, jitter, measurement, output)` the loop through
+/// that observer (the Kalman filter), `margin` the largest extra output delay certified on top of
+/// `output`. `margin` is null when none is certified at 0.
 #[pyfunction]
-#[pyo3(signature = (system, F, *, filtered=None, upper=None, resolution=None, relative_margin=None))]
+#[pyo3(signature = (system, F, *, filtered=None, observer=None, upper=None, resolution=None, relative_margin=None))]
+#[allow(clippy::too_many_arguments)]
 pub fn loop_margin(
     py: Python<'_>,
     system: &Bound<'_, PyAny>,
     F: &Bound<'_, PyAny>,
     filtered: Option<&Bound<'_, PyAny>>,
+    observer: Option<&Bound<'_, PyAny>>,
     upper: Option<&Bound<'_, PyAny>>,
     resolution: Option<&Bound<'_, PyAny>>,
     relative_margin: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
-    let sys = arg_system(system, "system")?.clone();
-    let F = arg_matrix(F, "F")?;
     let upper = or(upper, 0.5, |v| arg_f64(v, "upper"))?;
     let resolution = or(resolution, 1e-4, |v| arg_f64(v, "resolution"))?;
     let rel = rel_of(relative_margin)?;
-    let filt = opt(filtered, |v| {
-            let it = arg_items(v, "filtered", Some(6))?;
-            let (pos, bw, period, jitter, meas, out) = (&it[0], &it[1], &it[2], &it[3], &it[4], &it[5]);
-            let positions = arg_usizes(pos, "filtered.positions")?;
-            let bw = arg_f64(bw, "filtered.bandwidth_hz")?;
-            let s = Sampling { period: arg_f64(period, "filtered.period")?, jitter: arg_f64(jitter, "filtered.jitter")?, measurement: arg_f64(meas, "filtered.measurement")?, output: arg_f64(out, "filtered.output")? };
-            // shapes and signs before any solve
-            filtered_loop(&sys, &F, &positions, 2.0 * std::f64::consts::PI * bw, s, vec![])?;
-            Ok((positions, bw, s))
-    })?;
-    if filt.is_none() {
-        gain_loop(&sys, &F, 0.0, vec![])?;
-    }
+    let (build, kind) = loop_of(system, F, filtered, observer)?;
     let solver = SolverSettings::default();
     interruptible(py, move || {
-        let build = |h: f64| match &filt {
-            None => gain_loop(&sys, &F, h, vec![]).expect("checked"),
-            Some((positions, bw, s)) => filtered_loop(&sys, &F, positions, 2.0 * std::f64::consts::PI * bw, Sampling { output: s.output + h, ..*s }, vec![]).expect("checked"),
-        };
-        let found = max_delay(build, upper, resolution, rel, solver)?;
-        let kind = if filt.is_some() { "filtered" } else { "state" };
+        let found = max_delay(|h| build(h).expect("checked"), upper, resolution, rel, solver)?;
         Ok(match found {
             None => json!({"kind": kind, "margin": null, "relative_margin": rel}).to_string(),
             Some((h, c)) => {
                 // the certificate covers every constant delay within its bounds: the spectrum must agree
-                let abscissa = spectral_check(&build(h));
+                let abscissa = spectral_check(&build(h).expect("checked"));
                 if abscissa.iter().any(|a| !(*a < 0.0)) {
                     return Err(Error::Solver(format!("the certificate at h = {h} disagrees with the spectrum (abscissa {abscissa:?}): a bug to report")));
                 }
                 json!({"kind": kind, "margin": h, "relative_margin": rel, "margin_found": c.margin_found,
                        "abscissa": abscissa, "upper": upper, "resolution": resolution, "reached_upper": h >= upper}).to_string()
+            }
+        })
+    })
+}
+
+/// Whether the loop of [`loop_margin`] with an extra output delay `h` (default 0) has a verified
+/// certificate, as JSON: `certified`, and with one `margin_found` and the spectral `abscissa`.
+/// One solve instead of a search.
+#[pyfunction]
+#[pyo3(signature = (system, F, *, filtered=None, observer=None, h=None, relative_margin=None))]
+pub fn loop_certified(
+    py: Python<'_>,
+    system: &Bound<'_, PyAny>,
+    F: &Bound<'_, PyAny>,
+    filtered: Option<&Bound<'_, PyAny>>,
+    observer: Option<&Bound<'_, PyAny>>,
+    h: Option<&Bound<'_, PyAny>>,
+    relative_margin: Option<&Bound<'_, PyAny>>,
+) -> PyResult<String> {
+    let h = or(h, 0.0, |v| arg_f64(v, "h"))?;
+    if !(h.is_finite() && h >= 0.0) {
+        return Err(Error::invalid("h", "must be finite and >= 0").into());
+    }
+    let rel = rel_of(relative_margin)?;
+    let (build, kind) = loop_of(system, F, filtered, observer)?;
+    let lp = build(h)?;
+    interruptible(py, move || {
+        Ok(match certify(&lp, 0.0, rel, Goal::Feasible, SolverSettings::default())? {
+            None => json!({"kind": kind, "h": h, "certified": false, "relative_margin": rel}).to_string(),
+            Some(c) => {
+                let abscissa = spectral_check(&lp);
+                if abscissa.iter().any(|a| !(*a < 0.0)) {
+                    return Err(Error::Solver(format!("the certificate at h = {h} disagrees with the spectrum (abscissa {abscissa:?}): a bug to report")));
+                }
+                json!({"kind": kind, "h": h, "certified": true, "relative_margin": rel, "margin_found": c.margin_found, "abscissa": abscissa}).to_string()
             }
         })
     })
@@ -164,6 +243,7 @@ pub fn loop_ultimate_bound(
 /// Add the functions above to the module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(loop_margin, m)?)?;
+    m.add_function(wrap_pyfunction!(loop_certified, m)?)?;
     m.add_function(wrap_pyfunction!(loop_ultimate_bound, m)?)?;
     Ok(())
 }
