@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+import riplmi
 from riplmi import RiplmiError, _native, engine, margins, scenarios
 
 
@@ -151,4 +152,40 @@ def test_run_says_what_the_certificate_covers_of_its_loop(riplmi_cli, S):
         line = [ln for ln in p.stdout.splitlines() if "certificate of the loop" in ln]
         assert len(line) == 1, p.stdout
         covered = c["loop"] is not None and c["loop"] >= scenarios.loop_delay_bound(sc)
-        assert ("NOT covered" not in line[0]) == covered and "kalman estimator is not in it" in line[0]
+        state, _, kalman = line[0].partition("; through its Kalman filter: ")
+        assert ("NOT covered" not in state) == covered
+        # the run's own loop through its Kalman filter: the one solve of margins.kalman_covers
+        assert kalman == ("covered" if margins.kalman_covers(F, sc)["certified"] else "NOT covered"), line[0]
+
+
+@pytest.mark.slow
+def test_kalman_loop_certificate_holds_in_mujoco_without_play_and_friction(S):
+    # dd's loop through the scenario's Kalman filter is certified with some actuation delay on
+    # top of its own loop; at that delay (down to a whole control period) MuJoCo must pass with
+    # the same encoders, filter, latency and jitter once the play and the friction, which the
+    # certificate leaves out, are removed
+    sc = S["balance-dd"]
+    F, *_ = _gain(sc)
+    k = margins.certified_gain(F, sc, estimator="kalman")
+    assert k["actuation"] is not None and k["actuation"] > 0, k
+    assert margins.kalman_covers(F, sc)["certified"]
+    T = 1.0 / sc.control_rate
+    d = int(k["actuation"] / T + 1e-9) * T
+    sck = sc.with_(variant={**sc.variant, "play": 0.0, "coulomb": 0.0}, actuation_delay=d, duration=6.0)
+    r = riplmi.run(sck)
+    assert r.passed, (d, r.reason)
+
+
+def test_kalman_loop_bad_input_names_the_field():
+    sys_ = _native.System.builtin("rip-linearized")
+    C = np.zeros((2, 4))
+    C[0, 0] = C[1, 2] = 1.0
+    ob = [np.eye(4), np.zeros((4, 1)), np.zeros((4, 4)), C, 0.1 * C.T, 0, 0.002, 0.0, 0.0, 0.001]
+    for i, bad, field in [(4, np.zeros((4, 3)), "K"), (0, np.eye(3), "Phi"), (6, -1.0, "period"), (5, -1, "observer.delay"),
+                          (4, 1.5 * C.T, "K")]:
+        args = list(ob)
+        args[i] = bad
+        with pytest.raises(RiplmiError, match=field):
+            _native.loop_certified(sys_, np.zeros((1, 4)), observer=tuple(args))
+    with pytest.raises(RiplmiError, match="observer"):
+        _native.loop_margin(sys_, np.zeros((1, 4)), observer=tuple(ob), filtered=([0, 2], 20.0, 0.002, 0.0, 0.0, 0.001))
