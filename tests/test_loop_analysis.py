@@ -189,3 +189,21 @@ def test_kalman_loop_bad_input_names_the_field():
             _native.loop_certified(sys_, np.zeros((1, 4)), observer=tuple(args))
     with pytest.raises(RiplmiError, match="observer"):
         _native.loop_margin(sys_, np.zeros((1, 4)), observer=tuple(ob), filtered=([0, 2], 20.0, 0.002, 0.0, 0.0, 0.001))
+
+
+def test_margin_cli_reports_a_scenarios_own_loop(riplmi_cli, S):
+    # ideal sensors: the state-feedback certificate is the whole story
+    p = riplmi_cli("margin", "--scenario", "ideal", "--json")
+    r = json.loads(p.stdout)
+    sc = S["ideal"]
+    F, *_ = _gain(sc)
+    c = margins.certified_gain(F, sc)
+    assert r["state"]["certified"] == c["loop"] and "through_estimator" not in r
+    assert p.returncode == (0 if c["loop"] >= scenarios.loop_delay_bound(sc) else 1)
+    # through the 50 Hz filtered derivative of di's loop: the analysis finds none, the exit says so
+    p = riplmi_cli("margin", "--scenario", "filtered-derivative", "--json")
+    r = json.loads(p.stdout)
+    assert p.returncode == 1 and r["through_estimator"]["covered"] is False, p.stdout
+    assert r["through_estimator"]["certified_actuation"] is None
+    p = riplmi_cli("margin", "--scenario", "nope")
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "scenario" in p.stderr

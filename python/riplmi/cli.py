@@ -220,6 +220,8 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
     none is, 2 bad input."""
     from riplmi import _native, controller
 
+    if args.scenario is not None:
+        return _margin_of_scenario(args, out)
     sys_ = _system(args)
     loop_delay = args.design_loop_delay
     try:
@@ -261,6 +263,59 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
         if spectral is not None:
             out.write(f"  spectral (constant delay, linear part): stable up to about {spectral:.4g} s\n")
     return 0 if res["margin"] is not None else 1
+
+
+def _margin_of_scenario(args: argparse.Namespace, out) -> int:
+    """``riplmi margin --scenario NAME``: the certificates of a scenario's own sampled loop, with
+    the true state and through its estimator; exit 0 when the loop through its estimator is
+    covered (with the true state for ``ideal``), 1 when not."""
+    from riplmi import closed_loop, margins, scenarios
+    from riplmi.scenarios import loop_delay_bound
+
+    sc = scenarios.get(args.scenario)
+    F, *_ = closed_loop.resolve_gain(sc, sc.tau)
+    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    own = loop_delay_bound(sc)
+    state = margins.certified_gain(F, sc)
+    rep: dict = {"scenario": sc.name, "controller": sc.controller, "F": F.ravel().tolist(), "estimator": sc.estimator,
+                 "own_loop": own, "state": {"certified": state["loop"], "covered": state["loop"] is not None and state["loop"] >= own}}
+    if sc.estimator in ("kalman", "filtered"):
+        if sys.stderr.isatty() and not args.json:
+            print(f"riplmi margin: certifying the loop through its {sc.estimator} estimator "
+                  "(an LMI of side up to 80 per probe, seconds each)", file=sys.stderr)
+        through = margins.certified_gain(F, sc, estimator=sc.estimator)
+        # the scenario's own loop, actuation delay included: covered when the certified extra
+        # output delay reaches it (the search is monotone) or, for the Kalman filter, by one solve
+        if sc.estimator == "kalman":
+            covered = bool(margins.kalman_covers(F, sc)["certified"])
+        else:
+            covered = (through["actuation"] is not None and through["actuation"] >= sc.actuation_delay
+                       and through.get("bandwidth") == sc.estimator_bandwidth)
+        rep["through_estimator"] = {"certified_actuation": through["actuation"], "covered": covered,
+                                    "note": through.get("note", "")}
+        ok = covered
+    else:
+        ok = rep["state"]["covered"]
+        if sc.estimator != "ideal":
+            rep["through_estimator"] = {"certified_actuation": None, "covered": None,
+                                        "note": f"the {sc.estimator} estimator is not a linear filter of the loop's state"}
+    if args.json:
+        out.write(json.dumps(jsonable(rep), allow_nan=False) + "\n")
+        return 0 if ok else 1
+    fmt = lambda v: "none" if v is None else f"{v * 1e3:.3g} ms"  # noqa: E731
+    out.write(f"scenario {sc.name}, controller {sc.controller}: this loop has h <= {own * 1e3:.3g} ms "
+              f"({sc_chain(sc)}, actuation delay {sc.actuation_delay * 1e3:g} ms)\n"
+              f"  with the true state: u = F x(t - h) certified for h <= {fmt(state['loop'])}: "
+              f"{'covered' if rep['state']['covered'] else 'NOT covered'}\n")
+    if "through_estimator" in rep:
+        t = rep["through_estimator"]
+        if t["covered"] is None:
+            out.write(f"  through the estimator: {t['note']}\n")
+        else:
+            out.write(f"  through its {sc.estimator} estimator: extra actuation delay certified {fmt(t['certified_actuation'])} "
+                      f"on top of the loop without it; this loop: {'covered' if t['covered'] else 'NOT covered'}"
+                      f"{'' if not t['note'] else ' (' + t['note'] + ')'}\n")
+    return 0 if ok else 1
 
 
 def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
@@ -612,6 +667,9 @@ def _parser() -> argparse.ArgumentParser:
     mg.add_argument("--system", default="rip-linearized",
                     help=f"built-in system ({', '.join(systems.names())}) or a TOML file")
     mg.add_argument("--controller", default="dd", help="paper, di, dd, dd-loop, or a TOML/JSON file with F")
+    mg.add_argument("--scenario", metavar="NAME",
+                    help="instead: the certificates of a scenario's own sampled loop, with the true state and through "
+                         "its estimator (the Kalman filter or the filtered difference)")
     mg.add_argument("--design-loop-delay", type=_loop_delay, metavar="H|max",
                     help="with --controller dd-loop: the loop delay it is designed for")
     mg.add_argument("--filtered", type=_finite("--filtered", positive=True), metavar="HZ",
