@@ -117,16 +117,22 @@ pub fn loop_margin(
         Ok(match found {
             None => json!({"kind": kind, "margin": null, "relative_margin": rel}).to_string(),
             Some((h, c)) => {
-                // the certificate covers every constant delay within its bounds: the spectrum must agree
-                let abscissa = spectral_check(&build(h).expect("checked"));
-                if abscissa.iter().any(|a| !(*a < 0.0)) {
-                    return Err(Error::Solver(format!("the certificate at h = {h} disagrees with the spectrum (abscissa {abscissa:?}): a bug to report")));
-                }
+                let abscissa = agreeing_spectrum(&build(h).expect("checked"), h)?;
                 json!({"kind": kind, "margin": h, "relative_margin": rel, "margin_found": c.margin_found,
                        "abscissa": abscissa, "upper": upper, "resolution": resolution, "reached_upper": h >= upper}).to_string()
             }
         })
     })
+}
+
+/// The spectral abscissae of a certified loop ([`spectral_check`]): the certificate covers every
+/// constant delay within its bounds, so the spectrum must agree; an error (a bug to report) if not.
+fn agreeing_spectrum(lp: &analysis::Loop, h: f64) -> crate::error::Result<[f64; 3]> {
+    let abscissa = spectral_check(lp);
+    if abscissa.iter().any(|a| !(*a < 0.0)) {
+        return Err(Error::Solver(format!("the certificate at h = {h} disagrees with the spectrum (abscissa {abscissa:?}): a bug to report")));
+    }
+    Ok(abscissa)
 }
 
 /// Whether the loop of [`loop_margin`] with an extra output delay `h` (default 0) has a verified
@@ -154,10 +160,7 @@ pub fn loop_certified(
         Ok(match certify(&lp, 0.0, rel, Goal::Feasible, SolverSettings::default())? {
             None => json!({"kind": kind, "h": h, "certified": false, "relative_margin": rel}).to_string(),
             Some(c) => {
-                let abscissa = spectral_check(&lp);
-                if abscissa.iter().any(|a| !(*a < 0.0)) {
-                    return Err(Error::Solver(format!("the certificate at h = {h} disagrees with the spectrum (abscissa {abscissa:?}): a bug to report")));
-                }
+                let abscissa = agreeing_spectrum(&lp, h)?;
                 json!({"kind": kind, "h": h, "certified": true, "relative_margin": rel, "margin_found": c.margin_found, "abscissa": abscissa}).to_string()
             }
         })
