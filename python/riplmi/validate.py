@@ -578,7 +578,7 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
                    "certified_kalman_actuation": kal["actuation"],
                    "own_loop": ana["own_loop"],
                    "predicted": pred["margin"], "measured": meas["margin"],
-                   "certified_note": " ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
+                   "certified_note": "; ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
                                                            filt.get("note", ""), kal.get("note", "")) if x),
                    "predicted_note": pred.get("note", ""),
                    "measured_note": meas.get("note", ""), "runs": meas["runs"], "F": np.ravel(F).tolist()}
@@ -708,7 +708,8 @@ def _margin_plots(rows: list[dict[str, Any]], d: str) -> list[str]:
             else:
                 ax.barh(y, v * 1e3, height=hgt, color=colour, label=label if i == 0 else None)
     ax.set_yticks(range(len(rows)), [m["controller"] for m in rows])
-    ax.invert_yaxis()
+    # every row's bars and "none" labels inside the axes (the last row's ran into the x labels)
+    ax.set_ylim(len(rows) - 0.5, -0.5)
     ax.axvline(0, color="k", lw=0.6)
     ax.set_xlabel("actuation-delay margin (ms) on top of the loop's own")
     ax.grid(True, axis="x", alpha=0.3)
@@ -827,7 +828,7 @@ def _markdown(data: dict[str, Any]) -> str:
             if "error" in m:
                 L.append(f"| {_cell(m['controller'])} | - | - | - | - | - | - | - | - | - | **error**: {_cell(m['error'])} |")
             else:
-                note = " ".join(x for x in (m.get("certified_note", ""), m["predicted_note"], m["measured_note"],
+                note = "; ".join(x for x in (m.get("certified_note", ""), m["predicted_note"], m["measured_note"],
                                             m.get("inconsistency", "")) if x)
                 act = max((x for x in (m.get("certified_actuation"), m.get("certified_gain_actuation")) if x is not None), default=None)
                 L.append(f"| {_cell(m['controller'])} | {_f(m.get('certified'))} | {_f(m.get('certified_gain'))} | {_f(act)} | "
