@@ -405,8 +405,38 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     // solve in coordinates z = T z̃ where the loop's natural Lyapunov matrix is about I (the LMI
     // is invariant under the change; without it a loop with fast and slow states, a filter at
     // 50 Hz on a 1 Hz pendulum, leaves the solver with a badly scaled problem), map back, verify
-    // in the original coordinates
+    // in the original coordinates. Where the solver stops on numerical trouble there (not on
+    // infeasibility), the original coordinates are tried once: either certificate is verified
+    // the same way, so trying two only finds more of what exists (the Kalman loop of rip-mujoco
+    // solved in one or the other, depending on its jitter)
     let T = precondition(lp);
+    match certify_in(lp, &T, alpha, rel, &goal, solver)? {
+        Attempt::Inaccurate if T != DMatrix::identity(n, n) => Ok(certify_in(lp, &DMatrix::identity(n, n), alpha, rel, &goal, solver)?.found()),
+        a => Ok(a.found()),
+    }
+}
+
+/// What one solve of [`certify`] gave.
+enum Attempt {
+    Found(LoopCertificate),
+    /// Infeasible, or solved and refused by the verification.
+    None,
+    /// The solver stopped short (numerical errors, no progress).
+    Inaccurate,
+}
+
+impl Attempt {
+    fn found(self) -> Option<LoopCertificate> {
+        match self {
+            Attempt::Found(c) => Some(c),
+            _ => None,
+        }
+    }
+}
+
+fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, solver: SolverSettings) -> Result<Attempt> {
+    let n = lp.n();
+    let T = T.clone();
     let Ti = T.clone().try_inverse().unwrap_or_else(|| DMatrix::identity(n, n));
     let lt = transformed(lp, &T, &Ti);
     let lp_orig = lp;
@@ -464,7 +494,7 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     };
     // the coordinate zᵢ = eᵢᵀ T z̃
     let unit = |i: usize| Expr::constant(&T.rows(i, 1).into_owned());
-    match &goal {
+    match goal {
         Goal::Feasible => md.pos_def(un.P.clone(), 1.0),
         Goal::Bound { index } => {
             // σ ≥ eᵢᵀ P⁻¹ eᵢ by [σ, eᵢᵀ; eᵢ, P] ⪰ 0
@@ -481,8 +511,11 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
         }
     }
     let sol = md.solve(solver)?;
-    if !sol.status.is_solved() || matches!(sol.status, SolveStatus::Inaccurate) {
-        return Ok(None);
+    if matches!(sol.status, SolveStatus::Inaccurate) {
+        return Ok(Attempt::Inaccurate);
+    }
+    if !sol.status.is_solved() {
+        return Ok(Attempt::None);
     }
     let v = |x: &Var| sol.value(x);
     let symv = |x: &Var| sym(&sol.value(x));
@@ -505,19 +538,19 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
         *g = g.max(0.0);
     }
     let found = verify(lp, &cert, rel)?;
-    let Some(rho) = found else { return Ok(None) };
+    let Some(rho) = found else { return Ok(Attempt::None) };
     let level: f64 = cert.gamma.iter().zip(&lp.disturbances).map(|(g, w)| g * w.bound * w.bound).sum::<f64>()
         / if alpha > 0.0 { 2.0 * alpha } else { f64::NAN };
     let bounds = if level.is_finite() && level > 0.0 {
         match crate::linalg::spd_inverse(&cert.P) {
             Some(Pi) => (0..n).map(|i| (level * Pi[(i, i)]).sqrt()).collect(),
-            None => return Ok(None),
+            None => return Ok(Attempt::None),
         }
     } else {
         Vec::new()
     };
     let rows = crate::linalg::to_rows;
-    Ok(Some(LoopCertificate {
+    Ok(Attempt::Found(LoopCertificate {
         alpha,
         P: rows(&cert.P), S: rows(&cert.S), R: rows(&cert.R),
         delay_terms: cert.terms.iter().map(|(a, b, c)| [rows(a), rows(b), rows(c)]).collect(),
@@ -754,6 +787,10 @@ pub struct Sampling {
     pub measurement: f64,
     /// Latency plus actuation delay `ℓ + d_a` (from the sample to the output's first instant).
     pub output: f64,
+    /// The actuation delay `d_a` alone (a part of `output`): how late the input the loop sent
+    /// reaches an observer that is fed it (the Kalman filter's `uₖ₋₁` is the input sent at the
+    /// previous step, the law's output `d_a` before). Ignored by the loops without such an input.
+    pub actuation: f64,
 }
 
 /// The loop of plant (1) with positions `y = C_p x` measured (state indices `positions`, each
@@ -854,15 +891,22 @@ pub struct Observer {
 /// `x̄ₖ = Φₑ x̄ₖ₋₁ + (I − KC)(Φ K yₖ₋₁ + Γ uₖ₋₁ + Γ_d (x̄ₖ₋₁₋d + K yₖ₋₁₋d))`, `Φₑ = (I − KC)Φ`,
 /// which is exactly the zero-order-hold equivalent, at the period `T`, of
 /// `ξ̇ = M ξ + W⁻¹(I − KC)(Φ K y_h + Γ u_h + Γ_d (ξ + K y)_{h,d})` with `M = log(Φₑ)/T` and
-/// `W = ∫₀ᵀ e^{Ms} ds = M⁻¹(Φₑ − I)`: `ξ(tₖ) = x̄ₖ`. The held signals are delays: the last sample
-/// `≤ T + j` back (`+ d_m` for the measured part), the observer's delayed term in
-/// `[dT − j, dT + T + j]` (an interval delay), the law's output `≤ ℓ + d_a + T + j`. An observer
-/// whose error map has a real eigenvalue `≤ 0` has no real logarithm, hence no such equivalent:
-/// an error naming it.
+/// `W = ∫₀ᵀ e^{Ms} ds = M⁻¹(Φₑ − I)`: `ξ(tₖ) = x̄ₖ`. The samples are on the nominal grid
+/// `tₖ = kT`; the held signals are delays: the last sample `≤ T` back (`+ d_m` for the measured
+/// part), the input the observer is fed (the one *sent* at the previous step, `d_a` older than the
+/// law's) in `[d_a, d_a + T]`, the observer's delayed term in `[dT, dT + T]` (interval delays),
+/// the law's output `≤ ℓ + d_a + T`. The sampling jitter is what the rollout makes of it: each
+/// measured angle read as at `tₖ + δₖ`, `|δₖ| ≤ j`, to first order `yₖ = (C + δₖ C_r) x(tₖ)`
+/// (`C_r` the rates of the measured positions, each position's rate the next state): a
+/// norm-bounded uncertainty on every measured term, one per sample. An observer whose error map
+/// has a real eigenvalue `≤ 0` has no real logarithm, hence no such equivalent: an error naming it.
 pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observer, s: Sampling, disturbances: Vec<Disturbance>) -> Result<Loop> {
     let (n, m) = (sys.nstates(), sys.ninputs());
     check_gain(sys, F)?;
     check_sampling(&s)?;
+    if !(s.actuation <= s.output) {
+        return Err(Error::invalid("actuation", "must be <= output (it is a part of the output delay)"));
+    }
     let p = ob.C.nrows();
     for (field, M, r, c) in [("Phi", &ob.Phi, n, n), ("Gamma", &ob.Gamma, n, m), ("Gd", &ob.Gd, n, n), ("C", &ob.C, p, n), ("K", &ob.K, n, p)] {
         if M.shape() != (r, c) {
@@ -874,6 +918,18 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
     }
     if p == 0 {
         return Err(Error::invalid("C", "must have at least one row"));
+    }
+    // the rates of the measured positions (the jitter's first-order term; needed with jitter only)
+    let mut Cr = DMatrix::zeros(p, n);
+    for r in 0..p {
+        for c in 0..n {
+            if ob.C[(r, c)] != 0.0 && s.jitter > 0.0 {
+                if c + 1 >= n {
+                    return Err(Error::invalid("C", "measures the last state, which has no rate after it (the jitter's term)"));
+                }
+                Cr[(r, c + 1)] = ob.C[(r, c)];
+            }
+        }
     }
     let T = s.period;
     let I = DMatrix::<f64>::identity(n, n);
@@ -901,39 +957,60 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
         }
         Z
     };
-    let C = &ob.C;
-    let FKC = F * &ob.K * C;
-    let full = T + s.jitter;
+    let (C, K) = (&ob.C, &ob.K);
     let dT = ob.delay as f64 * T;
-    let lower = |extra: f64| (dT + extra - s.jitter).max(0.0);
-    // the law: u = F ξ(t − h_u) + F K C x(t − h_u − d_m); the observer's inputs at the last
-    // sample (y and the law's u), and at the sample d periods before it
-    let u_x = place(&[(&(&sys.B * &FKC), 0, 0)], nz, nz);
-    let u_xi = place(&[(&(&sys.B * F), 0, n)], nz, nz);
-    let e_x = place(&[(&((&Jy + &Ju * F * &ob.K) * C), n, 0)], nz, nz);
-    let e_xi = place(&[(&(&Ju * F), n, n)], nz, nz);
-    let d_x = place(&[(&(&Jdy * C), n, 0)], nz, nz);
-    let d_xi = place(&[(&Jdx, n, n)], nz, nz);
-    let shared = s.measurement == 0.0;
-    let mut delayed = Vec::new();
-    let mut law = Vec::new(); // indices of the law's terms, for ΔB
-    if shared {
-        law.push((delayed.len(), FKC.clone(), F.clone()));
-        delayed.push(Delayed::upto(&u_x + &u_xi, s.output + full));
-        delayed.push(Delayed::upto(&e_x + &e_xi, full));
-        if ob.delay > 0 {
-            delayed.push(Delayed::within(&d_x + &d_xi, lower(0.0), dT + full));
-        }
+    let (dm, da) = (s.measurement, s.actuation);
+    // each term: its matrix on x (through y = C x) and on ξ, the sample it comes from (its delay
+    // interval without d_m) and the coefficient of y in it (nz × p: the jitter acts there)
+    struct Term {
+        yx: DMatrix<f64>,
+        xi: DMatrix<f64>,
+        lower: f64,
+        upper: f64,
+        law: bool,
+    }
+    let mut terms = vec![
+        // the law u = F ξ(tₖ) + F K yₖ, held from tₖ + ℓ + d_a
+        Term { yx: place(&[(&(&sys.B * F * K), 0, 0)], nz, p), xi: place(&[(&(&sys.B * F), 0, n)], nz, nz), lower: 0.0, upper: s.output + T, law: true },
+        // the observer's last sample: yₖ₋₁ and x̄ₖ₋₁ (and the input it is fed, when no older)
+        Term { yx: place(&[(&Jy, n, 0)], nz, p), xi: DMatrix::zeros(nz, nz), lower: 0.0, upper: T, law: false },
+    ];
+    // the input the observer is fed: the law's, d_a older (F x̂ of the sample d_a back)
+    let fed = Term { yx: place(&[(&(&Ju * F * K), n, 0)], nz, p), xi: place(&[(&(&Ju * F), n, n)], nz, nz), lower: da, upper: da + T, law: false };
+    if da == 0.0 {
+        terms[1].yx += &fed.yx;
+        terms[1].xi += &fed.xi;
     } else {
-        law.push((delayed.len(), FKC.clone(), DMatrix::zeros(m, n)));
-        delayed.push(Delayed::upto(u_x, s.measurement + s.output + full));
-        law.push((delayed.len(), DMatrix::zeros(m, n), F.clone()));
-        delayed.push(Delayed::upto(u_xi, s.output + full));
-        delayed.push(Delayed::upto(e_x, s.measurement + full));
-        delayed.push(Delayed::upto(e_xi, full));
-        if ob.delay > 0 {
-            delayed.push(Delayed::within(d_x, lower(s.measurement), dT + s.measurement + full));
-            delayed.push(Delayed::within(d_xi, lower(0.0), dT + full));
+        terms.push(fed);
+    }
+    if ob.delay > 0 {
+        terms.push(Term { yx: place(&[(&Jdy, n, 0)], nz, p), xi: place(&[(&Jdx, n, n)], nz, nz), lower: dT, upper: dT + T, law: false });
+    }
+    // one delay per term when the measurement is not delayed (the x and ξ parts of one sample
+    // share it), two otherwise; the jitter's uncertainty on the measured part
+    let delay_of = |lower: f64, upper: f64, A: DMatrix<f64>| if lower == 0.0 { Delayed::upto(A, upper) } else { Delayed::within(A, lower, upper) };
+    let mut delayed = Vec::new();
+    let mut measured = Vec::new(); // (delay index, coefficient of y)
+    let mut law = Vec::new(); // (delay index, coefficient of x, of ξ) in u, for ΔB
+    for t in terms {
+        let ax = place(&[(&(&t.yx * C), 0, 0)], nz, nz);
+        let (ux, uxi) = (F * K * C, F.clone());
+        if dm == 0.0 {
+            let j = delayed.len();
+            delayed.push(delay_of(t.lower, t.upper, &ax + &t.xi));
+            measured.push((j, t.yx.clone()));
+            if t.law {
+                law.push((j, ux, uxi));
+            }
+        } else {
+            let j = delayed.len();
+            delayed.push(delay_of(t.lower + dm, t.upper + dm, ax));
+            measured.push((j, t.yx.clone()));
+            delayed.push(delay_of(t.lower, t.upper, t.xi));
+            if t.law {
+                law.push((j, ux, DMatrix::zeros(m, n)));
+                law.push((j + 1, DMatrix::zeros(m, n), uxi));
+            }
         }
     }
     let u = &sys.uncertainty;
@@ -950,6 +1027,14 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
             Es[j + 1] = Some(place(&[(&(&u.EB * Kx), 0, 0), (&(&u.EB * Kxi), 0, n)], l, nz));
         }
         uncertain.push(Uncertain { D: place(&[(&u.DB, 0, 0)], nz, u.DB.ncols()), E: Es });
+    }
+    if s.jitter > 0.0 {
+        // yₖ = (C + δₖ C_r) x: the term N y becomes N C x + (j N) Δ (C_r x), Δ = δₖ/j ∈ [−1, 1]
+        for (j, N) in &measured {
+            let mut Es = vec![None; delayed.len() + 1];
+            Es[j + 1] = Some(place(&[(&Cr, 0, 0)], p, nz));
+            uncertain.push(Uncertain { D: N * s.jitter, E: Es });
+        }
     }
     let disturbances = disturbances.into_iter().map(|w| Disturbance { B: place(&[(&w.B, 0, 0)], nz, w.B.ncols()), bound: w.bound }).collect();
     let lp = Loop {

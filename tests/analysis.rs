@@ -142,7 +142,7 @@ fn pendulum() -> (System, DMatrix<f64>) {
 #[test]
 fn filtered_estimator_loop_is_certified_and_its_lag_costs_margin() {
     let (sys, F) = pendulum();
-    let s = |out: f64| Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3 + out };
+    let s = |out: f64| Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3 + out, actuation: 0.0 };
     let own = 2e-3 + 5e-5 + 1e-3;
     let margin = |f: f64| {
         let w = 2.0 * std::f64::consts::PI * f;
@@ -197,7 +197,7 @@ fn bad_input_names_the_field() {
     let sys = builtin("rip-linearized");
     assert!(gain_loop(&sys, &DMatrix::zeros(1, 3), 0.01, vec![]).unwrap_err().to_string().contains("F"));
     let F = DMatrix::zeros(1, 4);
-    let s = Sampling { period: 0.0, jitter: 0.0, measurement: 0.0, output: 0.0 };
+    let s = Sampling { period: 0.0, jitter: 0.0, measurement: 0.0, output: 0.0, actuation: 0.0 };
     assert!(filtered_loop(&sys, &F, &[0, 2], 100.0, s, vec![]).unwrap_err().to_string().contains("period"));
     let s = Sampling { period: 1e-3, ..s };
     assert!(filtered_loop(&sys, &F, &[3], 100.0, s, vec![]).unwrap_err().to_string().contains("positions"));
@@ -229,7 +229,7 @@ fn preconditioning_lets_a_fast_filter_loop_be_solved() {
     // a 50 Hz filter on the pendulum: eigenvalues from −5 to −314 rad/s; without the change of
     // coordinates the solver stopped on numerical errors; the certificate is verified in z
     let (sys, F) = pendulum();
-    let s = Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3 };
+    let s = Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3, actuation: 0.0 };
     let lp = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 50.0, s, vec![]).unwrap();
     let c = certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().expect("certified");
     assert!(c.margin_found >= REL);
@@ -295,7 +295,7 @@ fn observer_of(sys: &System, T: f64, K: &[f64], Gd: DMatrix<f64>, delay: usize) 
 }
 
 fn nominal(T: f64) -> Sampling {
-    Sampling { period: T, jitter: 0.0, measurement: 0.0, output: 0.0 }
+    Sampling { period: T, jitter: 0.0, measurement: 0.0, output: 0.0, actuation: 0.0 }
 }
 
 #[test]
@@ -369,4 +369,77 @@ fn an_observer_without_a_continuous_equivalent_is_refused_by_name() {
     let mut lp = scalar(0.0, 1.0, 0.5);
     lp.delayed[0].lower = 0.7;
     assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap_err().to_string().contains("delayed[0].lower"));
+}
+
+/// The rollout's discrete loop (src/controller.rs) through the observer, on the exact ZOH plant,
+/// with an actuation delay of `a` periods (no latency, no jitter): the observer is fed the input
+/// *sent* at the previous step, `cₖ₋₁₋ₐ`. State `[xₖ; x̂ₖ₋₁; cₖ₋₁, …, cₖ₋₁₋ₐ]`; its spectral radius.
+fn rollout_radius(sys: &System, F: &DMatrix<f64>, ob: &Observer, a: usize) -> f64 {
+    let n = sys.nstates();
+    let ns = 2 * n + a + 1;
+    let sel = |r0: usize, len: usize| {
+        let mut S = DMatrix::zeros(len, ns);
+        for i in 0..len {
+            S[(i, r0 + i)] = 1.0;
+        }
+        S
+    };
+    let (X, Xh, sent_prev) = (sel(0, n), sel(n, n), sel(2 * n + a, 1));
+    let E = DMatrix::<f64>::identity(n, n) - &ob.K * &ob.C;
+    let xhat = &E * (&ob.Phi * &Xh + &ob.Gamma * &sent_prev) + &ob.K * &ob.C * &X;
+    let c = F * &xhat;
+    let sent = if a == 0 { c.clone() } else { sel(2 * n + a - 1, 1) };
+    let mut Mx = DMatrix::zeros(ns, ns);
+    Mx.view_mut((0, 0), (n, ns)).copy_from(&(&ob.Phi * &X + &ob.Gamma * &sent));
+    Mx.view_mut((n, 0), (n, ns)).copy_from(&xhat);
+    Mx.view_mut((2 * n, 0), (1, ns)).copy_from(&c);
+    for i in 1..=a {
+        Mx.view_mut((2 * n + i, 0), (1, ns)).copy_from(&sel(2 * n + i - 1, 1));
+    }
+    riplmi::linalg::complex_eigenvalues(Mx).unwrap().iter().map(|z| z.norm()).fold(0.0, f64::max)
+}
+
+#[test]
+fn the_observer_is_fed_the_input_sent_so_an_actuation_delay_reaches_it_too() {
+    // found in review: a gain and observer whose loop diverges with 5 periods of actuation delay
+    // (the observer fed the delayed input), but converges if the observer were fed the input
+    // just computed; a certificate of the latter loop is no certificate of the former
+    let (mut sys, _) = upright();
+    sys.A = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 10.184, 0.0]);
+    let F = DMatrix::from_row_slice(1, 2, &[-245.79341685875843, -34.27258267300614]);
+    let T = 0.011;
+    let ob = observer_of(&sys, T, &[0.199949, 1.113299], DMatrix::zeros(2, 2), 0);
+    assert!(rollout_radius(&sys, &F, &ob, 5) > 1.02, "the rollout's loop should diverge");
+    let s = Sampling { output: 5.0 * T, actuation: 5.0 * T, ..nominal(T) };
+    let lp = riplmi::analysis::observer_loop(&sys, &F, &ob, s, vec![]).unwrap();
+    assert_eq!(lp.delayed.len(), 3, "the fed input is a delay of its own");
+    assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().is_none(), "a diverging loop was certified");
+    // a small actuation delay on the slower pendulum: the rollout's loop converges and is certified
+    let (sys, F) = upright();
+    let ob = observer_of(&sys, 0.01, &[0.2, 1.0], DMatrix::zeros(2, 2), 0);
+    assert!(rollout_radius(&sys, &F, &ob, 2) < 1.0);
+    let s = Sampling { output: 0.02, actuation: 0.02, ..nominal(0.01) };
+    let lp = riplmi::analysis::observer_loop(&sys, &F, &ob, s, vec![]).unwrap();
+    assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().is_some());
+}
+
+#[test]
+fn the_sampling_jitter_is_an_uncertainty_on_each_measured_term() {
+    // the rollout reads each angle as at tₖ + δₖ, to first order y = (C + δ C_r) x(tₖ): one
+    // norm-bounded term per measured sample, scaled by the jitter bound; none without jitter
+    let (sys, F) = upright();
+    let ob = observer_of(&sys, 0.01, &[0.2, 1.0], DMatrix::zeros(2, 2), 0);
+    let lp0 = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { output: 1e-3, ..nominal(0.01) }, vec![]).unwrap();
+    assert!(lp0.uncertain.is_empty());
+    let lp = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { output: 1e-3, jitter: 1e-3, ..nominal(0.01) }, vec![]).unwrap();
+    assert_eq!(lp.uncertain.len(), lp.delayed.len(), "one per measured term");
+    for (u, d) in lp.uncertain.iter().zip(&lp.delayed) {
+        // the rate of the measured position (state 1) is what the jitter multiplies
+        let E = u.E.iter().flatten().next().unwrap();
+        assert_eq!(E[(0, 1)], 1.0);
+        assert!(u.D.norm() > 0.0 && u.D.norm() <= 1e-3 * d.A.norm() * 10.0);
+    }
+    // the same delays as without jitter: the samples stay on the grid
+    assert!(lp.delayed.iter().zip(&lp0.delayed).all(|(a, b)| a.h == b.h && a.lower == b.lower));
+    assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().is_some());
 }

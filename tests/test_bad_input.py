@@ -247,7 +247,7 @@ def _instances():
     # logarithm of its error map exists)
     Cm = np.zeros((2, n))
     Cm[0, 0] = Cm[1, 2] = 1.0
-    observer = (np.eye(n) + 0.002 * s.A, 0.002 * s.B, np.zeros((n, n)), Cm, 0.1 * Cm.T, 0, 0.002, 0.0, 0.0, 0.001)
+    observer = (np.eye(n) + 0.002 * s.A, 0.002 * s.B, np.zeros((n, n)), Cm, 0.1 * Cm.T, 0, 0.002, 0.0, 0.0, 0.001, 0.0)
     objects = {"System": s, "Synthesis": _native.synthesize(s, "di"), "Controller": c, "Estimator": est4, "Rollout": ro}
     valid = {
         "System.builtin": dict(name="example-a", uncertainty_scale=1.0, lipschitz=1.0, tau=s.tau),

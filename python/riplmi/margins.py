@@ -96,14 +96,15 @@ KALMAN_RESOLUTION = 1e-3
 def observer_of(F: np.ndarray, sc: Scenario) -> tuple:
     """The ``observer`` argument of ``_native.loop_margin`` for the scenario's Kalman filter: its
     matrices (designed for gain ``F`` as the loop designs it) and the loop's timing (the output
-    delay is the latency plus the actuation delay)."""
+    delay is the latency plus the actuation delay; the actuation delay also reaches the filter,
+    which is fed the input sent)."""
     from riplmi import engine, plant
 
     model, _ = plant.load_rip(**sc.variant)
     T = 1.0 / sc.control_rate
     k = engine.loop_observer(sc, model, T, F)
     return (k["Phi"], k["Gamma"], k["Gd"], k["C"], k["K"], int(k["delay"]), T, float(sc.jitter),
-            float(sc.measurement_delay), float(sc.latency) + float(sc.actuation_delay))
+            float(sc.measurement_delay), float(sc.latency) + float(sc.actuation_delay), float(sc.actuation_delay))
 
 
 def kalman_covers(F: np.ndarray, sc: Scenario) -> dict[str, Any]:

@@ -41,6 +41,7 @@ fn sampling_of(it: &[Bound<'_, PyAny>], name: &str) -> PyResult<Sampling> {
         jitter: arg_f64(&it[1], &format!("{name}.jitter"))?,
         measurement: arg_f64(&it[2], &format!("{name}.measurement"))?,
         output: arg_f64(&it[3], &format!("{name}.output"))?,
+        actuation: if it.len() > 4 { arg_f64(&it[4], &format!("{name}.actuation"))? } else { 0.0 },
     })
 }
 
@@ -59,7 +60,7 @@ fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, filtered: Option<&Bo
         Ok(Through::Filtered(positions, bw, sampling_of(&it[2..], "filtered")?))
     })?;
     let obs = opt(observer, |v| {
-        let it = arg_items(v, "observer", Some(10))?;
+        let it = arg_items(v, "observer", Some(11))?;
         let ob = analysis::Observer {
             Phi: arg_matrix(&it[0], "observer.Phi")?,
             Gamma: arg_matrix(&it[1], "observer.Gamma")?,
@@ -80,7 +81,8 @@ fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, filtered: Option<&Bo
         match &through {
             Through::State => gain_loop(&sys, &F, h, vec![]),
             Through::Filtered(positions, bw, s) => filtered_loop(&sys, &F, positions, 2.0 * std::f64::consts::PI * bw, Sampling { output: s.output + h, ..*s }, vec![]),
-            Through::Observer(ob, s) => observer_loop(&sys, &F, ob, Sampling { output: s.output + h, ..*s }, vec![]),
+            // an extra actuation delay: later at the plant and in the input the observer is fed
+            Through::Observer(ob, s) => observer_loop(&sys, &F, ob, Sampling { output: s.output + h, actuation: s.actuation + h, ..*s }, vec![]),
         }
     };
     build(0.0)?;
@@ -91,7 +93,8 @@ fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, filtered: Option<&Bo
 /// `observer`, the largest bound `h̄` on the delay of `u = F x(t − h)` with a verified
 /// certificate (`margin`); with `filtered=(positions, bandwidth_hz, period, jitter, measurement,
 /// output)`, the loop through the filtered-difference estimator, and with
-/// `observer=(Phi, Gamma, Gd, C, K, delay, period, jitter, measurement, output)` the loop through
+/// `observer=(Phi, Gamma, Gd, C, K, delay, period, jitter, measurement, output, actuation)` (the
+/// actuation delay a part of `output`) the loop through
 /// that observer (the Kalman filter), `margin` the largest extra output delay certified on top of
 /// `output`. `margin` is null when none is certified at 0.
 #[pyfunction]
