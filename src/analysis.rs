@@ -801,8 +801,10 @@ pub struct Sampling {
 /// ```text
 /// ẋ = A x + A1 x_τ + B K_y C_p x(t − h₁) − B K_ξ ξ(t − h₂) + G ψ,    ξ̇ = −ω ξ + ω C_p x(t − h₃),
 /// K_y = F Π_p + κ F Π_v,  K_ξ = κ F Π_v,
-/// h₁ ≤ d_m + ℓ + d_a + T + j,   h₂ ≤ ℓ + d_a + T + j,   h₃ ≤ d_m + T + j,
+/// h₁ ≤ d_m + ℓ + d_a + T,   h₂ ≤ ℓ + d_a + T,   h₃ ≤ d_m + T,
 /// ```
+/// (samples on the nominal grid; the jitter as in [`observer_loop`], a norm-bounded error
+/// `δₖ C_r x` of each measured angle)
 /// with `h₁ = h₂ + d_m` (one sample feeds both terms of the law): without a measurement delay
 /// they are one delay on `z`, which the certificate then need not treat as independent.
 pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &[usize], omega: f64, s: Sampling, disturbances: Vec<Disturbance>) -> Result<Loop> {
@@ -838,7 +840,8 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
         A[(n + j, n + j)] = -omega;
     }
     let A1 = top(&sys.A1, nz, nz, 0, 0);
-    let full = s.period + s.jitter;
+    // the samples on the nominal grid; the jitter is the rollout's first-order angle error below
+    let full = s.period;
     let out_x = top(&(&sys.B * &Ky * &Cp), nz, nz, 0, 0);
     let out_xi = top(&(-(&sys.B * &Kx)), nz, nz, 0, n);
     let input = Delayed::upto(top(&(&Cp * omega), nz, nz, n, 0), s.measurement + full);
@@ -865,6 +868,20 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
                 vec![None, Some(top(&(&u.EB * &Ky * &Cp), l, nz, 0, 0)), Some(top(&(-(&u.EB * &Kx)), l, nz, 0, n)), None]
             },
         });
+    }
+    if s.jitter > 0.0 {
+        // each angle read as at tₖ + δₖ, |δₖ| ≤ j: yₖ = (C_p + δₖ C_r) x(tₖ), C_r the positions'
+        // rates; the law's and the filter's y terms carry (j N) Δ (C_r x), Δ = δₖ/j ∈ [−1, 1]
+        let mut Cr = DMatrix::zeros(p, n);
+        for (j, &i) in positions.iter().enumerate() {
+            Cr[(j, i + 1)] = 1.0;
+        }
+        let k_in = delayed.len() - 1;
+        for (k, N) in [(0usize, top(&(&sys.B * &Ky), nz, p, 0, 0)), (k_in, top(&(DMatrix::identity(p, p) * omega), nz, p, n, 0))] {
+            let mut Es = vec![None; delayed.len() + 1];
+            Es[k + 1] = Some(top(&Cr, p, nz, 0, 0));
+            uncertain.push(Uncertain { D: N * s.jitter, E: Es });
+        }
     }
     let disturbances = disturbances.into_iter().map(|w| Disturbance { B: top(&w.B, nz, w.B.ncols(), 0, 0), bound: w.bound }).collect();
     let lp = Loop { A, A1, tau: sys.tau, delayed, G: top(&sys.G, nz, sys.G.ncols(), 0, 0), L: top(&sys.L, sys.L.nrows(), nz, 0, 0), uncertain, disturbances };
