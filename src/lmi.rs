@@ -610,12 +610,31 @@ impl Model {
             .tol_gap_rel(settings.tol)
             .build()
             .map_err(|e| Error::Solver(format!("{e:?}")))?;
-        let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, s)
-            .map_err(|e| Error::Solver(e.to_string()))?;
-        // Ctrl-C / SIGTERM (through the hook of crate::limits) stops the solver between iterations
-        solver.set_termination_callback(|_| crate::limits::poll());
-        solver.solve();
+        // Clarabel can panic on some problems (seen in its chordal decomposition on a large loop
+        // LMI): that is a solve that did not conclude, reported as such, never a panic across
+        // the Python boundary or an abort of a margin search
+        let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> Result<DefaultSolver<f64>> {
+            let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, s).map_err(|e| Error::Solver(e.to_string()))?;
+            // Ctrl-C / SIGTERM (through the hook of crate::limits) stops the solver between iterations
+            solver.set_termination_callback(|_| crate::limits::poll());
+            solver.solve();
+            Ok(solver)
+        }));
         crate::limits::check()?;
+        let solver = match run {
+            Ok(r) => r?,
+            Err(p) => {
+                let why = p.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| p.downcast_ref::<String>().cloned()).unwrap_or_default();
+                return Ok(Solution {
+                    status: SolveStatus::Inaccurate,
+                    solver_status: format!("the solver panicked ({why})"),
+                    x: vec![0.0; n],
+                    objective: f64::NAN,
+                    iterations: 0,
+                    solve_time: 0.0,
+                });
+            }
+        };
         let sol = &solver.solution;
         let status = match sol.status {
             SolverStatus::Solved => SolveStatus::Solved,

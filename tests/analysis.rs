@@ -443,3 +443,25 @@ fn the_sampling_jitter_is_an_uncertainty_on_each_measured_term() {
     assert!(lp.delayed.iter().zip(&lp0.delayed).all(|(a, b)| a.h == b.h && a.lower == b.lower));
     assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().is_some());
 }
+
+#[test]
+fn a_solver_panic_is_a_solve_that_did_not_conclude() {
+    // found in review: Clarabel panicked (in its chordal decomposition) on this observer loop; a
+    // panic must not cross into Python nor abort a margin search: certify answers
+    let mut s = common::scalar_delay_system(0.0, 0.0);
+    s.A = DMatrix::from_row_slice(4, 4, &[0.0, 1.0, 0.0, 0.0, -244.18633084915479, 6.015148115783411, 52.00897785862569, 2.4546237298413085, 0.0, 0.0, 0.0, 1.0, 7.773225916625328, 8.866519904133037, -318.0238970593425, -42.15289843519058]);
+    s.A1 = DMatrix::zeros(4, 4);
+    s.B = DMatrix::from_row_slice(4, 1, &[0.0, 1.7445617440625845, 0.0, 0.3340747719624928]);
+    s.C = DMatrix::from_row_slice(2, 4, &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+    s.L = DMatrix::zeros(4, 4);
+    s.G = DMatrix::zeros(4, 1);
+    s.f0 = nalgebra::DVector::zeros(4);
+    s.uncertainty = riplmi::system::Uncertainty::none(4, 1);
+    let F = DMatrix::from_row_slice(1, 4, &[-23.974695287834713, -25.839808797296243, -29.695662281642456, -1.34659315172361]);
+    let ob = Observer { Phi: DMatrix::from_row_slice(4, 4, &[0.9910509557058771, 0.008692459799101939, 0.0018291525512218597, 8.49447658279459e-5, -2.121919569541268, 1.0440905533449298, 0.42507148376509, 0.01958520255824263, 4.395989579236972e-5, 0.0002897816259393687, 0.989841563696794, 0.007115205856725133, -0.015452609418016594, 0.06487415364770747, -2.247734248767868, 0.6906263187282881]), Gamma: DMatrix::from_row_slice(4, 1, &[6.403013540581714e-5, 0.01519291073058855, 1.2184586729054702e-5, 0.0028825527127977176]), Gd: DMatrix::from_row_slice(4, 4, &[0.03161222729742971, 0.010431520716144095, -0.02017417358098411, -0.049668183282924716, -0.037171575912802825, 0.014537405587150748, -0.046548562560035936, 0.020170069884453162, -0.03762965195799503, 0.04678796836171127, 0.037906335128238294, -0.011470301139101337, -0.006015503677021229, -0.003076216391978616, 0.048706548835840635, -0.03580273943410161]), C: DMatrix::from_row_slice(2, 4, &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]), K: DMatrix::from_row_slice(4, 2, &[0.8334769058559935, 0.0661432119939171, 4.982322693875361, 0.05138548575594912, -0.0058521585893377, 0.8361467206037266, 0.07683117065490344, 2.3724378969984734]), delay: 2 };
+    let T = 0.008495060013876694;
+    let smp = Sampling { period: T, jitter: 0.0, measurement: T, output: 0.00637129501040752, actuation: 0.0 };
+    let lp = riplmi::analysis::observer_loop(&s, &F, &ob, smp, vec![]).unwrap();
+    let r = std::panic::catch_unwind(|| certify(&lp, 0.0, REL, Goal::Feasible, solver()));
+    assert!(matches!(r, Ok(Ok(_))), "certify panicked or failed");
+}
