@@ -1009,15 +1009,15 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
     let mut delayed = Vec::new();
     let mut measured = Vec::new(); // (delay index, coefficient of y)
     let mut law = Vec::new(); // (delay index, coefficient of x, of ξ) in u, for ΔB
+    let (ux, uxi) = (F * K * C, F.clone());
     for t in terms {
         let ax = place(&[(&(&t.yx * C), 0, 0)], nz, nz);
-        let (ux, uxi) = (F * K * C, F.clone());
         if dm == 0.0 {
             let j = delayed.len();
             delayed.push(delay_of(t.lower, t.upper, &ax + &t.xi));
             measured.push((j, t.yx.clone()));
             if t.law {
-                law.push((j, ux, uxi));
+                law.push((j, ux.clone(), uxi.clone()));
             }
         } else {
             let j = delayed.len();
@@ -1025,8 +1025,8 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
             measured.push((j, t.yx.clone()));
             delayed.push(delay_of(t.lower, t.upper, t.xi));
             if t.law {
-                law.push((j, ux, DMatrix::zeros(m, n)));
-                law.push((j + 1, DMatrix::zeros(m, n), uxi));
+                law.push((j, ux.clone(), DMatrix::zeros(m, n)));
+                law.push((j + 1, DMatrix::zeros(m, n), uxi.clone()));
             }
         }
     }
