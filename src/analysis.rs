@@ -749,7 +749,23 @@ pub fn max_delay(build: impl Fn(f64) -> Loop, upper: f64, resolution: f64, rel: 
 /// The loop of plant (1) under `u(t) = F x(t − h(t))`, `0 ≤ h(t) ≤ h̄` (the sampled loop with
 /// ideal sensors: the sample-and-hold, latency and delays in `h̄`), with the system's uncertainty (`ΔB` acting on the delayed input `F x(t − h)`).
 pub fn gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, disturbances: Vec<Disturbance>) -> Result<Loop> {
+    sampled_gain_loop(sys, F, h, &[], 0.0, disturbances)
+}
+
+/// [`gain_loop`] with the sampling jitter as the rollout makes it for ideal rate sensors: the
+/// positions (state indices `positions`, each rate the next index) read at `tₖ + δₖ`,
+/// `|δₖ| ≤ jitter`, to first order `x + δₖ Π_p C_r x` with the rates exact, the samples on the
+/// nominal grid (`h̄` without the jitter): the law's term carries the norm-bounded
+/// `(j B F Π_p) Δ (C_r x(t − h))` (see [`jitter_terms`]).
+pub fn sampled_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, positions: &[usize], jitter: f64, disturbances: Vec<Disturbance>) -> Result<Loop> {
     check_gain(sys, F)?;
+    let n = sys.nstates();
+    if !(jitter.is_finite() && jitter >= 0.0) {
+        return Err(Error::invalid("jitter", "must be finite and >= 0"));
+    }
+    if jitter > 0.0 && (positions.is_empty() || positions.iter().any(|&i| i + 1 >= n)) {
+        return Err(Error::invalid("positions", format!("each position index must have a rate after it (< {})", n.saturating_sub(1))));
+    }
     let A = sys.A.clone();
     let BF = &sys.B * F;
     let u = &sys.uncertainty;
@@ -760,20 +776,60 @@ pub fn gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, disturba
     if u.DB.ncols() > 0 {
         uncertain.push(Uncertain { D: u.DB.clone(), E: vec![None, Some(&u.EB * F)] });
     }
+    if jitter > 0.0 {
+        let (Pp, Cr) = selections(positions, n);
+        jitter_terms(&mut uncertain, 1, 0, &(&sys.B * F * &Pp), &Cr, jitter, Some((u, &(F * &Pp))));
+    }
     let lp = Loop { A, A1: sys.A1.clone(), tau: sys.tau, delayed: vec![Delayed::upto(BF, h)], G: sys.G.clone(), L: sys.L.clone(), uncertain, disturbances };
     lp.check()?;
     Ok(lp)
 }
 
+/// `Π_p` (n × p, the positions into the state) and `C_r` (p × n, the positions' rates, each the
+/// next state) of the measured positions.
+fn selections(positions: &[usize], n: usize) -> (DMatrix<f64>, DMatrix<f64>) {
+    let p = positions.len();
+    let (mut Pp, mut Cr) = (DMatrix::zeros(n, p), DMatrix::zeros(p, n));
+    for (j, &i) in positions.iter().enumerate() {
+        Pp[(i, j)] = 1.0;
+        Cr[(j, i + 1)] = 1.0;
+    }
+    (Pp, Cr)
+}
+
+/// The sampling jitter on one measured term of a loop with `ndelays` delayed terms: the term
+/// `N y(t − h_k)` (delay index `k`, `N` nz × p) of angles read at `tₖ + δₖ`, `|δₖ| ≤ j`, to first
+/// order `y + δₖ C_r x` (`C_r` p × nz, the angles' rates), is `N y` plus the norm-bounded
+/// `(j N) Δ (C_r z(t − h_k))`, `Δ = δₖ/j`. For the law's term, `law = (uncertainty, K)` with
+/// `K` (m × p) the coefficient of `y` in `u`: the uncertain input matrix `B + D_B Δ_B E_B` adds the
+/// cross term `D_B Δ_B E_B K δₖ C_r x = (j D_B) Δ' (E_B K C_r z(t − h_k))`, `Δ' = Δ_B δₖ/j`
+/// (`‖Δ'‖ ≤ 1`: one `δₖ` per sample, for all angles, as in the rollout). Each uncertainty gets its
+/// own multiplier: the certificate treats `Δ`, `Δ'` and `Δ_B` as independent.
+fn jitter_terms(uncertain: &mut Vec<Uncertain>, ndelays: usize, k: usize, N: &DMatrix<f64>, Cr: &DMatrix<f64>, j: f64, law: Option<(&crate::system::Uncertainty, &DMatrix<f64>)>) {
+    let nz = N.nrows();
+    let wide = |M: DMatrix<f64>| {
+        let mut Z = DMatrix::zeros(M.nrows(), nz);
+        Z.view_mut((0, 0), M.shape()).copy_from(&M);
+        Z
+    };
+    let at = |E: DMatrix<f64>| {
+        let mut Es = vec![None; ndelays + 1];
+        Es[k + 1] = Some(E);
+        Es
+    };
+    let Crz = wide(Cr.clone());
+    uncertain.push(Uncertain { D: N * j, E: at(Crz.clone()) });
+    if let Some((u, K)) = law {
+        if u.DB.ncols() > 0 {
+            let mut D = DMatrix::zeros(nz, u.DB.ncols());
+            D.view_mut((0, 0), u.DB.shape()).copy_from(&(&u.DB * j));
+            uncertain.push(Uncertain { D, E: at(&u.EB * K * &Crz) });
+        }
+    }
+}
+
 fn check_gain(sys: &crate::system::System, F: &DMatrix<f64>) -> Result<()> {
-    let (n, m) = (sys.nstates(), sys.ninputs());
-    if F.shape() != (m, n) {
-        return Err(Error::Dimension { field: "F".into(), expected: format!("{m} x {n}"), got: format!("{} x {}", F.nrows(), F.ncols()) });
-    }
-    if !all_finite(F) {
-        return Err(Error::NonFinite { field: "F".into() });
-    }
-    Ok(())
+    crate::linalg::check_matrix("F", F, sys.ninputs(), sys.nstates())
 }
 
 /// Timing of a sampled loop: the delay bounds its signals see (seconds).
@@ -791,6 +847,11 @@ pub struct Sampling {
     /// reaches an observer that is fed it (the Kalman filter's `uₖ₋₁` is the input sent at the
     /// previous step, the law's output `d_a` before). Ignored by the loops without such an input.
     pub actuation: f64,
+    /// How much longer the actuation delay may be: any value in `[actuation, actuation + spread]`
+    /// (a delay not known exactly, or the extra delay of a margin search, which must cover every
+    /// value below the one it tries). The law's output bound grows by it, and the interval of the
+    /// input fed to an observer widens by it.
+    pub spread: f64,
 }
 
 /// The loop of plant (1) with positions `y = C_p x` measured (state indices `positions`, each
@@ -801,10 +862,10 @@ pub struct Sampling {
 /// ```text
 /// ẋ = A x + A1 x_τ + B K_y C_p x(t − h₁) − B K_ξ ξ(t − h₂) + G ψ,    ξ̇ = −ω ξ + ω C_p x(t − h₃),
 /// K_y = F Π_p + κ F Π_v,  K_ξ = κ F Π_v,
-/// h₁ ≤ d_m + ℓ + d_a + T,   h₂ ≤ ℓ + d_a + T,   h₃ ≤ d_m + T,
+/// h₁ ≤ d_m + ℓ + d_a + s + T,   h₂ ≤ ℓ + d_a + s + T,   h₃ ≤ d_m + T,
 /// ```
 /// (samples on the nominal grid; the jitter as in [`observer_loop`], a norm-bounded error
-/// `δₖ C_r x` of each measured angle)
+/// `δₖ C_r x` of each measured angle, and its cross term with `ΔB`; `s` the sampling's `spread`)
 /// with `h₁ = h₂ + d_m` (one sample feeds both terms of the law): without a measurement delay
 /// they are one delay on `z`, which the certificate then need not treat as independent.
 pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &[usize], omega: f64, s: Sampling, disturbances: Vec<Disturbance>) -> Result<Loop> {
@@ -819,14 +880,9 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
     check_sampling(&s)?;
     let p = positions.len();
     let nz = n + p;
-    let mut Cp = DMatrix::zeros(p, n);
-    let mut Pp = DMatrix::zeros(n, p);
-    let mut Pv = DMatrix::zeros(n, p);
-    for (j, &i) in positions.iter().enumerate() {
-        Cp[(j, i)] = 1.0;
-        Pp[(i, j)] = 1.0;
-        Pv[(i + 1, j)] = 1.0;
-    }
+    let (Pp, Cr) = selections(positions, n);
+    let Cp = Pp.transpose();
+    let Pv = Cr.transpose();
     let kappa = (1.0 - (-omega * s.period).exp()) / s.period;
     let Ky = F * &Pp + F * &Pv * kappa;
     let Kx = F * &Pv * kappa;
@@ -848,10 +904,11 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
     // the law's two terms come from one sample: one delay on z when the measurement is not
     // delayed, the x-part delayed by d_m more otherwise
     let shared = s.measurement == 0.0;
+    let output = s.output + s.spread;
     let delayed = if shared {
-        vec![Delayed::upto(&out_x + &out_xi, s.output + full), input]
+        vec![Delayed::upto(&out_x + &out_xi, output + full), input]
     } else {
-        vec![Delayed::upto(out_x, s.measurement + s.output + full), Delayed::upto(out_xi, s.output + full), input]
+        vec![Delayed::upto(out_x, s.measurement + output + full), Delayed::upto(out_xi, output + full), input]
     };
     let u = &sys.uncertainty;
     let mut uncertain = Vec::new();
@@ -870,18 +927,11 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
         });
     }
     if s.jitter > 0.0 {
-        // each angle read as at tₖ + δₖ, |δₖ| ≤ j: yₖ = (C_p + δₖ C_r) x(tₖ), C_r the positions'
-        // rates; the law's and the filter's y terms carry (j N) Δ (C_r x), Δ = δₖ/j ∈ [−1, 1]
-        let mut Cr = DMatrix::zeros(p, n);
-        for (j, &i) in positions.iter().enumerate() {
-            Cr[(j, i + 1)] = 1.0;
-        }
+        // each angle read as at tₖ + δₖ: the law's y term (index 0, with its ΔB cross term) and
+        // the filter's input (the last delay)
         let k_in = delayed.len() - 1;
-        for (k, N) in [(0usize, top(&(&sys.B * &Ky), nz, p, 0, 0)), (k_in, top(&(DMatrix::identity(p, p) * omega), nz, p, n, 0))] {
-            let mut Es = vec![None; delayed.len() + 1];
-            Es[k + 1] = Some(top(&Cr, p, nz, 0, 0));
-            uncertain.push(Uncertain { D: N * s.jitter, E: Es });
-        }
+        jitter_terms(&mut uncertain, delayed.len(), 0, &top(&(&sys.B * &Ky), nz, p, 0, 0), &Cr, s.jitter, Some((u, &Ky)));
+        jitter_terms(&mut uncertain, delayed.len(), k_in, &top(&(DMatrix::identity(p, p) * omega), nz, p, n, 0), &Cr, s.jitter, None);
     }
     let disturbances = disturbances.into_iter().map(|w| Disturbance { B: top(&w.B, nz, w.B.ncols(), 0, 0), bound: w.bound }).collect();
     let lp = Loop { A, A1, tau: sys.tau, delayed, G: top(&sys.G, nz, sys.G.ncols(), 0, 0), L: top(&sys.L, sys.L.nrows(), nz, 0, 0), uncertain, disturbances };
@@ -911,11 +961,12 @@ pub struct Observer {
 /// `W = ∫₀ᵀ e^{Ms} ds = M⁻¹(Φₑ − I)`: `ξ(tₖ) = x̄ₖ`. The samples are on the nominal grid
 /// `tₖ = kT`; the held signals are delays: the last sample `≤ T` back (`+ d_m` for the measured
 /// part), the input the observer is fed (the one *sent* at the previous step, `d_a` older than the
-/// law's) in `[d_a, d_a + T]`, the observer's delayed term in `[dT, dT + T]` (interval delays),
-/// the law's output `≤ ℓ + d_a + T`. The sampling jitter is what the rollout makes of it: each
+/// law's) in `[d_a, d_a + s + T]` (`s` the sampling's `spread`), the observer's delayed term in
+/// `[dT, dT + T]` (interval delays), the law's output `≤ ℓ + d_a + s + T`. The sampling jitter is what the rollout makes of it: each
 /// measured angle read as at `tₖ + δₖ`, `|δₖ| ≤ j`, to first order `yₖ = (C + δₖ C_r) x(tₖ)`
 /// (`C_r` the rates of the measured positions, each position's rate the next state): a
-/// norm-bounded uncertainty on every measured term, one per sample. An observer whose error map
+/// norm-bounded uncertainty on every measured term, one per sample, and on the law's its cross
+/// term with `ΔB` ([`jitter_terms`]). An observer whose error map
 /// has a real eigenvalue `≤ 0` has no real logarithm, hence no such equivalent: an error naming it.
 pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observer, s: Sampling, disturbances: Vec<Disturbance>) -> Result<Loop> {
     let (n, m) = (sys.nstates(), sys.ninputs());
@@ -925,14 +976,7 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
         return Err(Error::invalid("actuation", "must be <= output (it is a part of the output delay)"));
     }
     let p = ob.C.nrows();
-    for (field, M, r, c) in [("Phi", &ob.Phi, n, n), ("Gamma", &ob.Gamma, n, m), ("Gd", &ob.Gd, n, n), ("C", &ob.C, p, n), ("K", &ob.K, n, p)] {
-        if M.shape() != (r, c) {
-            return Err(Error::Dimension { field: field.into(), expected: format!("{r} x {c}"), got: format!("{} x {}", M.nrows(), M.ncols()) });
-        }
-        if !all_finite(M) {
-            return Err(Error::NonFinite { field: field.into() });
-        }
-    }
+    crate::estimator::check_observer(&ob.Phi, &ob.Gamma, &ob.Gd, &ob.C, &ob.K, n, m)?;
     if p == 0 {
         return Err(Error::invalid("C", "must have at least one row"));
     }
@@ -988,13 +1032,14 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
     }
     let mut terms = vec![
         // the law u = F ξ(tₖ) + F K yₖ, held from tₖ + ℓ + d_a
-        Term { yx: place(&[(&(&sys.B * F * K), 0, 0)], nz, p), xi: place(&[(&(&sys.B * F), 0, n)], nz, nz), lower: 0.0, upper: s.output + T, law: true },
+        Term { yx: place(&[(&(&sys.B * F * K), 0, 0)], nz, p), xi: place(&[(&(&sys.B * F), 0, n)], nz, nz), lower: 0.0, upper: s.output + s.spread + T, law: true },
         // the observer's last sample: yₖ₋₁ and x̄ₖ₋₁ (and the input it is fed, when no older)
         Term { yx: place(&[(&Jy, n, 0)], nz, p), xi: DMatrix::zeros(nz, nz), lower: 0.0, upper: T, law: false },
     ];
-    // the input the observer is fed: the law's, d_a older (F x̂ of the sample d_a back)
-    let fed = Term { yx: place(&[(&(&Ju * F * K), n, 0)], nz, p), xi: place(&[(&(&Ju * F), n, n)], nz, nz), lower: da, upper: da + T, law: false };
-    if da == 0.0 {
+    // the input the observer is fed: the law's, d_a older (F x̂ of the sample d_a back; d_a
+    // anything up to d_a + spread)
+    let fed = Term { yx: place(&[(&(&Ju * F * K), n, 0)], nz, p), xi: place(&[(&(&Ju * F), n, n)], nz, nz), lower: da, upper: da + s.spread + T, law: false };
+    if da == 0.0 && s.spread == 0.0 {
         terms[1].yx += &fed.yx;
         terms[1].xi += &fed.xi;
     } else {
@@ -1007,7 +1052,7 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
     // share it), two otherwise; the jitter's uncertainty on the measured part
     let delay_of = |lower: f64, upper: f64, A: DMatrix<f64>| if lower == 0.0 { Delayed::upto(A, upper) } else { Delayed::within(A, lower, upper) };
     let mut delayed = Vec::new();
-    let mut measured = Vec::new(); // (delay index, coefficient of y)
+    let mut measured = Vec::new(); // (delay index, coefficient of y, of y in u for the law's)
     let mut law = Vec::new(); // (delay index, coefficient of x, of ξ) in u, for ΔB
     let (ux, uxi) = (F * K * C, F.clone());
     for t in terms {
@@ -1015,14 +1060,14 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
         if dm == 0.0 {
             let j = delayed.len();
             delayed.push(delay_of(t.lower, t.upper, &ax + &t.xi));
-            measured.push((j, t.yx.clone()));
+            measured.push((j, t.yx.clone(), t.law));
             if t.law {
                 law.push((j, ux.clone(), uxi.clone()));
             }
         } else {
             let j = delayed.len();
             delayed.push(delay_of(t.lower + dm, t.upper + dm, ax));
-            measured.push((j, t.yx.clone()));
+            measured.push((j, t.yx.clone(), t.law));
             delayed.push(delay_of(t.lower, t.upper, t.xi));
             if t.law {
                 law.push((j, ux.clone(), DMatrix::zeros(m, n)));
@@ -1046,11 +1091,10 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
         uncertain.push(Uncertain { D: place(&[(&u.DB, 0, 0)], nz, u.DB.ncols()), E: Es });
     }
     if s.jitter > 0.0 {
-        // yₖ = (C + δₖ C_r) x: the term N y becomes N C x + (j N) Δ (C_r x), Δ = δₖ/j ∈ [−1, 1]
-        for (j, N) in &measured {
-            let mut Es = vec![None; delayed.len() + 1];
-            Es[j + 1] = Some(place(&[(&Cr, 0, 0)], p, nz));
-            uncertain.push(Uncertain { D: N * s.jitter, E: Es });
+        // yₖ = (C + δₖ C_r) x on every measured term, the law's with its ΔB cross term
+        let FK = F * K;
+        for (j, N, is_law) in &measured {
+            jitter_terms(&mut uncertain, delayed.len(), *j, N, &Cr, s.jitter, is_law.then_some((u, &FK)));
         }
     }
     let disturbances = disturbances.into_iter().map(|w| Disturbance { B: place(&[(&w.B, 0, 0)], nz, w.B.ncols()), bound: w.bound }).collect();
@@ -1069,7 +1113,8 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
 }
 
 fn check_sampling(s: &Sampling) -> Result<()> {
-    for (field, v, pos) in [("period", s.period, true), ("jitter", s.jitter, false), ("measurement", s.measurement, false), ("output", s.output, false)] {
+    for (field, v, pos) in [("period", s.period, true), ("jitter", s.jitter, false), ("measurement", s.measurement, false), ("output", s.output, false),
+        ("actuation", s.actuation, false), ("spread", s.spread, false)] {
         if !(v.is_finite() && (v > 0.0 || (!pos && v == 0.0))) {
             return Err(Error::invalid(field, if pos { "must be finite and > 0" } else { "must be finite and >= 0" }));
         }

@@ -22,7 +22,6 @@
 use nalgebra::DMatrix;
 
 use crate::error::{Error, Result};
-use crate::linalg::all_finite;
 
 /// What an [`Estimator`] does.
 #[derive(Debug, Clone)]
@@ -76,6 +75,16 @@ pub struct Estimator {
     scratch: Vec<f64>,
 }
 
+/// The observer's matrices for `n` states and `m` inputs (`p = C.nrows()` measurements): `Φ`,
+/// `Γ_d` `n × n`, `Γ` `n × m`, `C` `p × n`, `K` `n × p`, all finite; else the error naming one.
+pub fn check_observer(Phi: &DMatrix<f64>, Gamma: &DMatrix<f64>, Gd: &DMatrix<f64>, C: &DMatrix<f64>, K: &DMatrix<f64>, n: usize, m: usize) -> Result<()> {
+    let p = C.nrows();
+    for (field, M, r, c) in [("Phi", Phi, n, n), ("Gamma", Gamma, n, m), ("Gd", Gd, n, n), ("C", C, p, n), ("K", K, n, p)] {
+        crate::linalg::check_matrix(field, M, r, c)?;
+    }
+    Ok(())
+}
+
 impl Estimator {
     /// `y` is the state (`n` values).
     pub fn state(n: usize, ninputs: usize) -> Self {
@@ -106,20 +115,7 @@ impl Estimator {
         let n = Phi.nrows();
         let p = C.nrows();
         let m = Gamma.ncols();
-        let check = |field: &str, M: &DMatrix<f64>, r: usize, c: usize| -> Result<()> {
-            if M.shape() != (r, c) {
-                return Err(Error::Dimension { field: field.into(), expected: format!("{r} x {c}"), got: format!("{} x {}", M.nrows(), M.ncols()) });
-            }
-            if !all_finite(M) {
-                return Err(Error::NonFinite { field: field.into() });
-            }
-            Ok(())
-        };
-        check("Phi", &Phi, n, n)?;
-        check("Gamma", &Gamma, n, m)?;
-        check("Gd", &Gd, n, n)?;
-        check("C", &C, p, n)?;
-        check("K", &K, n, p)?;
+        check_observer(&Phi, &Gamma, &Gd, &C, &K, n, m)?;
         if !(period.is_finite() && period > 0.0) {
             return Err(Error::invalid("period", "must be finite and > 0"));
         }

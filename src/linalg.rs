@@ -300,6 +300,17 @@ pub fn all_finite(X: &DMatrix<f64>) -> bool {
     X.iter().all(|x| x.is_finite())
 }
 
+/// `X` is `rows × cols` and finite; else the error naming `field`.
+pub fn check_matrix(field: &str, X: &DMatrix<f64>, rows: usize, cols: usize) -> crate::error::Result<()> {
+    if X.shape() != (rows, cols) {
+        return Err(crate::error::Error::Dimension { field: field.into(), expected: format!("{rows} x {cols}"), got: format!("{} x {}", X.nrows(), X.ncols()) });
+    }
+    if !all_finite(X) {
+        return Err(crate::error::Error::NonFinite { field: field.into() });
+    }
+    Ok(())
+}
+
 /// The matrix as a vector of rows (for JSON and TOML).
 pub fn to_rows(X: &DMatrix<f64>) -> Vec<Vec<f64>> {
     (0..X.nrows())

@@ -142,7 +142,7 @@ fn pendulum() -> (System, DMatrix<f64>) {
 #[test]
 fn filtered_estimator_loop_is_certified_and_its_lag_costs_margin() {
     let (sys, F) = pendulum();
-    let s = |out: f64| Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3 + out, actuation: 0.0 };
+    let s = |out: f64| Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3 + out, actuation: 0.0, spread: 0.0 };
     let own = 2e-3 + 5e-5 + 1e-3;
     let margin = |f: f64| {
         let w = 2.0 * std::f64::consts::PI * f;
@@ -197,7 +197,7 @@ fn bad_input_names_the_field() {
     let sys = builtin("rip-linearized");
     assert!(gain_loop(&sys, &DMatrix::zeros(1, 3), 0.01, vec![]).unwrap_err().to_string().contains("F"));
     let F = DMatrix::zeros(1, 4);
-    let s = Sampling { period: 0.0, jitter: 0.0, measurement: 0.0, output: 0.0, actuation: 0.0 };
+    let s = Sampling { period: 0.0, jitter: 0.0, measurement: 0.0, output: 0.0, actuation: 0.0, spread: 0.0 };
     assert!(filtered_loop(&sys, &F, &[0, 2], 100.0, s, vec![]).unwrap_err().to_string().contains("period"));
     let s = Sampling { period: 1e-3, ..s };
     assert!(filtered_loop(&sys, &F, &[3], 100.0, s, vec![]).unwrap_err().to_string().contains("positions"));
@@ -229,7 +229,7 @@ fn preconditioning_lets_a_fast_filter_loop_be_solved() {
     // a 50 Hz filter on the pendulum: eigenvalues from −5 to −314 rad/s; without the change of
     // coordinates the solver stopped on numerical errors; the certificate is verified in z
     let (sys, F) = pendulum();
-    let s = Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3, actuation: 0.0 };
+    let s = Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3, actuation: 0.0, spread: 0.0 };
     let lp = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 50.0, s, vec![]).unwrap();
     let c = certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().expect("certified");
     assert!(c.margin_found >= REL);
@@ -295,7 +295,7 @@ fn observer_of(sys: &System, T: f64, K: &[f64], Gd: DMatrix<f64>, delay: usize) 
 }
 
 fn nominal(T: f64) -> Sampling {
-    Sampling { period: T, jitter: 0.0, measurement: 0.0, output: 0.0, actuation: 0.0 }
+    Sampling { period: T, jitter: 0.0, measurement: 0.0, output: 0.0, actuation: 0.0, spread: 0.0 }
 }
 
 #[test]
@@ -460,8 +460,106 @@ fn a_solver_panic_is_a_solve_that_did_not_conclude() {
     let F = DMatrix::from_row_slice(1, 4, &[-23.974695287834713, -25.839808797296243, -29.695662281642456, -1.34659315172361]);
     let ob = Observer { Phi: DMatrix::from_row_slice(4, 4, &[0.9910509557058771, 0.008692459799101939, 0.0018291525512218597, 8.49447658279459e-5, -2.121919569541268, 1.0440905533449298, 0.42507148376509, 0.01958520255824263, 4.395989579236972e-5, 0.0002897816259393687, 0.989841563696794, 0.007115205856725133, -0.015452609418016594, 0.06487415364770747, -2.247734248767868, 0.6906263187282881]), Gamma: DMatrix::from_row_slice(4, 1, &[6.403013540581714e-5, 0.01519291073058855, 1.2184586729054702e-5, 0.0028825527127977176]), Gd: DMatrix::from_row_slice(4, 4, &[0.03161222729742971, 0.010431520716144095, -0.02017417358098411, -0.049668183282924716, -0.037171575912802825, 0.014537405587150748, -0.046548562560035936, 0.020170069884453162, -0.03762965195799503, 0.04678796836171127, 0.037906335128238294, -0.011470301139101337, -0.006015503677021229, -0.003076216391978616, 0.048706548835840635, -0.03580273943410161]), C: DMatrix::from_row_slice(2, 4, &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]), K: DMatrix::from_row_slice(4, 2, &[0.8334769058559935, 0.0661432119939171, 4.982322693875361, 0.05138548575594912, -0.0058521585893377, 0.8361467206037266, 0.07683117065490344, 2.3724378969984734]), delay: 2 };
     let T = 0.008495060013876694;
-    let smp = Sampling { period: T, jitter: 0.0, measurement: T, output: 0.00637129501040752, actuation: 0.0 };
+    let smp = Sampling { period: T, jitter: 0.0, measurement: T, output: 0.00637129501040752, actuation: 0.0, spread: 0.0 };
     let lp = riplmi::analysis::observer_loop(&s, &F, &ob, smp, vec![]).unwrap();
     let r = std::panic::catch_unwind(|| certify(&lp, 0.0, REL, Goal::Feasible, solver()));
     assert!(matches!(r, Ok(Ok(_))), "certify panicked or failed");
+}
+
+/// `upright()` with an uncertain input gain, `B + D_B Δ_B E_B`, `|Δ_B| ≤ 1`.
+fn upright_uncertain_input() -> (System, DMatrix<f64>) {
+    let (mut sys, F) = upright();
+    sys.uncertainty.DB = DMatrix::from_row_slice(2, 1, &[0.0, 0.05]);
+    sys.uncertainty.EB = DMatrix::from_row_slice(1, 1, &[1.0]);
+    (sys, F)
+}
+
+/// The input the law's delayed term puts into the plant's rows (`n` of them), as the loop models
+/// it: `A_k z` plus every uncertainty acting on delay `k`, its `Δ` chosen by what it is (the
+/// input gain's `Δ_B`, the jitter's `δ/j`, their product for the cross term).
+fn modelled_input(lp: &Loop, k: usize, z: &DMatrix<f64>, n: usize, DB: &DMatrix<f64>, j: f64, dB: f64, delta: f64) -> DMatrix<f64> {
+    let mut v = &lp.delayed[k].A * z;
+    for u in &lp.uncertain {
+        let Some(E) = &u.E[k + 1] else { continue };
+        let top = u.D.view((0, 0), DB.shape()).into_owned();
+        let d = if u.D.ncols() == DB.ncols() && top == *DB { dB } else if u.D.ncols() == DB.ncols() && top == DB * j { dB * delta / j } else { delta / j };
+        v += &u.D * E * z * d;
+    }
+    v.rows(0, n).into_owned()
+}
+
+#[test]
+fn the_jitter_and_an_uncertain_input_gain_give_their_cross_term() {
+    // found in review: with B + D_B Δ_B E_B the law's jittered term D_B Δ_B E_B K δ C_r x was
+    // missing; the modelled input must be exactly the rollout's, for every Δ_B and δ
+    let (sys, F) = upright_uncertain_input();
+    let (j, n) = (1e-3, 2);
+    let DB = sys.uncertainty.DB.clone();
+    let Bt = |dB: f64| &sys.B + &DB * dB * &sys.uncertainty.EB;
+    let x = DMatrix::from_column_slice(2, 1, &[0.3, -1.7]);
+    // the state loop, ideal rate sensors: u = F (x + δ R x), R the position's rate into its slot
+    let lp = riplmi::analysis::sampled_gain_loop(&sys, &F, 0.01, &[0], j, vec![]).unwrap();
+    let R = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]);
+    // the observer loop: u = F ξ + F K (C + δ C_r) x on z = [x; ξ]
+    let ob = observer_of(&sys, 0.01, &[0.2, 1.0], DMatrix::zeros(2, 2), 0);
+    let lo = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { output: 1e-3, jitter: j, ..nominal(0.01) }, vec![]).unwrap();
+    let xi = DMatrix::from_column_slice(2, 1, &[0.1, 0.4]);
+    let mut z = DMatrix::zeros(4, 1);
+    z.view_mut((0, 0), (2, 1)).copy_from(&x);
+    z.view_mut((2, 0), (2, 1)).copy_from(&xi);
+    let Cr = DMatrix::from_row_slice(1, 2, &[0.0, 1.0]);
+    for (dB, delta) in [(1.0, j), (-0.6, 0.3 * j), (0.9, -j)] {
+        let want = Bt(dB) * &F * (&x + &R * &x * delta);
+        let got = modelled_input(&lp, 0, &x, n, &DB, j, dB, delta);
+        assert!((&got - &want).norm() <= 1e-12 * want.norm(), "state loop: {got} against {want}");
+        let want = Bt(dB) * (&F * &xi + &F * &ob.K * (&ob.C * &x + &Cr * &x * delta));
+        let got = modelled_input(&lo, 0, &z, n, &DB, j, dB, delta);
+        assert!((&got - &want).norm() <= 1e-12 * want.norm(), "observer loop: {got} against {want}");
+    }
+    // and the filtered loop's law term (u = K_y y − K_ξ ξ on the one position)
+    let lf = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 10.0, Sampling { output: 1e-3, jitter: j, ..nominal(0.01) }, vec![]).unwrap();
+    let crosses = |lp: &Loop| lp.uncertain.iter().filter(|u| u.D.ncols() == 1 && u.D.view((0, 0), (2, 1)).into_owned() == &DB * j).count();
+    assert_eq!((crosses(&lp), crosses(&lo), crosses(&lf)), (1, 1, 1), "one cross term each, on the law's measured term");
+    for (name, l) in [("state", &lp), ("observer", &lo), ("filtered", &lf)] {
+        assert!(certify(l, 0.0, REL, Goal::Feasible, solver()).unwrap().is_some(), "{name} loop not certified");
+    }
+}
+
+#[test]
+fn the_state_loop_reads_the_jitter_as_the_rollout_does() {
+    // positions read δ late with exact rates: the samples stay on the grid (the same delay as
+    // without jitter) and the jitter is one norm-bounded term of size j on the law's delay
+    let (sys, F) = upright();
+    let lp0 = gain_loop(&sys, &F, 0.02, vec![]).unwrap();
+    let lp = riplmi::analysis::sampled_gain_loop(&sys, &F, 0.02, &[0], 1e-3, vec![]).unwrap();
+    assert_eq!((lp.delayed.len(), lp.delayed[0].h, lp.delayed[0].lower), (1, 0.02, 0.0));
+    assert_eq!(lp.delayed[0].A, lp0.delayed[0].A);
+    assert_eq!(lp.uncertain.len(), 1);
+    assert!((lp.uncertain[0].D.norm() - 1e-3 * (&sys.B * F[(0, 0)]).norm()).abs() < 1e-15);
+    // a larger jitter costs margin, never gains it
+    let m = |j: f64| max_delay(|h| riplmi::analysis::sampled_gain_loop(&sys, &F, h, &[0], j, vec![]).unwrap(), 0.5, 1e-4, REL, solver()).unwrap().unwrap().0;
+    let (m0, m1, m2) = (m(0.0), m(2e-3), m(1e-2));
+    assert!(m2 < m1 && m1 <= m0 + 1e-4, "margins {m0}, {m1}, {m2} at jitter 0, 2 ms, 10 ms");
+    assert!(riplmi::analysis::sampled_gain_loop(&sys, &F, 0.02, &[1], 1e-3, vec![]).unwrap_err().to_string().contains("positions"));
+    assert!(riplmi::analysis::sampled_gain_loop(&sys, &F, 0.02, &[0], -1.0, vec![]).unwrap_err().to_string().contains("jitter"));
+}
+
+#[test]
+fn a_margin_search_widens_the_actuation_delay_so_each_smaller_one_is_covered() {
+    // found in review: the search moved the observer's fed input to [h, h + T] instead of
+    // widening it to [0, h + T], so a certificate at h said nothing of the delays below h; with
+    // the spread, each whole-period actuation delay up to the margin has a converging rollout
+    let (sys, F) = upright();
+    let T = 0.01;
+    let ob = observer_of(&sys, T, &[0.2, 1.0], DMatrix::zeros(2, 2), 0);
+    let at = |w: f64| riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { spread: w, ..nominal(T) }, vec![]).unwrap();
+    let lp = at(0.03);
+    let fed = lp.delayed.iter().find(|d| d.h == 0.03 + T && d.lower == 0.0);
+    assert_eq!(lp.delayed.len(), 3, "the law's, the observer's last sample, the fed input");
+    assert!(fed.is_some(), "the fed input spans [0, 0.03 + T]: {:?}", lp.delayed.iter().map(|d| (d.lower, d.h)).collect::<Vec<_>>());
+    let (w, _) = max_delay(at, 0.2, 1e-3, REL, solver()).unwrap().expect("certified without actuation delay");
+    assert!(w >= T, "margin {w} below one period");
+    for a in 0..=((w / T).floor() as usize) {
+        assert!(rollout_radius(&sys, &F, &ob, a) < 1.0, "{a} periods of actuation delay diverge; margin {w}");
+    }
 }

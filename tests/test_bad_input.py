@@ -279,11 +279,11 @@ def _instances():
                                dd_deltas=[0.5], max_iter=50, tol=1e-7),
         "loop_abscissa": dict(system=s, F=F, h=0.001),
         "cancel": dict(on=False),
-        "loop_margin": dict(system=s, F=F, filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer, upper=0.01,
+        "loop_margin": dict(system=s, F=F, jitter=([0], 1e-4), filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer, upper=0.01,
                             resolution=0.005, relative_margin=1e-3),
-        "loop_certified": dict(system=s, F=F, filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer, h=0.001,
+        "loop_certified": dict(system=s, F=F, jitter=([0], 1e-4), filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer, h=0.001,
                                relative_margin=1e-3),
-        "loop_ultimate_bound": dict(system=s, F=F, h=0.001, disturbances=[(np.ones((n, 1)), 0.1)], index=0,
+        "loop_ultimate_bound": dict(system=s, F=F, h=0.001, disturbances=[(np.ones((n, 1)), 0.1)], jitter=([0], 1e-4), index=0,
                                     alphas=[0.5], region=[1.0] * n, relative_margin=1e-3),
         "closed_loop_abscissa": dict(system=s, F=F),
         "spectral_abscissa": dict(A0=eye * -1.0, A1=z, tau=1.0, nodes=8),
@@ -400,7 +400,7 @@ def _kind(v):
 
 #: Keyword arguments that exclude each other: a valid call gives one of each group, and a wrong
 #: value of one is tried with the others left out.
-EXCLUSIVE = {"loop_margin": ("filtered", "observer"), "loop_certified": ("filtered", "observer")}
+EXCLUSIVE = {"loop_margin": ("jitter", "filtered", "observer"), "loop_certified": ("jitter", "filtered", "observer")}
 
 
 def _without_rivals(name, kw, keep):

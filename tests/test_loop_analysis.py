@@ -119,6 +119,22 @@ def test_margin_json_is_deterministic():
     assert len(m["abscissa"]) == 3 and all(x < 0 for x in m["abscissa"])
 
 
+def test_the_state_loop_margin_reads_the_jitter_as_the_rollout_does():
+    """The angles read up to j late with the rates exact: no jitter is the plain loop, and a
+    larger jitter is a larger uncertainty on the law's term, so it never certifies more."""
+    sys_ = _native.System.builtin("rip-linearized")
+    F = _native.synthesize(sys_, "dd").F
+    at = lambda j: json.loads(_native.loop_margin(sys_, F, jitter=([0, 2], j), resolution=1e-3))["margin"]  # noqa: E731
+    plain = json.loads(_native.loop_margin(sys_, F, resolution=1e-3))["margin"]
+    assert at(0.0) == plain
+    small, large = at(1e-3), at(5e-3)
+    assert large < small <= plain, (plain, small, large)
+    with pytest.raises(RiplmiError, match=r"^jitter\.positions"):
+        _native.loop_margin(sys_, F, jitter=([3], 1e-3))
+    with pytest.raises(RiplmiError, match=r"^jitter: .*filtered and observer carry their own"):
+        _native.loop_margin(sys_, F, jitter=([0, 2], 1e-3), filtered=([0, 2], 20.0, 0.002, 0.0, 0.0, 0.001))
+
+
 def test_margin_cli_reports_the_certified_margin_and_exit_codes(riplmi_cli):
     p = riplmi_cli("margin", "--system", "rip-linearized", "--controller", "dd", "--json")
     assert p.returncode == 0, p.stderr
@@ -151,7 +167,7 @@ def test_run_says_what_the_certificate_covers_of_its_loop(riplmi_cli, S):
         p = riplmi_cli("run", "--scenario", name, "--duration", "1")
         line = [ln for ln in p.stdout.splitlines() if "certificate of the loop" in ln]
         assert len(line) == 1, p.stdout
-        covered = c["loop"] is not None and c["loop"] >= scenarios.loop_delay_bound(sc)
+        covered = c["loop"] is not None and c["loop"] >= scenarios.loop_delay_bound(sc, jitter=False)
         state, _, kalman = line[0].partition("; through its Kalman filter: ")
         assert ("NOT covered" not in state) == covered
         # the run's own loop through its Kalman filter: the one solve of margins.kalman_covers
@@ -199,7 +215,7 @@ def test_margin_cli_reports_a_scenarios_own_loop(riplmi_cli, S):
     F, *_ = _gain(sc)
     c = margins.certified_gain(F, sc)
     assert r["state"]["certified"] == c["loop"] and "through_estimator" not in r
-    assert p.returncode == (0 if c["loop"] >= scenarios.loop_delay_bound(sc) else 1)
+    assert p.returncode == (0 if c["loop"] >= scenarios.loop_delay_bound(sc, jitter=False) else 1)
     # through the 50 Hz filtered derivative of di's loop: the analysis finds none, the exit says so
     p = riplmi_cli("margin", "--scenario", "filtered-derivative", "--json")
     r = json.loads(p.stdout)

@@ -78,6 +78,8 @@ def test_scenario_design_loop_delay_is_checked():
     assert sc.design_loop_delay == 0.01
     # the loop's own bound: period + latency + jitter + delays
     assert loop_delay_bound(base) == pytest.approx(0.002 + 0.001 + 0.00005)
+    # the samples on the grid, the jitter an uncertainty of its own (the analysis margins)
+    assert loop_delay_bound(base, jitter=False) == pytest.approx(0.002 + 0.001)
 
 
 def test_dd_loop_scenario_runs_within_its_certified_margin(rip_max):

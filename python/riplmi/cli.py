@@ -230,14 +230,19 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
         print(f"riplmi margin: {e}", file=sys.stderr)
         return 1
     F = np.ascontiguousarray(np.atleast_2d(gain.F), dtype=float)
-    filt = None
+    filt, jitter = None, None
+    positions = args.positions if args.positions is not None else [0, 2]
+    fits = all(0 <= i < sys_.nstates - 1 for i in positions)
+    if (args.filtered is not None or args.positions is not None) and not fits:
+        raise UsageError(f"--positions: each index must have a rate after it (0 to {sys_.nstates - 2})")
     if args.filtered is not None:
-        positions = args.positions if args.positions is not None else [0, 2]
-        if any(not (0 <= i < sys_.nstates - 1) for i in positions):
-            raise UsageError(f"--positions: each index must have a rate after it (0 to {sys_.nstates - 2})")
         filt = (positions, args.filtered, args.period, args.jitter, 0.0, args.latency)
-    res = json.loads(_native.loop_margin(sys_, F, filtered=filt, upper=args.upper))
-    own = args.period + args.jitter + args.latency
+    elif fits:
+        # the positions read up to the jitter late, the rates exact (as the rollout reads them)
+        jitter = (positions, args.jitter)
+    res = json.loads(_native.loop_margin(sys_, F, jitter=jitter, filtered=filt, upper=args.upper))
+    # without positions to read late, the jitter is a delay of the whole sample
+    own = args.period + args.latency + (0.0 if jitter is not None else args.jitter)
     spectral = None
     if filt is None:
         # the spectral edge of the same linear loop (constant delays), in steps of upper / 200
@@ -251,7 +256,9 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
     if args.json:
         out.write(json.dumps(report) + "\n")
     else:
-        what = ("the loop delay h of u = F x(t - h), 0 <= h(t) <= h" if filt is None else
+        jit = (f" with the positions {','.join(map(str, positions))} read up to {args.jitter * 1e6:g} us late"
+               if jitter is not None and args.jitter > 0 else "")
+        what = (f"the loop delay h of u = F x(t - h), 0 <= h(t) <= h{jit}" if filt is None else
                 f"the extra output delay through the {args.filtered:g} Hz filtered estimator "
                 f"({args.period * 1e3:g} ms period, {args.latency * 1e3:g} ms latency, {args.jitter * 1e6:g} us jitter)")
         out.write(f"{sys_.name}, controller {gain.source}: certified {what}: "
@@ -259,7 +266,7 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
         if filt is None and res["margin"] is not None:
             verdict = "covers" if res["margin"] >= own else "does NOT cover"
             out.write(f"  a {1 / args.period:g} Hz loop with {args.latency * 1e3:g} ms latency and {args.jitter * 1e6:g} us jitter "
-                      f"has h <= {own:.4g} s: the certificate {verdict} it\n")
+                      f"has h <= {own:.4g} s{'' if jitter is not None else ' (the jitter a delay)'}: the certificate {verdict} it\n")
         if spectral is not None:
             out.write(f"  spectral (constant delay, linear part): stable up to about {spectral:.4g} s\n")
     return 0 if res["margin"] is not None else 1
@@ -275,7 +282,7 @@ def _margin_of_scenario(args: argparse.Namespace, out) -> int:
     sc = scenarios.get(args.scenario)
     F, *_ = closed_loop.resolve_gain(sc, sc.tau)
     F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
-    own = loop_delay_bound(sc)
+    own = loop_delay_bound(sc, jitter=False)
     state = margins.certified_gain(F, sc)
     rep: dict = {"scenario": sc.name, "controller": sc.controller, "F": F.ravel().tolist(), "estimator": sc.estimator,
                  "own_loop": own, "state": {"certified": state["loop"], "covered": state["loop"] is not None and state["loop"] >= own}}
@@ -429,11 +436,12 @@ def _loop_certificate_line(r) -> str:
         c = margins.certified_gain(np.asarray(r.gain.get("F"), dtype=float), r.scenario)
     except RiplmiError as e:
         return f"certificate of the loop: none ({e})"
-    own = loop_delay_bound(r.scenario)
+    own = loop_delay_bound(r.scenario, jitter=False)
     if c["loop"] is None:
         return "certificate of the loop: none for this gain (the analysis LMI finds none even at h = 0)"
     covers = c["loop"] >= own
-    line = (f"certificate of the loop: u = F x(t - h) certified for h <= {c['loop'] * 1e3:.3g} ms; this loop has "
+    jit = f" with the angles up to {r.scenario.jitter * 1e6:g} us late" if r.scenario.jitter > 0 else ""
+    line = (f"certificate of the loop: u = F x(t - h) certified{jit} for h <= {c['loop'] * 1e3:.3g} ms; this loop has "
             f"h <= {own * 1e3:.3g} ms: {'covered' if covers else 'NOT covered'}")
     if r.scenario.estimator == "kalman":
         if sys.stderr.isatty():
@@ -674,7 +682,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="with --controller dd-loop: the loop delay it is designed for")
     mg.add_argument("--filtered", type=_finite("--filtered", positive=True), metavar="HZ",
                     help="certify the loop through the filtered-difference estimator at this bandwidth")
-    mg.add_argument("--positions", type=_index_list, metavar="I,J", help="with --filtered: the measured positions (default 0,2)")
+    mg.add_argument("--positions", type=_index_list, metavar="I,J", help="the measured positions, each rate the next state (default 0,2): the filtered estimator's inputs, and the angles the jitter makes late")
     mg.add_argument("--period", type=_finite("--period", positive=True), default=0.002, help="control period (s; default 0.002)")
     mg.add_argument("--latency", type=_finite("--latency", nonneg=True), default=0.001, help="computation latency (s; default 0.001)")
     mg.add_argument("--jitter", type=_finite("--jitter", nonneg=True), default=5e-5, help="sampling jitter bound (s; default 5e-5)")

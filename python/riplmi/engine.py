@@ -134,19 +134,20 @@ def loop_estimator(sc: Scenario, model, period: float, gain: np.ndarray):
     """The scenario's native estimator for the RIP's encoders at the control ``period``."""
     design = design_of(sc) if sc.estimator == "kalman" else None
     return estimator.build(sc.estimator, period=period, bandwidth=sc.estimator_bandwidth, system=design,
-                           **_sensing(sc, model), gain=gain)
+                           **_sensing(sc, plant.variant_of(model)), gain=gain)
 
 
-def _sensing(sc: Scenario, model) -> dict[str, object]:
-    """What the estimators take of the scenario and its rig: the delay, the encoders, the noise."""
-    v = plant.variant_of(model)
+def _sensing(sc: Scenario, v: "plant.RipVariant") -> dict[str, object]:
+    """What the estimators take of the scenario and its rig (variant ``v``): the delay, the
+    encoders, the noise."""
     return dict(tau=sc.tau, counts=(v.encoder_counts_pendulum, v.encoder_counts_arm), noise=sc.sensor_noise,
                 process_noise=sc.process_noise, observer_speed=sc.observer_speed)
 
 
-def loop_observer(sc: Scenario, model, period: float, gain: np.ndarray) -> dict[str, object]:
-    """The matrices of the scenario's ``kalman`` estimator (:func:`riplmi.estimator.observer_model`)."""
-    return estimator.observer_model(period=period, system=design_of(sc), **_sensing(sc, model), gain=gain)
+def loop_observer(sc: Scenario, period: float, gain: np.ndarray) -> dict[str, object]:
+    """The matrices of the scenario's ``kalman`` estimator (:func:`riplmi.estimator.observer_model`)
+    for the rig of its variant (no model loaded)."""
+    return estimator.observer_model(period=period, system=design_of(sc), **_sensing(sc, plant.RipVariant(**sc.variant)), gain=gain)
 
 
 @dataclass

@@ -3,11 +3,13 @@
 Certified: the largest bound ``h̄`` on the loop delay of ``u = F x(t − h(t))`` for which the
 gain's closed loop has a verified Lyapunov–Krasovskii certificate (every time-varying
 ``h(t) ∈ [0, h̄]``; the analysis LMI of docs/loop-analysis.md, for any gain: ``di``, ``dd``,
-``dd-loop`` or printed). As an actuation-delay margin it is ``h̄`` minus the loop's own bound
-(one control period, the latency, the jitter and the measurement delay,
-:func:`riplmi.scenarios.loop_delay_bound`), so it compares with the measured one. A ``dd-loop``
-design also has the bound it was designed for (its own certificate). ``certified_filtered``: the
-same through the filtered-difference estimator, augmented into the loop's state.
+``dd-loop`` or printed), with the angles read up to the jitter late as the rollout reads them
+(to first order, rates exact: a norm-bounded uncertainty, the samples on the grid). As an
+actuation-delay margin it is ``h̄`` minus the loop's own bound (one control period, the latency
+and the measurement delay, :func:`riplmi.scenarios.loop_delay_bound` without the jitter), so it
+compares with the measured one. A ``dd-loop`` design also has the bound it was designed for (its
+own certificate, which reads the jitter as a delay of the whole sample). ``certified_filtered``:
+the same through the filtered-difference estimator, augmented into the loop's state.
 Ultimate bound: the Coulomb friction (a torque ``|w| ≤ G_p`` plus the stiction on the arm, and
 the pivot's Coulomb torque on the pendulum) and the gear play (the
 motor up to ``±play`` from the arm, a position error of the law ``B F_θ β``) as bounded
@@ -29,6 +31,9 @@ from riplmi import _native, closed_loop, systems
 from riplmi.scenarios import Scenario
 
 __all__ = ["predicted", "measured", "certified", "certified_gain", "kalman_covers", "ultimate_bound", "limit_cycle"]
+
+#: The measured positions of the pendulum's state ``[α, α̇, θ, θ̇]``, each rate the next state.
+RIP_POSITIONS = [0, 2]
 
 #: Lower filter bandwidths (Hz) tried when the scenario's has no certificate, fastest first.
 FILTER_BANDWIDTHS = (20.0, 10.0, 5.0, 2.0)
@@ -98,11 +103,10 @@ def observer_of(F: np.ndarray, sc: Scenario) -> tuple:
     matrices (designed for gain ``F`` as the loop designs it) and the loop's timing (the output
     delay is the latency plus the actuation delay; the actuation delay also reaches the filter,
     which is fed the input sent)."""
-    from riplmi import engine, plant
+    from riplmi import engine
 
-    model, _ = plant.load_rip(**sc.variant)
     T = 1.0 / sc.control_rate
-    k = engine.loop_observer(sc, model, T, F)
+    k = engine.loop_observer(sc, T, F)
     return (k["Phi"], k["Gamma"], k["Gd"], k["C"], k["K"], int(k["delay"]), T, float(sc.jitter),
             float(sc.measurement_delay), float(sc.latency) + float(sc.actuation_delay), float(sc.actuation_delay))
 
@@ -132,13 +136,14 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
 
     sys_ = engine.design_of(sc)
     F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
-    own = loop_delay_bound(sc.with_(actuation_delay=0.0))
+    # the samples on the grid: the jitter is the angles' first-order error, in each loop below
+    own = loop_delay_bound(sc.with_(actuation_delay=0.0), jitter=False)
     if estimator == "filtered":
         # the scenario's bandwidth, and when that has no certificate the fastest of a few lower
         # ones that has one (the certificate's reach, reported beside the design's choice)
         bw0 = float(sc.estimator_bandwidth)
         for bw in [bw0] + [b for b in FILTER_BANDWIDTHS if b < bw0]:
-            filt = ([0, 2], bw, 1.0 / sc.control_rate, float(sc.jitter), float(sc.measurement_delay), float(sc.latency))
+            filt = (RIP_POSITIONS, bw, 1.0 / sc.control_rate, float(sc.jitter), float(sc.measurement_delay), float(sc.latency))
             r = json.loads(_native.loop_margin(sys_, F, filtered=filt))
             if r["margin"] is not None:
                 break
@@ -157,7 +162,7 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
             return {"loop": None, "actuation": None, "own_loop": own,
                     "note": "no certificate through the Kalman filter even without actuation delay"}
         return {"loop": own + r["margin"], "actuation": r["margin"], "own_loop": own}
-    r = json.loads(_native.loop_margin(sys_, F))
+    r = json.loads(_native.loop_margin(sys_, F, jitter=(RIP_POSITIONS, float(sc.jitter))))
     if r["margin"] is None:
         return {"loop": None, "actuation": None, "own_loop": own, "note": "no loop certificate even at h = 0"}
     out = {"loop": r["margin"], "actuation": r["margin"] - own, "own_loop": own}
@@ -168,7 +173,7 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
 
 def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     """The ultimate bound on ``|α|`` that a certificate of ``F`` at the scenario's loop-delay bound
-    gives with the Coulomb friction and the gear play as bounded disturbances (module doc).
+    (its jitter the angles' first-order error, as in :func:`certified_gain`) gives with the Coulomb friction and the gear play as bounded disturbances (module doc).
     ``bound`` None: no certificate at that delay (or no disturbance to bound)."""
     import json
 
@@ -189,12 +194,12 @@ def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
         dist.append((np.ascontiguousarray(mujoco_system.torque_channel("pendulum")), pivot))
     if play > 0:
         dist.append((np.ascontiguousarray(sys_.B @ F[:, [2]]), play))
-    h = loop_delay_bound(sc)
-    out = {"h": h, "friction": friction, "pivot_friction": pivot, "play": play}
+    h = loop_delay_bound(sc, jitter=False)
+    out = {"h": h, "jitter": float(sc.jitter), "friction": friction, "pivot_friction": pivot, "play": play}
     if not dist:
         return {**out, "bound": None, "note": "no friction and no play"}
     region = sys_.region
-    r = json.loads(_native.loop_ultimate_bound(sys_, F, h, dist, index=0, region=region))
+    r = json.loads(_native.loop_ultimate_bound(sys_, F, h, dist, jitter=(RIP_POSITIONS, float(sc.jitter)), index=0, region=region))
     if r["bound"] is None:
         return {**out, "bound": None, "note": f"no certificate with a decay rate at h = {h:.4g} s"}
     fit = r.get("region_fit")

@@ -620,7 +620,7 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
                 scp = sc if play is None else sc.with_(variant={**sc.variant, "play": play})
                 u = margins.ultimate_bound(F, scp)
                 lc = margins.limit_cycle(scp, duration=float(cfg.get("limit_cycle_duration", 10.0)))
-                ub.append({"play": u["play"], "friction": u["friction"], "h": u["h"], "bound": u["bound"],
+                ub.append({"play": u["play"], "friction": u["friction"], "h": u["h"], "jitter": u["jitter"], "bound": u["bound"],
                            "alpha": u.get("alpha"), "in_region": u.get("in_region"), "measured": lc["amplitude"],
                            "within": None if u["bound"] is None else lc["amplitude"] <= u["bound"],
                            "note": u.get("note", "")})
@@ -851,7 +851,8 @@ def _markdown(data: dict[str, Any]) -> str:
               "|---|---|---|---|---|---|---|---|"]
         for m in data["delay_margins"]:
             for u in m.get("ultimate", []):
-                L.append(f"| {_cell(m['controller'])} | {_f(u['play'])} | {_f(u['h'])} | {_f(u['bound'])} | {_f(u['measured'])} | "
+                jit = f" (jitter {_f(u['jitter'])})" if u.get("jitter") else ""
+                L.append(f"| {_cell(m['controller'])} | {_f(u['play'])} | {_f(u['h'])}{jit} | {_f(u['bound'])} | {_f(u['measured'])} | "
                          f"{'-' if u['within'] is None else ('yes' if u['within'] else '**no**')} | "
                          f"{'-' if u.get('in_region') is None else ('yes' if u['in_region'] else 'no')} | {_cell(u['note'])} |")
     L += _swing_markdown(data.get("swingup"))

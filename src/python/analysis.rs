@@ -8,7 +8,7 @@ use serde_json::json;
 
 use super::args::{arg_f64, arg_items, arg_matrix, arg_usize, arg_usizes, arg_vector, opt, or};
 use super::{arg_system, interruptible};
-use crate::analysis::{self, certify, filtered_loop, gain_loop, observer_loop, max_delay, spectral_check, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
+use crate::analysis::{self, certify, filtered_loop, observer_loop, max_delay, sampled_gain_loop, spectral_check, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
 use crate::error::Error;
 use crate::lmi::SolverSettings;
 
@@ -28,9 +28,25 @@ fn rel_of(v: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
     Ok(r)
 }
 
+/// `jitter=(positions, bound)` of the state loop: the positions (each rate the next state) read up
+/// to `bound` late.
+fn jitter_of(v: &Bound<'_, PyAny>, sys: &crate::system::System) -> PyResult<(Vec<usize>, f64)> {
+    let it = arg_items(v, "jitter", Some(2))?;
+    let (positions, bound) = (arg_usizes(&it[0], "jitter.positions")?, arg_f64(&it[1], "jitter.bound")?);
+    if !(bound.is_finite() && bound >= 0.0) {
+        return Err(Error::invalid("jitter.bound", "must be finite and >= 0").into());
+    }
+    let n = sys.nstates();
+    if positions.is_empty() || positions.iter().any(|&i| i + 1 >= n) {
+        return Err(Error::invalid("jitter.positions", format!("each position index must have a rate after it (< {})", n.saturating_sub(1))).into());
+    }
+    Ok((positions, bound))
+}
+
 /// The loop a margin is certified for.
 enum Through {
-    State,
+    /// The measured positions and the jitter bound (ideal rate sensors).
+    State(Vec<usize>, f64),
     Filtered(Vec<usize>, f64, Sampling),
     Observer(analysis::Observer, Sampling),
 }
@@ -42,6 +58,7 @@ fn sampling_of(it: &[Bound<'_, PyAny>], name: &str) -> PyResult<Sampling> {
         measurement: arg_f64(&it[2], &format!("{name}.measurement"))?,
         output: arg_f64(&it[3], &format!("{name}.output"))?,
         actuation: if it.len() > 4 { arg_f64(&it[4], &format!("{name}.actuation"))? } else { 0.0 },
+        spread: 0.0,
     })
 }
 
@@ -49,7 +66,7 @@ fn sampling_of(it: &[Bound<'_, PyAny>], name: &str) -> PyResult<Sampling> {
 /// of the extra output delay `h`, checked at `h = 0` (shapes, signs, the observer's equivalent)
 /// before any solve; and its kind.
 #[allow(clippy::type_complexity)]
-fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, filtered: Option<&Bound<'_, PyAny>>, observer: Option<&Bound<'_, PyAny>>)
+fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, jitter: Option<&Bound<'_, PyAny>>, filtered: Option<&Bound<'_, PyAny>>, observer: Option<&Bound<'_, PyAny>>)
     -> PyResult<(Box<dyn Fn(f64) -> crate::error::Result<analysis::Loop> + Send>, &'static str)> {
     let sys = arg_system(system, "system")?.clone();
     let F = arg_matrix(F, "F")?;
@@ -71,18 +88,26 @@ fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, filtered: Option<&Bo
         };
         Ok(Through::Observer(ob, sampling_of(&it[6..], "observer")?))
     })?;
-    let (through, kind) = match (filt, obs) {
-        (Some(_), Some(_)) => return Err(Error::invalid("observer", "give filtered or observer, not both").into()),
-        (Some(t), None) => (t, "filtered"),
-        (None, Some(t)) => (t, "observer"),
-        (None, None) => (Through::State, "state"),
+    let jit = opt(jitter, |v| jitter_of(v, &sys))?;
+    let (through, kind) = match (filt, obs, jit) {
+        (Some(_), Some(_), _) => return Err(Error::invalid("observer", "give filtered or observer, not both").into()),
+        (Some(_), _, Some(_)) | (_, Some(_), Some(_)) => {
+            return Err(Error::invalid("jitter", "is the state loop's; filtered and observer carry their own").into())
+        }
+        (Some(t), None, None) => (t, "filtered"),
+        (None, Some(t), None) => (t, "observer"),
+        (None, None, j) => {
+            let (positions, bound) = j.unwrap_or_default();
+            (Through::State(positions, bound), "state")
+        }
     };
     let build = move |h: f64| -> crate::error::Result<analysis::Loop> {
         match &through {
-            Through::State => gain_loop(&sys, &F, h, vec![]),
-            Through::Filtered(positions, bw, s) => filtered_loop(&sys, &F, positions, 2.0 * std::f64::consts::PI * bw, Sampling { output: s.output + h, ..*s }, vec![]),
-            // an extra actuation delay: later at the plant and in the input the observer is fed
-            Through::Observer(ob, s) => observer_loop(&sys, &F, ob, Sampling { output: s.output + h, actuation: s.actuation + h, ..*s }, vec![]),
+            Through::State(positions, j) => sampled_gain_loop(&sys, &F, h, positions, *j, vec![]),
+            // an extra actuation delay, anything in [0, h] (the certificate at h covers each
+            // below it): later at the plant and in the input the observer is fed
+            Through::Filtered(positions, bw, s) => filtered_loop(&sys, &F, positions, 2.0 * std::f64::consts::PI * bw, Sampling { spread: h, ..*s }, vec![]),
+            Through::Observer(ob, s) => observer_loop(&sys, &F, ob, Sampling { spread: h, ..*s }, vec![]),
         }
     };
     build(0.0)?;
@@ -91,19 +116,21 @@ fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, filtered: Option<&Bo
 
 /// The certified loop-delay margin of gain `F` on `system`, as JSON: with neither `filtered` nor
 /// `observer`, the largest bound `h̄` on the delay of `u = F x(t − h)` with a verified
-/// certificate (`margin`); with `filtered=(positions, bandwidth_hz, period, jitter, measurement,
+/// certificate (`margin`), with `jitter=(positions, bound)` the positions (each rate the next
+/// state) read up to `bound` late, to first order, as the rollout reads them; with `filtered=(positions, bandwidth_hz, period, jitter, measurement,
 /// output)`, the loop through the filtered-difference estimator, and with
 /// `observer=(Phi, Gamma, Gd, C, K, delay, period, jitter, measurement, output, actuation)` (the
 /// actuation delay a part of `output`) the loop through
 /// that observer (the Kalman filter), `margin` the largest extra output delay certified on top of
-/// `output`. `margin` is null when none is certified at 0.
+/// `output`, for every extra delay from 0 to it. `margin` is null when none is certified at 0.
 #[pyfunction]
-#[pyo3(signature = (system, F, *, filtered=None, observer=None, upper=None, resolution=None, relative_margin=None))]
+#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, upper=None, resolution=None, relative_margin=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn loop_margin(
     py: Python<'_>,
     system: &Bound<'_, PyAny>,
     F: &Bound<'_, PyAny>,
+    jitter: Option<&Bound<'_, PyAny>>,
     filtered: Option<&Bound<'_, PyAny>>,
     observer: Option<&Bound<'_, PyAny>>,
     upper: Option<&Bound<'_, PyAny>>,
@@ -113,7 +140,7 @@ pub fn loop_margin(
     let upper = or(upper, 0.5, |v| arg_f64(v, "upper"))?;
     let resolution = or(resolution, 1e-4, |v| arg_f64(v, "resolution"))?;
     let rel = rel_of(relative_margin)?;
-    let (build, kind) = loop_of(system, F, filtered, observer)?;
+    let (build, kind) = loop_of(system, F, jitter, filtered, observer)?;
     let solver = SolverSettings::default();
     interruptible(py, move || {
         let found = max_delay(|h| build(h).expect("checked"), upper, resolution, rel, solver)?;
@@ -142,11 +169,12 @@ fn agreeing_spectrum(lp: &analysis::Loop, h: f64) -> crate::error::Result<[f64; 
 /// certificate, as JSON: `certified`, and with one `margin_found` and the spectral `abscissa`.
 /// One solve instead of a search.
 #[pyfunction]
-#[pyo3(signature = (system, F, *, filtered=None, observer=None, h=None, relative_margin=None))]
+#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, h=None, relative_margin=None))]
 pub fn loop_certified(
     py: Python<'_>,
     system: &Bound<'_, PyAny>,
     F: &Bound<'_, PyAny>,
+    jitter: Option<&Bound<'_, PyAny>>,
     filtered: Option<&Bound<'_, PyAny>>,
     observer: Option<&Bound<'_, PyAny>>,
     h: Option<&Bound<'_, PyAny>>,
@@ -157,7 +185,7 @@ pub fn loop_certified(
         return Err(Error::invalid("h", "must be finite and >= 0").into());
     }
     let rel = rel_of(relative_margin)?;
-    let (build, kind) = loop_of(system, F, filtered, observer)?;
+    let (build, kind) = loop_of(system, F, jitter, filtered, observer)?;
     let lp = build(h)?;
     interruptible(py, move || {
         Ok(match certify(&lp, 0.0, rel, Goal::Feasible, SolverSettings::default())? {
@@ -170,21 +198,22 @@ pub fn loop_certified(
     })
 }
 
-/// The smallest ultimate bound on `|x_index|` that a certificate of `u = F x(t − h)`, `h ≤ h̄`,
-/// gives under the bounded `disturbances` (`[(B, bound)]`, `‖w‖ ≤ bound` entering as `B w`),
+/// The smallest ultimate bound on `|x_index|` that a certificate of `u = F x(t − h)`, `h ≤ h̄`
+/// (with `jitter` as in [`loop_margin`]), gives under the bounded `disturbances` (`[(B, bound)]`, `‖w‖ ≤ bound` entering as `B w`),
 /// over the decay rates `alphas`; JSON with `alpha`, `level` (`xᵀPx ≤ level`) and `bounds`
 /// (`|x_i|` for every `i`), or `{"bound": null}` when no rate gives one. With `region` (radii,
 /// `inf` for a free coordinate) also `region_fit`: the certificate whose ellipsoid sits deepest
 /// inside the box (`ratio` = max `bound_i / r_i`, `inside` when ≤ 1: then the state that starts
 /// with `V ≤ 1` never leaves the region, so the bound holds without assuming it), or null.
 #[pyfunction]
-#[pyo3(signature = (system, F, h, disturbances, *, index=None, alphas=None, region=None, relative_margin=None))]
+#[pyo3(signature = (system, F, h, disturbances, *, jitter=None, index=None, alphas=None, region=None, relative_margin=None))]
 pub fn loop_ultimate_bound(
     py: Python<'_>,
     system: &Bound<'_, PyAny>,
     F: &Bound<'_, PyAny>,
     h: &Bound<'_, PyAny>,
     disturbances: &Bound<'_, PyAny>,
+    jitter: Option<&Bound<'_, PyAny>>,
     index: Option<&Bound<'_, PyAny>>,
     alphas: Option<&Bound<'_, PyAny>>,
     region: Option<&Bound<'_, PyAny>>,
@@ -202,7 +231,8 @@ pub fn loop_ultimate_bound(
     if alphas.is_empty() || alphas.len() > 200 || alphas.iter().any(|a| !(a.is_finite() && *a > 0.0)) {
         return Err(Error::invalid("alphas", "must be 1 to 200 finite numbers > 0").into());
     }
-    let lp = gain_loop(&sys, &F, h, dist)?;
+    let (positions, bound) = opt(jitter, |v| jitter_of(v, &sys))?.unwrap_or_default();
+    let lp = sampled_gain_loop(&sys, &F, h, &positions, bound, dist)?;
     if index >= lp.n() {
         return Err(Error::invalid("index", format!("must be < {}", lp.n())).into());
     }
