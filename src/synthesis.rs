@@ -24,6 +24,23 @@
 //! normalisation and `δ` a strict margin. Stage 1 decides feasibility; stage 2 minimises `κ` with
 //! `[κI, Y; Yᵀ, κI] ⪰ 0`, which bounds `‖F‖ ≤ ‖Y‖ ‖Q⁻¹‖ ≤ κ` (moderate gains).
 //!
+//! The solver gets the ψ block eliminated exactly. Its rows are `ηGᵀ` against the first block and
+//! `−η(1 − r)I` on the diagonal (`r` the relative margin below), so with the margin the LMI is
+//! `N ⪰ 0` for `N = −(·) − δI` whose ψ diagonal is `s I`, `s = η(1 − r) − δ`. By the Schur
+//! complement, `N ⪰ 0` exactly when `s > 0` and the rest of `N` less `(η²/s) GGᵀ` in the first
+//! block is `⪰ 0`; as `GGᵀ ⪰ 0`, that is the same as a scalar `t ≥ η²/s` (the second-order cone
+//! `‖(2η, t − s)‖ ≤ t + s`) with `t GGᵀ` added to `Φ`: the same set of `(Q, Y, H, η, μ)` (up to
+//! its boundary `s = 0`), so the same optimum, with `q` fewer rows in the PSD cone.
+//!
+//! Where `LᵀL = diag(λ)` and `E_AᵀE_A = diag(ν)` with every `λᵢ, νᵢ > 0`, the L row and the E_A
+//! row are merged the same way. They enter the Schur complement of `N` only through
+//! `Q (LᵀL/(η − δ) + E_AᵀE_A/(μ_A − δ)) Q = Σᵢ qᵢqᵢᵀ/(a : b)ᵢ`, `qᵢ` the columns of `Q` and
+//! `(a : b)ᵢ = aᵢbᵢ/(aᵢ + bᵢ)` the parallel sum of `aᵢ = (η − δ)/λᵢ` and `bᵢ = (μ_A − δ)/νᵢ`.
+//! One row `Q` with the diagonal `−diag(g)` and `gᵢ − δ ≤ (a : b)ᵢ` gives `Σᵢ qᵢqᵢᵀ/(gᵢ − δ)`, at
+//! least that term and equal to it for `gᵢ − δ = (a : b)ᵢ`; as `(a : b) = a − a²/(a + b)`, the
+//! bound is `[a − (g − δ), a; a, a + b] ⪰ 0`, a second-order cone, which also forces `a, b > 0`
+//! (`qᵢ ≠ 0` needs `gᵢ > δ`). So the same set again, with `n` rows instead of `2n`.
+//!
 //! # `dd`: delay-dependent, descriptor method with Jensen's inequality
 //! Closed loop `ẋ = A0 x + A1 x(t−τ) + G ψ`, `A0 = A + BF + ΔA + ΔB F`. Functional
 //! ```text
@@ -469,8 +486,10 @@ fn uncertainty_rows(sys: &System, md: &mut Model) -> (Option<Var>, Option<Var>) 
 }
 
 /// The `di` LMI expression, with the relative margin `rel · diag(Q, Q, ηI)` added to its first
-/// three blocks (the congruence `diag(P, P, ε)` maps it to `rel · diag(P, P, εI)` on `N`).
-fn di_lmi(sys: &System, md: &mut Model, rel: f64) -> (Vars, Expr) {
+/// three blocks (the congruence `diag(P, P, ε)` maps it to `rel · diag(P, P, εI)` on `N`), for
+/// `⪯ −margin I`; its ψ block is eliminated exactly and its L and E_A rows merged where they can
+/// be (see the module's notes), with their scalars and second-order cones added to `md`.
+fn di_lmi(sys: &System, md: &mut Model, rel: f64, margin: f64) -> (Vars, Expr) {
     let n = sys.nstates();
     let m = sys.ninputs();
     let q = sys.G.ncols();
@@ -482,14 +501,47 @@ fn di_lmi(sys: &System, md: &mut Model, rel: f64) -> (Vars, Expr) {
     let (mu_a, mu_b) = uncertainty_rows(sys, md);
     let (qe, ye, he) = (Q.expr(), Y.expr(), H.expr());
     let mut Phi = (qe.lmul(&sys.A) + ye.lmul(&sys.B)).sym2() + he.clone() + qe.clone() * rel;
-    let mut row0: Vec<Option<Expr>> = vec![
-        None,
-        Some(qe.lmul(&sys.A1)),
-        Some(eta.times(&sys.G)),
-        Some(qe.rmul(&sys.L.transpose())),
-    ];
-    let mut diag = vec![-he + qe.clone() * rel, -eta.times_identity(q) * (1.0 - rel), -eta.times_identity(n)];
-    if let Some(mu) = &mu_a {
+    let mut row0: Vec<Option<Expr>> = vec![None, Some(qe.lmul(&sys.A1))];
+    let mut diag = vec![-he + qe.clone() * rel];
+    // the L row and the E_A row, merged where LᵀL and E_AᵀE_A are diagonal and positive (see the
+    // module's notes)
+    let (LL, EE) = (sys.L.transpose() * &sys.L, u.EA.transpose() * &u.EA);
+    let positive_diagonal = |M: &DMatrix<f64>| (0..n).all(|i| (0..n).all(|j| if i == j { M[(i, i)] > 0.0 } else { M[(i, j)] == 0.0 }));
+    let merged = match &mu_a {
+        Some(mu) if positive_diagonal(&LL) && positive_diagonal(&EE) => {
+            let less_margin = |e: Expr| e - Expr::identity(1, margin);
+            let mut d = Expr::zeros(n, n);
+            for i in 0..n {
+                let g = md.scalar("g");
+                let mut unit = DMatrix::zeros(n, n);
+                unit[(i, i)] = 1.0;
+                d = d - g.times(&unit);
+                // g − δ ≤ a : b, the parallel sum of a = (η − δ)/λᵢ and b = (μ_A − δ)/νᵢ:
+                // [a − (g − δ), a; a, a + b] ⪰ 0, as a second-order cone
+                let h = less_margin(g.expr());
+                let a = less_margin(eta.expr()) * (1.0 / LL[(i, i)]);
+                let b = less_margin(mu.expr()) * (1.0 / EE[(i, i)]);
+                md.norm_bound(a.clone() * 2.0 + b.clone() - h.clone(), vec![a * 2.0, -(h + b)]);
+            }
+            Phi = Phi + mu.times(&(&u.DA * u.DA.transpose()));
+            row0.push(Some(qe.clone()));
+            diag.push(d);
+            true
+        }
+        _ => {
+            row0.push(Some(qe.rmul(&sys.L.transpose())));
+            diag.push(-eta.times_identity(n));
+            false
+        }
+    };
+    if q > 0 {
+        // the ψ block [ηG; −η(1 − rel) I], eliminated: t ≥ η² / s, s = η(1 − rel) − margin
+        let t = md.scalar("t_psi");
+        Phi = Phi + t.times(&(&sys.G * sys.G.transpose()));
+        let s = eta.expr() * (1.0 - rel) - Expr::identity(1, margin);
+        md.norm_bound(t.expr() + s.clone(), vec![eta.expr() * 2.0, t.expr() - s]);
+    }
+    if let (Some(mu), false) = (&mu_a, merged) {
         Phi = Phi + mu.times(&(&u.DA * u.DA.transpose()));
         row0.push(Some(qe.rmul(&u.EA.transpose())));
         diag.push(-mu.times_identity(u.EA.nrows()));
@@ -665,7 +717,7 @@ fn build_model(sys: &System, method: Method, delta: f64, settings: &SynthesisSet
     let (vars, lmi) = match method {
         Method::Dd => dd_lmi(sys, &mut md, delta, rel),
         Method::DdLoop => dd_loop_lmi(sys, &mut md, delta, settings.loop_delay.unwrap_or(0.0), rel),
-        _ => di_lmi(sys, &mut md, rel),
+        _ => di_lmi(sys, &mut md, rel, settings.margin),
     };
     md.neg_def(lmi, settings.margin);
     // normalisation of the homogeneous LMI
