@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import numbers
 import os
+import sys
 from typing import Any, Iterable
 
 import numpy as np
@@ -185,6 +186,20 @@ def out_file(field: str, path: Any, suffixes: tuple[str, ...]) -> str:
     if not os.access(d, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
         raise RiplmiError(f"{field}: {path}: not writable")
     return path
+
+
+def read_toml(field: str, path: Any) -> dict:
+    """A TOML file read as :func:`read_file` reads it, parsed; a one-line error naming the file
+    (and where it fails to parse)."""
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    text = read_file(field, path)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise RiplmiError(f"{path}: {e}") from None
 
 
 def read_file(field: str, path: Any, *, binary: bool = False) -> str | bytes:

@@ -7,9 +7,7 @@ Lyapunov–Krasovskii matrices for ``V(t)``.
 
 from __future__ import annotations
 
-import json
 import os
-import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,11 +16,6 @@ import numpy as np
 from riplmi import _native
 from riplmi._native import RiplmiError, System
 from riplmi.synthesis import Synthesis, max_loop_delay, synthesize
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = ["Gain", "NoController", "printed", "resolve", "loop_controller"]
 

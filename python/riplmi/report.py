@@ -12,15 +12,12 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from typing import Any, TextIO
 
 import numpy as np
 
 from riplmi import controller, systems
-from riplmi._native import RiplmiError
 from riplmi.plots import plot_comparison
 from riplmi.recording import record
 from riplmi.simulation import simulate

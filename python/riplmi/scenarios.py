@@ -11,16 +11,10 @@ from __future__ import annotations
 import functools
 import math
 import os
-import sys
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from riplmi._native import RiplmiError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = ["Scenario", "CRITERIA", "load", "get", "names", "DEFAULT_FILE", "loop_delay_bound"]
 
@@ -215,13 +209,9 @@ def load(path: str = DEFAULT_FILE) -> dict[str, Scenario]:
 
 @functools.lru_cache(maxsize=8)
 def _load(path: str, _key: tuple) -> dict[str, Scenario]:
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as e:
-        raise RiplmiError(f"{path}: cannot read: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise RiplmiError(f"{path}: {e}") from None
+    from riplmi import checks
+
+    data = checks.read_toml("scenarios", path)
     out = {}
     for name, table in data.items():
         if not isinstance(table, dict):

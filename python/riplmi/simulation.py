@@ -6,7 +6,6 @@ RK4 by the method of steps with Hermite interpolation of the delayed state; see 
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np

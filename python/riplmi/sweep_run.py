@@ -29,19 +29,13 @@ import json
 import math
 import os
 import signal
-import sys
 import time
 from dataclasses import dataclass
 from typing import Any, Iterator, Sequence, TextIO
 
-from riplmi import dataset, sweep
+from riplmi import checks, dataset, sweep
 from riplmi._native import RiplmiError
 from riplmi.scenarios import Scenario
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = ["Plan", "plan_from_matrix", "plan_from_file", "run", "run_chunk", "LocalEngine", "SweepInterrupted",
            "SweepFailed", "METHODS", "SPEC_KEYS", "scenario_of_manifest"]
@@ -179,13 +173,7 @@ def plan_from_file(path: str, **overrides: Any) -> Plan:
     a ``[ranges]`` or ``[grid]`` table)."""
     from riplmi import scenarios
 
-    try:
-        with open(path, "rb") as fh:
-            t = tomllib.load(fh)
-    except OSError as e:
-        raise RiplmiError(f"--spec: cannot read {path}: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise RiplmiError(f"{path}: {e}") from None
+    t = checks.read_toml("--spec", path)
     try:
         check_table({k: v for k, v in t.items()}, "")
     except RiplmiError as e:
