@@ -563,3 +563,26 @@ fn a_margin_search_widens_the_actuation_delay_so_each_smaller_one_is_covered() {
         assert!(rollout_radius(&sys, &F, &ob, a) < 1.0, "{a} periods of actuation delay diverge; margin {w}");
     }
 }
+
+#[test]
+fn the_filtered_loops_law_term_with_jitter_and_an_uncertain_input_gain_is_the_rollouts() {
+    // review 13: the docs say the modelled input equals the true one, cross term included, for
+    // the filtered loop too; the test above only counted its cross terms. Here the law's term on
+    // z = [x; ξ] (measurement not delayed: one shared delay) for every Δ_B and δ:
+    // (B + D_B Δ_B E_B) (K_y (C_p x + δ C_r x) − K_ξ ξ)
+    let (sys, F) = upright_uncertain_input();
+    let (j, n, T) = (1e-3, 2, 0.01);
+    let w = 2.0 * std::f64::consts::PI * 10.0;
+    let DB = sys.uncertainty.DB.clone();
+    let Bt = |dB: f64| &sys.B + &DB * dB * &sys.uncertainty.EB;
+    let lf = filtered_loop(&sys, &F, &[0], w, Sampling { output: 1e-3, jitter: j, ..nominal(T) }, vec![]).unwrap();
+    let kappa = (1.0 - (-w * T).exp()) / T;
+    let (Ky, Kxi) = (F[(0, 0)] + kappa * F[(0, 1)], kappa * F[(0, 1)]);
+    let z = DMatrix::from_column_slice(3, 1, &[0.3, -1.7, 0.25]);
+    for (dB, delta) in [(1.0, j), (-0.6, 0.3 * j), (0.9, -j), (0.0, 0.5 * j)] {
+        let u = Ky * (z[0] + delta * z[1]) - Kxi * z[2];
+        let want = Bt(dB) * u;
+        let got = modelled_input(&lf, 0, &z, n, &DB, j, dB, delta);
+        assert!((&got - &want).norm() <= 1e-12 * want.norm(), "filtered loop: {got} against {want}");
+    }
+}

@@ -223,3 +223,56 @@ def test_margin_cli_reports_a_scenarios_own_loop(riplmi_cli, S):
     assert r["through_estimator"]["certified_actuation"] is None
     p = riplmi_cli("margin", "--scenario", "nope")
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "scenario" in p.stderr
+
+
+def test_loop_certified_through_the_observer_widens_the_extra_delay_not_shifts_it():
+    """Review 13: ``loop_certified(observer=..., h=h)`` (and each probe of ``loop_margin``) is the
+    loop with the actuation delay anything in ``[d_a, d_a + h]``, the fed input's interval widened;
+    a first version shifted it, certifying the one delay ``d_a + h`` only. On this pendulum and
+    Kalman gain the loop at a fixed 8.5 periods of actuation delay is certified while the widened
+    one is not, so a return to the shift would certify it; every whole-period delay up to the
+    margin converges (the discrete loop, the observer fed the input sent)."""
+    A = np.array([[0.0, 1.0], [23.75, 0.07]])
+    B = np.array([[0.0], [1.35]])
+    C = np.array([[1.0, 0.0]])
+    F = np.array([[-39.51377777777778, -7.8693333333333335]])
+    T, lat, j = 0.005, 0.0049, 1e-4
+    Phi = np.array([[1.0002969243299225, 0.00500136999504847], [0.11878253738240126, 1.0006470202295759]])
+    Gam = np.array([[1.6877804016647867e-05], [6.7518494933154396e-03]])
+    K = np.array([[0.8692139014996543], [1.0071565107034426]])
+    sys_ = _native.System.from_matrices(A=A, A1=np.zeros((2, 2)), B=B, C=C, L=np.zeros((2, 2)), tau=0.0)
+
+    def obs(output, actuation):
+        return (Phi, Gam, np.zeros((2, 2)), C, K, 0, T, j, 0.0, output, actuation)
+
+    h = 8.5 * T
+    fixed = json.loads(_native.loop_certified(sys_, F, observer=obs(lat + h, h)))
+    widened = json.loads(_native.loop_certified(sys_, F, observer=obs(lat, 0.0), h=h))
+    assert fixed["certified"] and not widened["certified"], (fixed, widened)
+    m = json.loads(_native.loop_margin(sys_, F, observer=obs(lat, 0.0), upper=0.1, resolution=T / 4))["margin"]
+    assert m is not None and T <= m < h
+
+    # the sampled loop at a whole periods of actuation delay (latency ``lat`` < T), no jitter:
+    # state [x_k, x̂_{k-1}, c_{k-1}, ..., c_{k-1-a}]
+    def radius(a):
+        from scipy.linalg import expm
+        M = np.zeros((3, 3))
+        M[:2, :2], M[:2, 2:] = A, B
+        Phit = expm(M * T)[:2, :2]
+        G0 = expm(M * (T - lat))[:2, 2:]
+        G1 = expm(M * (T - lat))[:2, :2] @ expm(M * lat)[:2, 2:]
+        E = np.eye(2) - K @ C
+
+        def step(v):
+            x, xh, cb = v[:2], v[2:4], v[4:]
+            xn_h = E @ (Phi @ xh + Gam[:, 0] * cb[a]) + K[:, 0] * (C @ x)[0]
+            c = float((F @ xn_h)[0])
+            s = c if a == 0 else cb[a - 1]
+            xn = Phit @ x + G0[:, 0] * s + G1[:, 0] * cb[a]
+            return np.concatenate([xn, xn_h, [c], cb[:a]])
+
+        Z = np.column_stack([step(e) for e in np.eye(4 + a + 1)])
+        return max(abs(np.linalg.eigvals(Z)))
+
+    for a in range(int(m / T + 1e-9) + 1):
+        assert radius(a) < 1.0, (a, m)
