@@ -754,9 +754,9 @@ pub fn gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, disturba
 
 /// [`gain_loop`] with the sampling jitter as the rollout makes it for ideal rate sensors: the
 /// positions (state indices `positions`, each rate the next index) read at `tₖ + δₖ`,
-/// `|δₖ| ≤ jitter`, to first order `x + δₖ Π_p C_r x` with the rates exact, the samples on the
-/// nominal grid (`h̄` without the jitter): the law's term carries the norm-bounded
-/// `(j B F Π_p) Δ (C_r x(t − h))` (see [`jitter_terms`]).
+/// `0 ≤ δₖ ≤ j`, to first order `x + δₖ Π_p C_r x` with the rates exact, the samples on the
+/// nominal grid (`h̄` without the jitter): centred on `j/2` (see [`jitter_terms`]), the law is
+/// `B F (I + (j/2) Π_p C_r) x(t − h)` and the norm-bounded `(j/2 · B F Π_p) Δ (C_r x(t − h))`.
 pub fn sampled_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, positions: &[usize], jitter: f64, disturbances: Vec<Disturbance>) -> Result<Loop> {
     check_gain(sys, F)?;
     let n = sys.nstates();
@@ -767,18 +767,20 @@ pub fn sampled_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, 
         return Err(Error::invalid("positions", format!("each position index must have a rate after it (< {})", n.saturating_sub(1))));
     }
     let A = sys.A.clone();
-    let BF = &sys.B * F;
+    let (Pp, Cr) = if jitter > 0.0 { selections(positions, n) } else { (DMatrix::zeros(n, 0), DMatrix::zeros(0, n)) };
+    // what the law reads: x, the positions j/2 late on average
+    let Xm = DMatrix::identity(n, n) + &Pp * &Cr * (0.5 * jitter);
+    let BF = &sys.B * F * &Xm;
     let u = &sys.uncertainty;
     let mut uncertain = Vec::new();
     if u.DA.ncols() > 0 {
         uncertain.push(Uncertain { D: u.DA.clone(), E: vec![Some(u.EA.clone()), None] });
     }
     if u.DB.ncols() > 0 {
-        uncertain.push(Uncertain { D: u.DB.clone(), E: vec![None, Some(&u.EB * F)] });
+        uncertain.push(Uncertain { D: u.DB.clone(), E: vec![None, Some(&u.EB * F * &Xm)] });
     }
     if jitter > 0.0 {
-        let (Pp, Cr) = selections(positions, n);
-        jitter_terms(&mut uncertain, 1, 0, &(&sys.B * F * &Pp), &Cr, jitter, Some((u, &(F * &Pp))));
+        jitter_terms(&mut uncertain, 1, 0, &(&sys.B * F * &Pp), &Cr, 0.5 * jitter, Some((u, &(F * &Pp))));
     }
     let lp = Loop { A, A1: sys.A1.clone(), tau: sys.tau, delayed: vec![Delayed::upto(BF, h)], G: sys.G.clone(), L: sys.L.clone(), uncertain, disturbances };
     lp.check()?;
@@ -797,15 +799,17 @@ fn selections(positions: &[usize], n: usize) -> (DMatrix<f64>, DMatrix<f64>) {
     (Pp, Cr)
 }
 
-/// The sampling jitter on one measured term of a loop with `ndelays` delayed terms: the term
-/// `N y(t − h_k)` (delay index `k`, `N` nz × p) of angles read at `tₖ + δₖ`, `|δₖ| ≤ j`, to first
-/// order `y + δₖ C_r x` (`C_r` p × nz, the angles' rates), is `N y` plus the norm-bounded
-/// `(j N) Δ (C_r z(t − h_k))`, `Δ = δₖ/j`. For the law's term, `law = (uncertainty, K)` with
-/// `K` (m × p) the coefficient of `y` in `u`: the uncertain input matrix `B + D_B Δ_B E_B` adds the
-/// cross term `D_B Δ_B E_B K δₖ C_r x = (j D_B) Δ' (E_B K C_r z(t − h_k))`, `Δ' = Δ_B δₖ/j`
-/// (`‖Δ'‖ ≤ 1`: one `δₖ` per sample, for all angles, as in the rollout). Each uncertainty gets its
-/// own multiplier: the certificate treats `Δ`, `Δ'` and `Δ_B` as independent.
-fn jitter_terms(uncertain: &mut Vec<Uncertain>, ndelays: usize, k: usize, N: &DMatrix<f64>, Cr: &DMatrix<f64>, j: f64, law: Option<(&crate::system::Uncertainty, &DMatrix<f64>)>) {
+/// The sampling jitter on one measured term of a loop with `ndelays` delayed terms. Angles read
+/// at `tₖ + δₖ`, `0 ≤ δₖ ≤ j` (a sample is taken late, never early: the rollout's `U[0, j]`), are
+/// to first order `y + δₖ C_r x` (`C_r` p × nz, the angles' rates), centred:
+/// `(C + (j/2) C_r) x + εₖ C_r x`, `|εₖ| ≤ r = j/2`. The loops put the centre into their nominal
+/// matrices; this adds the rest: the term `N y(t − h_k)` (delay index `k`, `N` nz × p) carries
+/// the norm-bounded `(r N) Δ (C_r z(t − h_k))`, `Δ = εₖ/r`. For the law's term,
+/// `law = (uncertainty, K)` with `K` (m × p) the coefficient of `y` in `u`: the uncertain input
+/// matrix `B + D_B Δ_B E_B` adds the cross term `D_B Δ_B E_B K εₖ C_r x =
+/// (r D_B) Δ' (E_B K C_r z(t − h_k))`, `Δ' = Δ_B εₖ/r` (`‖Δ'‖ ≤ 1`, `εₖ` a scalar). Each
+/// uncertainty gets its own multiplier: the certificate treats `Δ`, `Δ'` and `Δ_B` as independent.
+fn jitter_terms(uncertain: &mut Vec<Uncertain>, ndelays: usize, k: usize, N: &DMatrix<f64>, Cr: &DMatrix<f64>, r: f64, law: Option<(&crate::system::Uncertainty, &DMatrix<f64>)>) {
     let nz = N.nrows();
     let wide = |M: DMatrix<f64>| {
         let mut Z = DMatrix::zeros(M.nrows(), nz);
@@ -818,11 +822,11 @@ fn jitter_terms(uncertain: &mut Vec<Uncertain>, ndelays: usize, k: usize, N: &DM
         Es
     };
     let Crz = wide(Cr.clone());
-    uncertain.push(Uncertain { D: N * j, E: at(Crz.clone()) });
+    uncertain.push(Uncertain { D: N * r, E: at(Crz.clone()) });
     if let Some((u, K)) = law {
         if u.DB.ncols() > 0 {
             let mut D = DMatrix::zeros(nz, u.DB.ncols());
-            D.view_mut((0, 0), u.DB.shape()).copy_from(&(&u.DB * j));
+            D.view_mut((0, 0), u.DB.shape()).copy_from(&(&u.DB * r));
             uncertain.push(Uncertain { D, E: at(&u.EB * K * &Crz) });
         }
     }
@@ -864,8 +868,9 @@ pub struct Sampling {
 /// K_y = F Π_p + κ F Π_v,  K_ξ = κ F Π_v,
 /// h₁ ≤ d_m + ℓ + d_a + s + T,   h₂ ≤ ℓ + d_a + s + T,   h₃ ≤ d_m + T,
 /// ```
-/// (samples on the nominal grid; the jitter as in [`observer_loop`], a norm-bounded error
-/// `δₖ C_r x` of each measured angle, and its cross term with `ΔB`; `s` the sampling's `spread`)
+/// (samples on the nominal grid; the jitter as in [`observer_loop`], `C_p + (j/2) C_r` in place
+/// of `C_p` and a norm-bounded error `εₖ C_r x`, `|εₖ| ≤ j/2`, of each measured angle, and its
+/// cross term with `ΔB`; `s` the sampling's `spread`)
 /// with `h₁ = h₂ + d_m` (one sample feeds both terms of the law): without a measurement delay
 /// they are one delay on `z`, which the certificate then need not treat as independent.
 pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &[usize], omega: f64, s: Sampling, disturbances: Vec<Disturbance>) -> Result<Loop> {
@@ -896,11 +901,13 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
         A[(n + j, n + j)] = -omega;
     }
     let A1 = top(&sys.A1, nz, nz, 0, 0);
-    // the samples on the nominal grid; the jitter is the rollout's first-order angle error below
+    // the samples on the nominal grid; the jitter is the rollout's first-order angle error: the
+    // angles read j/2 late on average (Cm), the rest an uncertainty below
     let full = s.period;
-    let out_x = top(&(&sys.B * &Ky * &Cp), nz, nz, 0, 0);
+    let Cm = &Cp + &Cr * (0.5 * s.jitter);
+    let out_x = top(&(&sys.B * &Ky * &Cm), nz, nz, 0, 0);
     let out_xi = top(&(-(&sys.B * &Kx)), nz, nz, 0, n);
-    let input = Delayed::upto(top(&(&Cp * omega), nz, nz, n, 0), s.measurement + full);
+    let input = Delayed::upto(top(&(&Cm * omega), nz, nz, n, 0), s.measurement + full);
     // the law's two terms come from one sample: one delay on z when the measurement is not
     // delayed, the x-part delayed by d_m more otherwise
     let shared = s.measurement == 0.0;
@@ -920,9 +927,9 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
         uncertain.push(Uncertain {
             D: top(&u.DB, nz, u.DB.ncols(), 0, 0),
             E: if shared {
-                vec![None, Some(top(&(&u.EB * &Ky * &Cp), l, nz, 0, 0) + top(&(-(&u.EB * &Kx)), l, nz, 0, n)), None]
+                vec![None, Some(top(&(&u.EB * &Ky * &Cm), l, nz, 0, 0) + top(&(-(&u.EB * &Kx)), l, nz, 0, n)), None]
             } else {
-                vec![None, Some(top(&(&u.EB * &Ky * &Cp), l, nz, 0, 0)), Some(top(&(-(&u.EB * &Kx)), l, nz, 0, n)), None]
+                vec![None, Some(top(&(&u.EB * &Ky * &Cm), l, nz, 0, 0)), Some(top(&(-(&u.EB * &Kx)), l, nz, 0, n)), None]
             },
         });
     }
@@ -930,8 +937,8 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
         // each angle read as at tₖ + δₖ: the law's y term (index 0, with its ΔB cross term) and
         // the filter's input (the last delay)
         let k_in = delayed.len() - 1;
-        jitter_terms(&mut uncertain, delayed.len(), 0, &top(&(&sys.B * &Ky), nz, p, 0, 0), &Cr, s.jitter, Some((u, &Ky)));
-        jitter_terms(&mut uncertain, delayed.len(), k_in, &top(&(DMatrix::identity(p, p) * omega), nz, p, n, 0), &Cr, s.jitter, None);
+        jitter_terms(&mut uncertain, delayed.len(), 0, &top(&(&sys.B * &Ky), nz, p, 0, 0), &Cr, 0.5 * s.jitter, Some((u, &Ky)));
+        jitter_terms(&mut uncertain, delayed.len(), k_in, &top(&(DMatrix::identity(p, p) * omega), nz, p, n, 0), &Cr, 0.5 * s.jitter, None);
     }
     let disturbances = disturbances.into_iter().map(|w| Disturbance { B: top(&w.B, nz, w.B.ncols(), 0, 0), bound: w.bound }).collect();
     let lp = Loop { A, A1, tau: sys.tau, delayed, G: top(&sys.G, nz, sys.G.ncols(), 0, 0), L: top(&sys.L, sys.L.nrows(), nz, 0, 0), uncertain, disturbances };
@@ -963,10 +970,10 @@ pub struct Observer {
 /// part), the input the observer is fed (the one *sent* at the previous step, `d_a` older than the
 /// law's) in `[d_a, d_a + s + T]` (`s` the sampling's `spread`), the observer's delayed term in
 /// `[dT, dT + T]` (interval delays), the law's output `≤ ℓ + d_a + s + T`. The sampling jitter is what the rollout makes of it: each
-/// measured angle read as at `tₖ + δₖ`, `|δₖ| ≤ j`, to first order `yₖ = (C + δₖ C_r) x(tₖ)`
-/// (`C_r` the rates of the measured positions, each position's rate the next state): a
-/// norm-bounded uncertainty on every measured term, one per sample, and on the law's its cross
-/// term with `ΔB` ([`jitter_terms`]). An observer whose error map
+/// measured angle read as at `tₖ + δₖ`, `0 ≤ δₖ ≤ j`, to first order `yₖ = (C + δₖ C_r) x(tₖ)`
+/// (`C_r` the rates of the measured positions, each position's rate the next state), centred:
+/// `C + (j/2) C_r` in the loop's matrices and a norm-bounded uncertainty of radius `j/2` on every
+/// measured term, one per sample, and on the law's its cross term with `ΔB` ([`jitter_terms`]). An observer whose error map
 /// has a real eigenvalue `≤ 0` has no real logarithm, hence no such equivalent: an error naming it.
 pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observer, s: Sampling, disturbances: Vec<Disturbance>) -> Result<Loop> {
     let (n, m) = (sys.nstates(), sys.ninputs());
@@ -1054,9 +1061,11 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
     let mut delayed = Vec::new();
     let mut measured = Vec::new(); // (delay index, coefficient of y, of y in u for the law's)
     let mut law = Vec::new(); // (delay index, coefficient of x, of ξ) in u, for ΔB
-    let (ux, uxi) = (F * K * C, F.clone());
+    // the angles read j/2 late on average: C + (j/2) C_r (the rest an uncertainty below)
+    let Cm = C + &Cr * (0.5 * s.jitter);
+    let (ux, uxi) = (F * K * &Cm, F.clone());
     for t in terms {
-        let ax = place(&[(&(&t.yx * C), 0, 0)], nz, nz);
+        let ax = place(&[(&(&t.yx * &Cm), 0, 0)], nz, nz);
         if dm == 0.0 {
             let j = delayed.len();
             delayed.push(delay_of(t.lower, t.upper, &ax + &t.xi));
@@ -1091,10 +1100,10 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
         uncertain.push(Uncertain { D: place(&[(&u.DB, 0, 0)], nz, u.DB.ncols()), E: Es });
     }
     if s.jitter > 0.0 {
-        // yₖ = (C + δₖ C_r) x on every measured term, the law's with its ΔB cross term
+        // yₖ = (C + (j/2) C_r) x + εₖ C_r x on every measured term, the law's with its ΔB cross term
         let FK = F * K;
         for (j, N, is_law) in &measured {
-            jitter_terms(&mut uncertain, delayed.len(), *j, N, &Cr, s.jitter, is_law.then_some((u, &FK)));
+            jitter_terms(&mut uncertain, delayed.len(), *j, N, &Cr, 0.5 * s.jitter, is_law.then_some((u, &FK)));
         }
     }
     let disturbances = disturbances.into_iter().map(|w| Disturbance { B: place(&[(&w.B, 0, 0)], nz, w.B.ncols()), bound: w.bound }).collect();

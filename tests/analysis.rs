@@ -482,7 +482,10 @@ fn modelled_input(lp: &Loop, k: usize, z: &DMatrix<f64>, n: usize, DB: &DMatrix<
     for u in &lp.uncertain {
         let Some(E) = &u.E[k + 1] else { continue };
         let top = u.D.view((0, 0), DB.shape()).into_owned();
-        let d = if u.D.ncols() == DB.ncols() && top == *DB { dB } else if u.D.ncols() == DB.ncols() && top == DB * j { dB * delta / j } else { delta / j };
+        // the jitter centred: radius r = j/2 about j/2, Δ = (δ − j/2)/r
+        let r = 0.5 * j;
+        let e = (delta - r) / r;
+        let d = if u.D.ncols() == DB.ncols() && top == *DB { dB } else if u.D.ncols() == DB.ncols() && top == DB * r { dB * e } else { e };
         v += &u.D * E * z * d;
     }
     v.rows(0, n).into_owned()
@@ -508,7 +511,7 @@ fn the_jitter_and_an_uncertain_input_gain_give_their_cross_term() {
     z.view_mut((0, 0), (2, 1)).copy_from(&x);
     z.view_mut((2, 0), (2, 1)).copy_from(&xi);
     let Cr = DMatrix::from_row_slice(1, 2, &[0.0, 1.0]);
-    for (dB, delta) in [(1.0, j), (-0.6, 0.3 * j), (0.9, -j)] {
+    for (dB, delta) in [(1.0, j), (-0.6, 0.3 * j), (0.9, 0.0)] {
         let want = Bt(dB) * &F * (&x + &R * &x * delta);
         let got = modelled_input(&lp, 0, &x, n, &DB, j, dB, delta);
         assert!((&got - &want).norm() <= 1e-12 * want.norm(), "state loop: {got} against {want}");
@@ -518,7 +521,7 @@ fn the_jitter_and_an_uncertain_input_gain_give_their_cross_term() {
     }
     // and the filtered loop's law term (u = K_y y − K_ξ ξ on the one position)
     let lf = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 10.0, Sampling { output: 1e-3, jitter: j, ..nominal(0.01) }, vec![]).unwrap();
-    let crosses = |lp: &Loop| lp.uncertain.iter().filter(|u| u.D.ncols() == 1 && u.D.view((0, 0), (2, 1)).into_owned() == &DB * j).count();
+    let crosses = |lp: &Loop| lp.uncertain.iter().filter(|u| u.D.ncols() == 1 && u.D.view((0, 0), (2, 1)).into_owned() == &DB * (0.5 * j)).count();
     assert_eq!((crosses(&lp), crosses(&lo), crosses(&lf)), (1, 1, 1), "one cross term each, on the law's measured term");
     for (name, l) in [("state", &lp), ("observer", &lo), ("filtered", &lf)] {
         assert!(certify(l, 0.0, REL, Goal::Feasible, solver()).unwrap().is_some(), "{name} loop not certified");
@@ -527,19 +530,30 @@ fn the_jitter_and_an_uncertain_input_gain_give_their_cross_term() {
 
 #[test]
 fn the_state_loop_reads_the_jitter_as_the_rollout_does() {
-    // positions read δ late with exact rates: the samples stay on the grid (the same delay as
-    // without jitter) and the jitter is one norm-bounded term of size j on the law's delay
+    // positions read δ ∈ [0, j] late with exact rates: the samples stay on the grid (the same
+    // delay as without jitter), the law reads the positions j/2 late on average, and the rest is
+    // one norm-bounded term of radius j/2 on the law's delay
     let (sys, F) = upright();
+    let j = 1e-3;
     let lp0 = gain_loop(&sys, &F, 0.02, vec![]).unwrap();
-    let lp = riplmi::analysis::sampled_gain_loop(&sys, &F, 0.02, &[0], 1e-3, vec![]).unwrap();
+    let lp = riplmi::analysis::sampled_gain_loop(&sys, &F, 0.02, &[0], j, vec![]).unwrap();
     assert_eq!((lp.delayed.len(), lp.delayed[0].h, lp.delayed[0].lower), (1, 0.02, 0.0));
-    assert_eq!(lp.delayed[0].A, lp0.delayed[0].A);
+    let R = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]);
+    let law = |d: f64| &sys.B * &F * (DMatrix::identity(2, 2) + &R * d);
+    assert!((&lp.delayed[0].A - law(0.5 * j)).norm() < 1e-12 && law(0.5 * j) != lp0.delayed[0].A);
     assert_eq!(lp.uncertain.len(), 1);
-    assert!((lp.uncertain[0].D.norm() - 1e-3 * (&sys.B * F[(0, 0)]).norm()).abs() < 1e-15);
-    // a larger jitter costs margin, never gains it
+    assert!((lp.uncertain[0].D.norm() - 0.5 * j * (&sys.B * F[(0, 0)]).norm()).abs() < 1e-15);
+    // a larger jitter is a larger uncertainty: it costs margin; and at the certified margin the
+    // loop with either extreme δ held constant is stable (the spectrum, independently)
     let m = |j: f64| max_delay(|h| riplmi::analysis::sampled_gain_loop(&sys, &F, h, &[0], j, vec![]).unwrap(), 0.5, 1e-4, REL, solver()).unwrap().unwrap().0;
-    let (m0, m1, m2) = (m(0.0), m(2e-3), m(1e-2));
-    assert!(m2 < m1 && m1 <= m0 + 1e-4, "margins {m0}, {m1}, {m2} at jitter 0, 2 ms, 10 ms");
+    let (m1, m2) = (m(2e-3), m(1e-2));
+    assert!(m2 < m1, "margins {m1}, {m2} at jitter 2 ms, 10 ms");
+    for (jit, h) in [(2e-3, m1), (1e-2, m2)] {
+        for d in [0.0, jit] {
+            let a = riplmi::spectrum::spectrum_multi(&sys.A, &[(sys.A1.clone(), sys.tau), (law(d), h)], riplmi::spectrum::DEFAULT_NODES).abscissa;
+            assert!(a < 0.0, "jitter {jit}: delta {d} at the certified {h} has abscissa {a}");
+        }
+    }
     assert!(riplmi::analysis::sampled_gain_loop(&sys, &F, 0.02, &[1], 1e-3, vec![]).unwrap_err().to_string().contains("positions"));
     assert!(riplmi::analysis::sampled_gain_loop(&sys, &F, 0.02, &[0], -1.0, vec![]).unwrap_err().to_string().contains("jitter"));
 }
@@ -579,7 +593,7 @@ fn the_filtered_loops_law_term_with_jitter_and_an_uncertain_input_gain_is_the_ro
     let kappa = (1.0 - (-w * T).exp()) / T;
     let (Ky, Kxi) = (F[(0, 0)] + kappa * F[(0, 1)], kappa * F[(0, 1)]);
     let z = DMatrix::from_column_slice(3, 1, &[0.3, -1.7, 0.25]);
-    for (dB, delta) in [(1.0, j), (-0.6, 0.3 * j), (0.9, -j), (0.0, 0.5 * j)] {
+    for (dB, delta) in [(1.0, j), (-0.6, 0.3 * j), (0.9, 0.0), (0.0, 0.5 * j)] {
         let u = Ky * (z[0] + delta * z[1]) - Kxi * z[2];
         let want = Bt(dB) * u;
         let got = modelled_input(&lf, 0, &z, n, &DB, j, dB, delta);

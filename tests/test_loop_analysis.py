@@ -21,6 +21,8 @@ def _gain(sc):
 
 def test_analysis_certifies_at_least_what_the_dd_loop_design_certified(S):
     # the design's certificate (P3 = δ P2) is one point of the analysis LMI of its own gain
+    # without jitter; the scenario's 50 us of it (an uncertainty in the analysis, a delay in the
+    # design) leave room
     sc = S["balance-dd-loop"]
     F, _, info, _ = _gain(sc)
     a = margins.certified_gain(F, sc)
@@ -121,14 +123,15 @@ def test_margin_json_is_deterministic():
 
 def test_the_state_loop_margin_reads_the_jitter_as_the_rollout_does():
     """The angles read up to j late with the rates exact: no jitter is the plain loop, and a
-    larger jitter is a larger uncertainty on the law's term, so it never certifies more."""
+    larger jitter is a larger uncertainty on the law's term (radius j/2 about the angles j/2
+    late): 5 ms of it certifies less than 1 ms."""
     sys_ = _native.System.builtin("rip-linearized")
     F = _native.synthesize(sys_, "dd").F
     at = lambda j: json.loads(_native.loop_margin(sys_, F, jitter=([0, 2], j), resolution=1e-3))["margin"]  # noqa: E731
     plain = json.loads(_native.loop_margin(sys_, F, resolution=1e-3))["margin"]
     assert at(0.0) == plain
     small, large = at(1e-3), at(5e-3)
-    assert large < small <= plain, (plain, small, large)
+    assert large < small, (plain, small, large)
     with pytest.raises(RiplmiError, match=r"^jitter\.positions"):
         _native.loop_margin(sys_, F, jitter=([3], 1e-3))
     with pytest.raises(RiplmiError, match=r"^jitter: .*filtered and observer carry their own"):

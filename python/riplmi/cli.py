@@ -235,6 +235,10 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
     fits = all(0 <= i < sys_.nstates - 1 for i in positions)
     if (args.filtered is not None or args.positions is not None) and not fits:
         raise UsageError(f"--positions: each index must have a rate after it (0 to {sys_.nstates - 2})")
+    if args.positions is None and fits:
+        # the default only where those states are positions, each the integral of the next
+        A = np.asarray(sys_.A)
+        fits = all(np.array_equal(A[i], np.eye(sys_.nstates)[i + 1]) for i in positions)
     if args.filtered is not None:
         filt = (positions, args.filtered, args.period, args.jitter, 0.0, args.latency)
     elif fits:
@@ -252,6 +256,8 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
         spectral = None if h == 0.0 else round(h - step, 6)
     report = {"system": sys_.name, "controller": gain.source, "F": F.ravel().tolist(), "kind": res["kind"],
               "certified": res["margin"], "own_loop": own if filt is None else None,
+              "jitter": args.jitter, "jitter_model": ("angles" if jitter is not None or filt is not None else "delay"),
+              "positions": positions if (jitter is not None or filt is not None) else None,
               "spectral": spectral, "relative_margin": res["relative_margin"]}
     if args.json:
         out.write(json.dumps(report) + "\n")
