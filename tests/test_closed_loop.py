@@ -79,11 +79,14 @@ def test_recording_verifies_and_reads_back(rerun_exe, tmp_path):
     from rerun.experimental import RrdReader
 
     store = RrdReader(str(rrd)).stream().collect()
-    for path, values in (("/state/alpha", r.states[:, 0]), ("/measured/theta_dot", r.measured[:, 3]),
-                         ("/control/u", r.inputs[:, 0]), ("/delay/coupling", r.coupling),
-                         ("/backlash/play_angle", r.play_angle), ("/lyapunov/V", r.lyapunov)):
+    # one entity per panel, its series the instances: state/angles (alpha, theta), measured/rates
+    # (alpha_dot, theta_dot), ...
+    for path, values in (("/state/angles", r.states[:, [0, 2]]), ("/measured/rates", r.measured[:, [1, 3]]),
+                         ("/state/rates", r.states[:, [1, 3]]), ("/measured/angles", r.measured[:, [0, 2]]),
+                         ("/control/u", r.inputs[:, :1]), ("/delay/coupling", r.coupling[:, None]),
+                         ("/backlash/play_angle", r.play_angle[:, None]), ("/lyapunov/V", r.lyapunov[:, None])):
         t = store.reader(index="sim_time", contents=path).to_arrow_table()
-        got = np.array([x[0] for x in t.column(f"{path}:Scalars:scalars").to_pylist()])
+        got = np.array(t.column(f"{path}:Scalars:scalars").to_pylist())
         np.testing.assert_array_equal(got, values, err_msg=path)
     t = store.reader(index="sim_time", contents="/rip/pendulum").to_arrow_table()
     assert t.num_rows == len(r.poses["time"])

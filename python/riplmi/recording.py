@@ -232,19 +232,22 @@ def _layout() -> dict[str, tuple[Any, Any]]:
 
 
 def _list_column(kind: str, values: np.ndarray) -> _Column:
-    """One value (a scalar, or a fixed-size vector row of ``values``) per row, as a list column."""
+    """One value per row (a scalar, or a fixed-size vector row of ``values``), as a list column;
+    for scalars, a 2-D ``values`` gives each row its ``values.shape[1]`` instances (the series
+    of one panel in one entity)."""
     import pyarrow as pa
 
     descriptor, typ = _layout()[kind]
     item = typ.value_type
-    n = len(values)
+    n, width = len(values), 1
     if pa.types.is_fixed_size_list(item):
         flat = pa.array(np.ascontiguousarray(values, dtype=item.value_type.to_pandas_dtype()).ravel(),
                         type=item.value_type)
         inner = pa.FixedSizeListArray.from_arrays(flat, type=item)
     else:
-        inner = pa.array(np.ascontiguousarray(values, dtype=item.to_pandas_dtype()), type=item)
-    offsets = pa.array(np.arange(n + 1, dtype=np.int32))
+        width = values.shape[1] if values.ndim == 2 else 1
+        inner = pa.array(np.ascontiguousarray(values, dtype=item.to_pandas_dtype()).ravel(), type=item)
+    offsets = pa.array(np.arange(0, width * n + 1, width, dtype=np.int32))
     return _Column(descriptor, pa.ListArray.from_arrays(offsets, inner, type=typ))
 
 
@@ -257,15 +260,19 @@ def _send_scalars(rec, path: str, time: "np.ndarray | _Index", values: np.ndarra
 
 
 @functools.lru_cache(maxsize=256)
-def _series_lines(name: str, color: tuple[int, int, int]):
+def _series_lines(names: tuple[str, ...], colors: tuple[tuple[int, int, int], ...]):
     # converted to Arrow once per process: a style is logged with every recording
     import rerun as rr
 
-    return rr.SeriesLines(names=name, colors=[color])
+    return rr.SeriesLines(names=list(names), colors=list(colors))
 
 
-def _style(rec, path: str, name: str, color: tuple[int, int, int]) -> None:
-    rec.log(path, _series_lines(name, tuple(color)), static=True)
+def _style(rec, path: str, name: "str | Sequence[str]", color) -> None:
+    """The names and colours of an entity's series: one ``name`` and ``color``, or one of each
+    per instance."""
+    names = (name,) if isinstance(name, str) else tuple(name)
+    colors = (tuple(color),) if isinstance(name, str) else tuple(tuple(c) for c in color)
+    rec.log(path, _series_lines(names, colors), static=True)
 
 
 def _series(rec, path: str, time: np.ndarray, values: np.ndarray, name: str, color: tuple[int, int, int]) -> None:
@@ -273,11 +280,13 @@ def _series(rec, path: str, time: np.ndarray, values: np.ndarray, name: str, col
     _send_scalars(rec, path, time, values)
 
 
-def _properties(rec, name: str, groups: dict[str, dict[str, Any]]) -> None:
-    """The recording's name and property groups (plain strings, numbers and booleans)."""
+def _properties(rec, name: str | None, groups: dict[str, dict[str, Any]]) -> None:
+    """The recording's name (unless None) and property groups (plain strings, numbers and
+    booleans)."""
     import rerun as rr
 
-    rec.send_recording_name(name)
+    if name is not None:
+        rec.send_recording_name(name)
     for group, values in groups.items():
         clean = {k: (v if isinstance(v, (bool, int, float, str)) else json.dumps(v, default=str))
                  for k, v in values.items() if v is not None}
@@ -393,13 +402,10 @@ def rip_blueprint(*, lyapunov: bool = True, fell_to: Sequence[float] | None = No
             ),
             rrb.Grid(
                 # angles and rates in panels (and on axes) of their own: the rates' spikes would hide the angles
-                rrb.TimeSeriesView(origin="/state", contents=["/state/alpha", "/state/theta"],
-                                   name="true angles α, θ (rad)"),
-                rrb.TimeSeriesView(origin="/measured", contents=["/measured/alpha", "/measured/theta"],
-                                   name="measured angles α, θ (rad)"),
-                rrb.TimeSeriesView(origin="/state", contents=["/state/alpha_dot", "/state/theta_dot"],
-                                   name="true rates dα/dt, dθ/dt (rad/s)"),
-                rrb.TimeSeriesView(origin="/measured", contents=["/measured/alpha_dot", "/measured/theta_dot"],
+                rrb.TimeSeriesView(origin="/state", contents=["/state/angles"], name="true angles α, θ (rad)"),
+                rrb.TimeSeriesView(origin="/measured", contents=["/measured/angles"], name="measured angles α, θ (rad)"),
+                rrb.TimeSeriesView(origin="/state", contents=["/state/rates"], name="true rates dα/dt, dθ/dt (rad/s)"),
+                rrb.TimeSeriesView(origin="/measured", contents=["/measured/rates"],
                                    name="estimated rates dα/dt, dθ/dt (rad/s)"),
                 rrb.TimeSeriesView(origin="/control", name="command u (V)"),
                 lyap,
@@ -446,20 +452,114 @@ def _rig_parts(ra: float, lp: float) -> tuple[tuple[str, Any], ...]:
     )
 
 
+def _pose_columns(P: dict[str, np.ndarray], play: np.ndarray) -> list[tuple[str, "_Index", list["_Column"]]]:
+    """The poses of the rig's moving parts on ``sim_time``: per body, its path, the time column
+    and the translation and rotation columns."""
+    q_arm = np.asarray(P["arm_quat"], dtype=float)
+    # the motor side turns with the arm less the play (about z), drawn PLAY_SCALE times larger
+    h = -0.5 * PLAY_SCALE * np.asarray(play, dtype=float)
+    zero = np.zeros_like(h)
+    q_motor = _quat_mul(q_arm, np.column_stack([np.cos(h), zero, zero, np.sin(h)]))
+    index = _Index(P["time"])
+    out = []
+    for body, pos, q in (("arm", P["arm_pos"], q_arm), ("pendulum", P["pendulum_pos"], P["pendulum_quat"]),
+                         ("motor_side", np.zeros((len(q_arm), 3)), q_motor)):
+        q = np.asarray(q, dtype=float)[:, [1, 2, 3, 0]]  # MuJoCo (w, x, y, z) -> Rerun (x, y, z, w)
+        out.append((f"rip/{body}", index, [_list_column("translation", np.asarray(pos, dtype=float)),
+                                           _list_column("quaternion", q)]))
+    return out
+
+
+def _static_chunk(path: str, arch: Any):
+    """The one-row static chunk that ``rec.log(path, arch, static=True)`` writes, as a chunk."""
+    from rerun.experimental import Chunk
+
+    cols = [b.partition([len(b.as_arrow_array())]) for b in arch.as_component_batches()]
+    return Chunk.from_columns(path, indexes=[], columns=cols)
+
+
+@functools.lru_cache(maxsize=8)
+def _fixed_chunks(ra: float, lp: float) -> tuple[Any, ...]:
+    """What a run's recording holds whatever the run does, as chunks built once per process and
+    sent with one call: the rig's static parts (arm ``ra``, pendulum ``lp``), its rest pose and
+    the series' names and colours."""
+    from rerun.experimental import Chunk
+
+    chunks = [_static_chunk(path, part) for path, part in _rig_parts(ra, lp)]
+    # the rest pose at t = 0 (temporal: a static pose would hide the motion), so a recording
+    # without poses (an interrupted run) still shows the rig; the run's own poses, sent later,
+    # take its place at t = 0
+    rest = {"time": np.zeros(1), "arm_pos": np.array([[0, 0, 0.42]]), "arm_quat": np.array([[1.0, 0, 0, 0]]),
+            "pendulum_pos": np.array([[ra, 0, 0.42]]), "pendulum_quat": np.array([[1.0, 0, 0, 0]])}
+    chunks += [Chunk.from_columns(path, indexes=[index], columns=columns)
+               for path, index, columns in _pose_columns(rest, np.zeros(1))]
+    for group in ("state", "measured"):
+        for part, cols in RIP_STATE_SERIES:
+            nms = [STATE_NAMES[i] for i in cols]
+            what = "estimated " if group == "measured" and part == "rates" else ""
+            chunks.append(_static_chunk(f"{group}/{part}", _series_lines(tuple(what + _LABEL[nm] for nm in nms),
+                                                                          tuple(COLORS[nm] for nm in nms))))
+    for path, nm, c in (("control/u", "u (V)", "u"), ("delay/coupling", "coupling torque (N m)", "coupling"),
+                        ("backlash/play_angle", "play angle (rad)", "play"), ("lyapunov/V", "V", "V")):
+        chunks.append(_static_chunk(path, _series_lines((nm,), (COLORS[c],))))
+    return tuple(chunks)
+
+
 @functools.lru_cache(maxsize=16)
 def _rip_blueprint_once(lyapunov: bool, fell_to: tuple[float, ...] | None, swing: bool):
     # one blueprint object per layout and process (the layout's ids are fixed: it can be sent again)
     return rip_blueprint(lyapunov=lyapunov, fell_to=fell_to, swing=swing)
 
 
+class _BlueprintChunks:
+    """Stands in for the blueprint stream that ``send_blueprint`` makes: each archetype the
+    layout logs becomes the chunk that logging it would write (on the ``blueprint`` timeline at 0,
+    or static)."""
+
+    def __init__(self) -> None:
+        self.chunks: list[Any] = []
+
+    def log(self, path: str, entity: Any, *extra: Any, static: bool = False) -> None:
+        import rerun as rr
+        from rerun.experimental import Chunk
+
+        batches = [b for e in (entity, *extra) for b in (e.as_component_batches() if hasattr(e, "as_component_batches")
+                                                        else e)]
+        index = [] if static else [rr.TimeColumn("blueprint", sequence=[0])]
+        self.chunks.append(Chunk.from_columns(path, indexes=index,
+                                              columns=[b.partition([len(b.as_arrow_array())]) for b in batches]))
+
+
+@functools.lru_cache(maxsize=16)
+def _rip_blueprint_chunks(lyapunov: bool, fell_to: tuple[float, ...] | None, swing: bool) -> tuple[Any, ...]:
+    # the layout's chunks, once per layout and process (its ids are fixed, so are its contents)
+    out = _BlueprintChunks()
+    _rip_blueprint_once(lyapunov, fell_to, swing)._log_to_stream(out)
+    return tuple(out.chunks)
+
+
 def _send_rip_blueprint(rec, *, lyapunov: bool = True, fell_to: Sequence[float] | None = None,
                         swing: bool = False) -> None:
+    """Send a run's layout as the active and default blueprint: what ``rec.send_blueprint``
+    does (a blueprint stream of its own, gathered in memory and handed to ``rec``), with the
+    layout's chunks built once per process."""
+    import rerun as rr
+    from rerun import bindings
+    from rerun.experimental import send_chunks
+
     key = None if fell_to is None else tuple(float(v) for v in np.ravel(fell_to))
-    rec.send_blueprint(_rip_blueprint_once(bool(lyapunov), key, bool(swing)), make_active=True, make_default=True)
+    chunks = _rip_blueprint_chunks(bool(lyapunov), key, bool(swing))
+    stream = rr.RecordingStream._from_native(bindings.new_blueprint(
+        application_id=APP_RUN, make_default=False, make_thread_default=False, default_enabled=True))
+    storage = stream.memory_recording().storage
+    send_chunks(chunks, recording=stream)
+    bindings.send_blueprint(storage, True, True, recording=rec.to_native())
 
 
-def _rip_path(group: str, name: str) -> str:
-    return f"{group}/{name}"
+#: the state's series in a run's recording: one entity per panel (``state/angles``,
+#: ``state/rates``, ``measured/…``), its series the instances of a ``Scalars`` column (by their
+#: columns of the state, ``alpha alpha_dot theta theta_dot``), named and coloured by ``SeriesLines``
+RIP_STATE_SERIES = (("angles", (0, 2)), ("rates", (1, 3)))
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -559,14 +659,19 @@ class RipStream:
         if not self.certified:
             rec.log("lyapunov/why", rr.TextDocument(_no_lyapunov_text(self._why_no_lyapunov()),
                                                     media_type="text/markdown"), static=True)
-        self._rig(plant.PARAMS)
-        for group in ("state", "measured"):
-            for nm in STATE_NAMES:
-                what = "estimated " if group == "measured" and nm.endswith("_dot") else ""
-                _style(rec, _rip_path(group, nm), what + _LABEL[nm], COLORS[nm])
-        for path, nm, c in (("control/u", "u (V)", "u"), ("delay/coupling", "coupling torque (N m)", "coupling"),
-                            ("backlash/play_angle", "play angle (rad)", "play"), ("lyapunov/V", "V", "V")):
-            _style(rec, path, nm, COLORS[c])
+        from rerun.experimental import send_chunks
+
+        # the rig, its rest pose and the series' styles: the same chunks in every recording
+        send_chunks(_fixed_chunks(plant.PARAMS["r_a"], plant.PARAMS["l_p"]), recording=rec)
+        # the properties the run does not change (its outcome is sent by finish)
+        sc = self.scenario
+        _properties(rec, f"run {sc.name}", {
+            "scenario": {"name": sc.name, "description": sc.description, "tau": sc.tau, "duration": sc.duration,
+                         "expect": sc.expect, "sensing_chain": self._summary_chain()},
+            "controller": {"source": gain.get("source"), "F": _fmt_vec(gain["F"]) if gain.get("F") is not None else None,
+                           "status": gain.get("status")},
+            "versions": versions(),
+        })
 
     def _why_no_lyapunov(self) -> str:
         g = self.gain
@@ -577,30 +682,9 @@ class RipStream:
             return f"The synthesis of this controller ended '{g['status']}': there is no verified certificate."
         return f"The gain came from {g.get('source', 'a file')} without a certificate (only F)."
 
-    def _rig(self, P: dict[str, float]) -> None:
-        """The static parts of the rig and the shapes of the moving ones (in their body frames)."""
-        rec, ra = self.rec, P["r_a"]
-        for path, part in _rig_parts(ra, P["l_p"]):
-            rec.log(path, part, static=True)
-        # the rest pose at t = 0 (temporal: a static pose would hide the motion), so a recording
-        # without poses (an interrupted run) still shows the rig
-        self._poses({"time": np.zeros(1), "arm_pos": np.array([[0, 0, 0.42]]), "arm_quat": np.array([[1.0, 0, 0, 0]]),
-                     "pendulum_pos": np.array([[ra, 0, 0.42]]), "pendulum_quat": np.array([[1.0, 0, 0, 0]])},
-                    np.zeros(1))
-
     def _poses(self, P: dict[str, np.ndarray], play: np.ndarray) -> None:
-        q_arm = np.asarray(P["arm_quat"], dtype=float)
-        # the motor side turns with the arm less the play (about z), drawn PLAY_SCALE times larger
-        h = -0.5 * PLAY_SCALE * np.asarray(play, dtype=float)
-        zero = np.zeros_like(h)
-        q_motor = _quat_mul(q_arm, np.column_stack([np.cos(h), zero, zero, np.sin(h)]))
-        index = _Index(P["time"])
-        for body, pos, q in (("arm", P["arm_pos"], q_arm), ("pendulum", P["pendulum_pos"], P["pendulum_quat"]),
-                             ("motor_side", np.zeros((len(q_arm), 3)), q_motor)):
-            q = np.asarray(q, dtype=float)[:, [1, 2, 3, 0]]  # MuJoCo (w, x, y, z) -> Rerun (x, y, z, w)
-            self.rec.send_columns(f"rip/{body}", indexes=[index],
-                                  columns=[_list_column("translation", np.asarray(pos, dtype=float)),
-                                           _list_column("quaternion", q)])
+        for path, index, columns in _pose_columns(P, play):
+            self.rec.send_columns(path, indexes=[index], columns=columns)
 
     def _summary(self, result: Any) -> str:
         sc, g = self.scenario, self.gain
@@ -648,9 +732,9 @@ class RipStream:
         ``Y`` (N, 4), command ``U`` (N, 1), coupling torque ``C`` (N,), play angle ``PL`` (N,)."""
         self._ready()
         T = _Index(T)
-        for i, nm in enumerate(STATE_NAMES):
-            self._col(_rip_path("state", nm), T, X[:, i])
-            self._col(_rip_path("measured", nm), T, Y[:, i])
+        for part, cols in RIP_STATE_SERIES:
+            self._col(f"state/{part}", T, X[:, list(cols)])
+            self._col(f"measured/{part}", T, Y[:, list(cols)])
         self._col("control/u", T, U[:, 0])
         self._col("delay/coupling", T, C)
         self._col("backlash/play_angle", T, PL)
@@ -692,17 +776,12 @@ class RipStream:
         self.rec.log("run/result", rr.TextDocument(json.dumps(d, default=str), media_type="application/json"),
                      static=True)
         self.rec.log("run/summary", rr.TextDocument(self._summary(result), media_type="text/markdown"), static=True)
-        sc, m = self.scenario, result.metrics
-        _properties(self.rec, f"run {sc.name}", {
-            "scenario": {"name": sc.name, "description": sc.description, "tau": sc.tau, "duration": sc.duration,
-                         "expect": sc.expect, "sensing_chain": self._summary_chain()},
+        m = result.metrics
+        # (the name and the other groups were sent at the start)
+        _properties(self.rec, None, {
             "outcome": {"passed": bool(result.passed), "reason": result.reason,
                         "settling_time": m.get("settling_time"), "max_abs_alpha": m.get("max_abs_alpha"),
-                        "lyapunov_recorded": result.lyapunov is not None},
-            "controller": {"source": self.gain.get("source"), "F": _fmt_vec(self.gain["F"]) if self.gain.get("F") is not None else None,
-                           "status": self.gain.get("status")},
-            "versions": versions(),
-        })
+                        "lyapunov_recorded": result.lyapunov is not None}})
         self.close()
 
     def _summary_chain(self) -> str:
