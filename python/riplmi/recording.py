@@ -570,13 +570,28 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                             w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
+_WORKER: tuple[int, Any] | None = None
+
+
+def _worker():
+    """The process's recording thread (one, started at the first recording, so no run waits for
+    a thread to start; a forked child starts its own)."""
+    global _WORKER
+    if _WORKER is None or _WORKER[0] != os.getpid():
+        from concurrent.futures import ThreadPoolExecutor
+
+        _WORKER = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="riplmi-recording"))
+    return _WORKER[1]
+
+
 class RipStream:
     """A Rerun recording of a closed-loop pendulum run, streamed in chunks while it runs.
 
     Sinks: a file (written as ``FILE.partial`` and moved into place when closed, also after an
     interruption, so what was recorded stays readable), a spawned viewer, or a viewer's URL.
-    With ``background``, what does not depend on the run (blueprint, text, rig, styles) is
-    written by a thread while the caller runs the rollout; every later call waits for it.
+    With ``background`` (a file only), the file is opened and what does not depend on the run
+    (blueprint, text, rig, styles, properties) written by the process's recording thread while
+    the caller runs the rollout; every later call waits for it.
     """
 
     def __init__(self, scenario: Any, *, save: str | None, spawn: bool, url: str | None, gain: dict,
@@ -591,6 +606,14 @@ class RipStream:
         self.tmp = save + ".partial" if save else None
         self.certified = gain.get("status") == "feasible"
         self.live = bool(url or spawn)
+        self.closed = False
+        self._opening: Any = None
+        if background:
+            # the file, the layout, the text and the rig are the same whatever the run does: opened
+            # and written by the process's recording thread while the rollout runs (it holds no
+            # GIL); waited for before anything else is sent
+            self._opening = _worker().submit(self._open, meta, connect=True)
+            return
         sinks = []
         if save:
             sinks.append(rr.FileSink(self.tmp))
@@ -617,41 +640,24 @@ class RipStream:
                 raise RiplmiError("--spawn: the Rerun viewer did not start (no display?); use --save FILE.rrd "
                                   "or --connect ADDR") from None
             rec.set_sinks(*sinks, rr.GrpcSink())
-        self.closed = False
-        self._opening: Any = None
-        if background:
-            # the layout, the text and the rig are the same whatever the run does: written while
-            # the rollout runs (it holds no GIL); joined before anything else is sent
-            import threading
-
-            self._failed: BaseException | None = None
-            self._opening = threading.Thread(target=self._open_guarded, args=(meta,), name="riplmi-recording",
-                                             daemon=True)
-            self._opening.start()
-        else:
-            self._open(meta)
-
-    def _open_guarded(self, meta: str) -> None:
-        try:
-            self._open(meta)
-        except BaseException as e:  # noqa: BLE001 - raised again in the caller's thread by _ready
-            self._failed = e
+        self._open(meta)
 
     def _ready(self) -> None:
         """Wait for the opening part written in the background (and raise what it raised)."""
         if self._opening is not None:
-            self._opening.join()
-            self._opening = None
-            if self._failed is not None:
-                raise self._failed
+            opening, self._opening = self._opening, None
+            opening.result()
 
-    def _open(self, meta: str) -> None:
-        """The blueprint, the run's text, the rig and the series' styles."""
+    def _open(self, meta: str, *, connect: bool = False) -> None:
+        """The blueprint, the run's text, the rig and the series' styles (with ``connect``, the
+        file first: the background opening of a recording to a file only)."""
         import rerun as rr
 
         from riplmi import plant
 
         rec, gain = self.rec, self.gain
+        if connect and self.tmp:
+            rec.set_sinks(rr.FileSink(self.tmp))
         _send_rip_blueprint(rec, lyapunov=self.certified)
         rec.log("run/scenario", rr.TextDocument(meta, media_type="application/json"), static=True)
         rec.log("run/controller/F", rr.TextDocument(json.dumps(gain.get("F"))), static=True)
