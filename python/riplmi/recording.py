@@ -267,12 +267,8 @@ def _series_lines(names: tuple[str, ...], colors: tuple[tuple[int, int, int], ..
     return rr.SeriesLines(names=list(names), colors=list(colors))
 
 
-def _style(rec, path: str, name: "str | Sequence[str]", color) -> None:
-    """The names and colours of an entity's series: one ``name`` and ``color``, or one of each
-    per instance."""
-    names = (name,) if isinstance(name, str) else tuple(name)
-    colors = (tuple(color),) if isinstance(name, str) else tuple(tuple(c) for c in color)
-    rec.log(path, _series_lines(names, colors), static=True)
+def _style(rec, path: str, name: str, color: tuple[int, int, int]) -> None:
+    rec.log(path, _series_lines((name,), (tuple(color),)), static=True)
 
 
 def _series(rec, path: str, time: np.ndarray, values: np.ndarray, name: str, color: tuple[int, int, int]) -> None:
