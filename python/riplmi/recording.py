@@ -6,9 +6,9 @@ blueprint per application id, never opens one in the other's layout:
 - ``riplmi-simulate`` (:func:`record`): a delay-differential run of ``simulate`` or ``reproduce``:
   ``state/x1…``, ``output/y1…``, ``control/u1…``, ``lyapunov/V``;
 - ``riplmi-run`` (:class:`RipStream`): a MuJoCo closed-loop run of ``run`` or ``validate``: the rig
-  in 3D (base, motor, the two sides of the gear play, arm, pendulum), ``state/…`` and
-  ``measured/…`` (angles and rates apart), ``control/u``, ``backlash/play_angle``,
-  ``delay/coupling``, ``lyapunov/V``.
+  in 3D (base, motor, the two sides of the gear play, arm, pendulum), ``state/angles``,
+  ``state/rates`` and ``measured/…`` (one entity per panel, its series the instances of one
+  ``Scalars`` column), ``control/u``, ``backlash/play_angle``, ``delay/coupling``, ``lyapunov/V``.
 
 All on the timeline ``sim_time``. Each recording carries its blueprint, sent as the active and the
 default one, a text panel (``run/summary``: what ran, the result, the controller, the sensing
