@@ -409,12 +409,23 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     // infeasibility), the original coordinates are tried once: either certificate is verified
     // the same way, so trying two only finds more of what exists (the Kalman loop of rip-mujoco
     // solved in one or the other, depending on its jitter)
+    // Where both stop so, the solve is tried once more in the first coordinates with a larger
+    // regularisation of the solver's factorisation (RETRY_REGULARIZATION; the Kalman loops of
+    // rip-mujoco stop on numerical errors at the default and finish with it)
     let T = precondition(lp);
-    match certify_in(lp, &T, alpha, rel, &goal, solver)? {
-        Attempt::Inaccurate if T != DMatrix::identity(n, n) => Ok(certify_in(lp, &DMatrix::identity(n, n), alpha, rel, &goal, solver)?.found()),
-        a => Ok(a.found()),
+    let I = DMatrix::identity(n, n);
+    let mut a = certify_in(lp, &T, alpha, rel, &goal, solver)?;
+    if matches!(a, Attempt::Inaccurate) && T != I {
+        a = certify_in(lp, &I, alpha, rel, &goal, solver)?;
     }
+    if matches!(a, Attempt::Inaccurate) && solver.regularization.is_none_or(|r| r < RETRY_REGULARIZATION) {
+        a = certify_in(lp, &T, alpha, rel, &goal, SolverSettings { regularization: Some(RETRY_REGULARIZATION), ..solver })?;
+    }
+    Ok(a.found())
 }
+
+/// The solver's static regularisation for [`certify`]'s last try (Clarabel's default is 1e-8).
+pub const RETRY_REGULARIZATION: f64 = 1e-7;
 
 /// What one solve of [`certify`] gave.
 enum Attempt {
@@ -511,11 +522,16 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
         }
     }
     let sol = md.solve(solver)?;
-    if matches!(sol.status, SolveStatus::Inaccurate) {
-        return Ok(Attempt::Inaccurate);
-    }
-    if !sol.status.is_solved() {
+    // a solve that stopped short (numerical errors, no progress, the iteration limit) may still
+    // have reached a point that satisfies the LMI: its iterate is verified like any other, and
+    // only where that fails is it a solve that did not conclude
+    let stopped = matches!(sol.status, SolveStatus::Inaccurate);
+    if !stopped && !sol.status.is_solved() {
         return Ok(Attempt::None);
+    }
+    let refused = if stopped { Attempt::Inaccurate } else { Attempt::None };
+    if stopped && !sol.x.iter().all(|x| x.is_finite()) {
+        return Ok(refused);
     }
     let v = |x: &Var| sol.value(x);
     let symv = |x: &Var| sym(&sol.value(x));
@@ -538,7 +554,7 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
         *g = g.max(0.0);
     }
     let found = verify(lp, &cert, rel)?;
-    let Some(rho) = found else { return Ok(Attempt::None) };
+    let Some(rho) = found else { return Ok(refused) };
     let level: f64 = cert.gamma.iter().zip(&lp.disturbances).map(|(g, w)| g * w.bound * w.bound).sum::<f64>()
         / if alpha > 0.0 { 2.0 * alpha } else { f64::NAN };
     let bounds = if level.is_finite() && level > 0.0 {

@@ -420,6 +420,10 @@ pub struct SolverSettings {
     pub max_iter: u32,
     /// Feasibility and gap tolerance.
     pub tol: f64,
+    /// The static regularisation of the solver's KKT factorisation (`None`: Clarabel's own,
+    /// 1e-8). A larger one lets some ill-conditioned problems finish where the default stops on
+    /// numerical errors; it changes the path, not the problem.
+    pub regularization: Option<f64>,
 }
 
 impl Default for SolverSettings {
@@ -427,6 +431,7 @@ impl Default for SolverSettings {
         SolverSettings {
             max_iter: 200,
             tol: 1e-8,
+            regularization: None,
         }
     }
 }
@@ -610,6 +615,10 @@ impl Model {
             .tol_gap_rel(settings.tol)
             .build()
             .map_err(|e| Error::Solver(format!("{e:?}")))?;
+        let mut s = s;
+        if let Some(r) = settings.regularization {
+            s.static_regularization_constant = r;
+        }
         // Clarabel can panic on some problems (seen in its chordal decomposition on a large loop
         // LMI): that is a solve that did not conclude, reported as such, never a panic across
         // the Python boundary or an abort of a margin search

@@ -179,14 +179,14 @@ def test_run_says_what_the_certificate_covers_of_its_loop(riplmi_cli, S):
 
 @pytest.mark.slow
 def test_kalman_loop_certificate_holds_in_mujoco_without_play_and_friction(S):
-    # dd's loop through its Kalman filter, with a 10 us jitter (at the scenarios' 50 us there is
-    # none), is certified with some actuation delay on top of its own loop; at that delay (down to
-    # a whole control period) MuJoCo must pass with the same encoders, filter, latency and jitter
-    # once the play and the friction, which the certificate leaves out, are removed
-    sc = S["balance-dd"].with_(jitter=1e-5)
+    # dd's loop through its Kalman filter, at the scenario's own 50 us jitter, is certified with
+    # some actuation delay on top of its own loop; at that delay (down to a whole control period)
+    # MuJoCo must pass with the same encoders, filter, latency and jitter once the play and the
+    # friction, which the certificate leaves out, are removed
+    sc = S["balance-dd"]
     F, *_ = _gain(sc)
     k = margins.certified_gain(F, sc, estimator="kalman")
-    assert k["actuation"] is not None and k["actuation"] >= 0, k
+    assert k["actuation"] is not None and k["actuation"] >= 1.0 / sc.control_rate, k
     assert margins.kalman_covers(F, sc)["certified"]
     T = 1.0 / sc.control_rate
     d = int(k["actuation"] / T + 1e-9) * T

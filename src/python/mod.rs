@@ -464,7 +464,7 @@ fn settings_from(
         moderate_gain: or(moderate_gain, true, |v| arg_bool(v, "moderate_gain"))?,
         gamma_grid: or(gamma_grid, d.gamma_grid, |v| arg_vector(v, "gamma_grid"))?,
         dd_deltas: or(dd_deltas, d.dd_deltas, |v| arg_vector(v, "dd_deltas"))?,
-        solver: SolverSettings { max_iter: or(max_iter, d.solver.max_iter, |v| arg_u32(v, "max_iter"))?, tol },
+        solver: SolverSettings { max_iter: or(max_iter, d.solver.max_iter, |v| arg_u32(v, "max_iter"))?, tol, ..d.solver },
     })
 }
 
