@@ -232,8 +232,8 @@ def test_loop_certified_through_the_observer_widens_the_extra_delay_not_shifts_i
     """Review 13: ``loop_certified(observer=..., h=h)`` (and each probe of ``loop_margin``) is the
     loop with the actuation delay anything in ``[d_a, d_a + h]``, the fed input's interval widened;
     a first version shifted it, certifying the one delay ``d_a + h`` only. On this pendulum and
-    Kalman gain the loop at a fixed 8.5 periods of actuation delay is certified while the widened
-    one is not, so a return to the shift would certify it; every whole-period delay up to the
+    Kalman gain the loop at a fixed 8 periods of actuation delay is certified while the widened
+    one is not (with the jitter centred; 8.5 periods before), so a return to the shift would certify it; every whole-period delay up to the
     margin converges (the discrete loop, the observer fed the input sent)."""
     A = np.array([[0.0, 1.0], [23.75, 0.07]])
     B = np.array([[0.0], [1.35]])
@@ -248,7 +248,7 @@ def test_loop_certified_through_the_observer_widens_the_extra_delay_not_shifts_i
     def obs(output, actuation):
         return (Phi, Gam, np.zeros((2, 2)), C, K, 0, T, j, 0.0, output, actuation)
 
-    h = 8.5 * T
+    h = 8.0 * T
     fixed = json.loads(_native.loop_certified(sys_, F, observer=obs(lat + h, h)))
     widened = json.loads(_native.loop_certified(sys_, F, observer=obs(lat, 0.0), h=h))
     assert fixed["certified"] and not widened["certified"], (fixed, widened)
