@@ -406,12 +406,11 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     // is invariant under the change; without it a loop with fast and slow states, a filter at
     // 50 Hz on a 1 Hz pendulum, leaves the solver with a badly scaled problem), map back, verify
     // in the original coordinates. Where the solver stops on numerical trouble there (not on
-    // infeasibility), the original coordinates are tried once: either certificate is verified
-    // the same way, so trying two only finds more of what exists (the Kalman loop of rip-mujoco
-    // solved in one or the other, depending on its jitter)
-    // Where both stop so, the solve is tried once more in the first coordinates with a larger
-    // regularisation of the solver's factorisation (RETRY_REGULARIZATION; the Kalman loops of
-    // rip-mujoco stop on numerical errors at the default and finish with it)
+    // infeasibility), the original coordinates are tried, and where they stop so too, the first
+    // ones once more with a larger regularisation of the solver's factorisation
+    // (RETRY_REGULARIZATION; the Kalman loops of rip-mujoco stop on numerical errors at the
+    // default and finish with it): every certificate is verified the same way, so trying more
+    // only finds more of what exists
     let T = precondition(lp);
     let I = DMatrix::identity(n, n);
     let mut a = certify_in(lp, &T, alpha, rel, &goal, solver)?;
@@ -779,8 +778,8 @@ pub fn sampled_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, 
     if !(jitter.is_finite() && jitter >= 0.0) {
         return Err(Error::invalid("jitter", "must be finite and >= 0"));
     }
-    if jitter > 0.0 && (positions.is_empty() || positions.iter().any(|&i| i + 1 >= n)) {
-        return Err(Error::invalid("positions", format!("each position index must have a rate after it (< {})", n.saturating_sub(1))));
+    if jitter > 0.0 {
+        crate::estimator::check_positions("positions", positions, n)?;
     }
     let A = sys.A.clone();
     let (Pp, Cr) = if jitter > 0.0 { selections(positions, n) } else { (DMatrix::zeros(n, 0), DMatrix::zeros(0, n)) };
@@ -892,9 +891,7 @@ pub struct Sampling {
 pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &[usize], omega: f64, s: Sampling, disturbances: Vec<Disturbance>) -> Result<Loop> {
     let n = sys.nstates();
     check_gain(sys, F)?;
-    if positions.is_empty() || positions.iter().any(|&i| i + 1 >= n) {
-        return Err(Error::invalid("positions", format!("each position index must have a rate after it (< {})", n.saturating_sub(1))));
-    }
+    crate::estimator::check_positions("positions", positions, n)?;
     if !(omega.is_finite() && omega > 0.0) {
         return Err(Error::invalid("omega", "must be finite and > 0"));
     }

@@ -75,6 +75,15 @@ pub struct Estimator {
     scratch: Vec<f64>,
 }
 
+/// Measured positions of an `n`-state system: at least one, each index with its rate (the next
+/// state) after it; else the error naming `field`.
+pub fn check_positions(field: &str, positions: &[usize], n: usize) -> Result<()> {
+    if positions.is_empty() || positions.iter().any(|&i| i + 1 >= n) {
+        return Err(Error::invalid(field, format!("each position index must have a rate after it (< {})", n.saturating_sub(1))));
+    }
+    Ok(())
+}
+
 /// The observer's matrices for `n` states and `m` inputs (`p = C.nrows()` measurements): `Φ`,
 /// `Γ_d` `n × n`, `Γ` `n × m`, `C` `p × n`, `K` `n × p`, all finite; else the error naming one.
 pub fn check_observer(Phi: &DMatrix<f64>, Gamma: &DMatrix<f64>, Gd: &DMatrix<f64>, C: &DMatrix<f64>, K: &DMatrix<f64>, n: usize, m: usize) -> Result<()> {
@@ -98,9 +107,7 @@ impl Estimator {
         if !(period.is_finite() && period > 0.0) {
             return Err(Error::invalid("period", "must be finite and > 0"));
         }
-        if positions.is_empty() || positions.iter().any(|&i| i + 1 >= n) {
-            return Err(Error::invalid("positions", format!("each position index must have a rate after it (< {})", n.saturating_sub(1))));
-        }
+        check_positions("positions", &positions, n)?;
         let a = match cutoff_hz {
             None => 0.0,
             Some(f) if f.is_finite() && f > 0.0 => (-2.0 * std::f64::consts::PI * f * period).exp(),

@@ -36,10 +36,7 @@ fn jitter_of(v: &Bound<'_, PyAny>, sys: &crate::system::System) -> PyResult<(Vec
     if !(bound.is_finite() && bound >= 0.0) {
         return Err(Error::invalid("jitter.bound", "must be finite and >= 0").into());
     }
-    let n = sys.nstates();
-    if positions.is_empty() || positions.iter().any(|&i| i + 1 >= n) {
-        return Err(Error::invalid("jitter.positions", format!("each position index must have a rate after it (< {})", n.saturating_sub(1))).into());
-    }
+    crate::estimator::check_positions("jitter.positions", &positions, sys.nstates())?;
     Ok((positions, bound))
 }
 
