@@ -13,7 +13,7 @@ mkdir -p docs/images
 .venv/bin/python - "$tmp" <<'PY'
 import os, shutil, sys
 from PIL import Image
-from riplmi import recording
+from riplmi.review import recording
 tmp = sys.argv[1]
 recording.screenshot(os.path.join(tmp, "balance.rrd"), os.path.join(tmp, "balance.png"))
 # the viewer writes twice the window size: halve it for the README

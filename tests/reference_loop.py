@@ -9,7 +9,8 @@ import math
 import mujoco
 import numpy as np
 
-from riplmi import engine, plant
+from riplmi.loop import engine
+from riplmi.rig import plant
 
 
 def _wrap(a: float) -> float:

@@ -1,6 +1,6 @@
 """Reading a screenshot of a recording the way a reviewer does: is there a picture, is the
 pendulum inside the 3D view, is each panel there with its own series (by their colours, which
-:data:`riplmi.recording.COLORS` fixes)."""
+:data:`riplmi.review.recording.COLORS` fixes)."""
 
 from __future__ import annotations
 

@@ -20,8 +20,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import riplmi
-from riplmi import RiplmiError, _native, controller, systems, validate
-from riplmi.simulation import simulate
+from riplmi import RiplmiError, _native
+from riplmi.design import controller
+from riplmi.design import systems
+from riplmi.suite import validate
+from riplmi.loop.simulation import simulate
 
 CLI_TIMEOUT = 60
 
@@ -117,7 +120,7 @@ def test_a_variant_value_must_be_of_its_field_type(monkeypatch):
     import dataclasses
 
     from riplmi import cli as c
-    from riplmi.plant import RipVariant
+    from riplmi.rig.plant import RipVariant
 
     orig = dataclasses.fields
 
@@ -187,7 +190,7 @@ def test_a_synthesis_beyond_the_size_limit_is_refused_before_solving(tmp_path):
 
 
 def test_limits_can_be_raised_from_the_environment(monkeypatch):
-    from riplmi import checks
+    from riplmi._util import checks
 
     monkeypatch.setenv("RIPLMI_MAX_SWEEP_SAMPLES", "20000")
     assert checks.limit("MAX_SWEEP_SAMPLES") == 20000
@@ -217,7 +220,9 @@ class Kind:
 
 def _instances():
     """Instances for the methods, and the valid values of every parameter, by callable."""
-    from riplmi import controller as ctl, engine, scenarios
+    from riplmi.design import controller as ctl
+    from riplmi.loop import engine
+    from riplmi.rig import scenarios
 
     s = systems.get("example-a")
     n, m = s.nstates, s.ninputs
@@ -575,7 +580,8 @@ def test_errors_in_margins_and_sweep_fail_the_run_in_every_report(tmp_path, monk
     """An error in the margins and error rows in the sweep (made at run time here: the checks up
     front would catch what a file can say) fail the run and show in report.md, report.json and
     junit.xml alike."""
-    from riplmi import margins, sweep
+    from riplmi.suite import margins
+    from riplmi.sweeps import sweep
 
     m = validate.load_matrix(_matrix(tmp_path, BASE + '[margins]\ncontrollers = ["di"]\n[sweep]\nmethod = "grid"\n'
                                                '[sweep.grid]\nplay = [0.005, 0.01]\n'))
@@ -602,7 +608,7 @@ def test_errors_in_margins_and_sweep_fail_the_run_in_every_report(tmp_path, monk
 
 
 def test_markdown_cells_escape_the_bar():
-    from riplmi import report
+    from riplmi.review import report
 
     assert validate._cell("|alpha| > pi/2") == "\\|alpha\\| > pi/2"
     assert report._cell("largest |P - P^T| = 0") == "largest \\|P - P^T\\| = 0"
@@ -617,7 +623,7 @@ def test_markdown_cells_escape_the_bar():
 
 
 def test_an_existing_output_directory_keeps_its_mode_and_a_second_run_is_refused(tmp_path):
-    from riplmi import outdir
+    from riplmi._util import outdir
 
     out = tmp_path / "o"
     out.mkdir()
@@ -683,7 +689,7 @@ LONG_WORK = {
     "spectrum": ("import numpy as np\nA = np.random.default_rng(0).standard_normal((48, 48))",
                  "_native.spectral_abscissa(A, 0.1 * A, 1.0, nodes=24)"),
     "lipschitz": ("s = _native.System.builtin('example-a')", "s.lipschitz_check(samples=10**6)"),
-    "rollouts": ("from riplmi import engine, scenarios\n"
+    "rollouts": ("from riplmi.loop import engine\nfrom riplmi.rig import scenarios\n"
                  "rs = [engine.rollout(engine.prepare(scenarios.get('balance').with_(duration=300.0))) for _ in range(2)]",
                  "_native.run_rollouts(rs, 2)"),
 }
@@ -828,7 +834,7 @@ def test_hypothesis_run_refuses_any_bad_argument_before_running(changes, monkeyp
     replaced by a stub here, so that a valid set of arguments returns at once)."""
     import mujoco
 
-    from riplmi import plant
+    from riplmi.rig import plant
 
     class Reached(Exception):
         pass

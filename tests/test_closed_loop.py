@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 import riplmi
-from riplmi import closed_loop, metrics, plant, scenarios
+from riplmi.loop import closed_loop
+from riplmi.loop import metrics
+from riplmi.rig import plant
+from riplmi.rig import scenarios
 
 
 def test_default_scenario_balances():
@@ -175,7 +178,8 @@ def test_cli_json_and_exit_codes(riplmi_cli):
 
 
 def test_loop_controller_from_a_synthesis_a_printed_and_a_user_gain():
-    from riplmi import controller, systems
+    from riplmi.design import controller
+    from riplmi.design import systems
 
     syn = riplmi.synthesize(systems.get("rip-mujoco"), method="di")
     c = controller.loop_controller(syn, measurement_delay_steps=2, nsim=2)

@@ -4,7 +4,10 @@ import numpy as np
 import pytest
 
 import riplmi
-from riplmi import _native, closed_loop, engine, scenarios
+from riplmi import _native
+from riplmi.loop import closed_loop
+from riplmi.loop import engine
+from riplmi.rig import scenarios
 
 import reference_loop
 

@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 
 import riplmi
-from riplmi import RiplmiError, _native, engine, margins, scenarios
+from riplmi import RiplmiError, _native
+from riplmi.loop import engine
+from riplmi.suite import margins
+from riplmi.rig import scenarios
 
 
 @pytest.fixture(scope="module")

@@ -7,10 +7,15 @@ import numpy as np
 import pytest
 
 import riplmi
-from riplmi import _native, closed_loop, margins, scenarios, systems, validate
+from riplmi import _native
+from riplmi.loop import closed_loop
+from riplmi.suite import margins
+from riplmi.rig import scenarios
+from riplmi.design import systems
+from riplmi.suite import validate
 from riplmi._native import RiplmiError
-from riplmi.scenarios import loop_delay_bound
-from riplmi.synthesis import max_loop_delay, synthesize
+from riplmi.rig.scenarios import loop_delay_bound
+from riplmi.design.synthesis import max_loop_delay, synthesize
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +46,7 @@ def test_dd_loop_bad_input_names_the_field():
     with pytest.raises(ValueError, match=r"^loop_delay: must be finite and >= 0"):
         synthesize(s, method="dd-loop", loop_delay=-0.01)
     with pytest.raises(RiplmiError, match=r"^controller: dd-loop needs the loop delay"):
-        riplmi.controller.resolve("dd-loop", s)
+        riplmi.design.controller.resolve("dd-loop", s)
 
 
 def test_synth_cli_dd_loop(riplmi_cli, synth_json):

@@ -7,8 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from riplmi import plant, systems
-from riplmi.plant import PARAMS, RipVariant
+from riplmi.rig import plant
+from riplmi.design import systems
+from riplmi.rig.plant import PARAMS, RipVariant
 
 IA = 1e-5  # the rod's axial inertia in rip.xml
 
@@ -323,7 +324,8 @@ def test_the_delayed_term_has_the_sign_of_9_as_the_closed_loop_applies_it():
     """(9) puts ``+c 1ᵀx(t − τ)`` (``c = (A_p B_p − C_p²)/B_p``) on the arm's right side, beside
     ``I_p u``: a positive ``1ᵀx`` turns the arm towards ``+θ``. The closed loop writes ``c 1ᵀx(t−τ)``
     into ``qfrc_applied`` of the motor and play dofs; that is a torque about ``+z`` on the arm."""
-    from riplmi import closed_loop, scenarios
+    from riplmi.loop import closed_loop
+    from riplmi.rig import scenarios
 
     P = PARAMS
     c_paper = (P["A_p"] * P["B_p"] - P["C_p"] ** 2) / P["B_p"]

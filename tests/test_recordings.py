@@ -10,7 +10,7 @@ import subprocess
 import pytest
 
 import riplmi
-from riplmi import recording
+from riplmi.review import recording
 
 
 def _print(rerun_exe, rrd) -> str:

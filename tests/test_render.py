@@ -11,9 +11,9 @@ import sys
 import numpy as np
 import pytest
 
-from riplmi import recording
+from riplmi.review import recording
 from riplmi._native import RiplmiError
-from riplmi.recording import COLORS
+from riplmi.review.recording import COLORS
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 import render_check as rc  # noqa: E402

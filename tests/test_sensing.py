@@ -4,7 +4,10 @@ import numpy as np
 import pytest
 
 import riplmi
-from riplmi import closed_loop, estimator, scenarios, systems
+from riplmi.loop import closed_loop
+from riplmi.rig import estimator
+from riplmi.rig import scenarios
+from riplmi.design import systems
 
 QUALITY = ("saturated_fraction", "u_tv_per_s", "u_rms", "u_hf_rms")
 
@@ -13,7 +16,7 @@ def test_the_default_scenario_is_the_rig_and_passes_on_control_quality():
     sc = scenarios.get("balance")
     # the realistic chain, not an idealised one
     assert sc.estimator == "kalman" and sc.control_rate == 500.0 and sc.latency > 0 and sc.jitter > 0
-    v = riplmi.plant.RipVariant(**sc.variant)
+    v = riplmi.rig.plant.RipVariant(**sc.variant)
     assert v.play > 0 and v.coulomb > 0 and v.encoder_counts_pendulum == 4096 and v.u_max == 10.0
     for k in QUALITY:
         assert k in sc.criteria
@@ -123,8 +126,8 @@ def test_scenario_chain_in_the_cli_output(riplmi_cli):
 
 
 def test_delay_differential_runs_carry_the_control_quality():
-    from riplmi import controller
-    from riplmi.simulation import simulate
+    from riplmi.design import controller
+    from riplmi.loop.simulation import simulate
 
     sys_ = systems.get("example-a")
     tr = simulate(sys_, controller.resolve("paper", sys_), [10, 4, -6], t_end=5.0, saturation=100.0)

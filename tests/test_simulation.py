@@ -8,8 +8,9 @@ import subprocess
 import numpy as np
 import pytest
 
-from riplmi import controller, systems
-from riplmi.simulation import simulate
+from riplmi.design import controller
+from riplmi.design import systems
+from riplmi.loop.simulation import simulate
 
 
 def _scipy_reference(sys_, F, ff, x0, t_end, uncertainty=True):

@@ -9,7 +9,10 @@ import sys
 
 import pytest
 
-from riplmi import dataset, maps, sweep, sweep_run
+from riplmi.sweeps import dataset
+from riplmi.sweeps import maps
+from riplmi.sweeps import sweep
+from riplmi.sweeps import sweep_run
 
 SPEC = """
 scenario = "balance"

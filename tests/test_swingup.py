@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 import riplmi
-from riplmi import engine, scenarios, swingup
+from riplmi.loop import engine
+from riplmi.rig import scenarios
+from riplmi.loop import swingup
 
 
 def test_paper_start_swings_up_catches_once_and_balances():
@@ -89,7 +91,7 @@ def test_swing_up_fields_are_checked():
     ("[swingup]\nfoo = 1\n", "swingup.foo: unknown key"),
 ])
 def test_a_bad_swingup_table_is_a_one_line_error(tmp_path, table, needle):
-    from riplmi import validate
+    from riplmi.suite import validate
 
     p = tmp_path / "m.toml"
     p.write_text('[scenario.a]\nbase = "balance"\n' + table)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import riplmi
-from riplmi import systems
-from riplmi.bench import di_cvxpy
+from riplmi.design import systems
+from riplmi.cli.bench import di_cvxpy
 
 
 def test_di_example_a_is_verified():
@@ -82,7 +82,7 @@ def test_rip_mujoco_certificates_carry_the_stated_margin():
     for method in ("di", "dd"):
         r = riplmi.synthesize(s, method=method)
         v = r.verification
-        assert r.feasible and v["margin"] == riplmi.synthesis.DEFAULT_RELATIVE_MARGIN == 1e-2
+        assert r.feasible and v["margin"] == riplmi.design.synthesis.DEFAULT_RELATIVE_MARGIN == 1e-2
         assert v["achieved_margin"] >= v["margin"]
     # rebuilt here for di: N of the certificate module from F, P, P1, eps
     r = riplmi.synthesize(s, method="di")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import riplmi
-from riplmi import systems
+from riplmi.design import systems
 
 
 def example_a_data():

@@ -7,7 +7,9 @@ import xml.etree.ElementTree as ET
 import pytest
 
 import riplmi
-from riplmi import scenarios, sweep, validate
+from riplmi.rig import scenarios
+from riplmi.sweeps import sweep
+from riplmi.suite import validate
 
 
 def _matrix(tmp_path, text, name="m.toml"):

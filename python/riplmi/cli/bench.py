@@ -1,0 +1,400 @@
+"""Benchmarks that print figures (never timed tests).
+
+``synth``: the same ``di`` designs solved end to end by riplmi (Rust: modelling, Clarabel,
+verification; the moderate-gain stage alone when it verifies, which gives the certificate both
+stages gave) and by CVXPY + Clarabel (both stages, modelling and solve only), in one run.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from typing import Any, TextIO
+
+import numpy as np
+
+from riplmi.design import systems
+from riplmi.design.synthesis import synthesize
+
+__all__ = ["di_cvxpy", "synth"]
+
+
+def di_cvxpy(sys_: Any, *, margin: float = 1e-3, relative_margin: float | None = None,
+             moderate_gain: bool = True) -> dict[str, Any]:
+    """The corrected delay-independent LMI of docs/paper.md §3 written in CVXPY, solved by Clarabel.
+
+    The same two stages as riplmi: feasibility with ``Q ⪰ I``, then ``min κ`` with
+    ``[κI, Y; Yᵀ, κI] ⪰ 0``; the same relative margin, ``1.1 · relative_margin · diag(Q, Q, ηI)``
+    added to the first three blocks (default riplmi's stated margin). Returns ``status`` (CVXPY's,
+    of the last stage) and ``kappa``, ``F`` when solved.
+    """
+    from riplmi.design.synthesis import DEFAULT_RELATIVE_MARGIN
+
+    rel = 1.1 * (DEFAULT_RELATIVE_MARGIN if relative_margin is None else relative_margin)
+    import cvxpy as cp
+
+    A, A1, B, L, G = sys_.A, sys_.A1, sys_.B, sys_.L, sys_.G
+    DA, EA, DB, EB = sys_.DA, sys_.EA, sys_.DB, sys_.EB
+    n, m, q = A.shape[0], B.shape[1], G.shape[1]
+
+    def problem(stage2: bool):
+        Q = cp.Variable((n, n), symmetric=True)
+        H = cp.Variable((n, n), symmetric=True)
+        Y = cp.Variable((m, n))
+        eta = cp.Variable()
+        Phi = A @ Q + Q @ A.T + B @ Y + Y.T @ B.T + H + rel * Q
+        row = [None, A1 @ Q, eta * G, Q @ L.T]
+        diag = [-H + rel * Q, -(1 - rel) * eta * np.eye(q), -eta * np.eye(n)]
+        if DA.size:
+            mua = cp.Variable()
+            Phi = Phi + mua * (DA @ DA.T)
+            row.append(Q @ EA.T)
+            diag.append(-mua * np.eye(EA.shape[0]))
+        if DB.size:
+            mub = cp.Variable()
+            Phi = Phi + mub * (DB @ DB.T)
+            row.append(Y.T @ EB.T)
+            diag.append(-mub * np.eye(EB.shape[0]))
+        row[0] = Phi
+        k = len(row)
+        sizes = [n] + [d.shape[0] for d in diag]
+        blocks = [[None] * k for _ in range(k)]
+        for j in range(k):
+            blocks[0][j] = row[j]
+            blocks[j][0] = row[j].T
+        for i, d in enumerate(diag, start=1):
+            blocks[i][i] = d
+        for i in range(k):
+            for j in range(k):
+                if blocks[i][j] is None:
+                    blocks[i][j] = np.zeros((sizes[i], sizes[j]))
+        M = cp.bmat(blocks)
+        N = M.shape[0]
+        cons = [(M + M.T) / 2 << -margin * np.eye(N), Q >> np.eye(n)]
+        obj = cp.Minimize(0)
+        kappa = None
+        if stage2:
+            kappa = cp.Variable()
+            K = cp.bmat([[kappa * np.eye(m), Y], [Y.T, kappa * np.eye(n)]])
+            cons.append((K + K.T) / 2 >> 0)
+            obj = cp.Minimize(kappa)
+        return cp.Problem(obj, cons), Q, Y, kappa
+
+    p, Q, Y, kappa = problem(False)
+    p.solve(solver=cp.CLARABEL)
+    out: dict[str, Any] = {"status": p.status}
+    if p.status == "optimal" and moderate_gain:
+        p, Q, Y, kappa = problem(True)
+        p.solve(solver=cp.CLARABEL)
+        out["status"] = p.status
+        if p.status == "optimal":
+            out["kappa"] = float(kappa.value)
+            out["F"] = Y.value @ np.linalg.inv(Q.value)
+    return out
+
+
+def _median_time(f, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def synth(*, repeat: int = 20, out: TextIO = sys.stdout) -> int:
+    """Time ``di`` on example-a and rip-linearized, riplmi against CVXPY + Clarabel."""
+    try:
+        import cvxpy  # noqa: F401
+    except ImportError:
+        out.write("bench synth needs cvxpy (pip install cvxpy)\n")
+        return 2
+    cases = [("example-a", systems.get("example-a")), ("rip-linearized", systems.get("rip-linearized"))]
+    pairs = max(5, repeat // 2)
+    out.write(f"di synthesis, the same design (riplmi: stage 2 alone when it verifies, and the verification; "
+              f"CVXPY: both stages); {pairs} pairs, each riplmi (median of {max(1, repeat // pairs)}) right beside "
+              f"CVXPY (one run), medians\n")
+    out.write(f"{'system':<16}{'riplmi ms':>12}{'cvxpy ms':>12}{'ratio':>10}\n")
+    for name, s in cases:
+        synthesize(s, "di")
+        di_cvxpy(s)
+        # interleaved, so that both sides see the same load of a shared machine; the ratio is the
+        # median of the pairs' ratios
+        rs, cs, ratios = [], [], []
+        for _ in range(pairs):
+            t_r = _median_time(lambda: synthesize(s, "di"), max(1, repeat // pairs))
+            t_c = _median_time(lambda: di_cvxpy(s), 1)
+            rs.append(t_r)
+            cs.append(t_c)
+            ratios.append(t_c / t_r)
+        out.write(f"{name:<16}{statistics.median(rs) * 1e3:>12.2f}{statistics.median(cs) * 1e3:>12.1f}"
+                  f"{statistics.median(ratios):>9.1f}x\n")
+    return 0
+
+
+def dde_numpy(sys_: Any, F: np.ndarray, ff: np.ndarray, x0: Any, *, dt: float, t_end: float) -> np.ndarray:
+    """The Rust integrator's method in plain NumPy (RK4, method of steps, Hermite half steps,
+    constant history, the uncertainty of (8)); the baseline of ``bench simulate``."""
+    n = sys_.nstates
+    d = int(round(sys_.tau / dt))
+    MA = sys_.DA @ sys_.EA if sys_.DA.size else np.zeros((n, n))
+    MB = sys_.DB @ sys_.EB if sys_.DB.size else np.zeros_like(sys_.B)
+    A, A1, B = sys_.A, sys_.A1, sys_.B
+    f = sys_.f
+    steps = int(round(t_end / dt))
+    X = np.empty((steps + 1, n))
+    dX = np.empty((steps + 1, n))
+    x = np.array(x0, dtype=float)
+
+    def rhs(t, x, xd):
+        u = F @ x - ff
+        return f(x.tolist()) + (A + np.sin(3 * t) * MA) @ x + A1 @ xd + (B + np.cos(2 * t) * MB) @ u
+
+    x0a = x.copy()
+    zero = np.zeros(n)
+    for k in range(steps + 1):
+        t = k * dt
+        j = k - d
+        xd0, dxd0 = (X[j], dX[j]) if j >= 0 else (x0a, zero)
+        k1 = rhs(t, x, xd0)
+        X[k], dX[k] = x, k1
+        if k == steps:
+            break
+        xd1, dxd1 = (X[j + 1], dX[j + 1]) if j + 1 > 0 else (x0a, zero)
+        xdm = 0.5 * (xd0 + xd1) + dt / 8 * (dxd0 - dxd1)
+        k2 = rhs(t + dt / 2, x + dt / 2 * k1, xdm)
+        k3 = rhs(t + dt / 2, x + dt / 2 * k2, xdm)
+        k4 = rhs(t + dt, x + dt * k3, xd1)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return X
+
+
+def simulate(*, repeat: int = 20, out: TextIO = sys.stdout) -> int:
+    """Example A for 20 s at dt = 1e-3: the Rust integrator against the same method in NumPy."""
+    from riplmi.design import controller
+    from riplmi.loop.simulation import simulate as run
+
+    s = systems.get("example-a")
+    g = controller.resolve("paper", s)
+    x0 = [10.0, 4.0, -6.0]
+    tr = run(s, g, x0, dt=1e-3, t_end=20.0)
+    t_rust = _median_time(lambda: run(s, g, x0, dt=1e-3, t_end=20.0), repeat)
+    t0 = time.perf_counter()
+    X = dde_numpy(s, g.F, g.feedforward, x0, dt=1e-3, t_end=20.0)
+    t_np = time.perf_counter() - t0
+    diff = float(np.abs(X - tr.states).max())
+    out.write("Example A, 20 s at dt = 1e-3 (20 000 RK4 steps), printed gain\n")
+    out.write(f"rust (riplmi.simulate, median of {repeat}): {t_rust * 1e3:8.2f} ms\n")
+    out.write(f"numpy (same method, one run):            {t_np * 1e3:8.1f} ms\n")
+    out.write(f"ratio: {t_np / t_rust:.0f}x; max |x_rust - x_numpy| = {diff:.2e}\n")
+    return 0
+
+
+def closed_loop(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
+    """Steps per second of the MuJoCo pendulum: open loop (``mj_step(nstep=N)`` from Python, the
+    limit), one native rollout of the closed loop (the rig's chain: encoders, Kalman filter, law,
+    delay lines, coupling, stiction update), the same with the Python set-up and metrics of
+    ``riplmi.run``, the run recording to a file, and a sweep of rollouts on 1 and on all cores."""
+    import os
+    import tempfile
+
+    import mujoco
+
+    from riplmi.loop import closed_loop as cl
+    from riplmi.loop import engine
+    from riplmi.review.recording import RipStream
+    from riplmi.rig import plant
+
+    sc = cl.scenarios.get("balance").with_(duration=5.0)
+    model, data = plant.load_rip(**sc.variant)
+    n = int(round(sc.duration / model.opt.timestep))
+
+    def open_loop():
+        plant.set_state(model, data, sc.x0)
+        mujoco.mj_step(model, data, nstep=n)
+
+    setups = []
+
+    def native():
+        ro = engine.rollout(setups.pop())
+        ro.advance(n + 1)
+
+    def full_run():
+        cl.run(sc)
+
+    tmp = tempfile.mkdtemp()
+
+    def recorded():
+        cl.run(sc, save=os.path.join(tmp, "b.rrd"), recorder=RipStream)
+
+    full_run()  # synthesis, the Kalman design and the region search cached, imports warm
+    rows = []
+    for name, f in (("open loop mj_step(nstep)", open_loop), ("native rollout", native), ("riplmi.run", full_run),
+                    ("riplmi.run + recording", recorded)):
+        if f is native:
+            setups.extend(engine.prepare(sc) for _ in range(max(repeat, 5) + 1))
+        t = _median_time(f, repeat)
+        rows.append((name, n / t))
+    base = rows[0][1]
+    out.write(f"MuJoCo pendulum, {sc.duration:g} s at dt = {model.opt.timestep} ({n} steps), median of {repeat}\n")
+    for name, rate in rows:
+        out.write(f"{name:<32}{rate:>12.0f} steps/s{rate / base:>8.2f} of open loop\n")
+    out.write(f"recording overhead: {100 * (rows[2][1] / rows[3][1] - 1):.0f}%\n")
+    cores = os.cpu_count() or 1
+    k = 4 * cores
+    thread_counts = sorted({1, cores})
+    raw, per = _sweep_rates(sc, n, k, thread_counts, max(3, repeat // 4))
+    out.write(f"sweep of {k} rollouts (median of {max(3, repeat // 4)}, each beside raw mj_step(nstep) on as many threads, "
+              f"its own MjModel/MjData each):\n")
+    for threads in thread_counts:
+        out.write(f"  {threads} thread{'s' if threads > 1 else ' '} {per[threads]:>9.0f} steps/s, raw {raw[threads]:>9.0f}: "
+                  f"{per[threads] / raw[threads]:.2f} of raw per core; {per[threads] / threads / base:.2f} of the "
+                  f"one-thread open loop per core\n")
+    if cores > 1:
+        out.write(f"  speed-up on {cores} threads: sweep {per[cores] / per[1]:.2f}x, raw mj_step {raw[cores] / raw[1]:.2f}x "
+                  f"(what the machine gave two threads)\n")
+    return 0
+
+
+def _sweep_rates(sc: Any, n: int, k: int, thread_counts: list[int], repeat: int) -> tuple[dict[int, float], dict[int, float]]:
+    """Steps/s of ``k`` rollouts of ``n`` steps by :func:`riplmi.loop.engine.run_many` and of ``k``
+    raw ``mj_step(nstep=n)`` runs from Python threads (MuJoCo releases the GIL), on each thread
+    count, interleaved and repeated (medians): the same work on the same threads, so the ratio
+    per core does not depend on how much of the machine other jobs leave."""
+    import threading
+
+    import mujoco
+
+    from riplmi.loop import engine
+    from riplmi.rig import plant
+
+    copies = [plant.load_rip(**sc.variant) for _ in range(max(thread_counts))]
+
+    def raw(threads: int) -> float:
+        def work(i: int) -> None:
+            m, d = copies[i]
+            for _ in range(i, k, threads):
+                plant.set_state(m, d, sc.x0)
+                mujoco.mj_step(m, d, nstep=n)
+
+        t0 = time.perf_counter()
+        ts = [threading.Thread(target=work, args=(i,)) for i in range(threads)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        return k * n / (time.perf_counter() - t0)
+
+    def sweep(threads: int) -> float:
+        ss = [engine.prepare(sc) for _ in range(k)]
+        t0 = time.perf_counter()
+        engine.run_many(ss, threads=threads)
+        return k * n / (time.perf_counter() - t0)
+
+    R: dict[int, list[float]] = {t: [] for t in thread_counts}
+    S: dict[int, list[float]] = {t: [] for t in thread_counts}
+    for _ in range(repeat):
+        for t in thread_counts:
+            R[t].append(raw(t))
+            S[t].append(sweep(t))
+    return ({t: statistics.median(v) for t, v in R.items()}, {t: statistics.median(v) for t, v in S.items()})
+
+
+def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
+    """The default matrix with --jobs 1 and --jobs 2, and a 256-sample sweep on 2 threads
+    against the same sweep on one, in one run."""
+    import tempfile
+
+    from riplmi.rig import scenarios as scs
+    from riplmi.sweeps import sweep as sw
+    from riplmi.suite import validate as v
+
+    m = v.load_matrix(v.DEFAULT_MATRIX)
+    times = {}
+    for jobs in (1, 2):
+        d = tempfile.mkdtemp()
+        t0 = time.perf_counter()
+        v.validate(m, d + "/out", jobs=jobs)
+        times[jobs] = time.perf_counter() - t0
+    out.write(f"default matrix ({len(m.scenarios)} scenarios, margins, {m.sweep.get('samples')}-sample sweep)\n")
+    out.write(f"  --jobs 1: {times[1]:7.1f} s\n  --jobs 2: {times[2]:7.1f} s   ({times[1] / times[2]:.2f}x)\n")
+    sc = scs.get("balance").with_(duration=2.0)
+    smp = sw.samples(sw.SweepSpec(samples=256, seed=0, ranges={"pendulum_mass_scale": [0.6, 1.4], "play": [0.001, 0.04]}))
+    t0 = time.perf_counter()
+    b = sw.run_batch(sc, smp, nthread=2)
+    tb = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    single = sw.run_batch(sc, smp, nthread=1)
+    ts = time.perf_counter() - t0
+    same = sum(x == y for x, y in zip(b, single))
+    out.write(f"256-sample sweep, {sc.duration:g} s each\n  2 threads: {tb:7.2f} s\n"
+              f"  1 thread:  {ts:7.2f} s   ({ts / tb:.2f}x); {same}/256 identical rows\n")
+    return 0
+
+
+def sweep(*, samples: int = 512, out: TextIO = sys.stdout, duration: float = 0.5, chunk: int = 64) -> int:
+    """``riplmi bench sweep``: the same Sobol sweep (``samples`` rollouts of ``duration`` s over
+    pendulum mass and gear play) on the local engine and on a local Ray cluster of as many CPUs
+    as this machine has; rollouts/s of each, the rows compared, Ray's overhead per task, and the
+    throughput that N such nodes would reach by these figures."""
+    import os
+    import shutil
+    import tempfile
+
+    from riplmi.loop import closed_loop
+    from riplmi.sweeps import dataset
+    from riplmi.rig import scenarios
+    from riplmi.sweeps import sweep_run
+
+    try:
+        import ray
+    except ImportError:
+        out.write("bench sweep needs ray (pip install 'riplmi[ray]')\n")
+        return 1
+    from riplmi.sweeps.distributed import noop_overhead
+
+    cores = os.cpu_count() or 1
+    table = {"method": "sobol", "samples": samples, "seed": 0, "duration": duration,
+             "ranges": {"pendulum_mass_scale": [0.6, 1.6], "play": [0.001, 0.08]}}
+    plan = sweep_run._plan(table, scenarios.get("balance"), "bench")
+    tmp = tempfile.mkdtemp(prefix="riplmi-bench-sweep-")
+    try:
+        t0 = time.perf_counter()
+        closed_loop.resolve_gain(plan.scenario, plan.scenario.tau)
+        t_design = time.perf_counter() - t0
+        loc = sweep_run.run(plan, os.path.join(tmp, "local"), engine="local", jobs=cores, chunk=chunk, report=False)
+        t0 = time.perf_counter()
+        ray.init(num_cpus=cores, include_dashboard=False, logging_level="WARNING", log_to_driver=False)
+        t_init = time.perf_counter() - t0
+        try:
+            ry = sweep_run.run(plan, os.path.join(tmp, "ray"), engine="ray", chunk=chunk, report=False)
+            noop = noop_overhead(200)
+        finally:
+            ray.shutdown()
+        same = dataset.read(os.path.join(tmp, "local")).equals(dataset.read(os.path.join(tmp, "ray")))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    ntask = len(ry["tasks"])
+    busy = sum(t["wall_s"] for t in ry["tasks"])
+    per_core = samples / busy  # rollouts/s of one worker while it runs a chunk
+    idle = max(0.0, (ry["wall_s"] * ry["workers"] - busy) / ntask)  # worker time per task outside the chunk
+    write = sum(t["write_s"] for t in ry["tasks"]) / ntask
+    out.write(f"sweep of {samples} rollouts of {duration:g} s (Sobol over pendulum mass and play), chunks of {chunk}, "
+              f"{cores} cores\n")
+    out.write(f"  design (once per process):      {t_design:8.2f} s\n")
+    out.write(f"  local, {cores} threads:            {loc['wall_s']:8.2f} s  {loc['rate']:8.1f} rollouts/s\n")
+    out.write(f"  ray, local cluster of {ry['workers']} CPUs: {ry['wall_s']:8.2f} s  {ry['rate']:8.1f} rollouts/s "
+              f"({ry['rate'] / loc['rate']:.2f} of local; cluster start {t_init:.1f} s, not counted)\n")
+    out.write(f"  rows equal (bit for bit): {same}\n")
+    out.write(f"  ray overhead per task: {1e3 * idle:.1f} ms of worker time outside the chunk (its {chunk} rollouts "
+              f"take {1e3 * busy / ntask:.0f} ms; the first task on a worker includes the design); empty tasks: "
+              f"{1e3 * noop['throughput_s_per_task']:.2f} ms each in a batch, {1e3 * noop['latency_s_per_task']:.2f} ms "
+              f"round trip one at a time; Parquet part write {1e3 * write:.1f} ms\n")
+    driver = chunk / (noop["throughput_s_per_task"] + write)  # rollouts/s one driver can take in
+    out.write(f"  scaling: a worker runs {per_core:.1f} rollouts/s; N nodes of {cores} cores: about "
+              f"min(N x {cores * per_core:.0f}, {driver:.0f}) rollouts/s (the second: one driver's intake at "
+              f"{chunk} rollouts a task)\n")
+    for n in (1, 4, 16, 64):
+        out.write(f"    N = {n:>3}: {min(n * cores * per_core, driver):10.0f} rollouts/s\n")
+    return 0 if same else 1

@@ -1,0 +1,155 @@
+"""The built-in system ``rip-mujoco``: plant (1) read off the MuJoCo pendulum.
+
+- ``A, B``: the MuJoCo linearisation at upright (:func:`riplmi.rig.plant.linearize`; rigid variant,
+  no play, Coulomb friction off).
+- ``A1``: the delayed coupling of (12), a torque ``c · 1ᵀ x(t − τ)`` on the arm with
+  ``c = (A_p B_p − C_p²)/B_p`` (by (9)), which enters the accelerations through ``M⁻¹``:
+  rows ``α̇`` and ``θ̇`` of ``A1`` are ``c (M⁻¹)_{αθ} 1ᵀ`` and ``c (M⁻¹)_{θθ} 1ᵀ`` (``M`` the mass
+  matrix at upright, read from MuJoCo).
+- ``φ = G ψ`` with ``G = [e2 e4]``: the residual of MuJoCo's own accelerations against ``A x``,
+  bounded by ``L = ℓ I`` in the sector form on the box ``|α|, |α̇|, |θ̇| ≤ r`` (``θ`` free: it
+  enters only linearly), ``r`` found by bisection over sampled states (with a 5% margin).
+- The Coulomb friction ``G_p`` is a bounded disturbance, ``‖w‖ ≤ G_p ‖M⁻¹ e_θ‖`` (at upright).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any
+
+import numpy as np
+
+from riplmi.rig import plant
+from riplmi._native import System
+
+__all__ = ["rip_mujoco", "lipschitz_check", "residual", "torque_channel"]
+
+REGION_SAMPLES = 4000
+#: The bisection asks ``‖ψ‖ ≤ REGION_MARGIN · ℓ ‖x‖`` on its samples: a sampled maximum
+#: underestimates the supremum, and without the margin a denser check (``lipschitz_check``, 5× the
+#: samples) found ratios up to 1.024 on the region's edge.
+REGION_MARGIN = 0.95
+
+
+@functools.lru_cache(maxsize=4)
+def _model():
+    m, d = plant.load_rip(**plant.RipVariant.ideal().__dict__)
+    A, B = plant.linearize(m, d)
+    M = np.zeros((m.nv, m.nv))
+    import mujoco
+
+    plant.set_state(m, d, np.zeros(4))
+    mujoco.mj_fullM(m, d, M)
+    return m, d, A, B, M
+
+
+def torque_channel(on: str = "arm") -> np.ndarray:
+    """The state derivative per unit torque (N m) at upright on the arm (``on="arm"``, the
+    direction of the arm's Coulomb friction) or on the pendulum's axis (``"pendulum"``): ``M⁻¹ e``
+    in the rows ``α̇`` and ``θ̇`` (a 4 × 1 column)."""
+    m, _, _, _, M = _model()
+    mo, _, a = plant._dofs(m)
+    if on not in ("arm", "pendulum"):
+        raise ValueError(f"on: 'arm' or 'pendulum', got {on!r}")
+    j = mo if on == "arm" else a
+    Mi = np.linalg.inv(M)
+    col = np.zeros((4, 1))
+    col[1, 0], col[3, 0] = Mi[a, j], Mi[mo, j]
+    return col
+
+
+def residual(X: np.ndarray) -> np.ndarray:
+    """``ψ(x)`` for the rows of ``X`` (shape ``(N, 4)``): MuJoCo's ``[α̈, θ̈]`` minus rows 2 and 4
+    of ``A x`` (no input, no friction, no play)."""
+    import mujoco
+
+    m, d, A, _, _ = _model()
+    _, _, a = plant._dofs(m)
+    mo = plant._dofs(m)[0]
+    out = np.empty((len(X), 2))
+    for k, x in enumerate(X):
+        plant.set_state(m, d, x)
+        mujoco.mj_forward(m, d)
+        lin = A @ x
+        out[k] = (d.qacc[a] - lin[1], d.qacc[mo] - lin[3])
+    return out
+
+
+def _samples(h: np.ndarray, samples: int) -> np.ndarray:
+    rng = np.random.default_rng(0x5EED)
+    corners = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 4, indexing="ij")).reshape(4, -1).T
+    corners = corners[np.any(corners != 0, axis=1)] * h
+    n_rest = max(0, samples - len(corners))
+    uni = (2 * rng.random((n_rest // 2, 4)) - 1) * h
+    small = (2 * rng.random((n_rest - n_rest // 2, 4)) - 1) * h * 10 ** (-8 * rng.random((n_rest - n_rest // 2, 1)))
+    return np.vstack([corners, uni, small])
+
+
+def lipschitz_check(sys: System, *, half_widths: Any = None, samples: int = 20000) -> dict[str, Any]:
+    """The sector check ``‖ψ(x)‖ ≤ ‖L x‖`` of ``rip-mujoco`` on a box, by MuJoCo's dynamics."""
+    region = list(sys.region) if half_widths is None else [float(v) for v in half_widths]
+    h = np.array([r if math.isfinite(r) else 1.0 for r in region])
+    X = _samples(h, samples)
+    psi = residual(X)
+    den = np.linalg.norm(X @ sys.L.T, axis=1)
+    num = np.linalg.norm(psi, axis=1)
+    ratio = np.where(num == 0, 0.0, num / np.where(den == 0, np.inf, den))
+    k = int(np.argmax(ratio))
+    j = (np.arange(len(X)) * 7919) % len(X)
+    dn = np.linalg.norm(psi - psi[j], axis=1)
+    dd = np.linalg.norm((X - X[j]) @ sys.L.T, axis=1)
+    incr = np.where(dn == 0, 0.0, dn / np.where(dd == 0, np.inf, dd))
+    return {"checked": True, "holds": bool(ratio.max() <= 1.0), "sector_ratio": float(ratio.max()),
+            "sector_worst_x": X[k].tolist(), "incremental_ratio": float(incr.max()), "region": region,
+            "samples": int(len(X))}
+
+
+def _region_holds(ell: float, r: float) -> bool:
+    X = _samples(np.array([r, r, 1.0, r]), REGION_SAMPLES)
+    psi = residual(X)
+    return bool(np.all(np.linalg.norm(psi, axis=1) <= REGION_MARGIN * ell * np.linalg.norm(X, axis=1)))
+
+
+@functools.lru_cache(maxsize=16)
+def _region(ell: float) -> float:
+    lo, hi = 0.0, math.pi
+    if _region_holds(ell, hi):
+        return hi
+    while hi - lo > 1e-3 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _region_holds(ell, mid) else (lo, mid)
+    return lo
+
+
+def rip_mujoco(*, lipschitz: float = 1.0, tau: float | None = None) -> System:
+    """The ``rip-mujoco`` system (see the module doc); ``L = ℓ I`` with ``ℓ = lipschitz``."""
+    from riplmi._native import RiplmiError
+
+    if not (isinstance(lipschitz, (int, float)) and math.isfinite(lipschitz) and lipschitz > 0):
+        raise RiplmiError(f"lipschitz: must be finite and > 0, got {lipschitz}")
+    m, _, A, B, M = _model()
+    mo, _, a = plant._dofs(m)
+    Mi = np.linalg.inv(M)
+    c = plant.coupling_gain(m)
+    A1 = np.zeros((4, 4))
+    A1[1, :] = c * Mi[a, mo]
+    A1[3, :] = c * Mi[mo, mo]
+    G = np.zeros((4, 2))
+    G[1, 0] = G[3, 1] = 1.0
+    r = _region(float(lipschitz))
+    w = plant.PARAMS["G_p"] * float(np.hypot(Mi[a, mo], Mi[mo, mo]))
+    notes = [
+        "A, B: MuJoCo linearisation at upright (rigid, no friction); A1: the delayed coupling of (12), "
+        f"a torque c 1^T x(t - tau) on the arm, c = (A_p B_p - C_p^2)/B_p = {c:.4f}, through M^-1",
+        f"L = {lipschitz:g} I bounds psi (MuJoCo's accelerations minus A x) on |alpha|, |alpha_dot|, "
+        f"|theta_dot| <= {r:.4f} (theta free), by bisection over {REGION_SAMPLES} samples per box "
+        f"(with a {1 - REGION_MARGIN:.0%} margin)",
+        f"Coulomb friction G_p = {plant.PARAMS['G_p']} is a bounded disturbance, |w| <= {w:.4f} (at upright)",
+    ]
+    c2 = lambda M: np.ascontiguousarray(M, dtype=float)  # noqa: E731
+    return System.from_matrices(
+        A=c2(A), A1=c2(A1), B=c2(B), C=c2([[1.0, 0, 0, 0]]), L=c2(lipschitz * np.eye(4)), G=c2(G),
+        tau=2.0 if tau is None else float(tau), disturbance_bound=w, name="rip-mujoco", notes=notes,
+        region=[r, r, math.inf, r],
+    )

@@ -1,0 +1,190 @@
+"""Systems of the form (1): built-in ones by name, or read from a TOML system file.
+
+``ẋ = f(x) + (A + ΔA) x + A1 x(t − τ) + (B + ΔB) u``, ``y = C x``, with
+``f(x) − f(0) = G ψ(x)``, ``ψᵀψ ≤ xᵀLᵀLx``, ``ΔA = D_A Δ_A E_A``, ``ΔB = D_B Δ_B E_B``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+from riplmi._util import checks
+from riplmi._native import RiplmiError, System, builtin_systems
+
+__all__ = ["names", "get", "load", "resolve", "from_matrices", "lipschitz_check", "uses", "OPTIONS"]
+
+
+#: Built-in systems made in Python (from the MuJoCo model) rather than in Rust.
+PYTHON_BUILTIN = ("rip-mujoco",)
+
+
+def names() -> list[str]:
+    """Names of the built-in systems."""
+    return list(builtin_systems()) + list(PYTHON_BUILTIN)
+
+
+#: The options each built-in system uses (``tau`` is used by all): an option given to a system
+#: that does not use it is an error, not silently ignored.
+OPTIONS = {"example-a": ("uncertainty_scale",), "rip-paper": (), "rip-linearized": ("lipschitz",),
+           "rip-mujoco": ("lipschitz",)}
+
+
+def uses(name: str, option: str) -> bool:
+    """True when the system ``name`` (built-in, else a file) uses ``option``."""
+    return option == "tau" or option in OPTIONS.get(name, ())
+
+
+def get(
+    name: str,
+    *,
+    uncertainty_scale: float | None = None,
+    lipschitz: float | None = None,
+    tau: float | None = None,
+) -> System:
+    """A built-in system.
+
+    Parameters
+    ----------
+    name : {"example-a", "rip-paper", "rip-linearized", "rip-mujoco"}
+    uncertainty_scale : float, optional
+        Multiplies the uncertainty of ``example-a`` (10 for the paper's second scenario; default 1).
+    lipschitz : float, optional
+        ``ℓ`` of ``rip-linearized`` and ``rip-mujoco`` (``L = ℓ I``, default 1); its region of
+        validity is in ``.region``.
+    tau : float, optional
+        Overrides the delay (seconds).
+
+    An option given to a system that does not use it is a :class:`RiplmiError`.
+    """
+    name = checks.string("system", name)
+    if name not in names():
+        raise RiplmiError(f"system: unknown system {name!r} (known: {', '.join(names())})")
+    opts = {"uncertainty_scale": uncertainty_scale, "lipschitz": lipschitz}
+    for k, v in opts.items():
+        if v is not None and not uses(name, k):
+            users = [n for n, o in OPTIONS.items() if k in o]
+            raise RiplmiError(f"{k}: system {name!r} does not use it (only {', '.join(users)} do)")
+    us = checks.number("uncertainty_scale", uncertainty_scale, ge=0.0, none=True)
+    ell = checks.number("lipschitz", lipschitz, gt=0.0, none=True)
+    tau = checks.number("tau", tau, ge=0.0, none=True)
+    if name == "rip-mujoco":
+        from riplmi.design.mujoco_system import rip_mujoco
+
+        return rip_mujoco(lipschitz=1.0 if ell is None else ell, tau=tau)
+    return System.builtin(name, uncertainty_scale=1.0 if us is None else us, lipschitz=1.0 if ell is None else ell, tau=tau)
+
+
+def load(path: str | os.PathLike[str], *, tau: float | None = None) -> System:
+    """A system from a TOML system file (the format of ``riplmi system show``)."""
+    text = checks.read_file("--system", path)
+    tau = checks.number("tau", tau, ge=0.0, none=True)
+    sys = System.from_toml(text, os.fspath(path))
+    if tau is not None:
+        sys = _with_tau(sys, tau)
+    return sys
+
+
+def resolve(spec: str, **options: Any) -> System:
+    """A built-in system by name, or a system file when ``spec`` is a path (a file uses only
+    ``tau`` of the options; any other given is an error)."""
+    spec = checks.string("system", spec)
+    for k in options:
+        if k not in ("uncertainty_scale", "lipschitz", "tau"):
+            raise RiplmiError(f"{k}: not an option of a system (uncertainty_scale, lipschitz, tau)")
+    if spec in names():
+        return get(spec, **options)
+    if spec.endswith(".toml") or os.path.sep in spec or os.path.exists(spec):
+        for k, v in options.items():
+            if v is not None and k != "tau":
+                raise RiplmiError(f"{k}: a system file does not use it (its matrices are as written)")
+        return load(spec, tau=options.get("tau"))
+    raise RiplmiError(f"system: unknown system '{spec}' (known: {', '.join(names())}, or a .toml file)")
+
+
+def _with_tau(sys: System, tau: float) -> System:
+    return from_matrices(
+        A=sys.A, A1=sys.A1, B=sys.B, C=sys.C, L=sys.L, tau=tau, G=sys.G, f0=sys.f0,
+        DA=sys.DA if sys.DA.size else None, EA=sys.EA if sys.DA.size else None,
+        DB=sys.DB if sys.DB.size else None, EB=sys.EB if sys.DB.size else None,
+        disturbance_bound=sys.disturbance_bound, name=sys.name,
+    )
+
+
+def _mat(name: str, value: Any) -> np.ndarray:
+    return checks.matrix(name, value)
+
+
+def from_matrices(
+    *,
+    A: Any,
+    A1: Any,
+    B: Any,
+    C: Any,
+    L: Any,
+    tau: float,
+    G: Any = None,
+    f0: Any = None,
+    DA: Any = None,
+    EA: Any = None,
+    DB: Any = None,
+    EB: Any = None,
+    disturbance_bound: float = 0.0,
+    name: str = "custom",
+    notes: list[str] | None = None,
+    region: list[float] | None = None,
+) -> System:
+    """A system from matrices; ``f`` is then known only through ``L`` and ``f0``."""
+    opt = {k: (None if v is None else _mat(k, v)) for k, v in dict(G=G, DA=DA, EA=EA, DB=DB, EB=EB).items()}
+    f0a = checks.vector("f0", f0, none=True)
+    name = checks.string("name", name)
+    if notes is not None and (isinstance(notes, str) or not all(isinstance(x, str) for x in notes)):
+        raise RiplmiError("notes: must be a list of strings")
+    reg = None
+    if region is not None:
+        if isinstance(region, (str, bytes)) or np.ndim(region) != 1:
+            raise RiplmiError("region: must be a list of half-widths")
+        reg = [checks.number("region", r) if not (isinstance(r, float) and r == math.inf) else r for r in region]
+        if any(r < 0 for r in reg):
+            raise RiplmiError("region: every half-width must be >= 0")
+    mats = {k: _mat(k, v) for k, v in dict(A=A, A1=A1, B=B, C=C, L=L).items()}
+    n = mats["A"].shape[0]
+    checks.require("A", n, "MAX_STATES", "states:")
+    return System.from_matrices(
+        **mats, tau=checks.number("tau", tau, ge=0.0), f0=f0a,
+        disturbance_bound=checks.number("disturbance_bound", disturbance_bound, ge=0.0), name=name,
+        notes=None if notes is None else list(notes), region=reg, **opt,
+    )
+
+
+def lipschitz_check(sys: System, *, half_widths: list[float] | None = None, samples: int = 20000) -> dict:
+    """Sample ``‖ψ(x)‖ / ‖Lx‖`` (sector form (4)) and the incremental ratio on a box.
+
+    Returns a dict with ``checked``, ``holds``, ``sector_ratio``, ``sector_worst_x``,
+    ``incremental_ratio``, ``region`` and ``samples``.
+    """
+    checks.system("system", sys)
+    samples = checks.integer("samples", samples, ge=1)
+    checks.require("samples", samples, "MAX_LIPSCHITZ_SAMPLES", "")
+    if half_widths is not None:
+        if isinstance(half_widths, (str, bytes)) or np.ndim(half_widths) != 1:
+            raise RiplmiError("half_widths: must be a list of numbers")
+        hw = []
+        for h in half_widths:
+            if not checks._is_number(h) or math.isnan(float(h)) or float(h) < 0:
+                raise RiplmiError(f"half_widths: every half-width must be a number >= 0 (inf for a free coordinate), got {h!r}")
+            hw.append(float(h))
+        if len(hw) != sys.nstates:
+            raise RiplmiError(f"half_widths: expected {sys.nstates} values, got {len(hw)}")
+        half_widths = hw
+    # the MuJoCo residual is known for the built-in rip-mujoco only (a file of that name, as
+    # `riplmi system show rip-mujoco` writes, has its matrices but not its f, and no region)
+    if sys.name == "rip-mujoco" and sys.region is not None:
+        from riplmi.design.mujoco_system import lipschitz_check as mj_check
+
+        return mj_check(sys, half_widths=half_widths, samples=samples)
+    return json.loads(sys.lipschitz_check(half_widths, samples))

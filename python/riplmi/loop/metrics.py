@@ -1,0 +1,65 @@
+"""Metrics of a closed-loop pendulum run and the check of a scenario's pass criteria."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["compute", "check"]
+
+
+def compute(time: np.ndarray, states: np.ndarray, inputs: np.ndarray, *, settle_band: float,
+            transient: float = 1.0, u_max: float | None = None) -> dict[str, Any]:
+    """Settling time, peaks, ISE, control effort, the final state, and the control quality.
+
+    ``settling_time`` is the first time after which ``|α| ≤ settle_band`` for the rest of the run
+    (None if it never settles); ``ise`` is ``∫ α² dt``; ``control_effort`` is ``∫ u² dt``. The
+    control-quality figures (``saturated_fraction``, ``u_tv_per_s``, ``u_rms``, ``u_hf_rms``)
+    are over ``t ≥ transient`` and defined once, in the crate's ``metrics`` module.
+    """
+    import json
+
+    import riplmi._native as _native
+
+    q = json.loads(_native.control_quality(np.ascontiguousarray(time, dtype=float),
+                                           np.ascontiguousarray(inputs, dtype=float).reshape(len(time), -1),
+                                           transient=float(transient), u_max=u_max))
+    alpha, theta = states[:, 0], states[:, 2]
+    out_of_band = np.nonzero(np.abs(alpha) > settle_band)[0]
+    if len(out_of_band) == 0:
+        settling = 0.0
+    elif out_of_band[-1] == len(alpha) - 1:
+        settling = None
+    else:
+        settling = float(time[out_of_band[-1] + 1])
+    tail = time >= time[-1] - 0.1 * (time[-1] - time[0])
+    trap = lambda y: float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(time))) if len(time) > 1 else 0.0  # noqa: E731
+    return {
+        "settling_time": settling,
+        "max_abs_alpha": float(np.abs(alpha).max()),
+        "max_abs_theta": float(np.abs(theta).max()),
+        "final_abs_alpha": float(np.abs(alpha[tail]).max()),
+        "ise": trap(alpha**2),
+        "control_effort": trap(np.sum(inputs**2, axis=1)),
+        "peak_abs_u": float(np.abs(inputs).max()) if inputs.size else 0.0,
+        "final_state": states[-1].tolist(),
+        "t_final": float(time[-1]),
+        "saturated_fraction": q["saturated_fraction"],
+        "u_tv_per_s": q["u_tv_per_s"],
+        "u_rms": q["u_rms"],
+        "u_hf_rms": q["u_hf_rms"],
+        "transient": q["transient"],
+    }
+
+
+def check(metrics: dict[str, Any], criteria: dict[str, float]) -> list[str]:
+    """The criteria that failed, each as ``metric = value > bound``."""
+    failed = []
+    for k, bound in criteria.items():
+        v = metrics.get(k)
+        if v is None:
+            failed.append(f"{k} = never (bound {bound})")
+        elif v > bound:
+            failed.append(f"{k} = {v:.4g} > {bound:.4g}")
+    return failed

@@ -1,0 +1,71 @@
+"""The swing-up study: where the balancing law catches, certified and by rollouts, and how often a
+swing-up from a random hanging start ends balanced.
+
+The catch rule (the crate's ``controller::Catch``) hands over to the balancing law when the
+estimate enters ``xᵀ P x ≤ level`` (``P`` the quadratic part of the certificate). The certified
+level is the largest ellipsoid inside the region on which the Lipschitz bound was verified
+(:func:`riplmi.loop.engine.catch_region`); it is small, and it certifies the state only: the
+Lyapunov–Krasovskii functional also remembers the last ``τ`` seconds of swinging. The catching
+region by rollouts: states drawn on the surface ``xᵀ P x = level`` (seeded), each a balance run of
+``duration`` seconds, the pass fraction per level.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+from riplmi.loop import closed_loop
+from riplmi.loop import engine
+from riplmi.rig import scenarios
+from riplmi._native import RiplmiError
+
+__all__ = ["catching_levels", "random_starts"]
+
+
+def _surface(P: np.ndarray, level: float, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` states with ``xᵀ P x = level``: random directions scaled onto the ellipsoid."""
+    d = rng.normal(size=(n, P.shape[0]))
+    q = np.einsum("ij,jk,ik->i", d, P, d)
+    return d * np.sqrt(level / q)[:, None]
+
+
+def catching_levels(levels: Sequence[float], *, samples: int = 8, seed: int = 0, scenario: str = "balance",
+                    duration: float = 3.0, threads: int = 1) -> dict[str, Any]:
+    """Pass fraction of the balancing law from states on each level set ``xᵀ P x = level`` (the
+    certificate's ``P`` of ``scenario``'s design), beside the certified level."""
+    if samples < 1 or not levels or any(not (isinstance(c, (int, float)) and c > 0 and math.isfinite(c)) for c in levels):
+        raise RiplmiError("levels: must be finite numbers > 0, and samples >= 1")
+    base = scenarios.get(scenario).with_(duration=duration)
+    fun = closed_loop.resolve_gain(base, base.tau)[3]
+    region = engine.catch_region(base.with_(swing_up=False), fun)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for c in levels:
+        X = _surface(region["P"], float(c), samples, rng)
+        setups = [engine.prepare(base.with_(x0=tuple(float(v) for v in x))) for x in X]
+        results = [closed_loop.finish(s, ro) for s, ro in zip(setups, engine.run_many(setups, threads=threads))]
+        rows.append({"level": float(c), "samples": samples, "pass_fraction": float(np.mean([r.passed for r in results]))})
+    return {"certified_level": region["certified_level"], "source": region["source"], "scenario": scenario,
+            "duration": duration, "seed": seed, "levels": rows}
+
+
+def random_starts(samples: int = 8, *, seed: int = 0, scenario: str = "paper-start", threads: int = 1,
+                  duration: float | None = None) -> dict[str, Any]:
+    """Swing-ups from random hanging starts (seeded: ``α ~ π + U[−0.3, 0.3]``, ``α̇, θ, θ̇ ~
+    U[−1, 1]``): the fraction that ends balanced with the scenario's criteria."""
+    if not (isinstance(samples, int) and samples >= 1):
+        raise RiplmiError(f"samples: must be a whole number >= 1, got {samples!r}")
+    base = scenarios.get(scenario)
+    if duration is not None:
+        base = base.with_(duration=duration)
+    rng = np.random.default_rng(seed)
+    starts = np.column_stack([math.pi + rng.uniform(-0.3, 0.3, samples), rng.uniform(-1, 1, (samples, 3))])
+    setups = [engine.prepare(base.with_(x0=tuple(float(v) for v in x))) for x in starts]
+    results = [closed_loop.finish(s, ro) for s, ro in zip(setups, engine.run_many(setups, threads=threads))]
+    rows = [{"x0": x.tolist(), "passed": bool(r.passed), "catch_time": r.metrics.get("catch_time"), "reason": r.reason}
+            for x, r in zip(starts, results)]
+    return {"scenario": scenario, "seed": seed, "samples": samples,
+            "success_fraction": float(np.mean([r["passed"] for r in rows])), "runs": rows}

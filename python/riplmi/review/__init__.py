@@ -1,0 +1,1 @@
+"""What a reviewer reads: Rerun recordings, figures and reports."""

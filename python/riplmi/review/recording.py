@@ -1,0 +1,817 @@
+"""Rerun recordings (``.rrd``) of trajectories, whole series at once with ``send_columns``.
+
+Two kinds of recording, each with its own application id so that the viewer, which keeps one
+blueprint per application id, never opens one in the other's layout:
+
+- ``riplmi-simulate`` (:func:`record`): a delay-differential run of ``simulate`` or ``reproduce``:
+  ``state/x1…``, ``output/y1…``, ``control/u1…``, ``lyapunov/V``;
+- ``riplmi-run`` (:class:`RipStream`): a MuJoCo closed-loop run of ``run`` or ``validate``: the rig
+  in 3D (base, motor, the two sides of the gear play, arm, pendulum), ``state/angles``,
+  ``state/rates`` and ``measured/…`` (one entity per panel, its series the instances of one
+  ``Scalars`` column), ``control/u``, ``backlash/play_angle``, ``delay/coupling``, ``lyapunov/V``.
+
+All on the timeline ``sim_time``. Each recording carries its blueprint, sent as the active and the
+default one, a text panel (``run/summary``: what ran, the result, the controller, the sensing
+chain, the versions), and the same as recording properties. A variable has one colour in every
+panel and in the figures of :mod:`riplmi.review.plots` (:data:`COLORS`). Recordings are made without
+wall-clock times, with a recording id derived from the run's inputs and blueprint ids derived from
+the layout, so the same inputs write the same data (``rerun rrd compare`` passes).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import hashlib
+import json
+import math
+import os
+import sys
+import uuid
+from typing import Any, Sequence
+
+import numpy as np
+
+from riplmi._native import RiplmiError
+from riplmi._util.outdir import check_writable
+from riplmi.loop.trajectory import Trajectory
+from riplmi.review.style import COLORS, STATE_NAMES, color_of, outcome_text
+
+__all__ = ["record", "blueprint", "rip_blueprint", "check_writable", "RipStream", "COLORS", "color_of",
+           "APP_SIMULATE", "APP_RUN", "versions"]
+
+#: application id of the delay-differential recordings (``simulate``, ``reproduce``)
+APP_SIMULATE = "riplmi-simulate"
+#: application id of the MuJoCo closed-loop recordings (``run``, ``validate``)
+APP_RUN = "riplmi-run"
+
+#: the rig in 3D: the 3D view's colours, pixel-tested in tests/test_render.py
+RIG = {
+    "base": (120, 122, 130), "motor": (70, 78, 110), "motor_side": (40, 60, 150), "arm_side": (170, 190, 255),
+    "arm": (170, 190, 255), "pendulum": (255, 40, 200),
+}
+#: the motor side of the gear play is drawn this many times further from the arm than it is
+PLAY_SCALE = 30.0
+
+_PENDULUM_LENGTH = 0.5762  # l_p (m), rip.xml
+# (the viewer's font has no combining dot: rates are written dα/dt)
+_LABEL = {"alpha": "α (rad)", "alpha_dot": "dα/dt (rad/s)", "theta": "θ (rad)", "theta_dot": "dθ/dt (rad/s)"}
+
+
+def versions() -> dict[str, str]:
+    """The versions a result was made with: riplmi, MuJoCo, Rerun (read once per process: the
+    package metadata takes tens of milliseconds to parse)."""
+    return dict(_versions())
+
+
+@functools.lru_cache(maxsize=1)
+def _versions() -> tuple[tuple[str, str], ...]:
+    from importlib import metadata
+
+    out = {}
+    for name, dist in (("riplmi", "riplmi"), ("mujoco", "mujoco"), ("rerun", "rerun-sdk")):
+        try:
+            out[name] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return tuple(out.items())
+
+
+def _stable_ids(bp, app: str):
+    """Give the blueprint's containers and views ids derived from ``app`` and their place in the
+    layout (the SDK draws random ones), so the same layout writes the same blueprint."""
+    ns = uuid.uuid5(uuid.NAMESPACE_URL, f"riplmi/{app}")
+    k = 0
+
+    def walk(node) -> None:
+        nonlocal k
+        node.id = uuid.uuid5(ns, f"{k}:{type(node).__name__}:{getattr(node, 'name', '')}")
+        k += 1
+        for child in getattr(node, "contents", None) or []:
+            if hasattr(child, "id"):
+                walk(child)
+
+    if hasattr(bp, "root_container"):
+        walk(bp.root_container)
+    return bp
+
+
+def _no_lyapunov_text(reason: str) -> str:
+    return ("# Lyapunov–Krasovskii V: not recorded\n\n" + reason + "\n\nV(t) is recorded only for a controller "
+            "with a verified certificate (P, P1 positive definite and the LMI negative definite when rebuilt from F): "
+            "`di` or `dd` synthesised and verified. See docs/paper.md §1, §2 and §7.")
+
+
+def blueprint(nstates: int, ninputs: int, noutputs: int, lyapunov: bool, *, why_no_lyapunov: str = "",
+              units: Sequence[str] | None = None):
+    """The layout of a delay-differential recording: states, outputs, control, ``V`` (or why it
+    is absent) and the run's text."""
+    import rerun.blueprint as rrb
+
+    unit = f" ({units[0]})" if units and len(set(units)) == 1 else (f" ({', '.join(units)})" if units else "")
+    views = [
+        rrb.TimeSeriesView(origin="/state", name=f"states x{unit}", plot_legend=rrb.PlotLegend(corner="RightTop")),
+        rrb.TimeSeriesView(origin="/output", name="outputs y = C x"),
+        rrb.TimeSeriesView(origin="/control", name="control u"),
+    ]
+    if lyapunov:
+        views.append(rrb.TimeSeriesView(origin="/lyapunov", name="Lyapunov–Krasovskii V(t)"))
+    else:
+        views.append(rrb.TextDocumentView(origin="/lyapunov/why", name="Lyapunov–Krasovskii V: none (why)"))
+    bp = rrb.Blueprint(
+        rrb.Horizontal(rrb.TextDocumentView(origin="/run/summary", name="run"), rrb.Grid(*views, grid_columns=2),
+                       column_shares=[1, 3]),
+        collapse_panels=True,
+    )
+    return _stable_ids(bp, APP_SIMULATE)
+
+
+def _stream(app: str, meta: str):
+    """A recording stream whose id derives from ``meta`` and that logs no wall-clock times (no
+    log time, no start-time property), so the same run writes the same data."""
+    import rerun as rr
+
+    rid = hashlib.sha256(f"{app}\n{meta}".encode()).hexdigest()[:32]
+    rec = rr.RecordingStream(app, recording_id=rid, send_properties=False)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    return rec
+
+
+def _ns(time: np.ndarray) -> np.ndarray:
+    # sim_time as integer nanoseconds, rounded (a float-seconds column would be truncated)
+    return np.round(np.asarray(time, dtype=float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
+
+
+class _Index:
+    """The ``sim_time`` column of a series, built once and shared by every entity sent on it
+    (the protocol of ``rr.TimeColumn``: a name and an Arrow array)."""
+
+    __slots__ = ("array",)
+
+    def __init__(self, time: np.ndarray):
+        import pyarrow as pa
+
+        self.array = pa.array(_ns(time), type=pa.duration("ns"))
+
+    def timeline_name(self) -> str:
+        return "sim_time"
+
+    def as_arrow_array(self):
+        return self.array
+
+    def __len__(self) -> int:
+        return len(self.array)
+
+
+class _Column:
+    """A component column with one value per row, its Arrow array built straight from NumPy
+    (the protocol of ``rr.ComponentColumn``); the descriptors and Arrow types are the SDK's own
+    (:func:`_layout`), so the data are those ``Scalars.columns`` / ``Transform3D.columns`` send."""
+
+    __slots__ = ("descriptor", "array")
+
+    def __init__(self, descriptor, array):
+        self.descriptor, self.array = descriptor, array
+
+    def component_descriptor(self):
+        return self.descriptor
+
+    def as_arrow_array(self):
+        return self.array
+
+
+@functools.lru_cache(maxsize=1)
+def _layout() -> dict[str, tuple[Any, Any]]:
+    """The descriptor and the Arrow type of each column this module sends, taken once from the
+    SDK's ``columns()`` (so they follow the SDK's version)."""
+    import rerun as rr
+
+    out = {}
+    for c in rr.Scalars.columns(scalars=np.zeros(1)):
+        out["scalars"] = (c.component_descriptor(), c.as_arrow_array().type)
+    for c in rr.Transform3D.columns(translation=np.zeros((1, 3)), quaternion=np.array([[0.0, 0.0, 0.0, 1.0]])):
+        d = c.component_descriptor()
+        out["translation" if "translation" in str(d) else "quaternion"] = (d, c.as_arrow_array().type)
+    return out
+
+
+def _list_column(kind: str, values: np.ndarray) -> _Column:
+    """One value per row (a scalar, or a fixed-size vector row of ``values``), as a list column;
+    for scalars, a 2-D ``values`` gives each row its ``values.shape[1]`` instances (the series
+    of one panel in one entity)."""
+    import pyarrow as pa
+
+    descriptor, typ = _layout()[kind]
+    item = typ.value_type
+    n, width = len(values), 1
+    if pa.types.is_fixed_size_list(item):
+        flat = pa.array(np.ascontiguousarray(values, dtype=item.value_type.to_pandas_dtype()).ravel(),
+                        type=item.value_type)
+        inner = pa.FixedSizeListArray.from_arrays(flat, type=item)
+    else:
+        width = values.shape[1] if values.ndim == 2 else 1
+        inner = pa.array(np.ascontiguousarray(values, dtype=item.to_pandas_dtype()).ravel(), type=item)
+    offsets = pa.array(np.arange(0, width * n + 1, width, dtype=np.int32))
+    return _Column(descriptor, pa.ListArray.from_arrays(offsets, inner, type=typ))
+
+
+def _send_scalars(rec, path: str, time: "np.ndarray | _Index", values: np.ndarray) -> None:
+    """A whole series (or a chunk of one) on ``sim_time`` with one ``send_columns``; ``time``
+    may be an :class:`_Index` shared by several series."""
+    index = time if isinstance(time, _Index) else _Index(time)
+    if len(index):
+        rec.send_columns(path, indexes=[index], columns=[_list_column("scalars", values)])
+
+
+@functools.lru_cache(maxsize=256)
+def _series_lines(names: tuple[str, ...], colors: tuple[tuple[int, int, int], ...]):
+    # converted to Arrow once per process: a style is logged with every recording
+    import rerun as rr
+
+    return rr.SeriesLines(names=list(names), colors=list(colors))
+
+
+def _style(rec, path: str, name: str, color: tuple[int, int, int]) -> None:
+    rec.log(path, _series_lines((name,), (tuple(color),)), static=True)
+
+
+def _series(rec, path: str, time: np.ndarray, values: np.ndarray, name: str, color: tuple[int, int, int]) -> None:
+    _style(rec, path, name, color)
+    _send_scalars(rec, path, time, values)
+
+
+def _properties(rec, name: str | None, groups: dict[str, dict[str, Any]]) -> None:
+    """The recording's name (unless None) and property groups (plain strings, numbers and
+    booleans)."""
+    import rerun as rr
+
+    if name is not None:
+        rec.send_recording_name(name)
+    for group, values in groups.items():
+        clean = {k: (v if isinstance(v, (bool, int, float, str)) else json.dumps(v, default=str))
+                 for k, v in values.items() if v is not None}
+        if clean:
+            rec.send_property(group, rr.AnyValues(**clean))
+
+
+def _without_wall_time(m: dict[str, Any]) -> dict[str, Any]:
+    # the wall-clock time of a run differs between identical runs: it stays out of recordings
+    return {k: v for k, v in m.items() if k != "wall_time_s"}
+
+
+def _fmt_vec(v: Any) -> str:
+    a = np.ravel(np.asarray(v, dtype=float))
+    return "[" + ", ".join(f"{x:.4g}" for x in a) + "]"
+
+
+def record(
+    traj: Trajectory,
+    path: str,
+    *,
+    state_names: Sequence[str] | None = None,
+    title: str = "riplmi",
+    units: Sequence[str] | None = None,
+    why_no_lyapunov: str | None = None,
+) -> None:
+    """Write ``traj`` to the ``.rrd`` file ``path`` (via a temporary file, replaced at the end).
+
+    ``state_names`` label the states (default ``x1…``; ``alpha…`` for the pendulum's four);
+    ``units`` give each state's unit for the labels; ``why_no_lyapunov`` says in the recording
+    why ``V(t)`` is absent (a default reason otherwise)."""
+    import rerun as rr
+
+    check_writable(path)
+    if state_names is None and traj.nstates == 4 and title.lower().startswith("rip"):
+        state_names = STATE_NAMES
+    if units is None and state_names is not None and tuple(state_names) == STATE_NAMES:
+        units = ("rad", "rad/s", "rad", "rad/s")
+    m = _without_wall_time(traj.metrics)
+    meta = json.dumps(m, sort_keys=True, default=str)
+    rec = _stream(APP_SIMULATE, title + meta)
+    tmp = path + ".partial"
+    lyap = traj.lyapunov is not None
+    why = why_no_lyapunov or ("This controller has no verified Lyapunov–Krasovskii certificate (the printed gain's "
+                              "matrices fail the checks, or the gain came from a file without one).")
+    rec.save(tmp)
+    rec.send_blueprint(blueprint(traj.nstates, traj.ninputs, traj.outputs.shape[1], lyap, units=units),
+                       make_active=True, make_default=True)
+    names = list(state_names or [f"x{i + 1}" for i in range(traj.nstates)])
+    for i in range(traj.nstates):
+        label = _LABEL.get(names[i], names[i] + (f" ({units[i]})" if units else ""))
+        color = COLORS[names[i]] if names[i] in COLORS else color_of("state", i)
+        _series(rec, f"state/x{i + 1}", traj.time, traj.states[:, i], label, color)
+    for i in range(traj.outputs.shape[1]):
+        _series(rec, f"output/y{i + 1}", traj.time, traj.outputs[:, i], f"y{i + 1}", color_of("output", i))
+    for i in range(traj.ninputs):
+        _series(rec, f"control/u{i + 1}", traj.time, traj.inputs[:, i], f"u{i + 1}", color_of("input", i))
+    if lyap:
+        _series(rec, "lyapunov/V", traj.time, traj.lyapunov, "V", COLORS["V"])
+    else:
+        rec.log("lyapunov/why", rr.TextDocument(_no_lyapunov_text(why), media_type="text/markdown"), static=True)
+
+    ver = versions()
+    summary = [f"# {title}", "", f"**outcome: {outcome_text(m)}**", ""]
+    if m.get("evidence"):
+        summary += [f"evidence: {m['evidence']}", ""]
+    summary += [f"- max |u| = {m.get('max_abs_u', float('nan')):.4g}",
+                f"- spectral abscissa of the linearised closed loop: {m.get('spectral_abscissa', float('nan')):.4g}",
+                f"- V(t): {'recorded' if lyap else 'not recorded (see its panel)'}",
+                "", f"riplmi {ver['riplmi']}, Rerun {ver['rerun']}", "",
+                "Model, method and outcome definitions: docs/paper.md and the README (Simulation)."]
+    rec.log("run/summary", rr.TextDocument("\n".join(summary), media_type="text/markdown"), static=True)
+    rec.log("run/settings", rr.TextDocument(meta, media_type="text/plain"), static=True)
+    _properties(rec, title, {
+        "run": {"title": title, "kind": "simulate"},
+        "outcome": {"outcome": m.get("outcome"), "test": m.get("test"), "evidence": m.get("evidence"),
+                    "ultimate_bound": m.get("ultimate_bound"), "t_diverged": m.get("t_diverged"),
+                    "lyapunov_recorded": lyap},
+        "versions": ver,
+    })
+    rec.flush()
+    rec.disconnect()
+    os.replace(tmp, path)
+
+
+def rip_blueprint(*, lyapunov: bool = True, fell_to: Sequence[float] | None = None, swing: bool = False):
+    """The layout of a closed-loop recording: the rig in 3D and the run's text on the left; on
+    the right, two columns of time series, true beside measured, angles apart from rates, the
+    play apart from the coupling torque (their scales differ by a thousand), ``V`` (or why it is
+    absent) beside the command. For a run whose pendulum fell, ``fell_to`` is where its centre
+    ended: the eye looks between the motor and there and stands back far enough that the whole
+    sweep of the fall (arm and pendulum, about a metre) stays in view."""
+    import rerun.blueprint as rrb
+
+    if fell_to is not None:
+        c = 0.5 * (np.array([0.0, 0.0, 0.42]) + np.asarray(fell_to, dtype=float))
+        eye = rrb.EyeControls3D(position=(c + [1.25, -1.5, 1.05]).tolist(), look_target=c.tolist(), eye_up=[0, 0, 1])
+    else:
+        eye = rrb.EyeControls3D(position=[0.95, -1.2, 0.95], look_target=[0.15, 0.0, 0.5], eye_up=[0, 0, 1])
+    lyap = (rrb.TimeSeriesView(origin="/lyapunov", name="Lyapunov–Krasovskii V(t)") if lyapunov else
+            rrb.TextDocumentView(origin="/lyapunov/why", name="Lyapunov–Krasovskii V: none (why)"))
+    if swing:
+        # a swing-up: the mode on the timeline and the pendulum's energy against its upright value
+        lyap = rrb.TimeSeriesView(origin="/swing", name="swing-up: mode (1 swing-up, 0 balance), energy E − E_upright (J)")
+    bp = rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="/rip", name="rig (motor side of the gear play dark, ×%g)" % PLAY_SCALE,
+                                  eye_controls=eye, background=[18, 20, 26]),
+                rrb.TextDocumentView(origin="/run/summary", name="run"),
+                row_shares=[3, 2],
+            ),
+            rrb.Grid(
+                # angles and rates in panels (and on axes) of their own: the rates' spikes would hide the angles
+                rrb.TimeSeriesView(origin="/state", contents=["/state/angles"], name="true angles α, θ (rad)"),
+                rrb.TimeSeriesView(origin="/measured", contents=["/measured/angles"], name="measured angles α, θ (rad)"),
+                rrb.TimeSeriesView(origin="/state", contents=["/state/rates"], name="true rates dα/dt, dθ/dt (rad/s)"),
+                rrb.TimeSeriesView(origin="/measured", contents=["/measured/rates"],
+                                   name="estimated rates dα/dt, dθ/dt (rad/s)"),
+                rrb.TimeSeriesView(origin="/control", name="command u (V)"),
+                lyap,
+                rrb.TimeSeriesView(origin="/backlash", name="gear play: arm − motor (rad)"),
+                rrb.TimeSeriesView(origin="/delay", name="delayed coupling torque (N m)"),
+                grid_columns=2,
+            ),
+            column_shares=[2, 3],
+        ),
+        collapse_panels=True,
+    )
+    return _stable_ids(bp, APP_RUN)
+
+
+@functools.lru_cache(maxsize=8)
+def _rig_parts(ra: float, lp: float) -> tuple[tuple[str, Any], ...]:
+    """The static parts of the rig and the shapes of the moving ones (in their body frames), as
+    archetypes converted to Arrow once per process (the same for every recording of a rig)."""
+    import rerun as rr
+
+    c = RIG
+    # the base column stands on the ground; the motor on top of it; the arm turns at z = 0.42 (rip.xml)
+    return (
+        ("rip", rr.ViewCoordinates.RIGHT_HAND_Z_UP),
+        ("rip/ground", rr.Boxes3D(centers=[[0, 0, -0.005]], half_sizes=[[0.22, 0.22, 0.005]], colors=[[60, 62, 70]],
+                                  fill_mode="solid")),
+        ("rip/base", rr.Cylinders3D(lengths=[0.32], radii=[0.08], centers=[[0, 0, 0.16]], colors=[c["base"]],
+                                    fill_mode="solid")),
+        ("rip/motor", rr.Cylinders3D(lengths=[0.08], radii=[0.065], centers=[[0, 0, 0.36]], colors=[c["motor"]],
+                                     fill_mode="solid", labels=["motor"], show_labels=False)),
+        # the motor side of the gear: a hub and a tooth pointing away from the arm, dark
+        ("rip/motor_side", rr.Boxes3D(centers=[[-0.06, 0, 0.405]], half_sizes=[[0.06, 0.012, 0.006]],
+                                      colors=[c["motor_side"]], fill_mode="solid")),
+        ("rip/motor_side/hub", rr.Cylinders3D(lengths=[0.012], radii=[0.035], centers=[[0, 0, 0.405]],
+                                              colors=[c["motor_side"]], fill_mode="solid")),
+        # the arm side: the arm itself and its own tooth above the motor's, light
+        ("rip/arm", rr.Capsules3D(lengths=[ra], radii=[0.016], translations=[[0, 0, 0]],
+                                  quaternions=[[0, math.sqrt(0.5), 0, math.sqrt(0.5)]], colors=[c["arm"]],
+                                  fill_mode="solid")),
+        ("rip/arm/tooth", rr.Boxes3D(centers=[[-0.06, 0, 0.0]], half_sizes=[[0.06, 0.008, 0.006]],
+                                     colors=[c["arm_side"]], fill_mode="solid")),
+        ("rip/pendulum", rr.Capsules3D(lengths=[lp], radii=[0.018], translations=[[0, 0, 0]], colors=[c["pendulum"]],
+                                       fill_mode="solid")),
+    )
+
+
+def _pose_columns(P: dict[str, np.ndarray], play: np.ndarray) -> list[tuple[str, "_Index", list["_Column"]]]:
+    """The poses of the rig's moving parts on ``sim_time``: per body, its path, the time column
+    and the translation and rotation columns."""
+    q_arm = np.asarray(P["arm_quat"], dtype=float)
+    # the motor side turns with the arm less the play (about z), drawn PLAY_SCALE times larger
+    h = -0.5 * PLAY_SCALE * np.asarray(play, dtype=float)
+    zero = np.zeros_like(h)
+    q_motor = _quat_mul(q_arm, np.column_stack([np.cos(h), zero, zero, np.sin(h)]))
+    index = _Index(P["time"])
+    out = []
+    for body, pos, q in (("arm", P["arm_pos"], q_arm), ("pendulum", P["pendulum_pos"], P["pendulum_quat"]),
+                         ("motor_side", np.zeros((len(q_arm), 3)), q_motor)):
+        q = np.asarray(q, dtype=float)[:, [1, 2, 3, 0]]  # MuJoCo (w, x, y, z) -> Rerun (x, y, z, w)
+        out.append((f"rip/{body}", index, [_list_column("translation", np.asarray(pos, dtype=float)),
+                                           _list_column("quaternion", q)]))
+    return out
+
+
+def _static_chunk(path: str, arch: Any):
+    """The one-row static chunk that ``rec.log(path, arch, static=True)`` writes, as a chunk."""
+    from rerun.experimental import Chunk
+
+    cols = [b.partition([len(b.as_arrow_array())]) for b in arch.as_component_batches()]
+    return Chunk.from_columns(path, indexes=[], columns=cols)
+
+
+@functools.lru_cache(maxsize=8)
+def _fixed_chunks(ra: float, lp: float) -> tuple[Any, ...]:
+    """What a run's recording holds whatever the run does, as chunks built once per process and
+    sent with one call: the rig's static parts (arm ``ra``, pendulum ``lp``), its rest pose and
+    the series' names and colours."""
+    from rerun.experimental import Chunk
+
+    chunks = [_static_chunk(path, part) for path, part in _rig_parts(ra, lp)]
+    # the rest pose at t = 0 (temporal: a static pose would hide the motion), so a recording
+    # without poses (an interrupted run) still shows the rig; the run's own poses, sent later,
+    # take its place at t = 0
+    rest = {"time": np.zeros(1), "arm_pos": np.array([[0, 0, 0.42]]), "arm_quat": np.array([[1.0, 0, 0, 0]]),
+            "pendulum_pos": np.array([[ra, 0, 0.42]]), "pendulum_quat": np.array([[1.0, 0, 0, 0]])}
+    chunks += [Chunk.from_columns(path, indexes=[index], columns=columns)
+               for path, index, columns in _pose_columns(rest, np.zeros(1))]
+    for group in ("state", "measured"):
+        for part, cols in RIP_STATE_SERIES:
+            nms = [STATE_NAMES[i] for i in cols]
+            what = "estimated " if group == "measured" and part == "rates" else ""
+            chunks.append(_static_chunk(f"{group}/{part}", _series_lines(tuple(what + _LABEL[nm] for nm in nms),
+                                                                          tuple(COLORS[nm] for nm in nms))))
+    for path, nm, c in (("control/u", "u (V)", "u"), ("delay/coupling", "coupling torque (N m)", "coupling"),
+                        ("backlash/play_angle", "play angle (rad)", "play"), ("lyapunov/V", "V", "V")):
+        chunks.append(_static_chunk(path, _series_lines((nm,), (COLORS[c],))))
+    return tuple(chunks)
+
+
+@functools.lru_cache(maxsize=16)
+def _rip_blueprint_once(lyapunov: bool, fell_to: tuple[float, ...] | None, swing: bool):
+    # one blueprint object per layout and process (the layout's ids are fixed: it can be sent again)
+    return rip_blueprint(lyapunov=lyapunov, fell_to=fell_to, swing=swing)
+
+
+class _BlueprintChunks:
+    """Stands in for the blueprint stream that ``send_blueprint`` makes: each archetype the
+    layout logs becomes the chunk that logging it would write (on the ``blueprint`` timeline at 0,
+    or static)."""
+
+    def __init__(self) -> None:
+        self.chunks: list[Any] = []
+
+    def log(self, path: str, entity: Any, *extra: Any, static: bool = False) -> None:
+        import rerun as rr
+        from rerun.experimental import Chunk
+
+        batches = [b for e in (entity, *extra) for b in (e.as_component_batches() if hasattr(e, "as_component_batches")
+                                                        else e)]
+        index = [] if static else [rr.TimeColumn("blueprint", sequence=[0])]
+        self.chunks.append(Chunk.from_columns(path, indexes=index,
+                                              columns=[b.partition([len(b.as_arrow_array())]) for b in batches]))
+
+
+@functools.lru_cache(maxsize=16)
+def _rip_blueprint_chunks(lyapunov: bool, fell_to: tuple[float, ...] | None, swing: bool) -> tuple[Any, ...]:
+    # the layout's chunks, once per layout and process (its ids are fixed, so are its contents)
+    out = _BlueprintChunks()
+    _rip_blueprint_once(lyapunov, fell_to, swing)._log_to_stream(out)
+    return tuple(out.chunks)
+
+
+def _send_rip_blueprint(rec, *, lyapunov: bool = True, fell_to: Sequence[float] | None = None,
+                        swing: bool = False) -> None:
+    """Send a run's layout as the active and default blueprint: what ``rec.send_blueprint``
+    does (a blueprint stream of its own, gathered in memory and handed to ``rec``), with the
+    layout's chunks built once per process."""
+    import rerun as rr
+    from rerun import bindings
+    from rerun.experimental import send_chunks
+
+    key = None if fell_to is None else tuple(float(v) for v in np.ravel(fell_to))
+    chunks = _rip_blueprint_chunks(bool(lyapunov), key, bool(swing))
+    stream = rr.RecordingStream._from_native(bindings.new_blueprint(
+        application_id=APP_RUN, make_default=False, make_thread_default=False, default_enabled=True))
+    storage = stream.memory_recording().storage
+    send_chunks(chunks, recording=stream)
+    bindings.send_blueprint(storage, True, True, recording=rec.to_native())
+
+
+#: the state's series in a run's recording: one entity per panel (``state/angles``,
+#: ``state/rates``, ``measured/…``), its series the instances of a ``Scalars`` column (by their
+#: columns of the state, ``alpha alpha_dot theta theta_dot``), named and coloured by ``SeriesLines``
+RIP_STATE_SERIES = (("angles", (0, 2)), ("rates", (1, 3)))
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Products of quaternions ``(w, x, y, z)``, row by row."""
+    w1, x1, y1, z1 = a.T
+    w2, x2, y2, z2 = b.T
+    return np.column_stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+_WORKER: tuple[int, Any] | None = None
+
+
+def _worker():
+    """The process's recording thread (one, started at the first recording, so no run waits for
+    a thread to start; a forked child starts its own)."""
+    global _WORKER
+    if _WORKER is None or _WORKER[0] != os.getpid():
+        from concurrent.futures import ThreadPoolExecutor
+
+        _WORKER = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="riplmi-recording"))
+    return _WORKER[1]
+
+
+class RipStream:
+    """A Rerun recording of a closed-loop pendulum run, streamed in chunks while it runs.
+
+    Sinks: a file (written as ``FILE.partial`` and moved into place when closed, also after an
+    interruption, so what was recorded stays readable), a spawned viewer, or a viewer's URL.
+    With ``background`` (a file only), the file is opened and what does not depend on the run
+    (blueprint, text, rig, styles, properties) written by the process's recording thread while
+    the caller runs the rollout; every later call waits for it.
+    """
+
+    def __init__(self, scenario: Any, *, save: str | None, spawn: bool, url: str | None, gain: dict,
+                 background: bool = False):
+        import rerun as rr
+
+        self.scenario = scenario
+        self.gain = gain
+        meta = json.dumps({"scenario": scenario.__dict__, "controller": gain}, sort_keys=True, default=str)
+        self.rec = rec = _stream(APP_RUN, meta)
+        self.save = save
+        self.tmp = save + ".partial" if save else None
+        self.certified = gain.get("status") == "feasible"
+        self.live = bool(url or spawn)
+        self.closed = False
+        self._opening: Any = None
+        if background:
+            # the file, the layout, the text and the rig are the same whatever the run does: opened
+            # and written by the process's recording thread while the rollout runs (it holds no
+            # GIL); waited for before anything else is sent
+            self._opening = _worker().submit(self._open, meta, connect=True)
+            return
+        sinks = []
+        if save:
+            sinks.append(rr.FileSink(self.tmp))
+        if url:
+            sinks.append(rr.GrpcSink(url))
+        if sinks:
+            rec.set_sinks(*sinks)
+        if spawn:
+            # the viewer ships with rerun-sdk beside this interpreter, which need not be on PATH
+            bindir = os.path.dirname(sys.executable)
+            if bindir not in os.environ.get("PATH", "").split(os.pathsep):
+                os.environ["PATH"] = bindir + os.pathsep + os.environ.get("PATH", "")
+            try:
+                rec.spawn(connect=False)
+            except RuntimeError as e:
+                first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                raise RiplmiError(f"--spawn: cannot start the Rerun viewer: {first}") from None
+            # a viewer without a display exits at once: say so before anything runs or connects
+            from riplmi.loop.closed_loop import check_connect
+
+            try:
+                check_connect("127.0.0.1:9876", timeout=2.0)
+            except RiplmiError:
+                raise RiplmiError("--spawn: the Rerun viewer did not start (no display?); use --save FILE.rrd "
+                                  "or --connect ADDR") from None
+            rec.set_sinks(*sinks, rr.GrpcSink())
+        self._open(meta)
+
+    def _ready(self) -> None:
+        """Wait for the opening part written in the background (and raise what it raised)."""
+        if self._opening is not None:
+            opening, self._opening = self._opening, None
+            opening.result()
+
+    def _open(self, meta: str, *, connect: bool = False) -> None:
+        """The blueprint, the run's text, the rig and the series' styles (with ``connect``, the
+        file first: the background opening of a recording to a file only)."""
+        import rerun as rr
+
+        from riplmi.rig import plant
+
+        rec, gain = self.rec, self.gain
+        if connect and self.tmp:
+            rec.set_sinks(rr.FileSink(self.tmp))
+        _send_rip_blueprint(rec, lyapunov=self.certified)
+        rec.log("run/scenario", rr.TextDocument(meta, media_type="application/json"), static=True)
+        rec.log("run/controller/F", rr.TextDocument(json.dumps(gain.get("F"))), static=True)
+        rec.log("run/summary", rr.TextDocument(self._summary(None), media_type="text/markdown"), static=True)
+        if not self.certified:
+            rec.log("lyapunov/why", rr.TextDocument(_no_lyapunov_text(self._why_no_lyapunov()),
+                                                    media_type="text/markdown"), static=True)
+        from rerun.experimental import send_chunks
+
+        # the rig, its rest pose and the series' styles: the same chunks in every recording
+        send_chunks(_fixed_chunks(plant.PARAMS["r_a"], plant.PARAMS["l_p"]), recording=rec)
+        # the properties the run does not change (its outcome is sent by finish)
+        sc = self.scenario
+        _properties(rec, f"run {sc.name}", {
+            "scenario": {"name": sc.name, "description": sc.description, "tau": sc.tau, "duration": sc.duration,
+                         "expect": sc.expect, "sensing_chain": self._summary_chain()},
+            "controller": {"source": gain.get("source"), "F": _fmt_vec(gain["F"]) if gain.get("F") is not None else None,
+                           "status": gain.get("status")},
+            "versions": versions(),
+        })
+
+    def _why_no_lyapunov(self) -> str:
+        g = self.gain
+        if g.get("source") == "paper":
+            return ("The controller is the paper's printed gain: its printed P, H, P1 are no certificate (P is not "
+                    "symmetric, H and P1 are not positive definite, and LMI (7) as printed is infeasible for any data).")
+        if "status" in g:
+            return f"The synthesis of this controller ended '{g['status']}': there is no verified certificate."
+        return f"The gain came from {g.get('source', 'a file')} without a certificate (only F)."
+
+    def _poses(self, P: dict[str, np.ndarray], play: np.ndarray) -> None:
+        for path, index, columns in _pose_columns(P, play):
+            self.rec.send_columns(path, indexes=[index], columns=columns)
+
+    def _summary(self, result: Any) -> str:
+        sc, g = self.scenario, self.gain
+        try:
+            from riplmi.rig import scenarios
+
+            chain = scenarios.chain_text(sc)
+        except Exception:  # noqa: BLE001 - the text is a courtesy; the data are the recording
+            chain = f"{sc.control_rate:g} Hz, {sc.estimator}"
+        ver = versions()
+        if result is None:
+            head = "**running…** (the result is written when the run ends)"
+        else:
+            m = result.metrics
+            verdict = "PASSED" if result.passed else ("FAILED (expected)" if sc.expect == "fail" else "FAILED")
+            head = f"**{verdict}**: {result.reason}"
+            st = m.get("settling_time")
+            head += (f"\n\n- settling time {'-' if st is None else f'{st:.3g} s'}, max |α| {m.get('max_abs_alpha', 0):.3g} rad, "
+                     f"max |u| {m.get('max_abs_u', m.get('peak_abs_u', 0)):.3g} V\n"
+                     f"- after the transient: chatter {m.get('u_hf_rms', 0):.3g} V, travel {m.get('u_tv_per_s', 0):.3g} V/s, "
+                     f"saturated {100 * m.get('saturated_fraction', 0):.3g}%")
+        F = _fmt_vec(g["F"]) if g.get("F") is not None else "-"
+        ctrl = f"{g.get('source', '?')}" + (f" on {g['design_system']}" if g.get("design_system") else "")
+        if "status" in g:
+            ctrl += f", synthesis {g['status']}"
+        lines = [f"# run {sc.name}", "", sc.description, "", head, "",
+                 f"- controller: {ctrl}; F = {F}",
+                 f"- sensing chain: {chain}",
+                 f"- plant delay τ = {sc.tau:g} s, x(0) = {_fmt_vec(sc.x0)}, duration {sc.duration:g} s",
+                 (f"- swing-up from hanging, caught at {result.metrics.get('catch_time')} s "
+                  f"(level {result.metrics.get('catch_level'):.3g}, certified {result.metrics.get('catch_certified_level'):.3g}); "
+                  "V(t) not computed: far from upright the certificate says nothing"
+                  if getattr(sc, "swing_up", False) and result is not None and result.metrics.get("catch_level") is not None else
+                  f"- V(t): {'recorded' if self.certified else 'none: ' + self._why_no_lyapunov()}"),
+                 "", f"riplmi {ver['riplmi']}, MuJoCo {ver['mujoco']}, Rerun {ver['rerun']}", "",
+                 "Gear play: the dark tooth is the motor side, drawn %g× further from the arm's light tooth than "
+                 "it is." % PLAY_SCALE]
+        return "\n".join(lines)
+
+    def _col(self, path: str, time: np.ndarray, values: np.ndarray) -> None:
+        _send_scalars(self.rec, path, time, values)
+
+    def send(self, T, X, Y, U, C, PL) -> None:
+        """Append a chunk of samples: time ``T`` (N,), true state ``X`` (N, 4), what the law saw
+        ``Y`` (N, 4), command ``U`` (N, 1), coupling torque ``C`` (N,), play angle ``PL`` (N,)."""
+        self._ready()
+        T = _Index(T)
+        for part, cols in RIP_STATE_SERIES:
+            self._col(f"state/{part}", T, X[:, list(cols)])
+            self._col(f"measured/{part}", T, Y[:, list(cols)])
+        self._col("control/u", T, U[:, 0])
+        self._col("delay/coupling", T, C)
+        self._col("backlash/play_angle", T, PL)
+
+    def finish(self, result: Any) -> None:
+        """The 3D poses, ``V(t)``, the result as text and properties, then close."""
+        import rerun as rr
+
+        self._ready()
+        P = result.poses
+        if len(P.get("time", [])):
+            play = np.interp(P["time"], result.time, result.play_angle) if len(result.time) else np.zeros(len(P["time"]))
+            self._poses(P, play)
+        fell_to = None
+        if "fell" in (result.reason or "") and len(P.get("time", [])):
+            # where the pendulum's centre ended: the eye follows the fall there
+            R = P["pendulum_quat"][-1]
+            w, x, y, z = R
+            up = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+            fell_to = np.asarray(P["pendulum_pos"][-1]) + 0.5 * up * _PENDULUM_LENGTH
+        if result.lyapunov is not None:
+            self._col("lyapunov/V", result.time, result.lyapunov)
+        swing = bool(getattr(self.scenario, "swing_up", False)) and getattr(result, "mode", None) is not None
+        if swing:
+            from riplmi.rig.plant import PARAMS
+
+            a, ad = result.states[:, 0], result.states[:, 1]
+            self._col("swing/mode", result.time, result.mode.astype(float))
+            self._col("swing/energy", result.time, 0.5 * PARAMS["B_p"] * ad**2 + PARAMS["D_p"] * (np.cos(a) - 1.0))
+            _send_rip_blueprint(self.rec, lyapunov=False, fell_to=fell_to, swing=True)
+        elif (result.lyapunov is not None) != self.certified or fell_to is not None:
+            # the layout sent at the start guessed wrong about V, or the pendulum fell: send the right one
+            self.certified = result.lyapunov is not None
+            if not self.certified:
+                self.rec.log("lyapunov/why", rr.TextDocument(_no_lyapunov_text(self._why_no_lyapunov()),
+                                                             media_type="text/markdown"), static=True)
+            _send_rip_blueprint(self.rec, lyapunov=self.certified, fell_to=fell_to)
+        d = _without_wall_time(result.to_dict())
+        self.rec.log("run/result", rr.TextDocument(json.dumps(d, default=str), media_type="application/json"),
+                     static=True)
+        self.rec.log("run/summary", rr.TextDocument(self._summary(result), media_type="text/markdown"), static=True)
+        m = result.metrics
+        # (the name and the other groups were sent at the start)
+        _properties(self.rec, None, {
+            "outcome": {"passed": bool(result.passed), "reason": result.reason,
+                        "settling_time": m.get("settling_time"), "max_abs_alpha": m.get("max_abs_alpha"),
+                        "lyapunov_recorded": result.lyapunov is not None}})
+        self.close()
+
+    def _summary_chain(self) -> str:
+        try:
+            from riplmi.rig import scenarios
+
+            return scenarios.chain_text(self.scenario)
+        except Exception:  # noqa: BLE001
+            return ""
+
+    def close(self) -> None:
+        """Flush and move the file into place."""
+        if self.closed:
+            return
+        self.closed = True
+        self._ready()
+        if self.live:
+            # a viewer: wait for it at most 10 s (the file alone needs no separate flush: closing
+            # the sink flushes it, blocking, and writes the footer)
+            try:
+                self.rec.flush(timeout_sec=10.0)
+            except RuntimeError as e:  # a viewer that went away: the file (if any) is still written
+                print(f"riplmi: recording: {str(e).splitlines()[0]}", file=sys.stderr)
+        self.rec.disconnect()
+        if self.tmp and os.path.exists(self.tmp):
+            os.replace(self.tmp, self.save)
+
+
+def viewer_exe() -> str:
+    """The ``rerun`` viewer beside this interpreter (rerun-sdk's), else the one on PATH."""
+    import shutil
+
+    exe = os.path.join(os.path.dirname(sys.executable), "rerun")
+    found = exe if os.path.exists(exe) else shutil.which("rerun")
+    if not found:
+        raise RiplmiError("the Rerun viewer (rerun-sdk's `rerun`) is not installed")
+    return found
+
+
+def screenshot(rrd: str, png: str, *, window_size: str = "1600x1000", timeout: float = 120.0) -> None:
+    """Render the recording ``rrd`` in the Rerun viewer, headless, to the PNG ``png`` (twice the
+    window size in pixels). A fresh ``XDG_DATA_HOME`` keeps the viewer's saved state (one
+    blueprint per application id) out of the picture, so the recording's own blueprint is the one
+    shown. Needs a Vulkan driver: on a machine without a GPU, Mesa's software one
+    (``mesa-vulkan-drivers``, installed by ``scripts/setup.sh``). A one-line error when the
+    viewer cannot render."""
+    import subprocess
+    import tempfile
+
+    check_writable(png)
+    tmp = png + ".partial.png"
+    with tempfile.TemporaryDirectory(prefix="riplmi-viewer-") as home:
+        env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+        env["XDG_DATA_HOME"] = home
+        env["XDG_CONFIG_HOME"] = home
+        try:
+            p = subprocess.run([viewer_exe(), "--headless", "--port", "auto", "--window-size", window_size,
+                                "--screenshot-to", tmp, rrd], capture_output=True, text=True, timeout=timeout, env=env)
+        except subprocess.TimeoutExpired:
+            raise RiplmiError(f"the Rerun viewer did not render {rrd} within {timeout:g} s") from None
+    if p.returncode != 0 or not os.path.exists(tmp):
+        lines = [ln for ln in (p.stderr + p.stdout).splitlines() if "ERROR" in ln or "error" in ln.lower()]
+        why = (lines[-1] if lines else (p.stderr.strip().splitlines() or ["no output"])[-1]).strip()
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise RiplmiError(f"the Rerun viewer could not render headlessly (exit {p.returncode}): {why[-300:]}")
+    os.replace(tmp, png)

@@ -1,0 +1,260 @@
+"""Named closed-loop scenarios (``scenarios.toml`` beside this file), or a user's own file.
+
+A scenario: initial state, the plant's delay ``tau`` and the loop delays, the plant variant, the
+controller (``di``/``dd`` synthesised on ``design_system``, ``paper``, or a gain file), the
+duration, the sensing chain (control rate, estimator, latency, jitter, noise) and pass criteria on
+the metrics. The defaults (below, and in the README) are those of a rig.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+from riplmi._native import RiplmiError
+
+__all__ = ["Scenario", "CRITERIA", "load", "get", "names", "DEFAULT_FILE", "loop_delay_bound"]
+
+DEFAULT_FILE = os.path.join(os.path.dirname(__file__), "scenarios.toml")
+
+#: Criteria a scenario may state, and the metric each bounds (all "metric <= value").
+CRITERIA = {
+    "max_abs_alpha": "largest |alpha| over the run (rad)",
+    "max_abs_theta": "largest |theta| over the run (rad)",
+    "settling_time": "time after which |alpha| stays within settle_band (s)",
+    "final_abs_alpha": "largest |alpha| over the last 10% of the run (rad)",
+    "peak_abs_u": "largest |u|",
+    "ise": "integral of alpha^2 (rad^2 s)",
+    "saturated_fraction": "fraction of the time after the transient with |u| at its limit",
+    "u_tv_per_s": "total variation of u per second after the transient",
+    "u_rms": "RMS of u after the transient",
+    "u_hf_rms": "RMS of u above ~10 Hz (u minus its 50 ms moving average) after the transient: the chatter",
+    "catch_time": "time of the catch that held: the last switch from the swing-up to the balancing law (s)",
+}
+
+#: The pass criteria of a scenario that states none (the README gives their reasons).
+DEFAULT_CRITERIA = {
+    "max_abs_alpha": 0.5, "settling_time": 8.0, "final_abs_alpha": 0.05,
+    "saturated_fraction": 0.01, "u_hf_rms": 0.2, "u_tv_per_s": 20.0, "u_rms": 3.3,
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop run of the MuJoCo pendulum."""
+
+    name: str
+    description: str
+    x0: tuple[float, ...] = (0.1, 0.0, 0.0, 0.0)
+    tau: float = 2.0
+    measurement_delay: float = 0.0
+    actuation_delay: float = 0.0
+    duration: float = 10.0
+    control_rate: float = 500.0
+    estimator: str = "kalman"
+    estimator_bandwidth: float = 50.0
+    process_noise: float = 0.0
+    observer_speed: float = 4.0
+    latency: float = 0.001
+    jitter: float = 0.00005
+    sensor_noise: float = 0.0
+    seed: int = 0
+    transient: float = 1.0
+    swing_up: bool = False
+    catch_level: float = 0.0
+    release_factor: float = 4.0
+    swing_gain: float = 20.0
+    swing_theta_gain: float = 3.0
+    swing_theta_dot_gain: float = 0.0
+    swing_bandwidth: float = 20.0
+    disturbance: dict[str, Any] = field(default_factory=dict)
+    controller: str = "di"
+    design_system: str = "rip-mujoco"
+    #: ``dd-loop`` only: the loop-delay bound ``h̄`` (s) to design for, ``"max"`` for the largest
+    #: certified one, or None for the scenario's own loop (:func:`loop_delay_bound`).
+    design_loop_delay: float | str | None = None
+    lipschitz: float = 1.0
+    variant: dict[str, Any] = field(default_factory=dict)
+    criteria: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_CRITERIA))
+    settle_band: float = 0.05
+    expect: str = "pass"
+    reason: str = ""
+    required: bool = True
+
+    def validate(self, where: str = "") -> None:
+        """Raise a one-line :class:`RiplmiError` naming the first bad field."""
+        at = f"{where}[{self.name}]." if where else f"{self.name}."
+        if len(self.x0) != 4 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in self.x0):
+            raise RiplmiError(f"{at}x0: expected 4 finite numbers [alpha, alpha_dot, theta, theta_dot]")
+        for k in ("tau", "measurement_delay", "actuation_delay"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise RiplmiError(f"{at}{k}: must be a finite number >= 0, got {v!r}")
+        if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration) and self.duration > 0):
+            raise RiplmiError(f"{at}duration: must be > 0, got {self.duration!r}")
+        num = lambda v: not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)  # noqa: E731
+        for k in ("control_rate", "estimator_bandwidth", "observer_speed", "swing_bandwidth"):
+            v = getattr(self, k)
+            if not (num(v) and v > 0):
+                raise RiplmiError(f"{at}{k}: must be a finite number > 0, got {v!r}")
+        for k in ("latency", "jitter", "sensor_noise", "transient", "process_noise"):
+            v = getattr(self, k)
+            if not (num(v) and v >= 0):
+                raise RiplmiError(f"{at}{k}: must be a finite number >= 0, got {v!r}")
+        if not isinstance(self.swing_up, bool):
+            raise RiplmiError(f"{at}swing_up: must be true or false, got {self.swing_up!r}")
+        for k in ("catch_level", "swing_gain", "swing_theta_gain", "swing_theta_dot_gain"):
+            v = getattr(self, k)
+            if not (num(v) and v >= 0):
+                raise RiplmiError(f"{at}{k}: must be a finite number >= 0, got {v!r}")
+        if not (num(self.release_factor) and self.release_factor > 1):
+            raise RiplmiError(f"{at}release_factor: must be a finite number > 1 (the hysteresis), got {self.release_factor!r}")
+        if self.disturbance:
+            d = self.disturbance
+            if not isinstance(d, dict):
+                raise RiplmiError(f"{at}disturbance: must be a table with time, duration, torque, on")
+            for k in d:
+                if k not in ("time", "duration", "torque", "on"):
+                    raise RiplmiError(f"{at}disturbance.{k}: unknown key (known: time, duration, torque, on)")
+            for k in ("time", "duration", "torque"):
+                if k not in d or not num(d[k]):
+                    raise RiplmiError(f"{at}disturbance.{k}: must be a finite number")
+            if d["time"] < 0 or d["duration"] <= 0:
+                raise RiplmiError(f"{at}disturbance: time must be >= 0 and duration > 0")
+            if d.get("on", "pendulum") not in ("pendulum", "arm"):
+                raise RiplmiError(f"{at}disturbance.on: must be 'pendulum' or 'arm', got {d.get('on')!r}")
+        from riplmi.rig.estimator import KINDS
+
+        if self.estimator not in KINDS:
+            raise RiplmiError(f"{at}estimator: must be one of {', '.join(KINDS)}, got {self.estimator!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise RiplmiError(f"{at}seed: must be a whole number >= 0, got {self.seed!r}")
+        if self.latency >= 1.0 / self.control_rate:
+            raise RiplmiError(f"{at}latency: {self.latency} s must be below the control period {1.0 / self.control_rate:g} s "
+                              "(a longer delay is an actuation_delay)")
+        if self.jitter >= 1.0 / self.control_rate:
+            raise RiplmiError(f"{at}jitter: {self.jitter} s must be below the control period {1.0 / self.control_rate:g} s")
+        d = self.design_loop_delay
+        if d is not None:
+            if self.controller != "dd-loop":
+                raise RiplmiError(f"{at}design_loop_delay: only the dd-loop controller designs for a loop delay, "
+                                  f"not {self.controller!r}")
+            if d != "max" and not (num(d) and d >= 0):
+                raise RiplmiError(f"{at}design_loop_delay: must be a finite number >= 0 (s) or 'max', got {d!r}")
+        if self.expect not in ("pass", "fail"):
+            raise RiplmiError(f"{at}expect: must be 'pass' or 'fail', got {self.expect!r}")
+        for k, v in self.criteria.items():
+            if k not in CRITERIA:
+                raise RiplmiError(f"{at}criteria.{k}: unknown metric (known: {', '.join(CRITERIA)})")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise RiplmiError(f"{at}criteria.{k}: must be a number, got {v!r}")
+        from riplmi.rig.plant import RipVariant
+
+        known = {f.name for f in fields(RipVariant)}
+        for k in self.variant:
+            if k not in known:
+                raise RiplmiError(f"{at}variant.{k}: unknown plant parameter")
+        try:
+            RipVariant(**self.variant).validate()
+        except RiplmiError as e:
+            raise RiplmiError(f"{at}variant.{e}") from None
+        except TypeError as e:
+            raise RiplmiError(f"{at}variant: {e}") from None
+
+    def with_(self, **changes: Any) -> "Scenario":
+        """A copy with fields changed (``None`` values are ignored)."""
+        s = replace(self, **{k: v for k, v in changes.items() if v is not None})
+        s.validate()
+        return s
+
+
+_FIELDS = {f.name: f for f in fields(Scenario)}
+#: The field names of a scenario.
+FIELDS = tuple(_FIELDS)
+
+
+def _from_table(name: str, table: dict[str, Any], where: str) -> Scenario:
+    kw: dict[str, Any] = {"name": name}
+    for k, v in table.items():
+        if k == "name" or k not in _FIELDS:
+            raise RiplmiError(f"{where}[{name}].{k}: unknown key (known: {', '.join(n for n in _FIELDS if n != 'name')})")
+        kw[k] = tuple(v) if k == "x0" and isinstance(v, list) else v
+    if "description" not in kw:
+        raise RiplmiError(f"{where}[{name}].description: missing")
+    base = Scenario(name=name, description=kw["description"])
+    if "criteria" in kw:
+        if not isinstance(kw["criteria"], dict):
+            raise RiplmiError(f"{where}[{name}].criteria: must be a table")
+        kw["criteria"] = {**base.criteria, **kw["criteria"]}
+    try:
+        s = Scenario(**kw)
+    except TypeError as e:
+        raise RiplmiError(f"{where}[{name}]: {e}") from None
+    s.validate(where)
+    return s
+
+
+def load(path: str = DEFAULT_FILE) -> dict[str, Scenario]:
+    """Every scenario of a TOML file, by name (parsed once per process for the file's contents)."""
+    try:
+        st = os.stat(path)
+        key = (os.path.abspath(path), st.st_mtime_ns, st.st_size)
+    except OSError as e:
+        raise RiplmiError(f"{path}: cannot read: {e.strerror}") from None
+    return dict(_load(path, key))
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: str, _key: tuple) -> dict[str, Scenario]:
+    from riplmi._util import checks
+
+    data = checks.read_toml("scenarios", path)
+    out = {}
+    for name, table in data.items():
+        if not isinstance(table, dict):
+            raise RiplmiError(f"{path}: {name}: expected a table [{name}]")
+        out[name] = _from_table(name, table, path)
+    if not out:
+        raise RiplmiError(f"{path}: no scenarios")
+    return out
+
+
+def names() -> list[str]:
+    """Names of the built-in scenarios."""
+    return list(load())
+
+
+def get(name: str) -> Scenario:
+    """A built-in scenario by name."""
+    all_ = load()
+    if name not in all_:
+        raise RiplmiError(f"scenario: unknown scenario {name!r} (known: {', '.join(all_)})")
+    return all_[name]
+
+
+def loop_delay_bound(sc: Scenario, *, jitter: bool = True) -> float:
+    """The bound ``h̄`` on the loop delay of ``sc`` in the input-delay model ``u(t) = F x(t − h(t))``:
+    the age of the held sample (one control period), the computation latency, the measurement and
+    actuation delays, and with ``jitter`` the largest sampling jitter, read as a delay of the whole
+    sample (what a design for ``h̄`` assumes). The analysis margins read the jitter as the rollout
+    does instead, the angles up to ``jitter`` late to first order with the samples on the grid
+    (``jitter=False`` here, the jitter a separate uncertainty). The velocity estimator's own lag is
+    not in it (the certificate treats the estimate as the state)."""
+    return 1.0 / sc.control_rate + sc.latency + (sc.jitter if jitter else 0.0) + sc.measurement_delay + sc.actuation_delay
+
+
+def chain_text(sc: Scenario) -> str:
+    """The sensing and actuation chain of a scenario, in one line."""
+    est = {"kalman": "Kalman filter", "filtered": f"filtered derivative at {sc.estimator_bandwidth:g} Hz",
+           "difference": "raw backward difference", "ideal": "ideal rates (qvel)"}[sc.estimator]
+    bits = [f"{sc.control_rate:g} Hz", est, f"latency {1e3 * sc.latency:g} ms"]
+    if sc.measurement_delay or sc.actuation_delay:
+        bits.append(f"delays {1e3 * sc.measurement_delay:g} + {1e3 * sc.actuation_delay:g} ms")
+    if sc.jitter:
+        bits.append(f"jitter {1e6 * sc.jitter:g} us")
+    if sc.sensor_noise:
+        bits.append(f"sensor noise {sc.sensor_noise:g} rad")
+    return ", ".join(bits)

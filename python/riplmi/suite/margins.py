@@ -1,0 +1,238 @@
+"""Delay margins of a controller, three ways, and the ultimate bound the friction and the play leave.
+
+Certified: the largest bound ``h̄`` on the loop delay of ``u = F x(t − h(t))`` for which the
+gain's closed loop has a verified Lyapunov–Krasovskii certificate (every time-varying
+``h(t) ∈ [0, h̄]``; the analysis LMI of docs/loop-analysis.md, for any gain: ``di``, ``dd``,
+``dd-loop`` or printed), with the angles read up to the jitter late as the rollout reads them
+(to first order, rates exact: a norm-bounded uncertainty, the samples on the grid). As an
+actuation-delay margin it is ``h̄`` minus the loop's own bound (one control period, the latency
+and the measurement delay, :func:`riplmi.rig.scenarios.loop_delay_bound` without the jitter), so it
+compares with the measured one. A ``dd-loop`` design also has the bound it was designed for (its
+own certificate, which reads the jitter as a delay of the whole sample). ``certified_filtered``:
+the same through the filtered-difference estimator, augmented into the loop's state.
+Ultimate bound: the Coulomb friction (a torque ``|w| ≤ G_p`` plus the stiction on the arm, and
+the pivot's Coulomb torque on the pendulum) and the gear play (the
+motor up to ``±play`` from the arm, a position error of the law ``B F_θ β``) as bounded
+disturbances; the certificate at the loop's delay bound gives an ellipsoid the state ends in, and
+its extent in ``α`` is compared with the limit cycle measured in MuJoCo.
+Predicted: the largest loop delay ``h`` for which the linearised delay system of ``rip-mujoco``,
+``ẋ = A x + A1 x(t − τ) + B F x(t − h)``, keeps a negative spectral abscissa (multi-delay
+Chebyshev collocation with Newton refinement, in Rust); scanned in steps, then bisected.
+Measured: bisection on the loop's actuation delay in MuJoCo until the scenario fails.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+import riplmi._native as _native
+from riplmi.loop import closed_loop
+from riplmi.design import systems
+from riplmi.rig.scenarios import Scenario
+
+__all__ = ["predicted", "measured", "certified", "certified_gain", "kalman_covers", "ultimate_bound", "limit_cycle"]
+
+#: The measured positions of the pendulum's state ``[α, α̇, θ, θ̇]``, each rate the next state.
+RIP_POSITIONS = [0, 2]
+
+#: Lower filter bandwidths (Hz) tried when the scenario's has no certificate, fastest first.
+FILTER_BANDWIDTHS = (20.0, 10.0, 5.0, 2.0)
+
+
+def _abscissa(sys_, F: np.ndarray, h: float) -> float:
+    BF = sys_.B @ F
+    a, _ = _native.spectral_abscissa_multi(np.ascontiguousarray(sys_.A), [(np.ascontiguousarray(sys_.A1), sys_.tau),
+                                                                          (np.ascontiguousarray(BF), h)])
+    return a
+
+
+def predicted(F: np.ndarray, *, tau: float = 2.0, h_max: float = 0.5, step: float = 0.002, tol: float = 1e-4) -> dict[str, Any]:
+    """The predicted margin (s) of gain ``F`` on ``rip-mujoco`` (None: unstable at ``h = 0``)."""
+    sys_ = systems.get("rip-mujoco", tau=tau)
+    F = np.atleast_2d(np.asarray(F, dtype=float))
+    a0 = _abscissa(sys_, F, 0.0)
+    if a0 >= 0:
+        return {"margin": None, "abscissa_at_zero": a0, "note": "unstable without loop delay"}
+    lo, h = 0.0, step
+    while h <= h_max:
+        if _abscissa(sys_, F, h) >= 0:
+            hi = h
+            while hi - lo > tol:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if _abscissa(sys_, F, mid) < 0 else (lo, mid)
+            return {"margin": lo, "abscissa_at_zero": a0}
+        lo, h = h, h + step
+    return {"margin": None, "abscissa_at_zero": a0, "note": f"stable up to h_max = {h_max} s"}
+
+
+def measured(sc: Scenario, *, h_max: float = 0.2, resolution: float = 0.001) -> dict[str, Any]:
+    """The largest actuation delay (a whole number of control periods) at which ``sc`` passes."""
+    def passes(h: float) -> bool:
+        return closed_loop.run(sc.with_(actuation_delay=h)).passed
+
+    dt_c = 1.0 / sc.control_rate
+    res = max(resolution, dt_c)
+    snap = lambda h: round(h / dt_c) * dt_c  # noqa: E731
+    if not passes(0.0):
+        return {"margin": None, "runs": 1, "note": "fails without loop delay"}
+    # grow until it fails, then bisect between the last pass and the first failure
+    lo, hi, runs = 0.0, snap(0.01), 1
+    while hi <= h_max:
+        runs += 1
+        if not passes(hi):
+            break
+        lo, hi = hi, snap(2 * hi)
+    else:
+        return {"margin": None, "runs": runs, "note": f"passes up to {h_max} s"}
+    while hi - lo > res + 1e-12:
+        mid = snap(0.5 * (lo + hi))
+        if mid in (lo, hi):
+            break
+        runs += 1
+        lo, hi = (mid, hi) if passes(mid) else (lo, mid)
+    return {"margin": lo, "runs": runs}
+
+
+#: Resolution (s) of the certified margin through the Kalman filter: each probe is one solve of an
+#: LMI of side about 80 (seconds each), so the search stops at a millisecond.
+KALMAN_RESOLUTION = 1e-3
+
+
+def observer_of(F: np.ndarray, sc: Scenario) -> tuple:
+    """The ``observer`` argument of ``_native.loop_margin`` for the scenario's Kalman filter: its
+    matrices (designed for gain ``F`` as the loop designs it) and the loop's timing (the output
+    delay is the latency plus the actuation delay; the actuation delay also reaches the filter,
+    which is fed the input sent)."""
+    from riplmi.loop import engine
+
+    T = 1.0 / sc.control_rate
+    k = engine.loop_observer(sc, T, F)
+    return (k["Phi"], k["Gamma"], k["Gd"], k["C"], k["K"], int(k["delay"]), T, float(sc.jitter),
+            float(sc.measurement_delay), float(sc.latency) + float(sc.actuation_delay), float(sc.actuation_delay))
+
+
+def kalman_covers(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
+    """Whether the scenario's own sampled loop through its Kalman filter (the latency, jitter,
+    measurement and actuation delays as they are) has a verified certificate: one solve."""
+    import json
+
+    from riplmi.loop import engine
+
+    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    return json.loads(_native.loop_certified(engine.design_of(sc), F, observer=observer_of(F, sc)))
+
+
+def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> dict[str, Any]:
+    """The certified loop-delay margin of gain ``F`` on the scenario's design system: ``loop`` the
+    largest certified ``h̄`` (None: no certificate even at ``h̄ = 0``), ``actuation`` what it
+    leaves on top of the scenario's own loop. With ``estimator="filtered"`` the loop runs
+    through the filtered difference at the scenario's ``estimator_bandwidth``, with
+    ``estimator="kalman"`` through the scenario's Kalman filter, and ``actuation`` is certified
+    directly (``loop`` is then the loop's own bound plus it)."""
+    import json
+
+    from riplmi.loop import engine
+    from riplmi.rig.scenarios import loop_delay_bound
+
+    sys_ = engine.design_of(sc)
+    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    # the samples on the grid: the jitter is the angles' first-order error, in each loop below
+    own = loop_delay_bound(sc.with_(actuation_delay=0.0), jitter=False)
+    if estimator == "filtered":
+        # the scenario's bandwidth, and when that has no certificate the fastest of a few lower
+        # ones that has one (the certificate's reach, reported beside the design's choice)
+        bw0 = float(sc.estimator_bandwidth)
+        for bw in [bw0] + [b for b in FILTER_BANDWIDTHS if b < bw0]:
+            filt = (RIP_POSITIONS, bw, 1.0 / sc.control_rate, float(sc.jitter), float(sc.measurement_delay), float(sc.latency))
+            r = json.loads(_native.loop_margin(sys_, F, filtered=filt))
+            if r["margin"] is not None:
+                break
+        if r["margin"] is None:
+            return {"loop": None, "actuation": None, "own_loop": own, "bandwidth": None,
+                    "note": f"no certificate through the filtered estimator at {bw0:g} Hz nor below (down to {FILTER_BANDWIDTHS[-1]:g} Hz)"}
+        out = {"loop": own + r["margin"], "actuation": r["margin"], "own_loop": own, "bandwidth": bw}
+        if bw != bw0:
+            out["note"] = f"through the filter: certified at {bw:g} Hz, not at the scenario's {bw0:g} Hz"
+            out["actuation_at_scenario"] = None
+        return out
+    if estimator == "kalman":
+        r = json.loads(_native.loop_margin(sys_, F, observer=observer_of(F, sc.with_(actuation_delay=0.0)),
+                                           resolution=KALMAN_RESOLUTION))
+        if r["margin"] is None:
+            return {"loop": None, "actuation": None, "own_loop": own,
+                    "note": "no certificate through the Kalman filter even without actuation delay"}
+        return {"loop": own + r["margin"], "actuation": r["margin"], "own_loop": own}
+    r = json.loads(_native.loop_margin(sys_, F, jitter=(RIP_POSITIONS, float(sc.jitter))))
+    if r["margin"] is None:
+        return {"loop": None, "actuation": None, "own_loop": own, "note": "no loop certificate even at h = 0"}
+    out = {"loop": r["margin"], "actuation": r["margin"] - own, "own_loop": own}
+    if r["margin"] < own:
+        out["note"] = f"certified h {r['margin']:.4g} s is below the loop's own {own:.4g} s: the sampled loop is not certified"
+    return out
+
+
+def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
+    """The ultimate bound on ``|α|`` that a certificate of ``F`` at the scenario's loop-delay bound
+    (its jitter the angles' first-order error, as in :func:`certified_gain`) gives with the Coulomb friction and the gear play as bounded disturbances (module doc).
+    ``bound`` None: no certificate at that delay (or no disturbance to bound)."""
+    import json
+
+    from riplmi.loop import engine
+    from riplmi.design import mujoco_system
+    from riplmi.rig.plant import RipVariant
+    from riplmi.rig.scenarios import loop_delay_bound
+
+    sys_ = engine.design_of(sc)
+    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    v = RipVariant(**sc.variant)
+    friction = float(v.coulomb) + float(v.stiction)
+    pivot = float(v.pendulum_coulomb)
+    play = float(v.play)
+    dist = []
+    if friction > 0:
+        dist.append((np.ascontiguousarray(mujoco_system.torque_channel("arm")), friction))
+    if pivot > 0:
+        dist.append((np.ascontiguousarray(mujoco_system.torque_channel("pendulum")), pivot))
+    if play > 0:
+        dist.append((np.ascontiguousarray(sys_.B @ F[:, [2]]), play))
+    h = loop_delay_bound(sc, jitter=False)
+    out = {"h": h, "jitter": float(sc.jitter), "friction": friction, "pivot_friction": pivot, "play": play}
+    if not dist:
+        return {**out, "bound": None, "note": "no friction and no play"}
+    region = sys_.region
+    r = json.loads(_native.loop_ultimate_bound(sys_, F, h, dist, jitter=(RIP_POSITIONS, float(sc.jitter)), index=0, region=region))
+    if r["bound"] is None:
+        return {**out, "bound": None, "note": f"no certificate with a decay rate at h = {h:.4g} s"}
+    fit = r.get("region_fit")
+    if fit is not None and fit["inside"]:
+        # an ellipsoid inside the region where L bounds f: the bound holds for every start with V <= 1
+        return {**out, "bound": fit["bound"], "alpha": fit["alpha"], "bounds": fit["bounds"], "in_region": True,
+                "smallest_bound": r["bound"]}
+    note = "" if region is None else (f"the ellipsoid reaches {fit['ratio']:.3g} x past the region where L bounds f"
+                                      if fit is not None else "the search for an ellipsoid inside the region found no certificate")
+    return {**out, "bound": r["bound"], "alpha": r["alpha"], "bounds": r["bounds"],
+            "in_region": None if region is None else False, "note": note}
+
+
+def limit_cycle(sc: Scenario, *, duration: float = 10.0) -> dict[str, Any]:
+    """The measured amplitude of ``α`` over the second half of a run of ``sc`` (the limit cycle the
+    friction and the play leave), in MuJoCo."""
+    r = closed_loop.run(sc.with_(duration=max(duration, float(sc.duration))))
+    t, a = np.asarray(r.time), np.asarray(r.states)[:, 0]
+    tail = t >= 0.5 * t[-1]
+    return {"amplitude": float(np.max(np.abs(a[tail]))), "passed": bool(r.passed), "from": float(0.5 * t[-1])}
+
+
+def certified(info: dict[str, Any], sc: Scenario) -> dict[str, Any]:
+    """The certified margin of a resolved gain (``closed_loop.resolve_gain``'s info) in scenario
+    ``sc``: ``loop`` the certified bound ``h̄`` on the total loop delay (None without a loop-delay
+    certificate), ``actuation`` the actuation delay it leaves on top of ``sc``'s own loop."""
+    from riplmi.rig.scenarios import loop_delay_bound
+
+    h = info.get("loop_delay")
+    if h is None:
+        return {"loop": None, "actuation": None, "note": "no loop-delay certificate (designed for u = F x(t))"}
+    own = loop_delay_bound(sc.with_(actuation_delay=0.0))
+    return {"loop": h, "actuation": h - own, "own_loop": own}

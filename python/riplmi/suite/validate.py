@@ -1,0 +1,984 @@
+"""``riplmi validate``: the headless rollout suite for CI.
+
+Runs a declarative matrix (TOML; ``matrix.toml`` beside this file is the default) of closed-loop
+scenarios, decides pass or fail per scenario by its criteria, measures and predicts delay margins,
+runs a robustness sweep, and writes ``report.md``, ``report.json``, ``junit.xml``, sweep plots and
+a Rerun recording of every failure (every run with ``record_all``) — all into a temporary folder
+moved into place at the end.
+
+Outcomes: ``pass``; ``fail`` (expected to pass); ``xfail`` (expected to fail, and did); ``xpass``
+(expected to fail, but passed: reported, not fatal); ``error`` (the run crashed; the rest still
+run). The suite passes when no required scenario ends ``fail`` or ``error``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import sys
+import traceback
+import xml.etree.ElementTree as ET
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, fields, replace
+from multiprocessing import get_context
+from typing import Any, TextIO
+
+import numpy as np
+
+from riplmi.rig import scenarios as _scenarios
+from riplmi.review.report import jsonable
+from riplmi._native import RiplmiError
+from riplmi.rig.scenarios import Scenario
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["Matrix", "load_matrix", "validate", "DEFAULT_MATRIX", "MatrixError"]
+
+DEFAULT_MATRIX = os.path.join(os.path.dirname(__file__), "matrix.toml")
+_DDE_KEYS = {"kind", "description", "system", "uncertainty_scale", "x0", "controller", "duration", "dt", "expect",
+             "reason", "required", "expect_outcome"}
+DDE_OUTCOMES = ("converged", "bounded", "diverged")
+_SWEEP_KEYS = {"scenario", "method", "samples", "seed", "duration", "ranges", "grid"}
+_MARGIN_KEYS = {"scenario", "controllers", "duration", "max_delay", "ideal_scenario", "design_loop_delay", "large_play", "limit_cycle_duration"}
+
+
+class MatrixError(RiplmiError):
+    """A bad matrix file: the message names the file, the line and the key."""
+
+
+def _line_of(text: str, section: list[str], key: str | None) -> int:
+    """The line of ``key`` in table ``section`` (or of the table's header), 1-based; 0 if not found."""
+    header = None
+    want = ".".join(section)
+    lines = text.splitlines()
+    for i, raw in enumerate(lines, 1):
+        line = raw.strip()
+        m = re.match(r"^\[\s*([^\]]+?)\s*\]", line)
+        if m:
+            header = m.group(1).replace('"', "").replace(" ", "")
+            if key is None and header == want:
+                return i
+            continue
+        if key is not None and header == want and re.match(rf'^"?{re.escape(key)}"?\s*=', line):
+            return i
+    # a key that is a table of its own: its header
+    if key is not None:
+        sub = ".".join(section + [key])
+        for i, raw in enumerate(lines, 1):
+            m = re.match(r"^\[\s*([^\]]+?)\s*\]", raw.strip())
+            if m and m.group(1).replace('"', "").replace(" ", "") == sub:
+                return i
+    # a key inside an inline table or a dotted path: the first line that mentions it
+    if key is not None:
+        for i, raw in enumerate(lines, 1):
+            if re.search(rf"\b{re.escape(key)}\b", raw):
+                return i
+    return 0
+
+
+@dataclass
+class Matrix:
+    """A parsed matrix."""
+
+    path: str
+    scenarios: dict[str, Any]  # name -> Scenario or a dde dict
+    margins: dict[str, Any] | None
+    sweep: dict[str, Any] | None
+    swingup: dict[str, Any] | None = None
+
+
+def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matrix:
+    """Parse and check a matrix file; a :class:`MatrixError` names the file, line and key."""
+    from riplmi._util import checks
+
+    if not isinstance(path, (str, os.PathLike)) or not os.fspath(path):
+        raise MatrixError(f"--matrix: must be a path, got {path!r}")
+    path = os.fspath(path)
+    try:
+        raw = checks.read_file("--matrix", path, binary=True)
+    except RiplmiError as e:
+        raise MatrixError(str(e).replace("--matrix: cannot read ", "").replace("--matrix: ", "", 1)
+                          if "cannot read" in str(e) else str(e)) from None
+    if gain is not None:
+        _check_rip_controller("--gain", gain)
+    text = raw.decode("utf-8", errors="replace")
+    if not text.strip():
+        raise MatrixError(f"{path}: the file is empty: a matrix needs at least one [scenario.NAME] table")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        msg = str(e)
+        m = re.search(r"\(at line (\d+), column \d+\)", msg)
+        line = int(m.group(1)) if m else len(text.splitlines())
+        short = re.sub(r" \(at [^)]*\)", "", msg)
+        raise MatrixError(f"{path}:{line}: {short}") from None
+
+    def err(section: list[str], key: str | None, msg: str) -> MatrixError:
+        line = _line_of(text, section, key)
+        where = ".".join(section + ([key] if key else []))
+        # a key the file does not spell out (a default) has no line: name the file alone
+        return MatrixError(f"{path}:{line}: {where}: {msg}" if line else f"{path}: {where}: {msg}")
+
+    def guard(section: list[str], key: str | None, fn, *a, **kw):
+        """``fn(*a, **kw)``, its one-line RiplmiError as a MatrixError at ``section.key``."""
+        try:
+            return fn(*a, **kw)
+        except MatrixError:
+            raise
+        except RiplmiError as e:
+            msg = str(e)
+            for prefix in (f"{key}: ", f"{key}: {key}: "):
+                if key and msg.startswith(prefix):
+                    msg = msg[len(prefix):]
+            raise err(section, key, msg) from None
+
+    for top in data:
+        if top not in ("defaults", "scenario", "margins", "sweep", "swingup"):
+            raise err([], top, "unknown key (known: defaults, scenario, margins, sweep, swingup)")
+    defaults = data.get("defaults", {})
+    sc_fields = {f.name for f in fields(Scenario)} - {"name"}
+    for k in defaults:
+        if k not in sc_fields:
+            raise err(["defaults"], k, "unknown key")
+    tables = data.get("scenario", {})
+    if not isinstance(tables, dict) or not tables:
+        raise err([], "scenario", "needs at least one [scenario.NAME] table")
+    out: dict[str, Any] = {}
+    builtin = _scenarios.load()
+    for name, t in tables.items():
+        sec = ["scenario", name]
+        if not isinstance(t, dict):
+            raise err(["scenario"], name, "must be a table")
+        if t.get("kind", "mujoco") == "dde":
+            for k in t:
+                if k not in _DDE_KEYS:
+                    raise err(sec, k, f"unknown key for a dde scenario (known: {', '.join(sorted(_DDE_KEYS))})")
+            d = {"kind": "dde", "name": name, "system": "example-a", "uncertainty_scale": 1.0, "controller": "paper",
+                 "duration": 20.0, "dt": 1e-3, "expect": "pass", "reason": "", "required": True,
+                 "expect_outcome": "converged", **t}
+            if not isinstance(d.get("x0"), list) or not all(isinstance(v, (int, float)) for v in d["x0"]):
+                raise err(sec, "x0", "must be a list of numbers")
+            for k in ("uncertainty_scale", "duration", "dt"):
+                if isinstance(d[k], bool) or not isinstance(d[k], (int, float)):
+                    raise err(sec, k, f"must be a number, got {type(d[k]).__name__}")
+            if d["expect"] not in ("pass", "fail"):
+                raise err(sec, "expect", "must be 'pass' or 'fail'")
+            if d["expect_outcome"] not in DDE_OUTCOMES:
+                raise err(sec, "expect_outcome", f"must be one of {', '.join(DDE_OUTCOMES)}, got {d['expect_outcome']!r}")
+            if "description" not in d:
+                raise err(sec, None, "needs a description")
+            _check_dde(d, sec, err, guard, "uncertainty_scale" in t)
+            out[name] = d
+            continue
+        if t.get("kind", "mujoco") != "mujoco":
+            raise err(sec, "kind", "must be 'mujoco' or 'dde'")
+        base_name = t.get("base", "balance")
+        if base_name not in builtin:
+            raise err(sec, "base", f"unknown scenario '{base_name}' (known: {', '.join(builtin)})")
+        base = builtin[base_name]
+        kw: dict[str, Any] = {}
+        for k, v in {**defaults, **t}.items():
+            if k in ("base", "kind"):
+                continue
+            if k not in sc_fields:
+                raise err(sec, k, f"unknown key (known: base, kind, {', '.join(sorted(sc_fields))})")
+            want = type(getattr(base, k))
+            if k == "x0":
+                if not isinstance(v, list):
+                    raise err(sec, k, f"must be a list, got {type(v).__name__}")
+                v = tuple(v)
+            elif want is float and isinstance(v, int) and not isinstance(v, bool):
+                v = float(v)
+            elif k in ("variant", "criteria"):
+                if not isinstance(v, dict):
+                    raise err(sec, k, f"must be a table, got {type(v).__name__}")
+                if k == "criteria":
+                    for ck in v:
+                        if ck not in _scenarios.CRITERIA:
+                            raise err(sec, ck, f"criterion on an unknown metric (known: {', '.join(_scenarios.CRITERIA)})")
+                    v = {**base.criteria, **v}
+                else:
+                    v = {**base.variant, **v}
+            elif not isinstance(v, want) or isinstance(v, bool) != (want is bool):
+                raise err(sec, k, f"must be {want.__name__}, got {type(v).__name__}")
+            kw[k] = v
+        if gain:
+            kw["controller"] = gain
+        try:
+            s = replace(base, name=name, **kw)
+            s.validate()
+            _check_mujoco(s)
+        except RiplmiError as e:
+            msg = str(e)
+            key = msg.split(":", 1)[0].split(".")[-1]
+            raise err(sec, key, msg.split(": ", 1)[-1]) from None
+        out[name] = s
+    margins = data.get("margins")
+    if margins is not None:
+        if not isinstance(margins, dict):
+            raise err([], "margins", "must be a table [margins]")
+        for k in margins:
+            if k not in _MARGIN_KEYS:
+                raise err(["margins"], k, f"unknown key (known: {', '.join(sorted(_MARGIN_KEYS))})")
+        if not isinstance(margins.get("scenario", "balance"), str) or margins.get("scenario", "balance") not in {**builtin, **out}:
+            raise err(["margins"], "scenario", "unknown scenario")
+        if isinstance(out.get(margins.get("scenario", "balance")), dict):
+            raise err(["margins"], "scenario", "must be a MuJoCo scenario, not a dde one")
+        ctrls = margins.get("controllers", ["di"])
+        if not isinstance(ctrls, list) or not ctrls:
+            raise err(["margins"], "controllers", "must be a non-empty list")
+        for c in ctrls:
+            guard(["margins"], "controllers", _check_rip_controller, "controllers", c)
+        if len(set(map(str, ctrls))) != len(ctrls):
+            raise err(["margins"], "controllers", "lists a controller twice")
+        for k, lo in (("duration", 0.0), ("max_delay", 0.0), ("large_play", 0.0), ("limit_cycle_duration", 0.0)):
+            if k in margins:
+                guard(["margins"], k, checks.number, k, margins[k], gt=lo)
+        if "max_delay" in margins:
+            guard(["margins"], "max_delay", checks.require, "max_delay", float(margins["max_delay"]), "MAX_MARGIN_DELAY",
+                  "a delay (s) of")
+        mname, mbase = guard(["margins"], "scenario", _section_scenario, Matrix(path, out, None, None), margins)
+        for c in ctrls:
+            guard(["margins"], "duration", _check_mujoco, mbase.with_(controller=c))
+    sweep = data.get("sweep")
+    if sweep is not None:
+        from riplmi.sweeps import sweep as sw
+        from riplmi.sweeps.sweep import AXES
+
+        if not isinstance(sweep, dict):
+            raise err([], "sweep", "must be a table [sweep]")
+        for k in sweep:
+            if k not in _SWEEP_KEYS:
+                raise err(["sweep"], k, f"unknown key (known: {', '.join(sorted(_SWEEP_KEYS))})")
+        method = sweep.get("method", "monte-carlo")
+        if method not in ("monte-carlo", "grid", "sobol"):
+            raise err(["sweep"], "method", "must be 'monte-carlo', 'sobol' or 'grid'")
+        axes_key = "grid" if method == "grid" else "ranges"
+        axes = sweep.get(axes_key)
+        if not isinstance(axes, dict) or not axes:
+            raise err(["sweep"], axes_key, "empty: give at least one parameter")
+        for ax, vals in axes.items():
+            if ax not in AXES:
+                raise err(["sweep", axes_key], ax, f"unknown parameter (known: {', '.join(AXES)})")
+            if not isinstance(vals, list) or not vals or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+                raise err(["sweep", axes_key], ax, "empty or not a list of numbers")
+            if method != "grid" and (len(vals) != 2 or vals[0] > vals[1]):
+                raise err(["sweep", axes_key], ax, "must be [lo, hi] with lo <= hi")
+        n = sweep.get("samples", 64)
+        if method != "grid" and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+            raise err(["sweep"], "samples", "must be a whole number >= 1")
+        if not isinstance(sweep.get("scenario", "balance"), str) or sweep.get("scenario", "balance") not in {**builtin, **out}:
+            raise err(["sweep"], "scenario", "unknown scenario")
+        if isinstance(out.get(sweep.get("scenario", "balance")), dict):
+            raise err(["sweep"], "scenario", "must be a MuJoCo scenario, not a dde one")
+        if "seed" in sweep:
+            guard(["sweep"], "seed", checks.integer, "seed", sweep["seed"], ge=0)
+        if "duration" in sweep:
+            guard(["sweep"], "duration", checks.number, "duration", sweep["duration"], gt=0.0)
+        count = n if method == "monte-carlo" else int(np.prod([len(v) for v in axes.values()], dtype=float))
+        guard(["sweep"], "samples" if method == "monte-carlo" else "grid", checks.require,
+              "samples" if method == "monte-carlo" else "grid", count, "MAX_SWEEP_SAMPLES", "sweep samples:")
+        _, sbase = guard(["sweep"], "scenario", _section_scenario, Matrix(path, out, None, None), sweep)
+        guard(["sweep"], "duration", _check_mujoco, sbase)
+        for ax, vals in axes.items():
+            # every value a sample can take must make a scenario that runs (the ends of a range)
+            for v in (vals if method == "grid" else [vals[0], vals[-1]]):
+                if ax == "tau":
+                    if method == "monte-carlo":
+                        v = round(v / sw.TAU_GRID) * sw.TAU_GRID
+                    guard(["sweep", axes_key], ax, _check_tau, sbase, float(v))
+                else:
+                    guard(["sweep", axes_key], ax, lambda v=v: sbase.with_(variant={**sbase.variant, ax: float(v)}))
+    swingup = data.get("swingup")
+    if swingup is not None:
+        if not isinstance(swingup, dict):
+            raise err([], "swingup", "must be a table [swingup]")
+        known = {"scenario", "samples", "seed", "duration", "levels", "level_samples"}
+        for k in swingup:
+            if k not in known:
+                raise err(["swingup"], k, f"unknown key (known: {', '.join(sorted(known))})")
+        if swingup.get("scenario", "paper-start") not in builtin:
+            raise err(["swingup"], "scenario", "must be a built-in swing-up scenario")
+        if not _scenarios.get(swingup.get("scenario", "paper-start")).swing_up:
+            raise err(["swingup"], "scenario", "must have swing_up = true")
+        for k, hi in (("samples", 64), ("level_samples", 64), ("seed", None)):
+            if k in swingup:
+                v = swingup[k]
+                if isinstance(v, bool) or not isinstance(v, int) or v < (0 if k == "seed" else 1) or (hi and v > hi):
+                    raise err(["swingup"], k, f"must be a whole number {'>= 0' if k == 'seed' else f'in [1, {hi}]'}")
+        if "duration" in swingup:
+            guard(["swingup"], "duration", checks.number, "duration", swingup["duration"], gt=0.0)
+        lv = swingup.get("levels", [])
+        if not isinstance(lv, list) or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < math.inf)
+                                           for v in lv):
+            raise err(["swingup"], "levels", "must be a list of numbers > 0")
+    return Matrix(path=path, scenarios=out, margins=margins, sweep=sweep, swingup=swingup)
+
+
+def _check_tau(sc: Scenario, tau: float) -> None:
+    if not tau >= 0:
+        raise RiplmiError(f"tau must be >= 0, got {tau:g}")
+    _check_mujoco(sc.with_(tau=tau))
+
+
+def _check_rip_controller(field: str, spec: Any) -> None:
+    """A controller of the MuJoCo pendulum: ``paper``, ``di``, ``dd``, ``dd-loop`` or a gain file
+    with a 1 x 4 ``F``; checked before any run."""
+    import riplmi._native as _native
+    from riplmi._util import checks
+
+    spec = checks.string(field, spec)
+    if spec in ("paper", "di", "dd", "dd-loop"):
+        return
+    if not (os.path.isfile(spec) or spec.endswith((".toml", ".json"))):
+        raise RiplmiError(f"{field}: unknown controller '{spec}' (paper, di, dd, dd-loop, or a .toml/.json file with F)")
+    text = checks.read_file(field, spec)
+    F = _native.parse_gain(text, spec, json=spec.lower().endswith(".json"))
+    if F.shape != (1, 4):
+        raise RiplmiError(f"{field}: {spec}: F is {F.shape[0]} x {F.shape[1]}, the pendulum needs 1 x 4")
+
+
+def _check_mujoco(sc: Scenario) -> None:
+    """A MuJoCo scenario, checked as :func:`riplmi.loop.closed_loop.run` checks it at its entry (the
+    timing on the physics grid, the sizes), with its controller and design system."""
+    from riplmi.loop import closed_loop
+    from riplmi.design import systems
+
+    closed_loop.check_entry(sc, save=None, spawn=False, connect=None, progress=None, stream_every=0.25)
+    _check_rip_controller("controller", sc.controller)
+    if sc.design_system not in systems.names() and not os.path.isfile(sc.design_system):
+        raise RiplmiError(f"design_system: unknown system '{sc.design_system}' (known: {', '.join(systems.names())}, "
+                          "or a .toml file)")
+
+
+def _check_dde(d: dict[str, Any], sec: list[str], err, guard, scale_given: bool) -> None:
+    """A dde entry, checked before any run: its system, ``x0`` against it, ``dt`` dividing the
+    delay, the sizes, the controller, the types of ``expect``/``reason``/``required``."""
+    from riplmi._util import checks
+    from riplmi.design import controller
+    from riplmi.design import systems
+
+    if not isinstance(d["system"], str) or not d["system"]:
+        raise err(sec, "system", "must be a system name or a .toml file")
+    if scale_given and d["system"] != "example-a":
+        raise err(sec, "uncertainty_scale", f"system '{d['system']}' does not use it (only example-a does)")
+    if d["system"] == "example-a":
+        s = guard(sec, "uncertainty_scale", systems.get, "example-a", uncertainty_scale=d["uncertainty_scale"])
+    else:
+        s = guard(sec, "system", systems.resolve, d["system"])
+    guard(sec, "x0", checks.vector, "x0", d["x0"], length=s.nstates)
+    dt = guard(sec, "dt", checks.number, "dt", d["dt"], gt=0.0)
+    T = guard(sec, "duration", checks.number, "duration", d["duration"], gt=0.0)
+    k = round(s.tau / dt)
+    if abs(k * dt - s.tau) > 1e-9 * max(s.tau, dt):
+        raise err(sec, "dt", f"must divide the system's tau = {s.tau:g}: tau / dt = {s.tau / dt:g}")
+    guard(sec, "duration", checks.require, "duration", round(T / dt), "MAX_STEPS", "duration / dt =")
+    guard(sec, "dt", checks.require, "dt", k + 2, "MAX_STEPS", "a delay history of tau / dt + 2 =")
+    c = d["controller"]
+    if not isinstance(c, str) or not c:
+        raise err(sec, "controller", "must be paper, di, dd or a gain file")
+    if c == "paper":
+        if controller.printed(s.name) is None:
+            raise err(sec, "controller", f"the paper prints no gain for system '{s.name}'")
+    elif c not in ("di", "dd"):
+        guard(sec, "controller", controller.resolve, c, s)
+    for key, typ in (("reason", str), ("required", bool)):
+        if not isinstance(d[key], typ):
+            raise err(sec, key, f"must be {typ.__name__}, got {type(d[key]).__name__}")
+    if not isinstance(d["description"], str):
+        raise err(sec, "description", "must be a string")
+
+
+def _outcome(expect: str, passed: bool) -> str:
+    if expect == "pass":
+        return "pass" if passed else "fail"
+    return "xpass" if passed else "xfail"
+
+
+def _run_one(item: tuple[str, Any, str | None, bool]) -> dict[str, Any]:
+    """One scenario (in a worker process): never raises; a crash is an ``error`` outcome."""
+    name, sc, rec_dir, record_all = item
+    try:
+        if isinstance(sc, dict):
+            return _run_dde(name, sc)
+        from riplmi.loop import closed_loop
+        from riplmi.review.recording import RipStream
+
+        path = os.path.join(rec_dir, f"{name}.rrd") if rec_dir else None
+        r = closed_loop.run(sc, save=path, recorder=RipStream)
+        outcome = _outcome(sc.expect, r.passed)
+        keep = record_all or outcome in ("fail", "xfail", "error")
+        if path and not keep and os.path.exists(path):
+            os.remove(path)
+        return {"name": name, "kind": "mujoco", "description": sc.description, "expect": sc.expect,
+                "expected_reason": sc.reason, "required": sc.required, "outcome": outcome, "passed": r.passed,
+                "reason": r.reason, "criteria": sc.criteria, "metrics": r.metrics, "controller": r.gain,
+                "recording": f"recordings/{name}.rrd" if keep and path else None}
+    except Exception as e:  # noqa: BLE001 - a crash is reported, the suite goes on
+        return {"name": name, "kind": "dde" if isinstance(sc, dict) else "mujoco",
+                "description": sc["description"] if isinstance(sc, dict) else sc.description,
+                "expect": sc["expect"] if isinstance(sc, dict) else sc.expect, "required": True, "outcome": "error",
+                "passed": False, "reason": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(limit=5),
+                "criteria": {}, "metrics": {}, "recording": None}
+
+
+def _run_dde(name: str, d: dict[str, Any]) -> dict[str, Any]:
+    from riplmi.design import controller
+    from riplmi.design import systems
+    from riplmi.loop.simulation import simulate
+
+    s = systems.get(d["system"], uncertainty_scale=d["uncertainty_scale"]) if d["system"] == "example-a" else systems.resolve(d["system"])
+    g = controller.resolve(d["controller"], s)
+    tr = simulate(s, g, d["x0"], dt=d["dt"], t_end=d["duration"], record_every=10)
+    m = tr.metrics
+    # passed: the run's outcome (converged / bounded / diverged) is the one the entry expects
+    passed = m["outcome"] == d["expect_outcome"]
+    got = f"{m['outcome']} ({m['test']}: {m['evidence']})"
+    return {"name": name, "kind": "dde", "description": d["description"], "expect": d["expect"],
+            "expected_reason": d["reason"], "required": d["required"], "outcome": _outcome(d["expect"], passed),
+            "passed": passed, "reason": got if passed else f"expected {d['expect_outcome']}, got {got}",
+            "criteria": {"expect_outcome": d["expect_outcome"]}, "metrics": m, "recording": None}
+
+
+def _progress(stream: TextIO | None, text: str) -> None:
+    if stream is not None:
+        stream.write(f"\r{text:<70}")
+        stream.flush()
+
+
+def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = None, record_all: bool = False,
+             progress: TextIO | None = None) -> dict[str, Any]:
+    """Run the matrix and write the reports to ``out_dir``; returns the report data."""
+    from riplmi._util import checks
+    from riplmi._util.outdir import write_atomically
+
+    if not isinstance(matrix, Matrix):
+        raise RiplmiError(f"matrix: must be a Matrix (riplmi.suite.validate.load_matrix), got {type(matrix).__name__}")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise RiplmiError(f"--jobs: must be a whole number >= 1, got {jobs!r}")
+    checks.require("--jobs", jobs, "MAX_JOBS", "processes:")
+    checks.integer("--seed", seed, ge=0, none=True)
+    checks.flag("record_all", record_all)
+
+    def build(d: str) -> dict[str, Any]:
+        rec_dir = os.path.join(d, "recordings")
+        os.makedirs(rec_dir)
+        items = [(n, s, rec_dir, record_all) for n, s in matrix.scenarios.items()]
+        results: list[dict[str, Any]] = []
+        if jobs == 1:
+            for i, it in enumerate(items):
+                _progress(progress, f"validate: scenario {i + 1}/{len(items)} {it[0]}")
+                results.append(_run_one(it))
+        else:
+            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("fork"))
+            try:
+                for i, r in enumerate(pool.map(_run_one, items)):
+                    _progress(progress, f"validate: scenario {i + 1}/{len(items)} {r['name']}")
+                    results.append(r)
+            except BaseException:
+                # Ctrl-C / SIGTERM: stop the workers now rather than wait for their runs to end
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    proc.terminate()
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+            pool.shutdown(wait=True)
+        margins = _margins(matrix, progress) if matrix.margins is not None else []
+        margin_figs = _margin_plots(margins, d) if any("error" not in m for m in margins) else []
+        sweep = _sweep(matrix, d, jobs, seed, progress) if matrix.sweep is not None else None
+        swing = _swingup(matrix, jobs, progress) if matrix.swingup is not None else None
+        if progress is not None:
+            progress.write("\n")
+        failed = [r["name"] for r in results if r["required"] and r["outcome"] in ("fail", "error")]
+        # an error in the margins or the sweep fails the run as a crashed scenario does
+        failed += [f"margins:{m['controller']}" for m in margins if "error" in m]
+        if sweep is not None and ("error" in sweep or sweep.get("error_rows")):
+            failed.append("sweep")
+        if swing is not None and "error" in swing:
+            failed.append("swingup")
+        for m in margins:
+            if m.get("consistent") is False:
+                failed.append(f"margins:{m['controller']}")
+        from riplmi.review.recording import versions
+
+        data = {"matrix": os.path.abspath(matrix.path),
+                "matrix_builtin": os.path.abspath(matrix.path) == os.path.abspath(DEFAULT_MATRIX),
+                "versions": versions(), "passed": not failed, "failed": failed, "scenarios": results,
+                "delay_margins": margins, "margin_figures": margin_figs, "sweep": sweep, "swingup": swing,
+                "counts": {o: sum(r["outcome"] == o for r in results) for o in ("pass", "fail", "xfail", "xpass", "error")}}
+        with open(os.path.join(d, "report.json"), "w") as fh:
+            json.dump(jsonable(data), fh, indent=1, allow_nan=False)
+        with open(os.path.join(d, "report.md"), "w") as fh:
+            fh.write(_markdown(data))
+        _junit(data, os.path.join(d, "junit.xml"))
+        return data
+
+    return write_atomically(out_dir, build)
+
+
+def _swingup(matrix: Matrix, jobs: int, progress: TextIO | None) -> dict[str, Any]:
+    """The swing-up study: the success fraction from random hanging starts, and the catching
+    region by rollouts beside the certified level (:mod:`riplmi.loop.swingup`)."""
+    from riplmi.loop import engine
+    from riplmi.loop import swingup
+
+    cfg = matrix.swingup or {}
+    name = cfg.get("scenario", "paper-start")
+    _progress(progress, "validate: swing-up from random hanging starts")
+    try:
+        starts = swingup.random_starts(int(cfg.get("samples", 8)), seed=int(cfg.get("seed", 0)), scenario=name,
+                                       threads=jobs, duration=cfg.get("duration"))
+        sc = _scenarios.get(name)
+        used = engine.catch_region(sc, engine.resolve_gain(sc, sc.tau)[3])
+        levels = swingup.catching_levels([float(v) for v in cfg.get("levels", [])], samples=int(cfg.get("level_samples", 8)),
+                                         seed=int(cfg.get("seed", 0)), threads=jobs) if cfg.get("levels") else None
+    except Exception as e:  # noqa: BLE001
+        return {"scenario": name, "error": f"{type(e).__name__}: {e}"}
+    return {"scenario": name, "random_starts": starts, "catch_level": used["level_in"],
+            "certified_level": used["certified_level"], "certified": used["certified"], "region_source": used["source"],
+            "levels": levels}
+
+
+def _section_scenario(matrix: Matrix, cfg: dict[str, Any]) -> tuple[str, Scenario]:
+    """The scenario a [margins] or [sweep] table names (the matrix's own, else a built-in one),
+    with the table's duration."""
+    name = cfg.get("scenario", "balance")
+    own = matrix.scenarios.get(name)
+    base = own if isinstance(own, Scenario) else _scenarios.get(name)
+    if cfg.get("duration"):
+        base = base.with_(duration=float(cfg["duration"]))
+    return name, base
+
+
+def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
+    """One row per controller: certified (dd-loop), predicted and measured margins; for a row
+    with a certificate also the measured margin on the ideal plant, and ``consistent`` False when
+    the certified actuation-delay margin exceeds it (a failure of the suite)."""
+    from riplmi.loop import closed_loop
+    from riplmi.suite import margins
+
+    cfg = matrix.margins or {}
+    name, base = _section_scenario(matrix, cfg)
+    ideal_name, ideal = _section_scenario(matrix, {"scenario": cfg.get("ideal_scenario", "ideal"),
+                                                   "duration": cfg.get("duration")})
+    h_max = float(cfg.get("max_delay", 0.2))
+    rows = []
+    for ctrl in cfg.get("controllers", ["di"]):
+        _progress(progress, f"validate: delay margin of {ctrl}")
+        extra = {"design_loop_delay": cfg.get("design_loop_delay", "max")} if ctrl == "dd-loop" else {}
+        sc = base.with_(controller=ctrl, **extra)
+        try:
+            F, _, info, _ = closed_loop.resolve_gain(sc, sc.tau)
+            cert = margins.certified(info, sc)
+            ana = margins.certified_gain(F, sc)
+            filt = margins.certified_gain(F, sc, estimator="filtered")
+            _progress(progress, f"validate: {ctrl} through the Kalman filter (an LMI of side 80 per probe)")
+            kal = margins.certified_gain(F, sc, estimator="kalman") if sc.estimator == "kalman" else {"actuation": None}
+            pred = margins.predicted(F, tau=sc.tau)
+            meas = margins.measured(sc, h_max=h_max)
+            row = {"controller": ctrl, "scenario": name, "certified": cert["loop"], "certified_actuation": cert["actuation"],
+                   "certified_gain": ana["loop"], "certified_gain_actuation": ana["actuation"],
+                   "certified_filtered_actuation": filt["actuation"], "certified_filtered_bandwidth": filt.get("bandwidth"),
+                   "certified_kalman_actuation": kal["actuation"],
+                   "own_loop": ana["own_loop"],
+                   "predicted": pred["margin"], "measured": meas["margin"],
+                   "certified_note": "; ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
+                                                           filt.get("note", ""), kal.get("note", "")) if x),
+                   "predicted_note": pred.get("note", ""),
+                   "measured_note": meas.get("note", ""), "runs": meas["runs"], "F": np.ravel(F).tolist()}
+            # the largest certified actuation margin of the gain: its design's (dd-loop) or the analysis's
+            best = max((x for x in (cert["actuation"], ana["actuation"]) if x is not None), default=None)
+            if best is not None and best > 0:
+                sci = ideal.with_(controller=ctrl, **extra)
+                cands = [margins.certified(info, sci)["actuation"], margins.certified_gain(F, sci)["actuation"]]
+                cert_i = max(x for x in cands if x is not None)
+                meas_i = margins.measured(sci, h_max=h_max)
+                row.update(ideal_scenario=ideal_name, measured_ideal=meas_i["margin"], runs=row["runs"] + meas_i["runs"],
+                           certified_actuation_ideal=cert_i)
+                # the certificate promises stability for every loop delay up to h̄; on the ideal plant
+                # MuJoCo must not fail before it (a measured margin of None with a note "passes up
+                # to" is above any bound tried)
+                mi = meas_i["margin"]
+                above = mi is not None and cert_i > mi
+                failed_at_zero = mi is None and "fails without" in meas_i.get("note", "")
+                row["consistent"] = not (above or failed_at_zero)
+                if not row["consistent"]:
+                    row["inconsistency"] = (f"certified actuation-delay margin {cert_i:.4g} s above the one "
+                                            f"measured on {ideal_name} ({_f(mi)} s)")
+            # through the Kalman filter: the same promise, checked on the plant without the play and
+            # the friction (which the certificate leaves out) but with the scenario's encoders, filter,
+            # latency and jitter (the filter's gain depends on them)
+            ka = kal["actuation"]
+            if ka is not None and ka > 0:
+                sck = sc.with_(variant={**sc.variant, "play": 0.0, "coulomb": 0.0, "stiction": 0.0, "pendulum_coulomb": 0.0})
+                meas_k = margins.measured(sck, h_max=h_max)
+                mk = meas_k["margin"]
+                row.update(measured_kalman_frictionless=mk, runs=row["runs"] + meas_k["runs"])
+                if (mk is not None and ka > mk) or (mk is None and "fails without" in meas_k.get("note", "")):
+                    row["consistent"] = False
+                    row["inconsistency"] = " ".join(x for x in (row.get("inconsistency", ""), (
+                        f"certified actuation-delay margin through the Kalman filter {ka:.4g} s above the one measured "
+                        f"without play and friction ({_f(mk)} s)")) if x)
+            ub = []
+            for play in (None, float(cfg.get("large_play", 0.05))):
+                scp = sc if play is None else sc.with_(variant={**sc.variant, "play": play})
+                u = margins.ultimate_bound(F, scp)
+                lc = margins.limit_cycle(scp, duration=float(cfg.get("limit_cycle_duration", 10.0)))
+                ub.append({"play": u["play"], "friction": u["friction"], "h": u["h"], "jitter": u["jitter"], "bound": u["bound"],
+                           "alpha": u.get("alpha"), "in_region": u.get("in_region"), "measured": lc["amplitude"],
+                           "within": None if u["bound"] is None else lc["amplitude"] <= u["bound"],
+                           "note": u.get("note", "")})
+            row["ultimate"] = ub
+            rows.append(row)
+        except Exception as e:  # noqa: BLE001
+            rows.append({"controller": ctrl, "scenario": name, "error": f"{type(e).__name__}: {e}"})
+    return rows
+
+
+def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO | None) -> dict[str, Any]:
+    from riplmi.sweeps import sweep as sw
+
+    cfg = dict(matrix.sweep or {})
+    name, base = _section_scenario(matrix, cfg)
+    spec = sw.SweepSpec(scenario=name, method=cfg.get("method", "monte-carlo"), samples=int(cfg.get("samples", 64)),
+                        seed=int(cfg.get("seed", 0)), ranges=cfg.get("ranges"), grid=cfg.get("grid"))
+    smp = sw.samples(spec, seed)
+    _progress(progress, f"validate: sweep of {len(smp)} samples")
+    try:
+        res = sw.run_batch(base, smp, nthread=jobs, progress=None)
+    except Exception as e:  # noqa: BLE001
+        return {"error": f"{type(e).__name__}: {e}", "samples": len(smp)}
+    axes = list((spec.grid if spec.method == "grid" else spec.ranges) or {})
+    frac = float(np.mean([r["passed"] for r in res]))
+    error_rows = sum(r.get("error") is not None for r in res)
+    boundary = {}
+    for ax in axes:
+        v = np.array([r[ax] for r in res])
+        ok = np.array([r["passed"] for r in res])
+        edges = np.linspace(v.min(), v.max(), 6) if v.max() > v.min() else np.array([v.min(), v.min() + 1e-12])
+        bins = [{"lo": float(a), "hi": float(b), "n": int(((v >= a) & (v <= b)).sum()),
+                 "pass_fraction": float(ok[(v >= a) & (v <= b)].mean()) if ((v >= a) & (v <= b)).any() else None}
+                for a, b in zip(edges[:-1], edges[1:])]
+        lp = float(v[ok].max()) if ok.any() else None
+        sf = float(v[~ok].min()) if (~ok).any() else None
+        # a boundary on this parameter alone exists when every pass lies below every failure (or above)
+        sp = float(v[ok].min()) if ok.any() else None
+        lf = float(v[~ok].max()) if (~ok).any() else None
+        if lp is None or sf is None:
+            kind, text = "none", "every sample passes" if sf is None else "every sample fails"
+        elif lp < sf:
+            kind, text = "below", f"passes up to {lp:.4g}, fails from {sf:.4g}: the boundary lies between"
+        elif lf < sp:
+            kind, text = "above", f"fails up to {lf:.4g}, passes from {sp:.4g}: the boundary lies between"
+        else:
+            lo, hi = max(sp, sf), min(lp, lf)
+            kind, text = "overlap", (f"no boundary on {ax} alone: passes and failures overlap on [{lo:.4g}, {hi:.4g}] "
+                                     "(the other parameters decide there)")
+        boundary[ax] = {"bins": bins, "largest_passing": lp, "smallest_failing": sf, "smallest_passing": sp,
+                        "largest_failing": lf, "kind": kind, "boundary": text}
+    figs = _sweep_plots(res, axes, d)
+    return {"scenario": name, "method": spec.method, "seed": spec.seed if seed is None else seed, "samples": len(res),
+            "pass_fraction": frac, "error_rows": error_rows, "axes": axes, "boundary": boundary, "figures": figs,
+            "results": res}
+
+
+#: the sweep parameters' units (scales are ratios to the nominal model)
+_AXIS_UNITS = {"pendulum_mass_scale": "x nominal", "arm_inertia_scale": "x nominal", "play": "rad", "coulomb": "N m",
+               "arm_damping": "N m s/rad", "pendulum_damping": "N m s/rad", "tau": "s"}
+
+
+def _margin_plots(rows: list[dict[str, Any]], d: str) -> list[str]:
+    """``margins.png``: per controller, the certified, predicted and measured margins as actuation
+    delays (s) on top of the scenario's own loop, and the ultimate bounds against the measured
+    limit cycles."""
+    from riplmi.review.plots import _pyplot, _save
+
+    plt = _pyplot()
+    rows = [m for m in rows if "error" not in m]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 0.9 + 0.75 * len(rows) + 1.2))
+    kinds = [("certified", "tab:green"), ("through the filter", "tab:olive"), ("through the Kalman filter", "tab:cyan"),
+             ("predicted", "tab:blue"), ("measured", "tab:orange"), ("measured (ideal)", "tab:red")]
+    hgt = 0.8 / len(kinds)
+    for i, m in enumerate(rows):
+        own = m.get("own_loop") or 0.0
+        cert = max((x for x in (m.get("certified_actuation"), m.get("certified_gain_actuation")) if x is not None), default=None)
+        vals = [cert, m.get("certified_filtered_actuation"), m.get("certified_kalman_actuation"),
+                None if m.get("predicted") is None else m["predicted"] - own,
+                m.get("measured"), m.get("measured_ideal")]
+        for k, ((label, colour), v) in enumerate(zip(kinds, vals)):
+            y = i + (k - (len(kinds) - 1) / 2) * hgt
+            if v is None:
+                ax.text(0, y, " none", va="center", fontsize=6, color=colour)
+            else:
+                ax.barh(y, v * 1e3, height=hgt, color=colour, label=label if i == 0 else None)
+    ax.set_yticks(range(len(rows)), [m["controller"] for m in rows])
+    # every row's bars and "none" labels inside the axes (the last row's ran into the x labels)
+    ax.set_ylim(len(rows) - 0.5, -0.5)
+    ax.axvline(0, color="k", lw=0.6)
+    ax.set_xlabel("actuation-delay margin (ms) on top of the loop's own")
+    ax.grid(True, axis="x", alpha=0.3)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for _, c in kinds]
+    ax.legend(handles, [k for k, _ in kinds], fontsize=7, loc="upper left", bbox_to_anchor=(0, -0.14), ncol=3, frameon=False)
+    ub = [(m["controller"], u) for m in rows for u in m.get("ultimate", [])]
+    for j, (c, u) in enumerate(ub):
+        if u["bound"] is not None:
+            bx.barh(j, u["bound"], height=0.35, color="tab:green" if u.get("in_region") else "tab:gray", align="edge")
+        else:
+            bx.text(0.01, j + 0.17, "no certificate", va="center", fontsize=6, transform=bx.get_yaxis_transform())
+        bx.barh(j - 0.35, u["measured"], height=0.35, color="tab:orange", align="edge")
+    bx.set_yticks(range(len(ub)), [f"{c}, play {u['play']:g}" for c, u in ub], fontsize=7)
+    bx.invert_yaxis()
+    bx.set_xscale("log")
+    bx.set_xlabel("|alpha| (rad)")
+    bx.grid(True, axis="x", alpha=0.3)
+    bx.legend([plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:green", "tab:gray", "tab:orange")],
+              ["predicted bound, inside the Lipschitz region", "predicted bound, past the region (not a proof)",
+               "measured limit cycle (second half of a run)"], fontsize=7, loc="upper left", bbox_to_anchor=(0, -0.14),
+              frameon=False)
+    fig.suptitle("delay margins and ultimate bounds", fontsize=10)
+    fig.tight_layout()
+    _save(fig, os.path.join(d, "margins.png"))
+    plt.close(fig)
+    return ["margins.png"]
+
+
+def _sweep_plots(res: list[dict[str, Any]], axes: list[str], d: str) -> list[str]:
+    from riplmi.review.plots import _pyplot, _save
+
+    plt = _pyplot()
+    figs = []
+    ok = np.array([r["passed"] for r in res])
+    pairs = [(axes[i], axes[j]) for i in range(len(axes)) for j in range(i + 1, len(axes))] or [(axes[0], None)]
+    fig, axs = plt.subplots(1, len(pairs), figsize=(4.5 * len(pairs), 4), squeeze=False)
+    for ax, (a, b) in zip(axs[0], pairs):
+        x = np.array([r[a] for r in res])
+        y = np.array([r[b] for r in res]) if b else np.zeros(len(res))
+        ax.scatter(x[ok], y[ok], c="tab:green", s=18, label="pass")
+        ax.scatter(x[~ok], y[~ok], c="tab:red", marker="x", s=24, label="fail")
+        ax.set_xlabel(f"{a} ({_AXIS_UNITS.get(a, '-')})")
+        ax.set_ylabel(f"{b} ({_AXIS_UNITS.get(b, '-')})" if b else "")
+        ax.grid(True, alpha=0.3)
+    axs[0][0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(0, -0.18), ncol=2, frameon=False)
+    fig.suptitle(f"robustness sweep: {ok.mean():.0%} of {len(res)} samples pass", fontsize=10)
+    fig.tight_layout()
+    _save(fig, os.path.join(d, "sweep_scatter.png"))
+    plt.close(fig)
+    figs.append("sweep_scatter.png")
+    return figs
+
+
+def _f(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _cell(v: Any) -> str:
+    """Text for a Markdown table cell: ``|`` escaped, line breaks as spaces (a raw ``|`` ends the
+    cell, ``|alpha| > pi/2`` would break the row)."""
+    return " ".join(str(v).split()).replace("|", "\\|")
+
+
+def _markdown(data: dict[str, Any]) -> str:
+    c = data["counts"]
+    L = ["# riplmi validation report", "",
+         f"**{'PASSED' if data['passed'] else 'FAILED'}**: {c['pass']} passed, {c['fail']} failed, "
+         f"{c['xfail']} expected failures, {c['xpass']} unexpected passes, {c['error']} errors.", "",
+         f"Matrix: `{data['matrix']}`" + (" (the built-in default)" if data.get("matrix_builtin") else "") + ". "
+         f"Versions: riplmi {data['versions']['riplmi']}, MuJoCo {data['versions']['mujoco']}, "
+         f"Rerun {data['versions']['rerun']}. The paper's model and the errors in it that the expected failures "
+         "rest on: `docs/paper.md` of the riplmi repository.", ""]
+    if data["failed"]:
+        L += ["Failed (required): " + ", ".join(f"`{n}`" for n in data["failed"]), ""]
+    L += ["## Scenarios", "", "| scenario | outcome | criteria | measured | reason |", "|---|---|---|---|---|"]
+    for r in data["scenarios"]:
+        if r["kind"] == "dde" and "expect_outcome" in r["criteria"]:
+            m = r["metrics"]
+            crit = f"outcome = {r['criteria']['expect_outcome']}"
+            meas = "-" if not m else f"outcome = {m['outcome']} ({m['test']})" + (
+                f", ultimate bound {_f(m['ultimate_bound'])}" if m.get("ultimate_bound") is not None else "")
+        else:
+            crit = ", ".join(f"{k} <= {_f(v)}" for k, v in r["criteria"].items())
+            meas = ", ".join(f"{k} = {_f(r['metrics'].get(k))}" for k in r["criteria"]) if r["metrics"] else "-"
+        why = r["reason"] + (f" (expected to fail: {r.get('expected_reason')})" if r["expect"] == "fail" else "")
+        if r.get("recording"):
+            why += f"; recording `{r['recording']}`"
+        L.append(f"| `{_cell(r['name'])}` | **{r['outcome']}** | {_cell(crit)} | {_cell(meas)} | {_cell(why)} |")
+    L += ["", "Per-scenario descriptions:", ""] + [f"- `{r['name']}`: {r['description']}" for r in data["scenarios"]]
+    if data["delay_margins"]:
+        L += ["", "## Delay margins (loop delay, s)", "",
+              "Certified: the largest bound h on the total loop delay (every time-varying h(t) in [0, h]) with a "
+              "verified Lyapunov-Krasovskii certificate: of the dd-loop design (its own), and of the gain's closed "
+              "loop by the analysis LMI (any gain; docs/loop-analysis.md); as an actuation delay, h minus the loop's "
+              "own bound (one control period, latency, measurement delay; the analysis reads the sampling jitter as the "
+              "rollout does, the angles up to the jitter late, an uncertainty beside the delay, and the dd-loop design "
+              "as a delay of the whole sample), which compares with the measured margins; negative: the sampled loop "
+              "itself is not certified. Through the filter: the same with the "
+              "filtered-difference estimator in the loop's state, at the scenario's bandwidth or, when that has none, "
+              "the fastest lower one that has (its bandwidth shown). Through the Kalman filter: the same with the "
+              "scenario's Kalman filter in the loop's state (its exact continuous-time equivalent; the model's delayed "
+              "term an interval delay), to a millisecond, and checked in MuJoCo with the filter but without the play and "
+              "the friction (the certificate leaves them out; a certified margin above the measured one fails the run). Predicted: the largest loop delay h with a negative "
+              "spectral abscissa of the linearised `rip-mujoco` delay system `x' = A x + A1 x(t - tau) + B F x(t - h)`. "
+              "Measured: bisection on the actuation delay in MuJoCo (backlash, friction, encoders, saturation) until "
+              "the scenario fails; on the ideal plant for a certified controller. A certified actuation margin above "
+              "the one measured on the ideal plant fails the run.", "",
+              "| controller | certified h (design) | certified h (analysis) | certified actuation | through the filter | "
+              "through the Kalman filter | predicted | measured | measured (ideal) | runs | note |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for m in data["delay_margins"]:
+            if "error" in m:
+                L.append(f"| {_cell(m['controller'])} | - | - | - | - | - | - | - | - | - | **error**: {_cell(m['error'])} |")
+            else:
+                note = "; ".join(x for x in (m.get("certified_note", ""), m["predicted_note"], m["measured_note"],
+                                            m.get("inconsistency", "")) if x)
+                act = max((x for x in (m.get("certified_actuation"), m.get("certified_gain_actuation")) if x is not None), default=None)
+                L.append(f"| {_cell(m['controller'])} | {_f(m.get('certified'))} | {_f(m.get('certified_gain'))} | {_f(act)} | "
+                         f"{_f(m.get('certified_filtered_actuation'))}"
+                         f"{'' if m.get('certified_filtered_bandwidth') is None else ' at ' + _f(m['certified_filtered_bandwidth']) + ' Hz'} | "
+                         f"{_f(m.get('certified_kalman_actuation'))}"
+                         f"{'' if m.get('measured_kalman_frictionless') is None else ' (measured without play and friction: ' + _f(m['measured_kalman_frictionless']) + ')'} | "
+                         f"{_f(m['predicted'])} | {_f(m['measured'])} | {_f(m.get('measured_ideal'))} | {m['runs']} | "
+                         f"{_cell(note)} |")
+        if data.get("margin_figures"):
+            L += ["", *[f"![{f}]({f})" for f in data["margin_figures"]]]
+        L += ["", "## Ultimate bounds: the friction and the play as bounded disturbances", "",
+              "The Coulomb friction (a torque up to G_p on the arm) and the gear play (the motor up to +-play from the "
+              "arm: a position error B F_theta beta of the law) enter the analysis LMI as bounded disturbances with a "
+              "decay rate alpha; the certificate at the loop's delay bound then gives an ellipsoid x^T P x <= c the "
+              "state ends in. Predicted: its extent in alpha (rad); measured: max |alpha| over the second half of a "
+              "MuJoCo run (the limit cycle). The play model leaves out the impacts at the stops, so the comparison is "
+              "reported, not required.", "",
+              "| controller | play (rad) | loop delay h | predicted bound on alpha | measured amplitude | within | in the Lipschitz region | note |",
+              "|---|---|---|---|---|---|---|---|"]
+        for m in data["delay_margins"]:
+            for u in m.get("ultimate", []):
+                jit = f" (jitter {_f(u['jitter'])})" if u.get("jitter") else ""
+                L.append(f"| {_cell(m['controller'])} | {_f(u['play'])} | {_f(u['h'])}{jit} | {_f(u['bound'])} | {_f(u['measured'])} | "
+                         f"{'-' if u['within'] is None else ('yes' if u['within'] else '**no**')} | "
+                         f"{'-' if u.get('in_region') is None else ('yes' if u['in_region'] else 'no')} | {_cell(u['note'])} |")
+    L += _swing_markdown(data.get("swingup"))
+    s = data.get("sweep")
+    if s:
+        L += ["", "## Robustness sweep", ""]
+        if "error" in s:
+            L.append(f"**error**: {s['error']}")
+        else:
+            L += [f"{s['method']} over {', '.join(s['axes'])} (seed {s['seed']}), scenario `{s['scenario']}`: "
+                  f"**{s['pass_fraction']:.0%}** of {s['samples']} samples pass."
+                  + (f" **error**: {s['error_rows']} samples could not run (see report.json)." if s.get("error_rows") else ""), "",
+                  "Boundary: where, along one parameter, the samples that pass give way to those that fail "
+                  "(if passes and failures interleave, no single value of that parameter separates them).", "",
+                  "| parameter | boundary | passing values | failing values | pass fraction by bin |",
+                  "|---|---|---|---|---|"]
+            for ax, b in s["boundary"].items():
+                bins = "; ".join(f"[{x['lo']:.3g}, {x['hi']:.3g}]: {_f(x['pass_fraction'])}" for x in b["bins"])
+                rng = lambda a, z: "-" if a is None else f"{a:.4g} to {z:.4g}"  # noqa: E731
+                L.append(f"| {_cell(ax)} | {_cell(b['boundary'])} | {rng(b['smallest_passing'], b['largest_passing'])} | "
+                         f"{rng(b['smallest_failing'], b['largest_failing'])} | {_cell(bins)} |")
+            L += [""] + [f"![{f}]({f})" for f in s["figures"]]
+    L.append("")
+    return "\n".join(L)
+
+
+def _swing_markdown(sw: dict[str, Any] | None) -> list[str]:
+    if sw is None:
+        return []
+    L = ["", "## Swing-up, catch, balance", ""]
+    if "error" in sw:
+        return L + [f"**error**: {_cell(sw['error'])}"]
+    rs = sw["random_starts"]
+    L += [f"Scenario `{sw['scenario']}` from {rs['samples']} random hanging starts (seed {rs['seed']}: "
+          "alpha = pi + U[-0.3, 0.3], the rates and the arm U[-1, 1]): "
+          f"**{rs['success_fraction']:.0%}** swing up, catch and balance with the scenario's criteria. "
+          f"The catch: x^T P x <= {sw['catch_level']:.3g} ({sw['region_source']}); the certified level (the largest "
+          f"ellipsoid inside the region where the Lipschitz bound was verified) is {sw['certified_level']:.3g}, so the "
+          f"catch is {'certified for the state' if sw['certified'] else '**not certified**: it uses a level found by rollouts'}.",
+          "", "| start x(0) | passed | catch time (s) |", "|---|---|---|"]
+    for r in rs["runs"]:
+        L.append(f"| {', '.join(f'{v:.3g}' for v in r['x0'])} | {r['passed']} | {_f(r['catch_time'])} |")
+    if sw.get("levels"):
+        lv = sw["levels"]
+        L += ["", f"Catching region by rollouts ({lv['duration']:g} s balance runs of `{lv['scenario']}` from states on "
+              "each level set x^T P x = level):", "", "| level | samples | pass fraction |", "|---|---|---|"]
+        for row in lv["levels"]:
+            L.append(f"| {row['level']:.3g}{' (certified)' if abs(row['level'] - lv['certified_level']) < 1e-12 else ''} | "
+                     f"{row['samples']} | {row['pass_fraction']:.0%} |")
+    return L
+
+
+def _junit(data: dict[str, Any], path: str) -> None:
+    rs = data["scenarios"]
+    margins = data.get("delay_margins") or []
+    sweep = data.get("sweep")
+    sweep_error = sweep is not None and ("error" in sweep or bool(sweep.get("error_rows")))
+    suite = ET.Element("testsuite", name="riplmi.suite.validate",
+                       tests=str(len(rs) + len(margins) + (sweep is not None) + (data.get("swingup") is not None)),
+                       failures=str(sum(r["outcome"] == "fail" for r in rs)),
+                       errors=str(sum(r["outcome"] == "error" for r in rs) + sum("error" in m for m in margins)
+                                  + sweep_error + ("error" in (data.get("swingup") or {}))),
+                       skipped=str(sum(r["outcome"] == "xfail" for r in rs)))
+    for r in rs:
+        tc = ET.SubElement(suite, "testcase", classname="riplmi.suite.validate", name=r["name"],
+                           time=f"{r['metrics'].get('wall_time_s', 0.0) if r['metrics'] else 0.0:.3f}")
+        if r["outcome"] == "fail":
+            ET.SubElement(tc, "failure", message=r["reason"]).text = json.dumps(jsonable(r["metrics"]), default=str)
+        elif r["outcome"] == "error":
+            ET.SubElement(tc, "error", message=r["reason"]).text = r.get("traceback", "")
+        elif r["outcome"] == "xfail":
+            ET.SubElement(tc, "skipped", message=f"expected failure: {r.get('expected_reason', '')}: {r['reason']}")
+        elif r["outcome"] == "xpass":
+            ET.SubElement(tc, "system-out").text = f"unexpected pass (expected to fail: {r.get('expected_reason', '')})"
+    # the delay margins and the sweep are test cases too: their errors show in CI
+    for m in margins:
+        tc = ET.SubElement(suite, "testcase", classname="riplmi.suite.validate.margins", name=f"margins/{m['controller']}",
+                           time="0.000")
+        if "error" in m:
+            ET.SubElement(tc, "error", message=m["error"])
+        else:
+            ET.SubElement(tc, "system-out").text = (f"predicted {m['predicted']} s, measured {m['measured']} s "
+                                                    f"({m['runs']} runs)")
+    sw = data.get("swingup")
+    if sw is not None:
+        tc = ET.SubElement(suite, "testcase", classname="riplmi.suite.validate.swingup", name="swingup", time="0.000")
+        if "error" in sw:
+            ET.SubElement(tc, "error", message=sw["error"])
+        else:
+            ET.SubElement(tc, "system-out").text = (f"{sw['random_starts']['success_fraction']:.0%} of "
+                                                    f"{sw['random_starts']['samples']} random hanging starts balanced")
+    if sweep is not None:
+        tc = ET.SubElement(suite, "testcase", classname="riplmi.suite.validate.sweep", name="sweep", time="0.000")
+        if "error" in sweep:
+            ET.SubElement(tc, "error", message=sweep["error"])
+        elif sweep.get("error_rows"):
+            first = next(r["error"] for r in sweep["results"] if r.get("error") is not None)
+            ET.SubElement(tc, "error", message=f"{sweep['error_rows']} of {sweep['samples']} samples could not run: {first}")
+        else:
+            ET.SubElement(tc, "system-out").text = f"{sweep['pass_fraction']:.0%} of {sweep['samples']} samples pass"
+    root = ET.Element("testsuites", name="riplmi")
+    root.append(suite)
+    ET.indent(root)
+    ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
+
+
+def plan_from_matrix(path: str | None = None, **overrides: Any) -> "sweep_run.Plan":
+    """The sweep of a matrix file's ``[sweep]`` section (the built-in matrix by default), on the
+    matrix's own scenario of that name or a built-in one."""
+    from riplmi.sweeps import sweep_run
+
+    m = load_matrix(path or DEFAULT_MATRIX)
+    if m.sweep is None:
+        raise RiplmiError(f"--matrix: {m.path} has no [sweep] section")
+    name, base = _section_scenario(m, {"scenario": m.sweep.get("scenario", "balance")})
+    try:
+        return sweep_run.plan_of_table(m.sweep, base, m.path, **overrides)
+    except RiplmiError as e:
+        raise RiplmiError(f"{m.path}: sweep.{e}" if not str(e).startswith("--") else str(e)) from None
