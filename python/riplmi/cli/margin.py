@@ -1,0 +1,131 @@
+"""``riplmi margin``: the certified loop-delay margin of a gain, or of a scenario's own sampled loop."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from riplmi.review.report import jsonable
+from riplmi.cli._common import UsageError, system_of
+
+
+def margin(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi margin``: the certified loop-delay margin of a gain (the analysis LMI,
+    docs/loop-analysis.md) beside the spectral one; exit 0 when a loop delay is certified, 1 when
+    none is, 2 bad input."""
+    import riplmi._native as _native
+    from riplmi.design import controller
+
+    if args.scenario is not None:
+        return _margin_of_scenario(args, out)
+    sys_ = system_of(args)
+    loop_delay = args.design_loop_delay
+    try:
+        gain = controller.resolve(args.controller, sys_, loop_delay=loop_delay)
+    except controller.NoController as e:
+        print(f"riplmi margin: {e}", file=sys.stderr)
+        return 1
+    F = np.ascontiguousarray(np.atleast_2d(gain.F), dtype=float)
+    filt, jitter = None, None
+    positions = args.positions if args.positions is not None else [0, 2]
+    fits = all(0 <= i < sys_.nstates - 1 for i in positions)
+    if (args.filtered is not None or args.positions is not None) and not fits:
+        raise UsageError(f"--positions: each index must have a rate after it (0 to {sys_.nstates - 2})")
+    if args.positions is None and fits:
+        # the default only where those states are positions, each the integral of the next
+        A = np.asarray(sys_.A)
+        fits = all(np.array_equal(A[i], np.eye(sys_.nstates)[i + 1]) for i in positions)
+    if args.filtered is not None:
+        filt = (positions, args.filtered, args.period, args.jitter, 0.0, args.latency)
+    elif fits:
+        # the positions read up to the jitter late, the rates exact (as the rollout reads them)
+        jitter = (positions, args.jitter)
+    res = json.loads(_native.loop_margin(sys_, F, jitter=jitter, filtered=filt, upper=args.upper))
+    # without positions to read late, the jitter is a delay of the whole sample
+    own = args.period + args.latency + (0.0 if jitter is not None else args.jitter)
+    spectral = None
+    if filt is None:
+        # the spectral edge of the same linear loop (constant delays), in steps of upper / 200
+        h, step = 0.0, max(args.upper / 200, 1e-4)
+        while h <= args.upper and _native.loop_abscissa(sys_, F, h) < 0:
+            h += step
+        spectral = None if h == 0.0 else round(h - step, 6)
+    report = {"system": sys_.name, "controller": gain.source, "F": F.ravel().tolist(), "kind": res["kind"],
+              "certified": res["margin"], "own_loop": own if filt is None else None,
+              "jitter": args.jitter, "jitter_model": ("angles" if jitter is not None or filt is not None else "delay"),
+              "positions": positions if (jitter is not None or filt is not None) else None,
+              "spectral": spectral, "relative_margin": res["relative_margin"]}
+    if args.json:
+        out.write(json.dumps(report) + "\n")
+    else:
+        jit = (f" with the positions {','.join(map(str, positions))} read up to {args.jitter * 1e6:g} us late"
+               if jitter is not None and args.jitter > 0 else "")
+        what = (f"the loop delay h of u = F x(t - h), 0 <= h(t) <= h{jit}" if filt is None else
+                f"the extra output delay through the {args.filtered:g} Hz filtered estimator "
+                f"({args.period * 1e3:g} ms period, {args.latency * 1e3:g} ms latency, {args.jitter * 1e6:g} us jitter)")
+        out.write(f"{sys_.name}, controller {gain.source}: certified {what}: "
+                  f"{'none' if res['margin'] is None else format(res['margin'], '.4g') + ' s'}\n")
+        if filt is None and res["margin"] is not None:
+            verdict = "covers" if res["margin"] >= own else "does NOT cover"
+            out.write(f"  a {1 / args.period:g} Hz loop with {args.latency * 1e3:g} ms latency and {args.jitter * 1e6:g} us jitter "
+                      f"has h <= {own:.4g} s{'' if jitter is not None else ' (the jitter a delay)'}: the certificate {verdict} it\n")
+        if spectral is not None:
+            out.write(f"  spectral (constant delay, linear part): stable up to about {spectral:.4g} s\n")
+    return 0 if res["margin"] is not None else 1
+
+def _margin_of_scenario(args: argparse.Namespace, out) -> int:
+    """``riplmi margin --scenario NAME``: the certificates of a scenario's own sampled loop, with
+    the true state and through its estimator; exit 0 when the loop through its estimator is
+    covered (with the true state for ``ideal``), 1 when not."""
+    from riplmi.loop import closed_loop
+    from riplmi.suite import margins
+    from riplmi.rig import scenarios
+    from riplmi.rig.scenarios import loop_delay_bound
+
+    sc = scenarios.get(args.scenario)
+    F, *_ = closed_loop.resolve_gain(sc, sc.tau)
+    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    own = loop_delay_bound(sc, jitter=False)
+    state = margins.certified_gain(F, sc)
+    rep: dict = {"scenario": sc.name, "controller": sc.controller, "F": F.ravel().tolist(), "estimator": sc.estimator,
+                 "own_loop": own, "state": {"certified": state["loop"], "covered": state["loop"] is not None and state["loop"] >= own}}
+    if sc.estimator in ("kalman", "filtered"):
+        if sys.stderr.isatty() and not args.json:
+            print(f"riplmi margin: certifying the loop through its {sc.estimator} estimator "
+                  "(an LMI of side up to 80 per probe, seconds each)", file=sys.stderr)
+        through = margins.certified_gain(F, sc, estimator=sc.estimator)
+        # the scenario's own loop, actuation delay included: covered when the certified extra
+        # output delay reaches it (the search is monotone) or, for the Kalman filter, by one solve
+        if sc.estimator == "kalman":
+            covered = bool(margins.kalman_covers(F, sc)["certified"])
+        else:
+            covered = (through["actuation"] is not None and through["actuation"] >= sc.actuation_delay
+                       and through.get("bandwidth") == sc.estimator_bandwidth)
+        rep["through_estimator"] = {"certified_actuation": through["actuation"], "covered": covered,
+                                    "note": through.get("note", "")}
+        ok = covered
+    else:
+        ok = rep["state"]["covered"]
+        if sc.estimator != "ideal":
+            rep["through_estimator"] = {"certified_actuation": None, "covered": None,
+                                        "note": f"the {sc.estimator} estimator is not a linear filter of the loop's state"}
+    if args.json:
+        out.write(json.dumps(jsonable(rep), allow_nan=False) + "\n")
+        return 0 if ok else 1
+    fmt = lambda v: "none" if v is None else f"{v * 1e3:.3g} ms"  # noqa: E731
+    out.write(f"scenario {sc.name}, controller {sc.controller}: this loop has h <= {own * 1e3:.3g} ms "
+              f"({scenarios.chain_text(sc)}, actuation delay {sc.actuation_delay * 1e3:g} ms)\n"
+              f"  with the true state: u = F x(t - h) certified for h <= {fmt(state['loop'])}: "
+              f"{'covered' if rep['state']['covered'] else 'NOT covered'}\n")
+    if "through_estimator" in rep:
+        t = rep["through_estimator"]
+        if t["covered"] is None:
+            out.write(f"  through the estimator: {t['note']}\n")
+        else:
+            out.write(f"  through its {sc.estimator} estimator: extra actuation delay certified {fmt(t['certified_actuation'])} "
+                      f"on top of the loop without it; this loop: {'covered' if t['covered'] else 'NOT covered'}"
+                      f"{'' if not t['note'] else ' (' + t['note'] + ')'}\n")
+    return 0 if ok else 1

@@ -1,0 +1,97 @@
+"""``riplmi run`` and ``riplmi scenarios``: a closed-loop scenario of the MuJoCo pendulum."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from riplmi._native import RiplmiError
+from riplmi.review.report import jsonable
+from riplmi.cli._common import UsageError, fmt_vec
+
+
+def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi run``: a closed-loop scenario of the MuJoCo pendulum; exit 0 when it passed."""
+    from riplmi.loop import closed_loop
+    from riplmi.review.recording import RipStream
+    from riplmi.rig import scenarios
+
+    if args.spawn and args.connect is not None:
+        raise UsageError("--spawn and --connect exclude each other")
+    if args.connect is not None and not args.connect.strip():
+        raise UsageError("--connect: must not be empty (host:port or a rerun+http URL)")
+    if args.gain is not None and not args.gain:
+        raise UsageError("--gain: must not be empty")
+    for name in ("tau", "measurement_delay", "actuation_delay"):
+        v = getattr(args, name)
+        if v is not None and v < 0:
+            raise UsageError(f"--{name.replace('_', '-')}: must be >= 0, got {v}")
+    progress = sys.stderr if (sys.stderr.isatty() and not args.json) else None
+    chain = {k: getattr(args, k) for k in ("control_rate", "estimator", "estimator_bandwidth", "latency", "jitter",
+                                           "sensor_noise", "seed", "timestep") if getattr(args, k) is not None}
+    r = closed_loop.run(args.scenario, tau=args.tau, measurement_delay=args.measurement_delay,
+                        actuation_delay=args.actuation_delay, duration=args.duration, save=args.save,
+                        spawn=args.spawn, connect=args.connect, gain_file=args.gain, progress=progress,
+                        recorder=RipStream, **chain)
+    if args.json:
+        out.write(json.dumps(jsonable(r.to_dict()), allow_nan=False) + "\n")
+    else:
+        m = r.metrics
+        st = "never" if m["settling_time"] is None else f"{m['settling_time']:.3g} s"
+        out.write(
+            f"scenario {r.scenario.name}: {'PASSED' if r.passed else 'FAILED'} ({r.reason})\n"
+            f"  {r.scenario.description}\n"
+            f"  controller {r.gain.get('source')} F = {fmt_vec(np.ravel(r.gain.get('F')).tolist())}\n"
+            f"  settling {st}, max |alpha| {m['max_abs_alpha']:.4g} rad, max |theta| {m['max_abs_theta']:.4g} rad, "
+            f"ISE {m['ise']:.4g}, effort {m['control_effort']:.4g}, peak |u| {m['peak_abs_u']:.4g}\n"
+            f"  final state {fmt_vec(m['final_state'])} at t = {m['t_final']:.4g} s\n"
+            f"  control after {m['transient']:g} s: saturated {100 * m['saturated_fraction']:.3g}% of the time, "
+            f"total variation {m['u_tv_per_s']:.4g}/s, RMS {m['u_rms']:.4g}, chatter (RMS above ~10 Hz) {m['u_hf_rms']:.4g}\n"
+            f"  loop: {scenarios.chain_text(r.scenario)}\n"
+            f"  {_loop_certificate_line(r)}\n"
+        )
+        if args.save:
+            out.write(f"  recording: {args.save} (open with: .venv/bin/rerun {args.save})\n")
+    return 0 if r.passed else 1
+
+def _loop_certificate_line(r) -> str:
+    """What the analysis LMI certifies of the run's sampled loop (its gain, the loop's delay
+    bound): a verdict from MuJoCo is not a proof, and a design's certificate for ``u = F x(t)``
+    does not cover the sampled loop by itself."""
+    from riplmi.suite import margins
+    from riplmi.rig.scenarios import loop_delay_bound
+
+    try:
+        c = margins.certified_gain(np.asarray(r.gain.get("F"), dtype=float), r.scenario)
+    except RiplmiError as e:
+        return f"certificate of the loop: none ({e})"
+    own = loop_delay_bound(r.scenario, jitter=False)
+    if c["loop"] is None:
+        return "certificate of the loop: none for this gain (the analysis LMI finds none even at h = 0)"
+    covers = c["loop"] >= own
+    jit = f" with the angles up to {r.scenario.jitter * 1e6:g} us late" if r.scenario.jitter > 0 else ""
+    line = (f"certificate of the loop: u = F x(t - h) certified{jit} for h <= {c['loop'] * 1e3:.3g} ms; this loop has "
+            f"h <= {own * 1e3:.3g} ms: {'covered' if covers else 'NOT covered'}")
+    if r.scenario.estimator == "kalman":
+        if sys.stderr.isatty():
+            print("riplmi run: certifying the loop through its Kalman filter (one LMI, a few seconds)", file=sys.stderr)
+        try:
+            k = margins.kalman_covers(np.asarray(r.gain.get("F"), dtype=float), r.scenario)
+            line += f"; through its Kalman filter: {'covered' if k['certified'] else 'NOT covered'}"
+        except RiplmiError as e:
+            line += f"; through its Kalman filter: no certificate ({e})"
+    elif r.scenario.estimator != "ideal":
+        line += f"; the {r.scenario.estimator} estimator is not in it"
+    return line
+
+def list_scenarios(args: argparse.Namespace, out=sys.stdout) -> int:
+    """``riplmi scenarios``: the built-in scenarios."""
+    from riplmi.rig import scenarios
+
+    for name, s in scenarios.load().items():
+        exp = "" if s.expect == "pass" else f"  [expected to fail: {s.reason}]"
+        out.write(f"{name:<20} {s.description}{exp}\n")
+    return 0
