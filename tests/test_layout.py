@@ -59,3 +59,21 @@ def test_every_module_belongs_to_a_stage():
     loose = [name for name, _ in _modules()
              if name.count(".") == 1 and name.split(".")[1] not in stages | {"__main__", "pytest_plugin"}]
     assert not loose, f"modules outside the stages: {loose}"
+
+
+@pytest.mark.parametrize("old, new", [("controller", "riplmi.design.controller"), ("simulation", "riplmi.loop.simulation"),
+                                      ("plant", "riplmi.rig.plant"), ("recording", "riplmi.review.recording"),
+                                      ("swingup", "riplmi.loop.swingup"), ("dataset", "riplmi.sweeps.dataset")])
+def test_an_old_import_path_gives_the_moved_module_with_a_deprecation_warning(old, new):
+    """The paths earlier documentation used (``from riplmi.simulation import simulate``,
+    ``riplmi.plant.load_rip``) still work, and say where the module is now."""
+    import importlib
+    import warnings
+
+    moved = importlib.import_module(new)
+    sys.modules.pop(f"riplmi.{old}", None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert importlib.import_module(f"riplmi.{old}") is moved
+        assert getattr(riplmi, old) is moved
+    assert any(issubclass(w.category, DeprecationWarning) and new in str(w.message) for w in caught)
