@@ -15,11 +15,13 @@ from riplmi._native import RiplmiError
 class UsageError(RiplmiError):
     """Bad command-line input."""
 
+
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage block), exit code 2."""
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
 
 def finite(name: str, kind: type = float, positive: bool = False, nonneg: bool = False):
     def parse(text: str) -> Any:
@@ -37,8 +39,10 @@ def finite(name: str, kind: type = float, positive: bool = False, nonneg: bool =
 
     return parse
 
+
 def given_options(args: argparse.Namespace) -> dict[str, Any]:
     return {k: getattr(args, k) for k in ("uncertainty_scale", "lipschitz", "tau") if getattr(args, k, None) is not None}
+
 
 def check_options_used(args: argparse.Namespace, *specs: str | None) -> None:
     """An option (``--lipschitz``, ``--uncertainty-scale``) given to systems none of which uses it
@@ -49,6 +53,7 @@ def check_options_used(args: argparse.Namespace, *specs: str | None) -> None:
             users = [n for n, o in systems.OPTIONS.items() if k in o]
             raise UsageError(f"--{k.replace('_', '-')}: not used by {names} (only by {', '.join(users)})")
 
+
 def system_of(args: argparse.Namespace, spec: str | None = None, *, also: tuple[str | None, ...] = ()):
     """The system ``spec`` (default ``--system``) with the options it uses; an option used by
     neither it nor the systems in ``also`` is an error."""
@@ -56,20 +61,25 @@ def system_of(args: argparse.Namespace, spec: str | None = None, *, also: tuple[
     check_options_used(args, spec, *also)
     return systems.resolve(spec, **{k: v for k, v in given_options(args).items() if systems.uses(spec, k)})
 
+
 def fmt_matrix(M: np.ndarray | None) -> str:
     if M is None:
         return "  (none)"
     return "\n".join("  [" + "  ".join(f"{v:11.5g}" for v in row) + " ]" for row in np.atleast_2d(M))
 
+
 def fmt(v: Any, spec: str = ".4g") -> str:
     """A figure for the text output; ``-`` where there is none (a non-finite value is null)."""
     return "-" if v is None else format(v, spec)
 
+
 def fmt_vec(v: list[float | None]) -> str:
     return "[" + ", ".join("free" if x is None else f"{x:.4g}" for x in v) + "]"
 
+
 def fmt_box(h: list[float | None]) -> str:
     return " x ".join("free" if x is None or not math.isfinite(x) else f"[-{x:.4g}, {x:.4g}]" for x in h)
+
 
 def index_list(text: str) -> list[int]:
     try:
@@ -79,6 +89,7 @@ def index_list(text: str) -> list[int]:
     if not v or any(i < 0 for i in v) or len(set(v)) != len(v):
         raise argparse.ArgumentTypeError(f"expected distinct indices >= 0, got {text!r}")
     return v
+
 
 def x0_list(text: str) -> list[float]:
     try:

@@ -83,15 +83,18 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
         out.write("\n".join(lines) + "\n")
     return 0 if result.feasible else 1
 
+
 def loop_delay_arg(text: str) -> float | str:
     if text == "max":
         return "max"
     return finite("--loop-delay", nonneg=True)(text)
 
+
 def system_show(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi system show NAME``: the system as a TOML system file."""
     out.write(system_of(args).to_toml())
     return 0
+
 
 def system_check(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi system check NAME|FILE``: the numerical Lipschitz check; 1 when L is no bound."""

@@ -76,6 +76,7 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
             out.write(f"  spectral (constant delay, linear part): stable up to about {spectral:.4g} s\n")
     return 0 if res["margin"] is not None else 1
 
+
 def _margin_of_scenario(args: argparse.Namespace, out) -> int:
     """``riplmi margin --scenario NAME``: the certificates of a scenario's own sampled loop, with
     the true state and through its estimator; exit 0 when the loop through its estimator is

@@ -27,6 +27,7 @@ def plant_linearize(args: argparse.Namespace, out=sys.stdout) -> int:
     out.write("how (12) differs:\n" + "\n".join(f"  - {d}" for d in c["differences"]) + "\n")
     return 0
 
+
 def parse_variant(items: list[str]) -> dict[str, Any]:
     """``KEY=VALUE`` strings to RipVariant keyword arguments (types from the dataclass)."""
     from dataclasses import fields
@@ -55,6 +56,7 @@ def parse_variant(items: list[str]) -> dict[str, Any]:
         if t == "float" and not math.isfinite(out[key]):
             raise UsageError(f"--variant: {key}: must be finite, got {value!r}")
     return out
+
 
 def plant_check(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi plant check``: compile a variant and run it 1 s under random control."""

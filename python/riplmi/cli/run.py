@@ -57,6 +57,7 @@ def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:
             out.write(f"  recording: {args.save} (open with: .venv/bin/rerun {args.save})\n")
     return 0 if r.passed else 1
 
+
 def _loop_certificate_line(r) -> str:
     """What the analysis LMI certifies of the run's sampled loop (its gain, the loop's delay
     bound): a verdict from MuJoCo is not a proof, and a design's certificate for ``u = F x(t)``
@@ -86,6 +87,7 @@ def _loop_certificate_line(r) -> str:
     elif r.scenario.estimator != "ideal":
         line += f"; the {r.scenario.estimator} estimator is not in it"
     return line
+
 
 def list_scenarios(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi scenarios``: the built-in scenarios."""

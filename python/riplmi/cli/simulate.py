@@ -68,6 +68,7 @@ def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
                       f"chatter (RMS above ~10 Hz) {g(m['u_hf_rms'])}\n")
     return 0 if m["outcome"] == "converged" else 1
 
+
 def reproduce(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi reproduce --out DIR``: the paper's examples, figures, recordings and report."""
     from riplmi._util import outdir

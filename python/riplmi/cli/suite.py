@@ -32,6 +32,7 @@ def validate(args: argparse.Namespace, out=sys.stdout) -> int:
             out.write(f"  {r['outcome']:<6} {r['name']}: {r['reason']}\n")
     return 0 if data["passed"] else 1
 
+
 def sweep_cmd(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi sweep``: a robustness sweep in chunks on an engine, rows in a Parquet dataset,
     maps in OUT/report; exit 0 when every sample ran (passing or not), 1 when a chunk failed on
