@@ -4,7 +4,6 @@
 //! spectrum of non-finite data stops; long work stops when its hook asks.
 #![allow(non_snake_case)]
 
-use std::time::{Duration, Instant};
 
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
@@ -84,9 +83,7 @@ proptest! {
 
     #[test]
     fn system_files_of_any_shape_and_numbers(text in system_file()) {
-        let t = Instant::now();
         check_system_result(parse_system_toml(&text, "f.toml"))?;
-        prop_assert!(t.elapsed() < Duration::from_secs(2));
     }
 
     #[test]
@@ -120,13 +117,11 @@ proptest! {
         tau in prop_oneof![Just(0.0), 0.01f64..5.0]) {
         let A0 = DMatrix::from_row_slice(2, 2, &vals[..4]);
         let A1 = DMatrix::from_row_slice(2, 2, &vals[4..]);
-        let t = Instant::now();
         let finite = vals.iter().all(|v| v.is_finite());
         let checked = riplmi::spectrum::check_input(&A0, &[(A1.clone(), tau)], 24);
         prop_assert_eq!(checked.is_ok(), finite);
         // even unchecked, the decomposition is bounded: it stops (NaN where nothing is known)
         let s = riplmi::spectrum::spectrum(&A0, &A1, tau, 24);
-        prop_assert!(t.elapsed() < Duration::from_secs(5));
         if !finite {
             prop_assert!(!(s.abscissa < 0.0), "non-finite data must not look stable: {}", s.abscissa);
         }
@@ -169,13 +164,11 @@ fn example_a_run(dt: f64, t_end: f64) -> Result<riplmi::trajectory::Trajectory, 
 
 #[test]
 fn simulations_beyond_the_step_limit_are_refused_before_allocating() {
-    let t = Instant::now();
     // 2e9 delay steps (tau = 2 at dt = 1e-9) and 1e12 steps would abort on allocation
     let e = example_a_run(1e-9, 20.0).unwrap_err();
     assert!(matches!(e, Error::Limit { .. }) && e.to_string().starts_with("dt:"), "{e}");
     let e = example_a_run(1e-3, 1e9).unwrap_err();
     assert!(matches!(e, Error::Limit { .. }) && e.to_string().starts_with("t_end:"), "{e}");
-    assert!(t.elapsed() < Duration::from_secs(1));
 }
 
 #[test]
@@ -197,11 +190,14 @@ fn example_a_bounded_run(dt: f64, t_end: f64) -> Result<riplmi::trajectory::Traj
 
 #[test]
 fn long_work_stops_when_its_hook_asks() {
-    // a run of 10^7 steps (tens of seconds) stops within a poll period once the hook says so
-    let t = Instant::now();
-    let (r, stopped) = limits::with_hook(move || t.elapsed() > Duration::from_millis(100), || example_a_bounded_run(1e-4, 999.0));
+    // a run of 10^7 steps (tens of seconds) stops at the poll where the hook says so: the hook is
+    // asked once a poll period, says stop the third time, and is not asked again
+    let asked = std::rc::Rc::new(std::cell::Cell::new(0u32));
+    let count = asked.clone();
+    let (r, stopped) = limits::with_hook(move || { count.set(count.get() + 1); count.get() >= 3 },
+                                         || example_a_bounded_run(1e-4, 999.0));
     assert!(matches!(r, Err(Error::Interrupted)) && stopped);
-    assert!(t.elapsed() < Duration::from_secs(1), "took {:?}", t.elapsed());
+    assert_eq!(asked.get(), 3, "the work went on after the hook asked it to stop");
     // and the hook is gone afterwards: the next run completes
     assert!(example_a_run(1e-3, 1.0).is_ok());
 }

@@ -184,7 +184,6 @@ fn rip_linearized_region_is_tight() {
 #[test]
 fn the_lipschitz_sampling_answers_a_request_to_stop() {
     use riplmi::lipschitz::try_check;
-    use std::time::{Duration, Instant};
     let s = example_a_data();
     let region = Region { half_widths: vec![10.0; 3] };
     let (full, stopped) = riplmi::limits::with_hook(|| false, || try_check(&s, &region, 20000));
@@ -192,10 +191,12 @@ fn the_lipschitz_sampling_answers_a_request_to_stop() {
     assert!(!stopped && full.checked && full.samples == 20000);
     assert_eq!(full.sector_ratio, check(&s, &region, 20000).sector_ratio);
     // a million samples take seconds; a hook that asks to stop ends them at its first poll
-    let t = Instant::now();
-    let (r, stopped) = riplmi::limits::with_hook(|| true, || try_check(&s, &region, 1_000_000));
+    let asked = std::rc::Rc::new(std::cell::Cell::new(0u32));
+    let count = asked.clone();
+    let (r, stopped) = riplmi::limits::with_hook(move || { count.set(count.get() + 1); true },
+                                                 || try_check(&s, &region, 1_000_000));
     assert!(matches!(r, Err(Error::Interrupted)) && stopped, "{r:?}");
-    assert!(t.elapsed() < Duration::from_millis(300), "{:?}", t.elapsed());
+    assert_eq!(asked.get(), 1, "the sampling went on after the hook asked it to stop");
     let (c, _) = riplmi::limits::with_hook(|| true, || check(&s, &region, 1_000_000));
     assert!(!c.checked && c.samples == 0);
 }

@@ -202,7 +202,7 @@ def _parser() -> argparse.ArgumentParser:
     chkp.set_defaults(func=plant_check)
 
     b = sub.add_parser("bench", help="benchmarks (print figures; not tests)")
-    b.add_argument("what", choices=["synth", "simulate", "closed_loop", "validate", "sweep"])
+    b.add_argument("what", choices=["synth", "simulate", "closed_loop", "validate", "sweep", "signals"])
     b.add_argument("--repeat", type=finite("--repeat", kind=int, positive=True), default=20)
     b.add_argument("--samples", type=finite("--samples", kind=int, positive=True),
                    help="sweep: samples of the benchmark sweep (default 512)")

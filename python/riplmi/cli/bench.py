@@ -333,6 +333,57 @@ def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
     return 0
 
 
+#: long work for ``bench signals``: (setup, work), each seconds to minutes uninterrupted
+SIGNAL_WORK = {
+    "spectrum (eigenvalue step of side 1200)": (
+        "import numpy as np\nA = np.random.default_rng(0).standard_normal((48, 48))",
+        "_native.spectral_abscissa(A, 0.1 * A, 1.0, nodes=24)"),
+    "Lipschitz sampling (10^7 samples)": (
+        "s = _native.System.builtin('example-a')", "s.lipschitz_check(samples=10**7)"),
+    "two rollouts of 300 s on two threads": (
+        "from riplmi.loop import engine\nfrom riplmi.rig import scenarios\n"
+        "rs = [engine.rollout(engine.prepare(scenarios.get('balance').with_(duration=300.0))) for _ in range(2)]",
+        "_native.run_rollouts(rs, 2)"),
+}
+
+
+def signals(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
+    """``riplmi bench signals``: how soon long native work answers Ctrl-C (the README promises
+    within a second): a child process starts the work, is sent SIGINT half a second in, and the
+    time from the signal to its exit is measured (``repeat`` times each; median and worst). The
+    tests check that the work stops; this prints how fast."""
+    import os
+    import signal
+    import subprocess
+
+    env = {**os.environ, "RIPLMI_MAX_SPECTRUM_SIDE": "1300", "RIPLMI_MAX_LIPSCHITZ_SAMPLES": "10000000",
+           "PYTHONWARNINGS": "ignore"}
+    out.write(f"time from SIGINT to exit (median and worst of {repeat}; load {os.getloadavg()[0]:.2f})\n")
+    worst_all = 0.0
+    for label, (setup, work) in SIGNAL_WORK.items():
+        code = f"import riplmi._native as _native\n{setup}\nprint('ready', flush=True)\n{work}\nprint('finished')\n"
+        waits = []
+        for _ in range(repeat):
+            p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                 text=True, env=env)
+            if p.stdout.readline().strip() != "ready":
+                p.kill()
+                out.write(f"  {label}: the child did not start\n")
+                return 1
+            time.sleep(0.5)
+            t0 = time.perf_counter()
+            p.send_signal(signal.SIGINT)
+            rest = p.communicate(timeout=600)[0]
+            waits.append(time.perf_counter() - t0)
+            if "finished" in rest:
+                out.write(f"  {label}: finished instead of stopping\n")
+                return 1
+        worst_all = max(worst_all, max(waits))
+        out.write(f"  {label:42s} {1e3 * statistics.median(waits):7.0f} ms  (worst {1e3 * max(waits):.0f} ms)\n")
+    out.write(f"worst {1e3 * worst_all:.0f} ms ({'within' if worst_all <= 1.0 else 'BEYOND'} the second promised)\n")
+    return 0
+
+
 def sweep(*, samples: int = 512, out: TextIO = sys.stdout, duration: float = 0.5, chunk: int = 64) -> int:
     """``riplmi bench sweep``: the same Sobol sweep (``samples`` rollouts of ``duration`` s over
     pendulum mass and gear play) on the local engine and on a local Ray cluster of as many CPUs

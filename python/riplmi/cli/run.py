@@ -51,10 +51,11 @@ def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:
             f"  control after {m['transient']:g} s: saturated {100 * m['saturated_fraction']:.3g}% of the time, "
             f"total variation {m['u_tv_per_s']:.4g}/s, RMS {m['u_rms']:.4g}, chatter (RMS above ~10 Hz) {m['u_hf_rms']:.4g}\n"
             f"  loop: {scenarios.chain_text(r.scenario)}\n"
-            f"  {_loop_certificate_line(r)}\n"
         )
         if args.save:
             out.write(f"  recording: {args.save} (open with: .venv/bin/rerun {args.save})\n")
+        out.flush()  # the verdict does not wait for the proof
+        out.write(f"  {_loop_certificate_line(r)}\n")
     return 0 if r.passed else 1
 
 
