@@ -1,5 +1,6 @@
-# The two commands of the README; both run the set-up first (scripts/setup.sh).
-.PHONY: run test setup bench
+# The two commands of the README (run, test), the docs site and the benchmarks; every target runs
+# the set-up first (scripts/setup.sh).
+.PHONY: run test docs setup bench
 
 setup:
 	@scripts/setup.sh
@@ -9,10 +10,15 @@ run: setup
 	@mkdir -p out
 	.venv/bin/riplmi run --save out/balance.rrd
 
-# the whole test suite: cargo tests, the maturin build (in setup), pytest
+# the whole test suite: cargo tests, the maturin build (in setup), pytest (the docs' strict build
+# included, tests/test_docs.py)
 test: setup
 	cargo test --release
 	.venv/bin/python -m pytest -q
+
+# the documentation site, strictly (a warning fails it), into site/
+docs: setup
+	NO_MKDOCS_2_WARNING=1 .venv/bin/mkdocs build --strict --site-dir site
 
 bench: setup
 	.venv/bin/riplmi bench synth
@@ -20,3 +26,4 @@ bench: setup
 	.venv/bin/riplmi bench closed_loop
 	.venv/bin/riplmi bench validate
 	.venv/bin/riplmi bench sweep
+	.venv/bin/riplmi bench signals

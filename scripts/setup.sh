@@ -55,8 +55,9 @@ if [ "$(cat "$build_stamp" 2>/dev/null)" = "$want_build" ] && .venv/bin/python -
   exit 0
 fi
 say "building riplmi (cargo, release; the first build takes a few minutes; log in .venv/build.log)"
-# (maturin installs the package's dependencies and its `test` extra: pytest, cvxpy, scipy, ...)
-if ! VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release --quiet --extras test > .venv/build.log 2>&1; then
+# (maturin installs the package's dependencies and its `test` and `docs` extras: pytest, cvxpy,
+# ray, ..., and mkdocs with its theme and the API reference's plugin, which the tests build)
+if ! VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release --quiet --extras test,docs > .venv/build.log 2>&1; then
   tail -n 40 .venv/build.log >&2
   say "the build failed; the whole log is .venv/build.log"
   exit 1
