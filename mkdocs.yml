@@ -47,6 +47,8 @@ plugins:
             show_source: false
             show_root_heading: false
             members_order: source
+            filters: ["!^_"]
+            merge_init_into_class: true
             heading_level: 2
             separate_signature: true
             show_signature_annotations: false
