@@ -51,7 +51,6 @@ def test_the_example_gain_file_is_accepted():
     assert np.asarray(F).shape == (1, 4)
 
 
-@pytest.mark.slow
 def test_the_example_gain_runs_and_balances():
     import riplmi
 
