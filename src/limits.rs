@@ -1,7 +1,7 @@
 //! Limits on the size of the work an input asks for, and interruption of long work.
 //!
 //! Every input that would need more memory or time than a limit below is refused up front with a
-//! one-line [`Error::Limit`] naming the field and the limit (the README lists them and why). The
+//! one-line [`Error::Limit`] naming the field and the limit (the docs, Bad input and limits, list them and why). The
 //! limits a user could need to raise are read, where they apply, from an environment variable
 //! `RIPLMI_<NAME>` (e.g. `RIPLMI_MAX_STEPS=50000000`); a value there that is not a whole number
 //! `>= 1` is itself an error naming the variable.

@@ -203,7 +203,8 @@ def _parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="benchmarks (print figures; not tests)")
     b.add_argument("what", choices=["synth", "simulate", "closed_loop", "validate", "sweep", "signals"])
-    b.add_argument("--repeat", type=finite("--repeat", kind=int, positive=True), default=20)
+    b.add_argument("--repeat", type=finite("--repeat", kind=int, positive=True), default=None,
+                   help="repetitions (default 20; signals: 3)")
     b.add_argument("--samples", type=finite("--samples", kind=int, positive=True),
                    help="sweep: samples of the benchmark sweep (default 512)")
     b.set_defaults(func=_bench)
@@ -215,7 +216,9 @@ def _bench(args: argparse.Namespace, out=sys.stdout) -> int:
 
     if args.what == "sweep":
         return bench.sweep(samples=args.samples or 512, out=out)
-    return getattr(bench, args.what)(repeat=args.repeat, out=out)
+    if args.what == "signals":  # each repeat starts a process and its work: a few by default
+        return bench.signals(repeat=args.repeat or 3, out=out)
+    return getattr(bench, args.what)(repeat=args.repeat or 20, out=out)
 
 
 def _sigterm(signum, frame):  # noqa: ARG001

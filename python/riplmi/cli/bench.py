@@ -348,7 +348,7 @@ SIGNAL_WORK = {
 
 
 def signals(*, repeat: int = 3, out: TextIO = sys.stdout) -> int:
-    """``riplmi bench signals``: how soon long native work answers Ctrl-C (the README promises
+    """``riplmi bench signals``: how soon long native work answers Ctrl-C (the docs promise
     within a second): a child process starts the work, is sent SIGINT half a second in, and the
     time from the signal to its exit is measured (``repeat`` times each; median and worst). The
     tests check that the work stops; this prints how fast."""

@@ -59,6 +59,8 @@ def get(
     tau : float, optional
         Overrides the delay (seconds).
 
+    Notes
+    -----
     An option given to a system that does not use it is a :class:`RiplmiError`.
     """
     name = checks.string("system", name)

@@ -41,7 +41,7 @@ def simulate(
     dt : float
         Step (s); must divide the delay ``τ``.
     t_end : float
-        Final time (s), ``>= 0``.
+        Final time (s), ``> 0``.
     history : array_like, shape (τ/dt + 1, nstates), optional
         Initial function on ``[−τ, 0]``; default the constant ``x(0)``.
     uncertainty : bool
@@ -51,11 +51,13 @@ def simulate(
     divergence_bound : float
         Stop when ``‖x‖`` exceeds it; the outcome is then ``diverged`` and ``t_diverged`` says when.
 
+    Notes
+    -----
     The metrics carry the run's ``outcome`` (``converged``, ``bounded`` or ``diverged``), the
     ``test`` that decided it and its ``evidence`` (one line), the measured ``ultimate_bound``
     (largest ``‖x‖`` over the last quarter, unless diverged), the ``envelope`` (largest ``‖x‖`` per
     window of the last half), its ``envelope_ratios`` and ``envelope_rate`` (1/s), and the method's
-    numerical ``floor``; see the crate's ``trajectory`` module and the README. They carry the
+    numerical ``floor``; see the crate's ``trajectory`` module and the docs (Concepts, simulation and outcomes). They carry the
     control quality of ``u`` too, as for the MuJoCo runs (``saturated_fraction`` against
     ``saturation``, ``u_tv_per_s``, ``u_rms``, ``u_hf_rms``), over ``t >= transient``.
     """

@@ -318,7 +318,7 @@ def record(
                 f"- spectral abscissa of the linearised closed loop: {m.get('spectral_abscissa', float('nan')):.4g}",
                 f"- V(t): {'recorded' if lyap else 'not recorded (see its panel)'}",
                 "", f"riplmi {ver['riplmi']}, Rerun {ver['rerun']}", "",
-                "Model, method and outcome definitions: docs/paper.md and the README (Simulation)."]
+                "Model, method and outcome definitions: docs/paper.md and the docs (Concepts, simulation and outcomes)."]
     rec.log("run/summary", rr.TextDocument("\n".join(summary), media_type="text/markdown"), static=True)
     rec.log("run/settings", rr.TextDocument(meta, media_type="text/plain"), static=True)
     _properties(rec, title, {

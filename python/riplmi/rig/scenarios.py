@@ -3,7 +3,7 @@
 A scenario: initial state, the plant's delay ``tau`` and the loop delays, the plant variant, the
 controller (``di``/``dd`` synthesised on ``design_system``, ``paper``, or a gain file), the
 duration, the sensing chain (control rate, estimator, latency, jitter, noise) and pass criteria on
-the metrics. The defaults (below, and in the README) are those of a rig.
+the metrics. The defaults (below, and in the docs: The rig) are those of a rig.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ CRITERIA = {
     "catch_time": "time of the catch that held: the last switch from the swing-up to the balancing law (s)",
 }
 
-#: The pass criteria of a scenario that states none (the README gives their reasons).
+#: The pass criteria of a scenario that states none (the docs give their reasons: The rig, metrics and criteria).
 DEFAULT_CRITERIA = {
     "max_abs_alpha": 0.5, "settling_time": 8.0, "final_abs_alpha": 0.05,
     "saturated_fraction": 0.01, "u_hf_rms": 0.2, "u_tv_per_s": 20.0, "u_rms": 3.3,

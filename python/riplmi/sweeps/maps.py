@@ -192,7 +192,7 @@ def _markdown(s: dict[str, Any]) -> str:
          f"{s['method']} over {', '.join(s['axes'])} (seed {s['seed']}), scenario `{s['scenario']}`: "
          f"**{s['pass_fraction']:.1%}** of {s['rows']} samples pass ({c['pass']} pass, {c['fail']} fail, "
          f"{c['error']} errors)" + ("" if s["complete"] else f"; **incomplete**: {s['rows']} of {s['samples']} samples") + ".",
-         "", f"The rows: `{s['dataset']}/*.parquet` (one row per sample; see the README, 'Sweeps', to query them "
+         "", f"The rows: `{s['dataset']}/*.parquet` (one row per sample; see the docs, 'Sweeps and Ray', to query them "
          "with pandas or DuckDB).", "", "## Robustness maps", "",
          f"Left: pass fraction per cell (errors count as failures); right: median `{s['metric']}` of the cell's "
          "samples; black line: pass fraction 0.5, the boundary of the passing region. Each cell pools the samples "
