@@ -18,6 +18,19 @@ except ImportError:  # pragma: no cover
     pass
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _own_certificate_cache(tmp_path_factory):
+    """The tests share one certificate cache of their own (a fresh folder per test session, so no
+    result comes from a user's cache or an earlier session); the CLI's child processes inherit it."""
+    before = os.environ.get("RIPLMI_CACHE_DIR")
+    os.environ["RIPLMI_CACHE_DIR"] = str(tmp_path_factory.mktemp("riplmi-cache"))
+    yield
+    if before is None:
+        os.environ.pop("RIPLMI_CACHE_DIR", None)
+    else:
+        os.environ["RIPLMI_CACHE_DIR"] = before
+
+
 def _riplmi(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "riplmi", *args], capture_output=True, text=True, timeout=timeout,

@@ -16,6 +16,7 @@ from riplmi.design import systems
 from riplmi._native import RiplmiError
 from riplmi.design.synthesis import METHODS
 
+from riplmi.cli.cache import cache_clear, cache_info
 from riplmi.cli._common import Parser, finite, index_list, x0_list
 from riplmi.cli.design import loop_delay_arg, synth, system_check, system_show
 from riplmi.cli.margin import margin
@@ -208,7 +209,27 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--samples", type=finite("--samples", kind=int, positive=True),
                    help="sweep: samples of the benchmark sweep (default 512)")
     b.set_defaults(func=_bench)
+
+    ca = sub.add_parser("cache", help="the certificate cache: where it is, how big; clear it")
+    casub = ca.add_subparsers(dest="cache_command", required=True, metavar="ACTION")
+    ci = casub.add_parser("info", help="the cache's folder, entries and size")
+    ci.add_argument("--json", action="store_true")
+    ci.set_defaults(func=cache_info)
+    casub.add_parser("clear", help="remove every entry").set_defaults(func=cache_clear)
+
+    _add_no_cache(sub)
     return p
+
+
+def _add_no_cache(sub: argparse._SubParsersAction) -> None:
+    """``--no-cache`` on every command (each leaf of the command tree)."""
+    for q in sub.choices.values():
+        inner = [a for a in q._actions if isinstance(a, argparse._SubParsersAction)]
+        if inner:
+            _add_no_cache(inner[0])
+        else:
+            q.add_argument("--no-cache", action="store_true",
+                           help="compute every certificate afresh: read and write no cache entry")
 
 
 def _bench(args: argparse.Namespace, out=sys.stdout) -> int:
@@ -248,7 +269,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parser.parse_args(_join_negative_lists(raw))
         cmd = f"riplmi {args.command}"
-        return int(args.func(args))
+        if not getattr(args, "no_cache", False):
+            return int(args.func(args))
+        before = os.environ.get("RIPLMI_NO_CACHE")
+        os.environ["RIPLMI_NO_CACHE"] = "1"  # (the workers of validate inherit it)
+        try:
+            return int(args.func(args))
+        finally:
+            if before is None:
+                del os.environ["RIPLMI_NO_CACHE"]
+            else:
+                os.environ["RIPLMI_NO_CACHE"] = before
     except RiplmiError as e:
         print(f"{cmd}: error: {_one_line(e)}", file=sys.stderr)
         return 2

@@ -9,6 +9,7 @@ import sys
 import numpy as np
 
 from riplmi.review.report import jsonable
+from riplmi.design import certificates
 from riplmi.cli._common import UsageError, system_of
 
 
@@ -43,7 +44,7 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
     elif fits:
         # the positions read up to the jitter late, the rates exact (as the rollout reads them)
         jitter = (positions, args.jitter)
-    res = json.loads(_native.loop_margin(sys_, F, jitter=jitter, filtered=filt, upper=args.upper))
+    res = certificates.loop_margin(sys_, F, jitter=jitter, filtered=filt, upper=args.upper)
     # without positions to read late, the jitter is a delay of the whole sample
     own = args.period + args.latency + (0.0 if jitter is not None else args.jitter)
     spectral = None

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 import riplmi._native as _native
+from riplmi.design import certificates
 from riplmi.loop import closed_loop
 from riplmi.design import systems
 from riplmi.rig.scenarios import Scenario
@@ -116,12 +117,10 @@ def observer_of(F: np.ndarray, sc: Scenario) -> tuple:
 def kalman_covers(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     """Whether the scenario's own sampled loop through its Kalman filter (the latency, jitter,
     measurement and actuation delays as they are) has a verified certificate: one solve."""
-    import json
-
     from riplmi.loop import engine
 
     F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
-    return json.loads(_native.loop_certified(engine.design_of(sc), F, observer=observer_of(F, sc)))
+    return certificates.loop_certified(engine.design_of(sc), F, observer=observer_of(F, sc))
 
 
 def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> dict[str, Any]:
@@ -131,8 +130,6 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
     through the filtered difference at the scenario's ``estimator_bandwidth``, with
     ``estimator="kalman"`` through the scenario's Kalman filter, and ``actuation`` is certified
     directly (``loop`` is then the loop's own bound plus it)."""
-    import json
-
     from riplmi.loop import engine
     from riplmi.rig.scenarios import loop_delay_bound
 
@@ -146,7 +143,7 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
         bw0 = float(sc.estimator_bandwidth)
         for bw in [bw0] + [b for b in FILTER_BANDWIDTHS if b < bw0]:
             filt = (RIP_POSITIONS, bw, 1.0 / sc.control_rate, float(sc.jitter), float(sc.measurement_delay), float(sc.latency))
-            r = json.loads(_native.loop_margin(sys_, F, filtered=filt))
+            r = certificates.loop_margin(sys_, F, filtered=filt)
             if r["margin"] is not None:
                 break
         if r["margin"] is None:
@@ -158,13 +155,13 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
             out["actuation_at_scenario"] = None
         return out
     if estimator == "kalman":
-        r = json.loads(_native.loop_margin(sys_, F, observer=observer_of(F, sc.with_(actuation_delay=0.0)),
-                                           resolution=KALMAN_RESOLUTION))
+        r = certificates.loop_margin(sys_, F, observer=observer_of(F, sc.with_(actuation_delay=0.0)),
+                                     resolution=KALMAN_RESOLUTION)
         if r["margin"] is None:
             return {"loop": None, "actuation": None, "own_loop": own,
                     "note": "no certificate through the Kalman filter even without actuation delay"}
         return {"loop": own + r["margin"], "actuation": r["margin"], "own_loop": own}
-    r = json.loads(_native.loop_margin(sys_, F, jitter=(RIP_POSITIONS, float(sc.jitter))))
+    r = certificates.loop_margin(sys_, F, jitter=(RIP_POSITIONS, float(sc.jitter)))
     if r["margin"] is None:
         return {"loop": None, "actuation": None, "own_loop": own, "note": "no loop certificate even at h = 0"}
     out = {"loop": r["margin"], "actuation": r["margin"] - own, "own_loop": own}
@@ -177,8 +174,6 @@ def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     """The ultimate bound on ``|α|`` that a certificate of ``F`` at the scenario's loop-delay bound
     (its jitter the angles' first-order error, as in :func:`certified_gain`) gives with the Coulomb friction and the gear play as bounded disturbances (module doc).
     ``bound`` None: no certificate at that delay (or no disturbance to bound)."""
-    import json
-
     from riplmi.loop import engine
     from riplmi.design import mujoco_system
     from riplmi.rig.plant import RipVariant
@@ -202,7 +197,7 @@ def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     if not dist:
         return {**out, "bound": None, "note": "no friction and no play"}
     region = sys_.region
-    r = json.loads(_native.loop_ultimate_bound(sys_, F, h, dist, jitter=(RIP_POSITIONS, float(sc.jitter)), index=0, region=region))
+    r = certificates.loop_ultimate_bound(sys_, F, h, dist, jitter=(RIP_POSITIONS, float(sc.jitter)), index=0, region=region)
     if r["bound"] is None:
         return {**out, "bound": None, "note": f"no certificate with a decay rate at h = {h:.4g} s"}
     fit = r.get("region_fit")
