@@ -9,6 +9,7 @@ import sys
 import numpy as np
 
 from riplmi._native import RiplmiError
+from riplmi._util.progress import Progress
 from riplmi.review.report import jsonable
 from riplmi.cli._common import UsageError, fmt_vec
 
@@ -55,17 +56,20 @@ def run_scenario(args: argparse.Namespace, out=sys.stdout) -> int:
         if args.save:
             out.write(f"  recording: {args.save} (open with: .venv/bin/rerun {args.save})\n")
         out.flush()  # the verdict does not wait for the proof
-        out.write(f"  {_loop_certificate_line(r)}\n")
+        progress = Progress(sys.stderr, "riplmi run")
+        out.write(f"  {_loop_certificate_line(r, progress)}\n")
+        progress.end()
     return 0 if r.passed else 1
 
 
-def _loop_certificate_line(r) -> str:
+def _loop_certificate_line(r, progress: Progress) -> str:
     """What the analysis LMI certifies of the run's sampled loop (its gain, the loop's delay
     bound): a verdict from MuJoCo is not a proof, and a design's certificate for ``u = F x(t)``
     does not cover the sampled loop by itself."""
     from riplmi.suite import margins
     from riplmi.rig.scenarios import loop_delay_bound
 
+    progress.stage("certifying the sampled loop (the analysis LMI)")
     try:
         c = margins.certified_gain(np.asarray(r.gain.get("F"), dtype=float), r.scenario)
     except RiplmiError as e:
@@ -78,8 +82,7 @@ def _loop_certificate_line(r) -> str:
     line = (f"certificate of the loop: u = F x(t - h) certified{jit} for h <= {c['loop'] * 1e3:.3g} ms; this loop has "
             f"h <= {own * 1e3:.3g} ms: {'covered' if covers else 'NOT covered'}")
     if r.scenario.estimator == "kalman":
-        if sys.stderr.isatty():
-            print("riplmi run: certifying the loop through its Kalman filter (one LMI, a few seconds)", file=sys.stderr)
+        progress.stage("certifying the loop through its Kalman filter (one LMI of side about 80)")
         try:
             k = margins.kalman_covers(np.asarray(r.gain.get("F"), dtype=float), r.scenario)
             line += f"; through its Kalman filter: {'covered' if k['certified'] else 'NOT covered'}"

@@ -20,9 +20,9 @@ def validate(args: argparse.Namespace, out=sys.stdout) -> int:
     if args.gain is not None and not _os.path.isfile(args.gain):
         raise UsageError(f"--gain: no such file: {args.gain}")
     matrix = v.load_matrix(args.matrix if args.matrix is not None else v.DEFAULT_MATRIX, gain=args.gain)
-    quiet = not sys.stderr.isatty() or _os.environ.get("CI")
+    # progress on stderr: a live line on a terminal, a line per stage with its time in a CI log
     data = v.validate(matrix, args.out, jobs=args.jobs, seed=args.seed, record_all=args.record_all,
-                      progress=None if quiet else sys.stderr)
+                      progress=sys.stderr)
     c = data["counts"]
     out.write(f"validate: {'PASSED' if data['passed'] else 'FAILED'}: {c['pass']} passed, {c['fail']} failed, "
               f"{c['xfail']} expected failures, {c['xpass']} unexpected passes, {c['error']} errors; "
@@ -56,10 +56,9 @@ def sweep_cmd(args: argparse.Namespace, out=sys.stdout) -> int:
         raise UsageError("--matrix and --spec exclude each other")
     over = dict(samples=args.samples, seed=args.seed, duration=args.duration, method=args.method)
     plan = sr.plan_from_file(args.spec, **over) if args.spec else v.plan_from_matrix(args.matrix, **over)
-    quiet = not sys.stderr.isatty() or _os.environ.get("CI")
     try:
         s = sr.run(plan, args.out, engine=args.engine, jobs=args.jobs, chunk=args.chunk, resume=args.resume,
-                   address=args.address, progress=None if quiet else sys.stderr, metric=args.metric)
+                   address=args.address, progress=sys.stderr, metric=args.metric)
     except sr.SweepInterrupted as e:
         print(f"riplmi sweep: {e}", file=sys.stderr)
         return 130

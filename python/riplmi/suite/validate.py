@@ -23,14 +23,18 @@ import xml.etree.ElementTree as ET
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, fields, replace
 from multiprocessing import get_context
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
 from riplmi.rig import scenarios as _scenarios
+from riplmi._util.progress import Progress
 from riplmi.review.report import jsonable
 from riplmi._native import RiplmiError
 from riplmi.rig.scenarios import Scenario
+
+if TYPE_CHECKING:
+    from riplmi.sweeps.sweep_run import Plan
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -445,12 +449,6 @@ def _run_dde(name: str, d: dict[str, Any]) -> dict[str, Any]:
             "criteria": {"expect_outcome": d["expect_outcome"]}, "metrics": m, "recording": None}
 
 
-def _progress(stream: TextIO | None, text: str) -> None:
-    if stream is not None:
-        stream.write(f"\r{text:<70}")
-        stream.flush()
-
-
 def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = None, record_all: bool = False,
              progress: TextIO | None = None) -> dict[str, Any]:
     """Run the matrix and write the reports to ``out_dir``; returns the report data."""
@@ -464,6 +462,7 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
     checks.require("--jobs", jobs, "MAX_JOBS", "processes:")
     checks.integer("--seed", seed, ge=0, none=True)
     checks.flag("record_all", record_all)
+    progress = Progress(progress, "validate")
 
     def build(d: str) -> dict[str, Any]:
         rec_dir = os.path.join(d, "recordings")
@@ -472,13 +471,13 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
         results: list[dict[str, Any]] = []
         if jobs == 1:
             for i, it in enumerate(items):
-                _progress(progress, f"validate: scenario {i + 1}/{len(items)} {it[0]}")
+                progress.stage(f"scenario {i + 1}/{len(items)}: {it[0]}")
                 results.append(_run_one(it))
         else:
             pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("fork"))
             try:
                 for i, r in enumerate(pool.map(_run_one, items)):
-                    _progress(progress, f"validate: scenario {i + 1}/{len(items)} {r['name']}")
+                    progress.stage(f"scenarios: {i + 1}/{len(items)} done ({r['name']}: {r['outcome']})")
                     results.append(r)
             except BaseException:
                 # Ctrl-C / SIGTERM: stop the workers now rather than wait for their runs to end
@@ -491,8 +490,7 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
         margin_figs = _margin_plots(margins, d) if any("error" not in m for m in margins) else []
         sweep = _sweep(matrix, d, jobs, seed, progress) if matrix.sweep is not None else None
         swing = _swingup(matrix, jobs, progress) if matrix.swingup is not None else None
-        if progress is not None:
-            progress.write("\n")
+        progress.end("reports")
         failed = [r["name"] for r in results if r["required"] and r["outcome"] in ("fail", "error")]
         # an error in the margins or the sweep fails the run as a crashed scenario does
         failed += [f"margins:{m['controller']}" for m in margins if "error" in m]
@@ -520,7 +518,7 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
     return write_atomically(out_dir, build)
 
 
-def _swingup(matrix: Matrix, jobs: int, progress: TextIO | None) -> dict[str, Any]:
+def _swingup(matrix: Matrix, jobs: int, progress: Progress) -> dict[str, Any]:
     """The swing-up study: the success fraction from random hanging starts, and the catching
     region by rollouts beside the certified level (:mod:`riplmi.loop.swingup`)."""
     from riplmi.loop import engine
@@ -528,7 +526,7 @@ def _swingup(matrix: Matrix, jobs: int, progress: TextIO | None) -> dict[str, An
 
     cfg = matrix.swingup or {}
     name = cfg.get("scenario", "paper-start")
-    _progress(progress, "validate: swing-up from random hanging starts")
+    progress.stage("swing-up from random hanging starts")
     try:
         starts = swingup.random_starts(int(cfg.get("samples", 8)), seed=int(cfg.get("seed", 0)), scenario=name,
                                        threads=jobs, duration=cfg.get("duration"))
@@ -554,7 +552,7 @@ def _section_scenario(matrix: Matrix, cfg: dict[str, Any]) -> tuple[str, Scenari
     return name, base
 
 
-def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
+def _margins(matrix: Matrix, progress: Progress) -> list[dict[str, Any]]:
     """One row per controller: certified (dd-loop), predicted and measured margins; for a row
     with a certificate also the measured margin on the ideal plant, and ``consistent`` False when
     the certified actuation-delay margin exceeds it (a failure of the suite)."""
@@ -568,7 +566,7 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
     h_max = float(cfg.get("max_delay", 0.2))
     rows = []
     for ctrl in cfg.get("controllers", ["di"]):
-        _progress(progress, f"validate: delay margin of {ctrl}")
+        progress.stage(f"delay margin of {ctrl}")
         extra = {"design_loop_delay": cfg.get("design_loop_delay", "max")} if ctrl == "dd-loop" else {}
         sc = base.with_(controller=ctrl, **extra)
         try:
@@ -576,7 +574,7 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
             cert = margins.certified(info, sc)
             ana = margins.certified_gain(F, sc)
             filt = margins.certified_gain(F, sc, estimator="filtered")
-            _progress(progress, f"validate: {ctrl} through the Kalman filter (an LMI of side 80 per probe)")
+            progress.stage(f"{ctrl} through the Kalman filter (an LMI of side 80 per probe)")
             kal = margins.certified_gain(F, sc, estimator="kalman") if sc.estimator == "kalman" else {"actuation": None}
             pred = margins.predicted(F, tau=sc.tau)
             meas = margins.measured(sc, h_max=h_max)
@@ -639,7 +637,7 @@ def _margins(matrix: Matrix, progress: TextIO | None) -> list[dict[str, Any]]:
     return rows
 
 
-def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO | None) -> dict[str, Any]:
+def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: Progress) -> dict[str, Any]:
     from riplmi.sweeps import sweep as sw
 
     cfg = dict(matrix.sweep or {})
@@ -647,7 +645,7 @@ def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: TextIO
     spec = sw.SweepSpec(scenario=name, method=cfg.get("method", "monte-carlo"), samples=int(cfg.get("samples", 64)),
                         seed=int(cfg.get("seed", 0)), ranges=cfg.get("ranges"), grid=cfg.get("grid"))
     smp = sw.samples(spec, seed)
-    _progress(progress, f"validate: sweep of {len(smp)} samples")
+    progress.stage(f"sweep of {len(smp)} samples")
     try:
         res = sw.run_batch(base, smp, nthread=jobs, progress=None)
     except Exception as e:  # noqa: BLE001
@@ -969,7 +967,7 @@ def _junit(data: dict[str, Any], path: str) -> None:
     ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
 
 
-def plan_from_matrix(path: str | None = None, **overrides: Any) -> "sweep_run.Plan":
+def plan_from_matrix(path: str | None = None, **overrides: Any) -> Plan:
     """The sweep of a matrix file's ``[sweep]`` section (the built-in matrix by default), on the
     matrix's own scenario of that name or a built-in one."""
     from riplmi.sweeps import sweep_run

@@ -34,13 +34,14 @@ from dataclasses import dataclass
 from typing import Any, Iterator, Sequence, TextIO
 
 from riplmi._util import checks
+from riplmi._util.progress import Progress as _Progress
 from riplmi.sweeps import dataset
 from riplmi.sweeps import sweep
 from riplmi.sweeps.sweep import SweepFailed, run_chunk
 from riplmi._native import RiplmiError
 from riplmi.rig.scenarios import Scenario
 
-__all__ = ["Plan", "plan_from_matrix", "plan_from_file", "run", "run_chunk", "LocalEngine", "SweepInterrupted",
+__all__ = ["Plan", "plan_from_file", "run", "run_chunk", "LocalEngine", "SweepInterrupted",
            "SweepFailed", "METHODS", "SPEC_KEYS", "scenario_of_manifest"]
 
 METHODS = ("grid", "monte-carlo", "sobol")
@@ -198,32 +199,23 @@ class LocalEngine:
 
 
 class Progress:
-    """``sweep: done/total samples, rate, time left`` on one terminal line (throttled)."""
+    """``sweep: done/total samples, rate, time left``: a live line on a terminal, a line every
+    30 s in a log (:class:`riplmi._util.progress.Progress`)."""
 
     def __init__(self, stream: TextIO | None, total: int, done: int):
-        self.stream, self.total, self.start_done = stream, total, done
-        self.t0 = time.perf_counter()
-        self.last = 0.0
+        self.out = _Progress(stream, "sweep")
+        self.total, self.start_done = total, done
 
     def update(self, done: int, force: bool = False) -> None:
-        if self.stream is None:
-            return
-        now = time.perf_counter()
-        if not force and now - self.last < 0.2:
-            return
-        self.last = now
-        el = max(now - self.t0, 1e-9)
+        el = max(self.out.elapsed(), 1e-9)
         rate = (done - self.start_done) / el
         left = (self.total - done) / rate if rate > 0 else float("inf")
         eta = "?" if not math.isfinite(left) else (f"{left:.0f} s" if left < 120 else f"{left / 60:.1f} min")
-        self.stream.write(f"\rsweep: {done}/{self.total} samples ({100 * done / max(self.total, 1):.0f}%), "
-                          f"{rate:.1f}/s, {eta} left   ")
-        self.stream.flush()
+        self.out.update(f"{done}/{self.total} samples ({100 * done / max(self.total, 1):.0f}%), "
+                        f"{rate:.1f}/s, {eta} left", force=force)
 
     def end(self) -> None:
-        if self.stream is not None:
-            self.stream.write("\n")
-            self.stream.flush()
+        self.out.end()
 
 
 def _open_out(plan: Plan, out: str, resume: bool) -> None:
