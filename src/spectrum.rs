@@ -7,6 +7,12 @@
 //! Chebyshev differentiation matrix scaled by `2/τ`. Its rightmost eigenvalues approximate the
 //! rightmost roots; each is refined by Newton's method on `det Δ(s)`, with step
 //! `1 / tr(Δ(s)⁻¹ Δ'(s))`, `Δ'(s) = I + τ A1 e^{−sτ}`.
+//!
+//! Valid range: a delay with `τ (‖A0‖ + Σ‖Aᵢ‖) ≤` [`NEGLIGIBLE_DELAY`] is treated as no delay (its
+//! term joins `A0`). Below that the collocation's `2/τ` swamps the matrix in round-off (the
+//! abscissa of `ż = −z + 1.5 z(t − τ)`, +0.5 for every small `τ`, came out −13.4 at `τ = 1e-15`
+//! and NaN for a subnormal `τ`), while the rightmost roots of the delayed system differ from those
+//! of `A0 + A1` by a relative `O(τ ‖A‖)`, within 1e-8.
 #![allow(non_snake_case)]
 
 use nalgebra::{Complex, DMatrix};
@@ -18,6 +24,15 @@ pub struct Spectrum {
     pub abscissa: f64,
     /// Rightmost roots, refined, sorted by decreasing real part.
     pub roots: Vec<Complex<f64>>,
+}
+
+/// `τ (‖A0‖ + Σ‖Aᵢ‖)` (Frobenius norms) at or below which a delay is no delay (see the module).
+pub const NEGLIGIBLE_DELAY: f64 = 1e-8;
+
+/// True when the delay `tau` of a system whose matrices have norms summing to `scale` is
+/// negligible ([`NEGLIGIBLE_DELAY`]).
+fn negligible(tau: f64, scale: f64) -> bool {
+    tau == 0.0 || tau * scale <= NEGLIGIBLE_DELAY
 }
 
 /// Collocation nodes used by [`spectral_abscissa`].
@@ -173,7 +188,7 @@ pub fn try_spectrum(A0: &DMatrix<f64>, A1: &DMatrix<f64>, tau: f64, nodes: usize
     if n == 0 {
         return Ok(Spectrum { abscissa: f64::NEG_INFINITY, roots: vec![] });
     }
-    let no_delay = tau == 0.0 || A1.iter().all(|&v| v == 0.0);
+    let no_delay = A1.iter().all(|&v| v == 0.0) || negligible(tau, A0.norm() + A1.norm());
     let mut candidates = if no_delay {
         eigenvalues(A0 + A1)?
     } else {
@@ -317,11 +332,13 @@ pub fn spectrum_multi(A0: &DMatrix<f64>, delayed: &[(DMatrix<f64>, f64)], nodes:
 /// [`spectrum_multi`], or [`crate::Error::Interrupted`] as [`try_spectrum`].
 pub fn try_spectrum_multi(A0: &DMatrix<f64>, delayed: &[(DMatrix<f64>, f64)], nodes: usize) -> crate::Result<Spectrum> {
     let n = A0.nrows();
-    let terms: Vec<&(DMatrix<f64>, f64)> = delayed.iter().filter(|(A, t)| *t > 0.0 && A.iter().any(|&v| v != 0.0)).collect();
-    // undelayed terms join A0
+    let scale = A0.norm() + delayed.iter().map(|(A, _)| A.norm()).sum::<f64>();
+    let terms: Vec<&(DMatrix<f64>, f64)> =
+        delayed.iter().filter(|(A, t)| !negligible(*t, scale) && A.iter().any(|&v| v != 0.0)).collect();
+    // undelayed terms (and negligibly delayed ones) join A0
     let mut A00 = A0.clone();
     for (A, t) in delayed {
-        if *t == 0.0 {
+        if negligible(*t, scale) {
             A00 += A;
         }
     }

@@ -183,3 +183,20 @@ fn a_process_exits_after_an_interrupted_eigenvalue_step() {
         }
     }
 }
+
+
+#[test]
+fn a_negligible_delay_is_no_delay_not_a_wrong_answer() {
+    // ż = −z + 1.5 z(t − τ): unstable for every small τ, its root s = −1 + 1.5 e^{−sτ} ≈ 0.5 − 0.75 τ;
+    // the collocation of a tiny τ used to call it stable (−13.4 at 1e-15) or NaN (subnormal τ)
+    let a0 = DMatrix::from_element(1, 1, -1.0);
+    let a1 = DMatrix::from_element(1, 1, 1.5);
+    for tau in [1e-6, 1e-9, 1e-10, 1e-12, 1e-15, 1e-100, 1e-310, 5e-324] {
+        let s = spectrum(&a0, &a1, tau, 24);
+        assert!((s.abscissa - 0.5).abs() <= 1e-6 + 0.75 * tau, "tau {tau:e}: abscissa {}", s.abscissa);
+        let m = riplmi::spectrum::spectrum_multi(&a0, &[(a1.clone(), tau), (DMatrix::from_element(1, 1, 0.1), 1.0)], 24);
+        // with a second delay of 1 s the tiny one still joins A0: −z + 1.5 z + 0.1 z(t − 1)
+        let m0 = riplmi::spectrum::spectrum_multi(&DMatrix::from_element(1, 1, 0.5), &[(DMatrix::from_element(1, 1, 0.1), 1.0)], 24);
+        assert!((m.abscissa - m0.abscissa).abs() <= 1e-6, "tau {tau:e}: {} vs {}", m.abscissa, m0.abscissa);
+    }
+}
