@@ -1,16 +1,19 @@
 //! Bindings of [`crate::analysis`]: the certified loop-delay margin and the ultimate bound of a
-//! given gain. Every argument is read through the converters of `args.rs`, so a wrong type is a
-//! `RiplmiError` naming the argument.
+//! given gain; and the spectral abscissae of a loop ([`crate::certificate`]'s of the linear closed
+//! loop, [`crate::spectrum`]'s of any delay equation). Every argument is read through the
+//! converters of `args.rs`, so a wrong type is a `RiplmiError` naming the argument.
 #![allow(non_snake_case)]
 
+use nalgebra::DMatrix;
 use pyo3::prelude::*;
 use serde_json::json;
 
-use super::args::{arg_f64, arg_items, arg_matrix, arg_usize, arg_usizes, arg_vector, opt, or};
-use super::{arg_system, interruptible};
+use super::args::{arg_f64, arg_items, arg_matrix, arg_system, arg_usize, arg_usizes, arg_vector, opt, or};
+use super::interruptible;
 use crate::analysis::{self, certify, filtered_loop, observer_loop, max_delay, sampled_gain_loop, spectral_check, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
 use crate::error::Error;
 use crate::lmi::SolverSettings;
+use crate::spectrum;
 
 fn disturbances_of(v: &Bound<'_, PyAny>) -> PyResult<Vec<Disturbance>> {
     let items = arg_items(v, "disturbances", None)?;
@@ -273,10 +276,70 @@ pub fn loop_ultimate_bound(
     })
 }
 
-/// Add the functions above to the module.
-pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(loop_margin, m)?)?;
-    m.add_function(wrap_pyfunction!(loop_certified, m)?)?;
-    m.add_function(wrap_pyfunction!(loop_ultimate_bound, m)?)?;
-    Ok(())
+/// Spectral abscissa of `ẋ = (A + Df(0)) x + A1 x(t − τ) + BF x(t − h)` (the loop delay `h`).
+#[pyfunction]
+pub fn loop_abscissa(py: Python<'_>, system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, h: &Bound<'_, PyAny>) -> PyResult<f64> {
+    let system = arg_system(system, "system")?;
+    let F = arg_matrix(F, "F")?;
+    let h = arg_f64(h, "h")?;
+    system.check_gain(&F)?;
+    if !(h.is_finite() && h >= 0.0) {
+        return Err(Error::invalid("h", "must be finite and >= 0").into());
+    }
+    let sys = system.clone();
+    interruptible(py, move || {
+        let a = crate::certificate::loop_abscissa(&sys, &F, h);
+        crate::limits::check().map(|()| a)
+    })
+}
+
+/// Spectral abscissa and rightmost roots of `ẋ = A0 x + A1 x(t − τ)`.
+#[pyfunction]
+#[pyo3(signature = (A0, A1, tau, *, nodes=None), text_signature = "(A0, A1, tau, *, nodes=24)")]
+pub fn spectral_abscissa(py: Python<'_>, A0: &Bound<'_, PyAny>, A1: &Bound<'_, PyAny>, tau: &Bound<'_, PyAny>, nodes: Option<&Bound<'_, PyAny>>) -> PyResult<(f64, Vec<(f64, f64)>)> {
+    let (A0, A1) = (arg_matrix(A0, "A0")?, arg_matrix(A1, "A1")?);
+    let tau = arg_f64(tau, "tau")?;
+    let nodes = or(nodes, spectrum::DEFAULT_NODES, |v| arg_usize(v, "nodes"))?;
+    let term = [(A1, tau)];
+    spectrum::check_input(&A0, &term, nodes)?;
+    let [(A1, tau)] = term;
+    let s = interruptible(py, move || spectrum::try_spectrum(&A0, &A1, tau, nodes))?;
+    Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
+}
+
+/// Spectral abscissa of the linearised closed loop `ẋ = (A + BF + Df(0)) x + A1 x(t − τ)`.
+#[pyfunction]
+pub fn closed_loop_abscissa(py: Python<'_>, system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>) -> PyResult<f64> {
+    let system = arg_system(system, "system")?;
+    let F = arg_matrix(F, "F")?;
+    system.check_gain(&F)?;
+    let sys = system.clone();
+    interruptible(py, move || {
+        let a = crate::certificate::closed_loop_abscissa(&sys, &F);
+        crate::limits::check().map(|()| a)
+    })
+}
+
+/// Spectral abscissa and rightmost roots of `ẋ = A0 x + Σ Aₖ x(t − τₖ)`, `delayed = [(Aₖ, τₖ)]`.
+#[pyfunction]
+#[pyo3(signature = (A0, delayed, *, nodes=None), text_signature = "(A0, delayed, *, nodes=24)")]
+pub fn spectral_abscissa_multi(py: Python<'_>, A0: &Bound<'_, PyAny>, delayed: &Bound<'_, PyAny>, nodes: Option<&Bound<'_, PyAny>>) -> PyResult<(f64, Vec<(f64, f64)>)> {
+    let A0 = arg_matrix(A0, "A0")?;
+    let items = arg_items(delayed, "delayed", None)?;
+    if items.len() > 16 {
+        return Err(Error::Limit { field: "delayed".into(), message: format!("{} delayed terms exceed the limit of 16", items.len()) }.into());
+    }
+    let terms = items
+        .iter()
+        .enumerate()
+        .map(|(k, t)| {
+            let field = format!("delayed[{k}]");
+            let t = arg_items(t, &field, Some(2))?;
+            Ok((arg_matrix(&t[0], &format!("{field}[0]"))?, arg_f64(&t[1], &format!("{field}[1]"))?))
+        })
+        .collect::<PyResult<Vec<(DMatrix<f64>, f64)>>>()?;
+    let nodes = or(nodes, spectrum::DEFAULT_NODES, |v| arg_usize(v, "nodes"))?;
+    spectrum::check_input(&A0, &terms, nodes)?;
+    let s = interruptible(py, move || spectrum::try_spectrum_multi(&A0, &terms, nodes))?;
+    Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }

@@ -22,7 +22,9 @@ use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyByteArray, PyBytes, PyComplex, PyDict, PyInt, PyList, PySet, PyString, PyTuple};
 
+use super::design::PySystem;
 use crate::error::Error;
+use crate::system::System;
 
 /// The name of a value's type, for messages (control characters escaped: one line whatever the
 /// name).
@@ -287,4 +289,9 @@ pub(super) fn arg_fixed<const N: usize>(v: &Bound<'_, PyAny>, field: &str) -> Py
 /// An instance of the native class `T` (`what`: its Python name).
 pub(super) fn arg_class<'a, 'py, T: pyo3::PyClass>(v: &'a Bound<'py, PyAny>, field: &str, what: &str) -> PyResult<&'a Bound<'py, T>> {
     v.cast::<T>().map_err(|_| invalid(field, format!("must be a riplmi {what}, got {}", type_name(v))))
+}
+
+/// The `riplmi.System` argument `field`.
+pub(super) fn arg_system<'a, 'py>(v: &'a Bound<'py, PyAny>, field: &str) -> PyResult<&'a System> {
+    Ok(&arg_class::<PySystem>(v, field, "System")?.get().inner)
 }

@@ -1,0 +1,191 @@
+//! The matrix `Ψ` of the loop's LMI (`docs/loop-analysis.md`), from the loop and the unknowns:
+//! variables in the solve of [`certify`](super::certify), constants in its verification
+//! ([`verify`](super::verify)). The blocks of `ξ` are laid out by [`Layout`]; an interval delay
+//! starts at an [`Anchor`].
+
+use nalgebra::DMatrix;
+
+use super::Loop;
+use crate::lmi::Expr;
+
+/// Where the interval `[h̲ⱼ, h̄ⱼ]` of delay `j` starts: at `z` (`h̲ⱼ = 0`), at the plant's `z_τ`
+/// (`h̲ⱼ = τ`), or at a block `z(t − h̲ⱼ)` of its own, with a segment `[t − h̲ⱼ, t]` of its own in
+/// the functional (`Own(i)`: the `i`-th such block).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Anchor {
+    Now,
+    Tau,
+    Own(usize),
+}
+
+fn anchors(lp: &Loop) -> Vec<Anchor> {
+    let mut own = 0;
+    lp.delayed
+        .iter()
+        .map(|d| {
+            if d.lower == 0.0 {
+                Anchor::Now
+            } else if (d.lower - lp.tau).abs() <= 1e-12 * lp.tau.max(1.0) {
+                Anchor::Tau
+            } else {
+                own += 1;
+                Anchor::Own(own - 1)
+            }
+        })
+        .collect()
+}
+
+/// The lower ends `h̲ⱼ` of the delays with a block of their own, in order.
+pub(super) fn own_anchors(lp: &Loop) -> Vec<f64> {
+    anchors(lp).iter().zip(&lp.delayed).filter(|(a, _)| matches!(a, Anchor::Own(_))).map(|(_, d)| d.lower).collect()
+}
+
+/// The block layout of `ξ`: `[z, ż, z_τ, (z(t − h̲ₐ))ₐ, (z_hⱼ, z_h̄ⱼ)ⱼ]`, then `ψ`, `w`, the
+/// uncertainty's rows.
+pub(super) struct Layout {
+    own: usize,
+}
+
+impl Layout {
+    pub(super) fn of(lp: &Loop) -> Self {
+        Layout { own: own_anchors(lp).len() }
+    }
+    fn anchor(&self, a: usize) -> usize {
+        3 + a
+    }
+    fn delay(&self, j: usize) -> usize {
+        3 + self.own + 2 * j
+    }
+    /// State-sized blocks.
+    pub(super) fn states(&self, lp: &Loop) -> usize {
+        3 + self.own + 2 * lp.delayed.len()
+    }
+}
+
+/// The unknowns of the LMI, as expressions (variables in the solve, constants in
+/// [`verify`](super::verify)).
+pub(super) struct Unknowns {
+    pub(super) P: Expr,
+    pub(super) S: Expr,
+    pub(super) R: Expr,
+    pub(super) terms: Vec<(Expr, Expr, Expr)>,
+    /// `(Sₐ, Rₐ)` of each own anchor's segment.
+    pub(super) anchors: Vec<(Expr, Expr)>,
+    pub(super) P2: Expr,
+    pub(super) P3: Expr,
+    pub(super) eps: Expr,
+    pub(super) nu: Vec<Expr>,
+    pub(super) gamma: Vec<Expr>,
+}
+
+/// `Ψ` of `docs/loop-analysis.md` on `ξ = [z, ż, z_τ, (z(t − h̲ₐ))ₐ, (z_hⱼ, z_h̄ⱼ)ⱼ, ψ, (wᵢ)ᵢ]`
+/// followed by the Schur rows of the uncertainty, plus `rel · D` (`D = diag(P, …, P, εI, γᵢI)` on
+/// the blocks before the Schur rows).
+pub(super) fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns) -> Expr {
+    let n = lp.n();
+    let lay = Layout::of(lp);
+    let q = lp.G.ncols();
+    let nb = lay.states(lp);
+    let k_psi = nb;
+    let k_w = nb + 1;
+    let k_u = k_w + lp.disturbances.len();
+    let k = k_u + lp.uncertain.len();
+    let mut rows: Vec<Vec<Option<Expr>>> = vec![vec![None; k]; k];
+    // block (a, b) += e (its transpose at (b, a) when a > b)
+    let add = |rows: &mut Vec<Vec<Option<Expr>>>, a: usize, b: usize, e: Expr| {
+        let (a, b, e) = if a <= b { (a, b, e) } else { (b, a, e.t()) };
+        rows[a][b] = Some(match rows[a][b].take() { Some(x) => x + e, None => e });
+    };
+    let (P, S, R, P2, P3) = (&u.P, &u.S, &u.R, &u.P2, &u.P3);
+    let p2t = P2.t();
+    let p3t = P3.t();
+    add(&mut rows, 0, 0, p2t.rmul(&lp.A).sym2() + P.clone() * (2.0 * alpha)
+        + u.eps.times_identity_expr(n, &(lp.L.transpose() * &lp.L)));
+    add(&mut rows, 1, 1, -P3.sym2());
+    add(&mut rows, 0, 1, P.clone() - p2t.clone() + P3.lmul(&lp.A.transpose()));
+    add(&mut rows, 0, 2, p2t.rmul(&lp.A1));
+    add(&mut rows, 1, 2, p3t.rmul(&lp.A1));
+    // the constant delays, τ and the own anchors' h̲ₐ, in increasing order c₁ ≤ c₂ ≤ …: a chain
+    // of segments [t − cᵢ, t − cᵢ₋₁] (c₀ = 0), each with its own (Sᵢ, Rᵢ) and Jensen's bound, so
+    // that nearby delays (an observer's model delay beside the plant's τ) stay close in the
+    // certificate; the plant's segment is (S, R), an own anchor's (Sₐ, Rₐ)
+    let mut points: Vec<(f64, usize, &Expr, &Expr)> = vec![(lp.tau, 2, S, R)];
+    points.extend(own_anchors(lp).into_iter().enumerate().map(|(a, c)| (c, lay.anchor(a), &u.anchors[a].0, &u.anchors[a].1)));
+    points.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+    let (mut c0, mut b0) = (0.0, 0);
+    for (c, b, Sc, Rc) in points {
+        let (etop, ebot) = ((-2.0 * alpha * c0).exp(), (-2.0 * alpha * c).exp());
+        add(&mut rows, b0, b0, Sc.clone() * etop - Rc.clone() * ebot);
+        add(&mut rows, b0, b, Rc.clone() * ebot);
+        add(&mut rows, b, b, -(Sc.clone() + Rc.clone()) * ebot);
+        add(&mut rows, 1, 1, Rc.clone() * ((c - c0) * (c - c0)));
+        (c0, b0) = (c, b);
+    }
+    for ((j, d), anchor) in lp.delayed.iter().enumerate().zip(anchors(lp)) {
+        let (Sj, Rj, S12) = &u.terms[j];
+        // the segment [t − h̄ⱼ, t − h̲ⱼ], its top z(t − h̲ⱼ) the anchor's block
+        let top = match anchor {
+            Anchor::Now => 0,
+            Anchor::Tau => 2,
+            Anchor::Own(a) => lay.anchor(a),
+        };
+        let etop = (-2.0 * alpha * d.lower).exp();
+        let ej = (-2.0 * alpha * d.h).exp();
+        let width = d.h - d.lower;
+        let (ih, ib) = (lay.delay(j), lay.delay(j) + 1);
+        add(&mut rows, top, top, Sj.clone() * etop - Rj.clone() * ej);
+        add(&mut rows, 1, 1, Rj.clone() * (width * width));
+        add(&mut rows, 0, ih, p2t.rmul(&d.A));
+        add(&mut rows, top, ih, (Rj.clone() - S12.clone()) * ej);
+        add(&mut rows, top, ib, S12.clone() * ej);
+        add(&mut rows, 1, ih, p3t.rmul(&d.A));
+        add(&mut rows, ih, ih, (S12.sym2() - Rj.clone() * 2.0) * ej);
+        add(&mut rows, ih, ib, (Rj.clone() - S12.clone()) * ej);
+        add(&mut rows, ib, ib, -(Sj.clone() + Rj.clone()) * ej);
+    }
+    rows[0][k_psi] = Some(p2t.rmul(&lp.G));
+    rows[1][k_psi] = Some(p3t.rmul(&lp.G));
+    rows[k_psi][k_psi] = Some(u.eps.times_identity_expr(q, &DMatrix::identity(q, q)) * (rel - 1.0));
+    for (i, w) in lp.disturbances.iter().enumerate() {
+        let mi = w.B.ncols();
+        rows[0][k_w + i] = Some(p2t.rmul(&w.B));
+        rows[1][k_w + i] = Some(p3t.rmul(&w.B));
+        rows[k_w + i][k_w + i] = Some(u.gamma[i].times_identity_expr(mi, &DMatrix::identity(mi, mi)) * (rel - 1.0));
+    }
+    // uncertainty: ν Eᵀ E on the ξ blocks it acts on, the Schur row [Dᵀ P2, Dᵀ P3, 0, …] with −ν I
+    for (c, un) in lp.uncertain.iter().enumerate() {
+        let r = un.D.ncols();
+        let blocks: Vec<(usize, &DMatrix<f64>)> = un.E.iter().enumerate()
+            .filter_map(|(j, E)| E.as_ref().map(|E| (if j == 0 { 0 } else { lay.delay(j - 1) }, E)))
+            .collect();
+        for &(a, Ea) in &blocks {
+            for &(b, Eb) in &blocks {
+                if a <= b {
+                    add(&mut rows, a, b, u.nu[c].times_identity_expr(n, &(Ea.transpose() * Eb)));
+                }
+            }
+        }
+        let kk = k_u + c;
+        rows[0][kk] = Some(p2t.rmul(&un.D));
+        rows[1][kk] = Some(p3t.rmul(&un.D));
+        rows[kk][kk] = Some(u.nu[c].times_identity_expr(r, &DMatrix::identity(r, r)) * (rel - 1.0));
+    }
+    // the stated margin on every state-sized block (the z_h̄ⱼ blocks and all others alike)
+    for i in 0..nb {
+        add(&mut rows, i, i, P.clone() * rel);
+    }
+    Expr::sym_blocks(&rows)
+}
+
+trait ScalarTimes {
+    fn times_identity_expr(&self, n: usize, M: &DMatrix<f64>) -> Expr;
+}
+
+impl ScalarTimes for Expr {
+    /// A 1 × 1 expression `s` times the constant matrix `M` (`n` the side of `M`).
+    fn times_identity_expr(&self, n: usize, M: &DMatrix<f64>) -> Expr {
+        debug_assert_eq!(self.shape(), (1, 1));
+        debug_assert_eq!(M.nrows(), n);
+        Expr::scalar_times(self, M)
+    }
+}
