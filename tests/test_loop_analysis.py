@@ -233,11 +233,58 @@ def test_margin_cli_reports_a_scenarios_own_loop(riplmi_cli, S):
 
 def test_loop_certified_through_the_observer_widens_the_extra_delay_not_shifts_it():
     """Review 13: ``loop_certified(observer=..., h=h)`` (and each probe of ``loop_margin``) is the
-    loop with the actuation delay anything in ``[d_a, d_a + h]``, the fed input's interval widened;
-    a first version shifted it, certifying the one delay ``d_a + h`` only. On this pendulum and
-    Kalman gain the loop at a fixed 8 periods of actuation delay is certified while the widened
-    one is not (with the jitter centred; 8.5 periods before), so a return to the shift would certify it; every whole-period delay up to the
-    margin converges (the discrete loop, the observer fed the input sent)."""
+    loop with the actuation delay anything in ``[d_a, d_a + h]``: the fed input's delay interval
+    widened to ``[d_a, d_a + h + T]``; a first version shifted it to ``[d_a + h, d_a + h + T]``,
+    which is exactly the loop of a fixed actuation delay ``d_a + h`` (the same LMI: the law's
+    interval is ``[0, output + h + T]`` in both readings), certifying that one delay only.
+
+    The loop: ``ẋ = −m x + u`` (m = 20/s), the observer its exact zero-order-hold model with
+    ``K = 0`` (it trusts the model), ``u = −g x̂`` (g = 10), T = 5 ms, no jitter, no latency. The
+    estimate's own recursion is ``x̂ₖ = Φ x̂ₖ₋₁ − Γ g x̂ₖ₋₁₋ₐ`` (``a`` the fed input's delay in
+    periods) and the plant a stable cascade behind it, so the law's interval costs nothing. With
+    ``Φ + Γ g < 1`` the recursion contracts for every delay sequence: the loop is stable whatever
+    the delay, and what separates the two readings is what the certificate must cover. Shifted,
+    the fed input's delay is a constant ``h`` (covered delay-independently, ``g < m``) plus a hold
+    of width ``T``: certified at any ``h``. Widened, it is a fast-varying delay over
+    ``[0, h + T]``, whose Jensen / reciprocally convex bound costs ``(h + T)² R``: its
+    certificates stop at a fixed width. Measured (AMD EPYC, Clarabel): at h = 0.5 s the fixed
+    delay is certified up to relative_margin 0.05 (50 times the default; 0.01 still at 2 s); the
+    widened margin is 0.191 s at relative margin 0 (0.188 s at 1e-3), so 0.5 s is 2.6 times past
+    its last certificate and 0.05 s, certified, 3.8 times below it. Neither side is near an edge.
+
+    (A loop stable only on a window of delays cannot serve: the law's interval starts at 0 in
+    both readings, and a certificate of the fed input on ``[h, h + T]`` is one on
+    ``[h', h' + T]`` for every ``h' < h`` (lowering it only shrinks the chained segment's ``h²R`` in Ψ), so
+    neither certifies a loop that a shorter delay destabilises.)"""
+    m, g, T = 20.0, 10.0, 0.005
+    Phi, Gam = np.exp(-m * T), (1.0 - np.exp(-m * T)) / m
+    # |x̂ₖ| ≤ (Φ + Γg) max of the earlier |x̂|: a contraction for any delays (0.952 per period)
+    assert Phi + Gam * g < 1.0 - 1e-3
+    sys_ = _native.System.from_matrices(A=[[-m]], A1=[[0.0]], B=[[1.0]], C=[[1.0]], L=[[0.0]], tau=0.0)
+    F = np.array([[-g]])
+
+    def obs(output, actuation):
+        return ([[Phi]], [[Gam]], [[0.0]], [[1.0]], [[0.0]], 0, T, 0.0, 0.0, output, actuation)
+
+    h = 100 * T
+    # what the shift certified at h (the same LMI), with ten times the default margin
+    fixed = json.loads(_native.loop_certified(sys_, F, observer=obs(h, h), relative_margin=0.01))
+    assert fixed["certified"], fixed
+    # widened: refused even with no stated margin, certified at a tenth of the width
+    widened = json.loads(_native.loop_certified(sys_, F, observer=obs(0.0, 0.0), h=h, relative_margin=0.0))
+    assert not widened["certified"], widened
+    short = json.loads(_native.loop_certified(sys_, F, observer=obs(0.0, 0.0), h=h / 10, relative_margin=0.01))
+    assert short["certified"], short
+    # the margin search probes the widened loop too (a shifted one would reach its upper end)
+    r = json.loads(_native.loop_margin(sys_, F, observer=obs(0.0, 0.0), upper=h, resolution=T))
+    assert r["margin"] is not None and h / 10 <= r["margin"] < h and not r["reached_upper"], r
+
+
+def test_loop_margin_through_the_observer_converges_at_every_whole_period_delay():
+    """A margin through the Kalman filter covers every extra actuation delay up to it, so the
+    sampled loop (the observer fed the input sent) converges at every whole-period delay up to
+    the margin. Measured: margin 38.75 ms (7.75 periods); the discrete loop's spectral radius is
+    0.9946 at every delay up to 19 periods (past 1 from 25), so neither check is near an edge."""
     A = np.array([[0.0, 1.0], [23.75, 0.07]])
     B = np.array([[0.0], [1.35]])
     C = np.array([[1.0, 0.0]])
@@ -247,16 +294,9 @@ def test_loop_certified_through_the_observer_widens_the_extra_delay_not_shifts_i
     Gam = np.array([[1.6877804016647867e-05], [6.7518494933154396e-03]])
     K = np.array([[0.8692139014996543], [1.0071565107034426]])
     sys_ = _native.System.from_matrices(A=A, A1=np.zeros((2, 2)), B=B, C=C, L=np.zeros((2, 2)), tau=0.0)
-
-    def obs(output, actuation):
-        return (Phi, Gam, np.zeros((2, 2)), C, K, 0, T, j, 0.0, output, actuation)
-
-    h = 8.0 * T
-    fixed = json.loads(_native.loop_certified(sys_, F, observer=obs(lat + h, h)))
-    widened = json.loads(_native.loop_certified(sys_, F, observer=obs(lat, 0.0), h=h))
-    assert fixed["certified"] and not widened["certified"], (fixed, widened)
-    m = json.loads(_native.loop_margin(sys_, F, observer=obs(lat, 0.0), upper=0.1, resolution=T / 4))["margin"]
-    assert m is not None and T <= m < h
+    obs = (Phi, Gam, np.zeros((2, 2)), C, K, 0, T, j, 0.0, lat, 0.0)
+    m = json.loads(_native.loop_margin(sys_, F, observer=obs, upper=0.1, resolution=T / 4))["margin"]
+    assert m is not None and m >= T
 
     # the sampled loop at a whole periods of actuation delay (latency ``lat`` < T), no jitter:
     # state [x_k, x̂_{k-1}, c_{k-1}, ..., c_{k-1-a}]
