@@ -717,6 +717,7 @@ pendulum_mass_scale = [0.8, 1.2]
 """
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray cluster at a time (see tests/test_sweeps.py)
 @pytest.mark.parametrize("engine, sig", [("local", signal.SIGTERM), ("local", signal.SIGINT), ("ray", signal.SIGTERM)])
 def test_a_signal_stops_a_sweep_keeping_whole_chunks(tmp_path, engine, sig):
     """In the second chunk (two rollouts of 100 s, seconds of work), a signal stops the sweep at

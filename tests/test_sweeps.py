@@ -14,6 +14,9 @@ from riplmi.sweeps import maps
 from riplmi.sweeps import sweep
 from riplmi.sweeps import sweep_run
 
+#: with pytest-xdist, these run in one worker: one local Ray cluster at a time
+pytestmark = pytest.mark.xdist_group("ray")
+
 SPEC = """
 scenario = "balance"
 method = "sobol"

@@ -202,10 +202,11 @@ def test_pytest_fixture_runs_a_scenario(rip_scenario):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(2400)  # a hang, not a slow machine: the run's own time is `riplmi bench validate`'s
 def test_default_matrix_passes(riplmi_cli, tmp_path):
     out = tmp_path / "val"
     # the margins table bisects five controllers in MuJoCo (dd-loop on the ideal plant too)
-    p = riplmi_cli("validate", "--out", str(out), "--jobs", "2", timeout=600)
+    p = riplmi_cli("validate", "--out", str(out), "--jobs", "2", timeout=2300)
     assert p.returncode == 0, p.stdout + p.stderr
     rep = json.loads((out / "report.json").read_text())
     assert rep["passed"] and rep["counts"]["error"] == 0

@@ -474,19 +474,10 @@ def validate(matrix: Matrix, out_dir: str, *, jobs: int = 1, seed: int | None = 
                 progress.stage(f"scenario {i + 1}/{len(items)}: {it[0]}")
                 results.append(_run_one(it))
         else:
-            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("fork"))
-            try:
-                for i, r in enumerate(pool.map(_run_one, items)):
-                    progress.stage(f"scenarios: {i + 1}/{len(items)} done ({r['name']}: {r['outcome']})")
-                    results.append(r)
-            except BaseException:
-                # Ctrl-C / SIGTERM: stop the workers now rather than wait for their runs to end
-                for proc in list(getattr(pool, "_processes", {}).values()):
-                    proc.terminate()
-                pool.shutdown(wait=True, cancel_futures=True)
-                raise
-            pool.shutdown(wait=True)
-        margins = _margins(matrix, progress) if matrix.margins is not None else []
+            progress.stage(f"{len(items)} scenarios on {jobs} processes")
+            results = _in_processes(_run_one, [(it,) for it in items], jobs, lambda i, r: progress.stage(
+                f"scenarios: {i + 1}/{len(items)} done ({r['name']}: {r['outcome']})"))
+        margins = _margins(matrix, progress, jobs) if matrix.margins is not None else []
         margin_figs = _margin_plots(margins, d) if any("error" not in m for m in margins) else []
         sweep = _sweep(matrix, d, jobs, seed, progress) if matrix.sweep is not None else None
         swing = _swingup(matrix, jobs, progress) if matrix.swingup is not None else None
@@ -552,89 +543,127 @@ def _section_scenario(matrix: Matrix, cfg: dict[str, Any]) -> tuple[str, Scenari
     return name, base
 
 
-def _margins(matrix: Matrix, progress: Progress) -> list[dict[str, Any]]:
+def _margins(matrix: Matrix, progress: Progress, jobs: int = 1) -> list[dict[str, Any]]:
     """One row per controller: certified (dd-loop), predicted and measured margins; for a row
     with a certificate also the measured margin on the ideal plant, and ``consistent`` False when
-    the certified actuation-delay margin exceeds it (a failure of the suite)."""
+    the certified actuation-delay margin exceeds it (a failure of the suite). The controllers are
+    independent: with ``jobs > 1`` they run in as many processes, the rows in their order."""
+    ctrls = list((matrix.margins or {}).get("controllers", ["di"]))
+    if jobs == 1 or len(ctrls) == 1:
+        rows = []
+        for ctrl in ctrls:
+            progress.stage(f"delay margins of {ctrl} (certified, predicted, measured)")
+            rows.append(_margin_row(matrix, ctrl))
+        return rows
+    progress.stage(f"delay margins of {', '.join(ctrls)} (certified, predicted, measured; {min(jobs, len(ctrls))} processes)")
+    rows = list(_in_processes(_margin_row, [(matrix, c) for c in ctrls], min(jobs, len(ctrls)),
+                              lambda i, r: progress.stage(f"delay margins: {i + 1}/{len(ctrls)} done ({r['controller']})")))
+    return rows
+
+
+def _in_processes(fn: Any, args: list[tuple], jobs: int, done: Any) -> list[Any]:
+    """``fn(*a)`` for each ``a`` on ``jobs`` forked processes, the results in order; ``done(i, r)``
+    as each arrives. Ctrl-C or SIGTERM stops the workers now rather than when their work ends."""
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("fork"))
+    out = []
+    try:
+        for i, r in enumerate(pool.map(_star, [(fn, a) for a in args])):
+            done(i, r)
+            out.append(r)
+    except BaseException:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return out
+
+
+def _star(item: tuple) -> Any:
+    fn, a = item
+    return fn(*a)
+
+
+def _margin_row(matrix: Matrix, ctrl: str) -> dict[str, Any]:
+    """The margins row of one controller (see :func:`_margins`)."""
+    import time
+
     from riplmi.loop import closed_loop
     from riplmi.suite import margins
 
+    t0 = time.perf_counter()
     cfg = matrix.margins or {}
     name, base = _section_scenario(matrix, cfg)
     ideal_name, ideal = _section_scenario(matrix, {"scenario": cfg.get("ideal_scenario", "ideal"),
                                                    "duration": cfg.get("duration")})
     h_max = float(cfg.get("max_delay", 0.2))
-    rows = []
-    for ctrl in cfg.get("controllers", ["di"]):
-        progress.stage(f"delay margin of {ctrl}")
-        extra = {"design_loop_delay": cfg.get("design_loop_delay", "max")} if ctrl == "dd-loop" else {}
-        sc = base.with_(controller=ctrl, **extra)
-        try:
-            F, _, info, _ = closed_loop.resolve_gain(sc, sc.tau)
-            cert = margins.certified(info, sc)
-            ana = margins.certified_gain(F, sc)
-            filt = margins.certified_gain(F, sc, estimator="filtered")
-            progress.stage(f"{ctrl} through the Kalman filter (an LMI of side 80 per probe)")
-            kal = margins.certified_gain(F, sc, estimator="kalman") if sc.estimator == "kalman" else {"actuation": None}
-            pred = margins.predicted(F, tau=sc.tau)
-            meas = margins.measured(sc, h_max=h_max)
-            row = {"controller": ctrl, "scenario": name, "certified": cert["loop"], "certified_actuation": cert["actuation"],
-                   "certified_gain": ana["loop"], "certified_gain_actuation": ana["actuation"],
-                   "certified_filtered_actuation": filt["actuation"], "certified_filtered_bandwidth": filt.get("bandwidth"),
-                   "certified_kalman_actuation": kal["actuation"],
-                   "own_loop": ana["own_loop"],
-                   "predicted": pred["margin"], "measured": meas["margin"],
-                   "certified_note": "; ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
-                                                           filt.get("note", ""), kal.get("note", "")) if x),
-                   "predicted_note": pred.get("note", ""),
-                   "measured_note": meas.get("note", ""), "runs": meas["runs"], "F": np.ravel(F).tolist()}
-            # the largest certified actuation margin of the gain: its design's (dd-loop) or the analysis's
-            best = max((x for x in (cert["actuation"], ana["actuation"]) if x is not None), default=None)
-            if best is not None and best > 0:
-                sci = ideal.with_(controller=ctrl, **extra)
-                cands = [margins.certified(info, sci)["actuation"], margins.certified_gain(F, sci)["actuation"]]
-                cert_i = max(x for x in cands if x is not None)
-                meas_i = margins.measured(sci, h_max=h_max)
-                row.update(ideal_scenario=ideal_name, measured_ideal=meas_i["margin"], runs=row["runs"] + meas_i["runs"],
-                           certified_actuation_ideal=cert_i)
-                # the certificate promises stability for every loop delay up to h̄; on the ideal plant
-                # MuJoCo must not fail before it (a measured margin of None with a note "passes up
-                # to" is above any bound tried)
-                mi = meas_i["margin"]
-                above = mi is not None and cert_i > mi
-                failed_at_zero = mi is None and "fails without" in meas_i.get("note", "")
-                row["consistent"] = not (above or failed_at_zero)
-                if not row["consistent"]:
-                    row["inconsistency"] = (f"certified actuation-delay margin {cert_i:.4g} s above the one "
-                                            f"measured on {ideal_name} ({_f(mi)} s)")
-            # through the Kalman filter: the same promise, checked on the plant without the play and
-            # the friction (which the certificate leaves out) but with the scenario's encoders, filter,
-            # latency and jitter (the filter's gain depends on them)
-            ka = kal["actuation"]
-            if ka is not None and ka > 0:
-                sck = sc.with_(variant={**sc.variant, "play": 0.0, "coulomb": 0.0, "stiction": 0.0, "pendulum_coulomb": 0.0})
-                meas_k = margins.measured(sck, h_max=h_max)
-                mk = meas_k["margin"]
-                row.update(measured_kalman_frictionless=mk, runs=row["runs"] + meas_k["runs"])
-                if (mk is not None and ka > mk) or (mk is None and "fails without" in meas_k.get("note", "")):
-                    row["consistent"] = False
-                    row["inconsistency"] = " ".join(x for x in (row.get("inconsistency", ""), (
-                        f"certified actuation-delay margin through the Kalman filter {ka:.4g} s above the one measured "
-                        f"without play and friction ({_f(mk)} s)")) if x)
-            ub = []
-            for play in (None, float(cfg.get("large_play", 0.05))):
-                scp = sc if play is None else sc.with_(variant={**sc.variant, "play": play})
-                u = margins.ultimate_bound(F, scp)
-                lc = margins.limit_cycle(scp, duration=float(cfg.get("limit_cycle_duration", 10.0)))
-                ub.append({"play": u["play"], "friction": u["friction"], "h": u["h"], "jitter": u["jitter"], "bound": u["bound"],
-                           "alpha": u.get("alpha"), "in_region": u.get("in_region"), "measured": lc["amplitude"],
-                           "within": None if u["bound"] is None else lc["amplitude"] <= u["bound"],
-                           "note": u.get("note", "")})
-            row["ultimate"] = ub
-            rows.append(row)
-        except Exception as e:  # noqa: BLE001
-            rows.append({"controller": ctrl, "scenario": name, "error": f"{type(e).__name__}: {e}"})
-    return rows
+    extra = {"design_loop_delay": cfg.get("design_loop_delay", "max")} if ctrl == "dd-loop" else {}
+    sc = base.with_(controller=ctrl, **extra)
+    try:
+        F, _, info, _ = closed_loop.resolve_gain(sc, sc.tau)
+        cert = margins.certified(info, sc)
+        ana = margins.certified_gain(F, sc)
+        filt = margins.certified_gain(F, sc, estimator="filtered")
+        kal = margins.certified_gain(F, sc, estimator="kalman") if sc.estimator == "kalman" else {"actuation": None}
+        pred = margins.predicted(F, tau=sc.tau)
+        meas = margins.measured(sc, h_max=h_max)
+        row = {"controller": ctrl, "scenario": name, "certified": cert["loop"], "certified_actuation": cert["actuation"],
+               "certified_gain": ana["loop"], "certified_gain_actuation": ana["actuation"],
+               "certified_filtered_actuation": filt["actuation"], "certified_filtered_bandwidth": filt.get("bandwidth"),
+               "certified_kalman_actuation": kal["actuation"],
+               "own_loop": ana["own_loop"],
+               "predicted": pred["margin"], "measured": meas["margin"],
+               "certified_note": "; ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
+                                                       filt.get("note", ""), kal.get("note", "")) if x),
+               "predicted_note": pred.get("note", ""),
+               "measured_note": meas.get("note", ""), "runs": meas["runs"], "F": np.ravel(F).tolist()}
+        # the largest certified actuation margin of the gain: its design's (dd-loop) or the analysis's
+        best = max((x for x in (cert["actuation"], ana["actuation"]) if x is not None), default=None)
+        if best is not None and best > 0:
+            sci = ideal.with_(controller=ctrl, **extra)
+            cands = [margins.certified(info, sci)["actuation"], margins.certified_gain(F, sci)["actuation"]]
+            cert_i = max(x for x in cands if x is not None)
+            meas_i = margins.measured(sci, h_max=h_max)
+            row.update(ideal_scenario=ideal_name, measured_ideal=meas_i["margin"], runs=row["runs"] + meas_i["runs"],
+                       certified_actuation_ideal=cert_i)
+            # the certificate promises stability for every loop delay up to h̄; on the ideal plant
+            # MuJoCo must not fail before it (a measured margin of None with a note "passes up
+            # to" is above any bound tried)
+            mi = meas_i["margin"]
+            above = mi is not None and cert_i > mi
+            failed_at_zero = mi is None and "fails without" in meas_i.get("note", "")
+            row["consistent"] = not (above or failed_at_zero)
+            if not row["consistent"]:
+                row["inconsistency"] = (f"certified actuation-delay margin {cert_i:.4g} s above the one "
+                                        f"measured on {ideal_name} ({_f(mi)} s)")
+        # through the Kalman filter: the same promise, checked on the plant without the play and
+        # the friction (which the certificate leaves out) but with the scenario's encoders, filter,
+        # latency and jitter (the filter's gain depends on them)
+        ka = kal["actuation"]
+        if ka is not None and ka > 0:
+            sck = sc.with_(variant={**sc.variant, "play": 0.0, "coulomb": 0.0, "stiction": 0.0, "pendulum_coulomb": 0.0})
+            meas_k = margins.measured(sck, h_max=h_max)
+            mk = meas_k["margin"]
+            row.update(measured_kalman_frictionless=mk, runs=row["runs"] + meas_k["runs"])
+            if (mk is not None and ka > mk) or (mk is None and "fails without" in meas_k.get("note", "")):
+                row["consistent"] = False
+                row["inconsistency"] = " ".join(x for x in (row.get("inconsistency", ""), (
+                    f"certified actuation-delay margin through the Kalman filter {ka:.4g} s above the one measured "
+                    f"without play and friction ({_f(mk)} s)")) if x)
+        ub = []
+        for play in (None, float(cfg.get("large_play", 0.05))):
+            scp = sc if play is None else sc.with_(variant={**sc.variant, "play": play})
+            u = margins.ultimate_bound(F, scp)
+            lc = margins.limit_cycle(scp, duration=float(cfg.get("limit_cycle_duration", 10.0)))
+            ub.append({"play": u["play"], "friction": u["friction"], "h": u["h"], "jitter": u["jitter"], "bound": u["bound"],
+                       "alpha": u.get("alpha"), "in_region": u.get("in_region"), "measured": lc["amplitude"],
+                       "within": None if u["bound"] is None else lc["amplitude"] <= u["bound"],
+                       "note": u.get("note", "")})
+        row["ultimate"] = ub
+    except Exception as e:  # noqa: BLE001
+        row = {"controller": ctrl, "scenario": name, "error": f"{type(e).__name__}: {e}"}
+    row["wall_time_s"] = time.perf_counter() - t0
+    return row
 
 
 def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: Progress) -> dict[str, Any]:
