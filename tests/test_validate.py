@@ -85,6 +85,29 @@ def test_suite_reports_outcomes_and_keeps_going_after_a_crash(riplmi_cli, tmp_pa
     assert "docs/paper.md" in md and "ERRATA" not in md and "shared/paper" not in md
 
 
+def test_junit_is_red_exactly_where_the_job_fails(riplmi_cli, tmp_path):
+    """A failing scenario that is not required leaves the job green, so its junit test case is
+    skipped with the reason, not a failure; a required one that fails is a failure. Times are
+    the runs' own."""
+    tight = 'base = "balance"\nduration = 1.0\ncriteria = { max_abs_alpha = 0.01 }\n'
+    text = f'[scenario.optional]\n{tight}required = false\n[scenario.ok]\nbase = "balance"\nduration = 1.0\n'
+    out = tmp_path / "green"
+    p = riplmi_cli("validate", "--matrix", _matrix(tmp_path, text), "--out", str(out))
+    assert p.returncode == 0, p.stdout + p.stderr
+    suite = ET.parse(out / "junit.xml").getroot().find("testsuite")
+    assert suite.findall(".//failure") == [] and suite.get("failures") == "0"
+    cases = {c.get("name"): c for c in suite.findall("testcase")}
+    skip = cases["optional"].find("skipped")
+    assert skip is not None and skip.get("message").startswith("not required: failed: max_abs_alpha")
+    assert suite.get("skipped") == "1" and all(float(c.get("time")) > 0 for c in cases.values())
+    out = tmp_path / "red"
+    p = riplmi_cli("validate", "--matrix", _matrix(tmp_path, f"[scenario.needed]\n{tight}"), "--out", str(out))
+    assert p.returncode == 1
+    suite = ET.parse(out / "junit.xml").getroot().find("testsuite")
+    (case,) = suite.findall("testcase")
+    assert case.find("failure") is not None and suite.get("failures") == "1"
+
+
 def test_a_failure_expected_to_pass_fails_the_run(riplmi_cli, tmp_path):
     text = '[scenario.tight]\nbase = "balance"\nduration = 2.0\ncriteria = { max_abs_alpha = 0.01 }\n'
     p = riplmi_cli("validate", "--matrix", _matrix(tmp_path, text), "--out", str(tmp_path / "o"))

@@ -18,6 +18,7 @@ import math
 import os
 import re
 import sys
+import time
 import traceback
 import xml.etree.ElementTree as ET
 from concurrent.futures import ProcessPoolExecutor
@@ -518,6 +519,7 @@ def _swingup(matrix: Matrix, jobs: int, progress: Progress) -> dict[str, Any]:
     cfg = matrix.swingup or {}
     name = cfg.get("scenario", "paper-start")
     progress.stage("swing-up from random hanging starts")
+    t0 = time.perf_counter()
     try:
         starts = swingup.random_starts(int(cfg.get("samples", 8)), seed=int(cfg.get("seed", 0)), scenario=name,
                                        threads=jobs, duration=cfg.get("duration"))
@@ -526,10 +528,10 @@ def _swingup(matrix: Matrix, jobs: int, progress: Progress) -> dict[str, Any]:
         levels = swingup.catching_levels([float(v) for v in cfg.get("levels", [])], samples=int(cfg.get("level_samples", 8)),
                                          seed=int(cfg.get("seed", 0)), threads=jobs) if cfg.get("levels") else None
     except Exception as e:  # noqa: BLE001
-        return {"scenario": name, "error": f"{type(e).__name__}: {e}"}
+        return {"scenario": name, "error": f"{type(e).__name__}: {e}", "wall_time_s": time.perf_counter() - t0}
     return {"scenario": name, "random_starts": starts, "catch_level": used["level_in"],
             "certified_level": used["certified_level"], "certified": used["certified"], "region_source": used["source"],
-            "levels": levels}
+            "levels": levels, "wall_time_s": time.perf_counter() - t0}
 
 
 def _section_scenario(matrix: Matrix, cfg: dict[str, Any]) -> tuple[str, Scenario]:
@@ -586,8 +588,6 @@ def _star(item: tuple) -> Any:
 
 def _margin_row(matrix: Matrix, ctrl: str) -> dict[str, Any]:
     """The margins row of one controller (see :func:`_margins`)."""
-    import time
-
     from riplmi.loop import closed_loop
     from riplmi.suite import margins
 
@@ -675,10 +675,11 @@ def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: Progre
                         seed=int(cfg.get("seed", 0)), ranges=cfg.get("ranges"), grid=cfg.get("grid"))
     smp = sw.samples(spec, seed)
     progress.stage(f"sweep of {len(smp)} samples")
+    t0 = time.perf_counter()
     try:
         res = sw.run_batch(base, smp, nthread=jobs, progress=None)
     except Exception as e:  # noqa: BLE001
-        return {"error": f"{type(e).__name__}: {e}", "samples": len(smp)}
+        return {"error": f"{type(e).__name__}: {e}", "samples": len(smp), "wall_time_s": time.perf_counter() - t0}
     axes = list((spec.grid if spec.method == "grid" else spec.ranges) or {})
     frac = float(np.mean([r["passed"] for r in res]))
     error_rows = sum(r.get("error") is not None for r in res)
@@ -710,7 +711,7 @@ def _sweep(matrix: Matrix, d: str, jobs: int, seed: int | None, progress: Progre
     figs = _sweep_plots(res, axes, d)
     return {"scenario": name, "method": spec.method, "seed": spec.seed if seed is None else seed, "samples": len(res),
             "pass_fraction": frac, "error_rows": error_rows, "axes": axes, "boundary": boundary, "figures": figs,
-            "results": res}
+            "results": res, "wall_time_s": time.perf_counter() - t0}
 
 
 #: the sweep parameters' units (scales are ratios to the nominal model)
@@ -942,22 +943,59 @@ def _swing_markdown(sw: dict[str, Any] | None) -> list[str]:
     return L
 
 
+def _seconds(x: dict[str, Any] | None) -> str:
+    """A test case's time for junit: its wall time, 0 where none was measured."""
+    v = (x or {}).get("wall_time_s")
+    return f"{v if isinstance(v, (int, float)) and math.isfinite(v) else 0.0:.3f}"
+
+
+def _ms(v: Any) -> str:
+    """A delay (s) in milliseconds, to the digits a report reads, or n/a."""
+    return "n/a" if v is None else f"{1e3 * v:.3g} ms"
+
+
+def _margins_text(m: dict[str, Any]) -> str:
+    """One margins row in words: the certificates, the spectral prediction and the measurement."""
+    bits = [f"certified loop delay (state feedback, the analysis LMI): {_ms(m.get('certified_gain'))}"
+            f" against the loop's own {_ms(m.get('own_loop'))}",
+            f"certified actuation delay: state {_ms(m.get('certified_gain_actuation'))}, "
+            f"filtered estimator {_ms(m.get('certified_filtered_actuation'))}, "
+            f"Kalman filter {_ms(m.get('certified_kalman_actuation'))}"]
+    if m.get("certified") is not None:
+        bits.append(f"the design's own loop-delay certificate: {_ms(m['certified'])}")
+    bits.append(f"predicted (spectrum of the linearisation) {_ms(m.get('predicted'))}, "
+                f"measured in MuJoCo {_ms(m.get('measured'))} ({m.get('runs', 0)} runs)")
+    if m.get("certified_note"):
+        bits.append(m["certified_note"])
+    return "; ".join(bits)
+
+
 def _junit(data: dict[str, Any], path: str) -> None:
+    """The report as JUnit XML: a test case per scenario, per margins controller, the swing-up and
+    the sweep. A failure of a required scenario is a ``<failure>``; one that is not required
+    (the job passes) is ``<skipped>`` with its reason, so CI shows no red test in a green job."""
     rs = data["scenarios"]
     margins = data.get("delay_margins") or []
     sweep = data.get("sweep")
+    sw = data.get("swingup")
     sweep_error = sweep is not None and ("error" in sweep or bool(sweep.get("error_rows")))
+    inconsistent = [m for m in margins if "error" not in m and m.get("consistent") is False]
+    required_fail = [r for r in rs if r["outcome"] == "fail" and r["required"]]
+    skipped = [r for r in rs if r["outcome"] == "xfail" or (r["outcome"] == "fail" and not r["required"])]
     suite = ET.Element("testsuite", name="riplmi.suite.validate",
-                       tests=str(len(rs) + len(margins) + (sweep is not None) + (data.get("swingup") is not None)),
-                       failures=str(sum(r["outcome"] == "fail" for r in rs)),
+                       tests=str(len(rs) + len(margins) + (sweep is not None) + (sw is not None)),
+                       failures=str(len(required_fail) + len(inconsistent)),
                        errors=str(sum(r["outcome"] == "error" for r in rs) + sum("error" in m for m in margins)
-                                  + sweep_error + ("error" in (data.get("swingup") or {}))),
-                       skipped=str(sum(r["outcome"] == "xfail" for r in rs)))
+                                  + sweep_error + ("error" in (sw or {}))),
+                       skipped=str(len(skipped)),
+                       time=f"{sum(float(_seconds(x)) for x in [*(r['metrics'] for r in rs), *margins, sw, sweep]):.3f}")
     for r in rs:
         tc = ET.SubElement(suite, "testcase", classname="riplmi.suite.validate", name=r["name"],
-                           time=f"{r['metrics'].get('wall_time_s', 0.0) if r['metrics'] else 0.0:.3f}")
-        if r["outcome"] == "fail":
+                           time=_seconds(r["metrics"]))
+        if r["outcome"] == "fail" and r["required"]:
             ET.SubElement(tc, "failure", message=r["reason"]).text = json.dumps(jsonable(r["metrics"]), default=str)
+        elif r["outcome"] == "fail":
+            ET.SubElement(tc, "skipped", message=f"not required: failed: {r['reason']}")
         elif r["outcome"] == "error":
             ET.SubElement(tc, "error", message=r["reason"]).text = r.get("traceback", "")
         elif r["outcome"] == "xfail":
@@ -967,22 +1005,22 @@ def _junit(data: dict[str, Any], path: str) -> None:
     # the delay margins and the sweep are test cases too: their errors show in CI
     for m in margins:
         tc = ET.SubElement(suite, "testcase", classname="riplmi.suite.validate.margins", name=f"margins/{m['controller']}",
-                           time="0.000")
+                           time=_seconds(m))
         if "error" in m:
             ET.SubElement(tc, "error", message=m["error"])
-        else:
-            ET.SubElement(tc, "system-out").text = (f"predicted {m['predicted']} s, measured {m['measured']} s "
-                                                    f"({m['runs']} runs)")
-    sw = data.get("swingup")
+            continue
+        if m.get("consistent") is False:
+            ET.SubElement(tc, "failure", message=m.get("inconsistency", "a certified margin above the measured one"))
+        ET.SubElement(tc, "system-out").text = _margins_text(m)
     if sw is not None:
-        tc = ET.SubElement(suite, "testcase", classname="riplmi.suite.validate.swingup", name="swingup", time="0.000")
+        tc = ET.SubElement(suite, "testcase", classname="riplmi.suite.validate.swingup", name="swingup", time=_seconds(sw))
         if "error" in sw:
             ET.SubElement(tc, "error", message=sw["error"])
         else:
             ET.SubElement(tc, "system-out").text = (f"{sw['random_starts']['success_fraction']:.0%} of "
                                                     f"{sw['random_starts']['samples']} random hanging starts balanced")
     if sweep is not None:
-        tc = ET.SubElement(suite, "testcase", classname="riplmi.suite.validate.sweep", name="sweep", time="0.000")
+        tc = ET.SubElement(suite, "testcase", classname="riplmi.suite.validate.sweep", name="sweep", time=_seconds(sweep))
         if "error" in sweep:
             ET.SubElement(tc, "error", message=sweep["error"])
         elif sweep.get("error_rows"):
