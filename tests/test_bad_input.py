@@ -881,3 +881,25 @@ def test_hypothesis_matrix_values_are_checked_before_any_run(tmp_path, section, 
         validate.load_matrix(path)
     except RiplmiError as e:
         assert "\n" not in str(e) and path in str(e) and ":0:" not in str(e), str(e)
+
+
+#: options that make others meaningless, each with values that are valid on their own
+CONFLICTS = [
+    (["margin", "--scenario", "balance"], {"--system": "rip-mujoco", "--controller": "di", "--filtered": "5",
+                                           "--positions": "0,2", "--period": "0.002", "--latency": "0.001",
+                                           "--jitter": "0", "--upper": "0.1", "--design-loop-delay": "max",
+                                           "--tau": "1", "--lipschitz": "1", "--uncertainty-scale": "1"}),
+    (["simulate", "--no-uncertainty"], {"--uncertainty-scale": "5"}),
+    (["sweep", "--out", "OUT", "--rerun", "0"], {"--spec": "s.toml", "--matrix": "m.toml", "--resume": None,
+                                                "--engine": "local", "--address": "auto", "--jobs": "1",
+                                                "--chunk": "4", "--samples": "8", "--seed": "1", "--duration": "1",
+                                                "--method": "grid", "--metric": "ise"}),
+]
+
+
+@pytest.mark.parametrize("base, other, value", [(b, o, v) for b, others in CONFLICTS for o, v in others.items()])
+def test_conflicting_options_are_refused_naming_both_before_any_work(tmp_path, base, other, value):
+    args = [a.replace("OUT", str(tmp_path / "o")) for a in base] + [other] + ([] if value is None else [value])
+    msg = assert_one_line_error(cli(*args), other)
+    assert base[1] in msg and "exclude each other" in msg
+    assert not (tmp_path / "o").exists()

@@ -17,7 +17,7 @@ from riplmi._native import RiplmiError
 from riplmi.design.synthesis import METHODS
 
 from riplmi.cli.cache import cache_clear, cache_info
-from riplmi.cli._common import Parser, finite, index_list, x0_list
+from riplmi.cli._common import Parser, finite, given_flags, index_list, x0_list
 from riplmi.cli.design import loop_delay_arg, synth, system_check, system_show
 from riplmi.cli.margin import margin
 from riplmi.cli.plant import parse_variant, plant_check, plant_linearize
@@ -267,7 +267,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     raw = list(sys.argv[1:] if argv is None else argv)
     cmd = "riplmi"
     try:
-        args = parser.parse_args(_join_negative_lists(raw))
+        argv = _join_negative_lists(raw)
+        args = parser.parse_args(argv)
+        args.given_flags = given_flags(argv)
         cmd = f"riplmi {args.command}"
         if not getattr(args, "no_cache", False):
             return int(args.func(args))

@@ -102,3 +102,19 @@ def x0_list(text: str) -> list[float]:
 
 # the paper's initial states
 DEFAULT_X0 = {"example-a": [10.0, 4.0, -6.0], "rip-paper": [math.pi, -1.0, -4.0, 2.0], "rip-linearized": [math.pi, -1.0, -4.0, 2.0]}
+
+
+def given_flags(argv: list[str]) -> frozenset[str]:
+    """The long options written on a command line (``--x0=-5,8,4`` counts as ``--x0``): what the
+    user asked for, as opposed to a default."""
+    return frozenset(a.split("=", 1)[0] for a in argv if a.startswith("--") and len(a) > 2)
+
+
+def refuse_with(args: argparse.Namespace, option: str, others: tuple[str, ...], why: str) -> None:
+    """A one-line error when ``option`` was given together with any of ``others``, which it makes
+    meaningless (``why`` says so): an option is never silently ignored."""
+    given = getattr(args, "given_flags", frozenset())
+    if option in given:
+        clash = [o for o in others if o in given]
+        if clash:
+            raise UsageError(f"{option} and {clash[0]} exclude each other ({why})")

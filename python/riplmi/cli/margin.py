@@ -10,7 +10,7 @@ import numpy as np
 
 from riplmi.review.report import jsonable
 from riplmi.design import certificates
-from riplmi.cli._common import UsageError, system_of
+from riplmi.cli._common import UsageError, refuse_with, system_of
 
 
 def margin(args: argparse.Namespace, out=sys.stdout) -> int:
@@ -20,6 +20,10 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
     import riplmi._native as _native
     from riplmi.design import controller
 
+    refuse_with(args, "--scenario", ("--system", "--controller", "--design-loop-delay", "--filtered", "--positions",
+                                     "--period", "--latency", "--jitter", "--upper", "--uncertainty-scale",
+                                     "--lipschitz", "--tau"),
+                "the scenario sets its own system, gain, estimator and loop")
     if args.scenario is not None:
         return _margin_of_scenario(args, out)
     sys_ = system_of(args)

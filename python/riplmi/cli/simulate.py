@@ -7,12 +7,13 @@ import json
 import sys
 
 from riplmi.review.report import jsonable
-from riplmi.cli._common import DEFAULT_X0, UsageError, fmt, system_of
+from riplmi.cli._common import DEFAULT_X0, UsageError, fmt, refuse_with, system_of
 
 
 def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi simulate``: one DDE run; exit 0 when its outcome is ``converged``, 1 when ``bounded``
     or ``diverged`` (or no controller exists)."""
+    refuse_with(args, "--no-uncertainty", ("--uncertainty-scale",), "no uncertainty has no scale")
     from riplmi.design import controller
     from riplmi.review import recording
     from riplmi.loop.simulation import simulate as run

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from riplmi.cli._common import UsageError
+from riplmi.cli._common import UsageError, refuse_with
 
 
 def validate(args: argparse.Namespace, out=sys.stdout) -> int:
@@ -42,6 +42,9 @@ def sweep_cmd(args: argparse.Namespace, out=sys.stdout) -> int:
     from riplmi.suite import validate as v
     from riplmi.sweeps import sweep_run as sr
 
+    refuse_with(args, "--rerun", ("--spec", "--matrix", "--resume", "--engine", "--address", "--jobs", "--chunk",
+                                  "--samples", "--seed", "--duration", "--method", "--metric"),
+                "a re-run takes its sample from the sweep in --out, and runs it here, once")
     if args.rerun is not None:
         r, sample, row = sr.rerun(args.out, args.rerun, save=args.save)
         same = "" if row is None else (" (the same as its row)" if (row["passed"], row["reason"]) == (r.passed, r.reason)
