@@ -903,3 +903,41 @@ def test_conflicting_options_are_refused_naming_both_before_any_work(tmp_path, b
     msg = assert_one_line_error(cli(*args), other)
     assert base[1] in msg and "exclude each other" in msg
     assert not (tmp_path / "o").exists()
+
+
+def test_a_second_sweep_into_a_directory_in_use_is_refused(tmp_path):
+    """Two sweeps into one directory would write overlapping parts that no --resume could
+    finish: while one holds the directory, the other stops at once, writing nothing."""
+    from riplmi._util import outdir
+
+    (tmp_path / "spec.toml").write_text(SWEEP_SPEC)
+    out = tmp_path / "out"
+    with outdir.locked("--out", str(out)):
+        for extra in ([], ["--resume"]):
+            msg = assert_one_line_error(cli("sweep", "--spec", str(tmp_path / "spec.toml"), "--out", str(out), *extra),
+                                        "another riplmi run is writing")
+            assert str(out) in msg
+        assert not out.exists()
+
+
+def test_the_next_run_removes_what_a_killed_run_left_and_nothing_else(tmp_path):
+    """A SIGKILLed validate leaves its temporary folder beside the output; the next run into the
+    same directory (holding its lock, as the killed one did) removes it; the live temporary folder
+    of another directory (``val-b``) stays."""
+    import tempfile
+
+    path = _matrix(tmp_path, '[scenario.a]\nbase = "balance"\nduration = 1000.0\n')
+    p = _start(["validate", "--matrix", path, "--out", "val", "--jobs", "1"], tmp_path)
+    for _ in range(600):
+        if [n for n in os.listdir(tmp_path) if n.startswith(".riplmi-partial-val-")] or p.poll() is not None:
+            break
+        time.sleep(0.1)
+    p.kill()
+    p.communicate(timeout=60)
+    stale = [n for n in os.listdir(tmp_path) if n.startswith(".riplmi-partial-val-")]
+    assert len(stale) == 1, os.listdir(tmp_path)
+    other = tempfile.mkdtemp(prefix=".riplmi-partial-val-b-", dir=tmp_path)
+    short = _matrix(tmp_path, '[scenario.a]\nbase = "balance"\nduration = 1.0\n')
+    assert cli("validate", "--matrix", short, "--out", str(tmp_path / "val")).returncode == 0
+    assert not (tmp_path / stale[0]).exists() and os.path.isdir(other)
+    assert (tmp_path / "val" / "report.md").exists()

@@ -79,6 +79,26 @@ def locked(field: str, out_dir: str) -> Iterator[None]:
         os.close(fd)
 
 
+def _remove_stale(parent: str, name: str) -> None:
+    """Remove the temporary folders of an earlier run into ``parent/name`` that was killed before
+    it could (SIGKILL, a power cut): ``.riplmi-partial-NAME-XXXXXXXX`` and
+    ``.riplmi-old-NAME-XXXXXXXX``, exactly (``mkdtemp``'s eight characters, no ``-``), so another
+    directory's live folders (``NAME-b``) are never touched. Called with the directory's lock
+    held: the run that made them held it too, so it is gone."""
+    try:
+        entries = os.listdir(parent)
+    except OSError:
+        return
+    for kind in (".riplmi-partial-", ".riplmi-old-"):
+        prefix = f"{kind}{name}-"
+        for e in entries:
+            rest = e[len(prefix):]
+            if e.startswith(prefix) and len(rest) == 8 and "-" not in rest:
+                path = os.path.join(parent, e)
+                if os.path.isdir(path) and not os.path.islink(path):
+                    shutil.rmtree(path, ignore_errors=True)
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -90,9 +110,12 @@ def write_atomically(out_dir: str, build: Callable[[str], Any], *, field: str = 
     (see the module's docstring); returns what ``build`` returned."""
     out_dir = check_out_dir(field, out_dir)
     parent = os.path.dirname(os.path.abspath(out_dir)) or "."
+    name = os.path.basename(os.path.abspath(out_dir))
     with locked(field, out_dir):
+        # what a killed run into this directory left (it held this lock: nobody else writes there)
+        _remove_stale(parent, name)
         try:
-            tmp = tempfile.mkdtemp(prefix=".riplmi-partial-", dir=parent)
+            tmp = tempfile.mkdtemp(prefix=f".riplmi-partial-{name}-", dir=parent)
         except OSError as e:
             raise RiplmiError(f"{field}: cannot write in {parent}: {e.strerror or e}") from None
         try:
@@ -102,7 +125,7 @@ def write_atomically(out_dir: str, build: Callable[[str], Any], *, field: str = 
             os.chmod(tmp, mode)
             if existed and (not os.listdir(out_dir) or os.path.exists(os.path.join(out_dir, "report.json"))):
                 # an earlier report of ours (or nothing): replace it whole, so no stale file survives
-                old = tempfile.mkdtemp(prefix=".riplmi-old-", dir=parent)
+                old = tempfile.mkdtemp(prefix=f".riplmi-old-{name}-", dir=parent)
                 try:
                     os.replace(out_dir, os.path.join(old, "report"))
                     os.replace(tmp, out_dir)

@@ -33,7 +33,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Iterator, Sequence, TextIO
 
-from riplmi._util import checks
+from riplmi._util import checks, outdir
 from riplmi._util.progress import Progress as _Progress
 from riplmi.sweeps import dataset
 from riplmi.sweeps import sweep
@@ -264,61 +264,66 @@ def run(plan: Plan, out: str, *, engine: str = "local", jobs: int | None = None,
     check_metric(metric)
     # the design once, here: a scenario without a controller fails before anything is written
     closed_loop.resolve_gain(plan.scenario, plan.scenario.tau)
-    _open_out(plan, out, resume)
-    dataset.clean_partial(out)
-    done = dataset.done_indices(out)
-    todo = [(i, s) for i, s in enumerate(plan.samples) if i not in done]
-    chunks = [todo[k:k + chunk] for k in range(0, len(todo), chunk)]
-    n = len(plan.samples)
-    stop_after = int(os.environ.get("RIPLMI_SWEEP_STOP_AFTER", "0") or 0)
-    t0 = time.perf_counter()
-    tasks: list[dict[str, Any]] = []
-    eng: Any = None
-    count = len(done)
-    bar = Progress(progress, n, count)
-    gen = None
-    try:
-        if chunks:
-            if engine == "local":
-                eng = LocalEngine(jobs)
-            else:
-                from riplmi.sweeps.distributed import RayEngine
+    # one sweep at a time into a directory: a second run (a --resume beside the first) would
+    # write parts that overlap the first's, and no later --resume could finish the dataset
+    # (the directory's parent must exist for the lock beside it)
+    outdir.check_out_dir("--out", out)
+    with outdir.locked("--out", out):
+        _open_out(plan, out, resume)
+        dataset.clean_partial(out)
+        done = dataset.done_indices(out)
+        todo = [(i, s) for i, s in enumerate(plan.samples) if i not in done]
+        chunks = [todo[k:k + chunk] for k in range(0, len(todo), chunk)]
+        n = len(plan.samples)
+        stop_after = int(os.environ.get("RIPLMI_SWEEP_STOP_AFTER", "0") or 0)
+        t0 = time.perf_counter()
+        tasks: list[dict[str, Any]] = []
+        eng: Any = None
+        count = len(done)
+        bar = Progress(progress, n, count)
+        gen = None
+        try:
+            if chunks:
+                if engine == "local":
+                    eng = LocalEngine(jobs)
+                else:
+                    from riplmi.sweeps.distributed import RayEngine
 
-                eng = RayEngine(address=address, num_cpus=jobs, hooks=hooks)
-            gen = eng.run(plan.scenario, chunks)
-            t_last = time.perf_counter()
-            for rows, stats in gen:
-                t_w = time.perf_counter()
-                dataset.write_part(out, rows, plan.axes)
-                now = time.perf_counter()
-                tasks.append({**stats, "samples": len(rows), "gap_s": now - t_last, "write_s": now - t_w})
-                t_last = now
-                count += len(rows)
-                bar.update(count)
-                if stop_after and len(tasks) == stop_after:
-                    os.kill(os.getpid(), signal.SIGINT)
-        bar.update(count, force=True)
-    except KeyboardInterrupt:
-        if gen is not None:
-            gen.close()
+                    eng = RayEngine(address=address, num_cpus=jobs, hooks=hooks)
+                gen = eng.run(plan.scenario, chunks)
+                t_last = time.perf_counter()
+                for rows, stats in gen:
+                    t_w = time.perf_counter()
+                    dataset.write_part(out, rows, plan.axes)
+                    now = time.perf_counter()
+                    tasks.append({**stats, "samples": len(rows), "gap_s": now - t_last, "write_s": now - t_w})
+                    t_last = now
+                    count += len(rows)
+                    bar.update(count)
+                    if stop_after and len(tasks) == stop_after:
+                        os.kill(os.getpid(), signal.SIGINT)
+            bar.update(count, force=True)
+        except KeyboardInterrupt:
+            if gen is not None:
+                gen.close()
+            bar.end()
+            raise SweepInterrupted(len(dataset.done_indices(out)), n, out) from None
+        finally:
+            if gen is not None:
+                gen.close()
+            if eng is not None:
+                eng.close()
         bar.end()
-        raise SweepInterrupted(len(dataset.done_indices(out)), n, out) from None
-    finally:
-        if gen is not None:
-            gen.close()
-        if eng is not None:
-            eng.close()
-    bar.end()
-    wall = time.perf_counter() - t0
-    summary: dict[str, Any] = {"samples": n, "ran": len(todo), "skipped": len(done), "wall_s": wall,
-                               "rate": len(todo) / wall if wall > 0 and todo else None, "engine": engine,
-                               "workers": getattr(eng, "workers", None), "chunks": len(chunks), "tasks": tasks,
-                               "out": out, "report": None}
-    if report:
-        from riplmi.sweeps import maps
+        wall = time.perf_counter() - t0
+        summary: dict[str, Any] = {"samples": n, "ran": len(todo), "skipped": len(done), "wall_s": wall,
+                                   "rate": len(todo) / wall if wall > 0 and todo else None, "engine": engine,
+                                   "workers": getattr(eng, "workers", None), "chunks": len(chunks), "tasks": tasks,
+                                   "out": out, "report": None}
+        if report:
+            from riplmi.sweeps import maps
 
-        summary["report"] = maps.write_report(out, metric=metric)
-    return summary
+            summary["report"] = maps.write_report(out, metric=metric)
+        return summary
 
 
 def rerun(out: str, index: int, save: str | None = None):
