@@ -941,3 +941,28 @@ def test_the_next_run_removes_what_a_killed_run_left_and_nothing_else(tmp_path):
     assert cli("validate", "--matrix", short, "--out", str(tmp_path / "val")).returncode == 0
     assert not (tmp_path / stale[0]).exists() and os.path.isdir(other)
     assert (tmp_path / "val" / "report.md").exists()
+
+
+@pytest.mark.parametrize("spec, where", [
+    ('method = "sobol"\nsamples = 20000\n[ranges]\nplay = [0.001, 0.01]\n', "samples: sweep samples: 20000 exceeds"),
+    ('samples = 10001\n[ranges]\nplay = [0.001, 0.01]\n', "samples: sweep samples: 10001 exceeds"),
+    ('method = "grid"\n[grid]\nplay = ' + str([0.001 * (i + 1) for i in range(101)]) + '\npendulum_mass_scale = '
+     + str([1.0 + 0.001 * i for i in range(100)]) + '\n', "grid: sweep samples: 10100 exceeds"),
+    ('duration = 1e9\n[ranges]\nplay = [0.001, 0.01]\n', "duration: 1e+09 s"),
+    ('method = "grid"\n[grid]\ntau = [0.5, 1e9]\n', "grid.tau: tau: 1e+09 s"),
+    ('[ranges]\ntau = [0.0, 1e9]\n', "ranges.tau: tau: 1e+09 s"),
+])
+def test_a_sweep_spec_meets_the_limits_a_matrix_does(tmp_path, spec, where):
+    """The limits validate applies to a matrix's [sweep] (the samples, every run's size) apply to
+    `riplmi sweep` too, before anything is written."""
+    (tmp_path / "s.toml").write_text('scenario = "balance"\n' + spec)
+    assert_one_line_error(cli("sweep", "--spec", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")), where)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_sobol_sweep_in_a_matrix_counts_its_samples_not_its_ranges(tmp_path):
+    ok = '[scenario.a]\nbase = "balance"\n[sweep]\nmethod = "sobol"\nsamples = 16\n[sweep.ranges]\nplay = [0.001, 0.01]\n'
+    assert validate.load_matrix(_matrix(tmp_path, ok)).sweep["samples"] == 16
+    big = ok.replace("samples = 16", "samples = 20000")
+    assert_one_line_error(cli("validate", "--matrix", _matrix(tmp_path, big), "--out", str(tmp_path / "o")),
+                          "sweep.samples: sweep samples: 20000 exceeds")

@@ -285,20 +285,15 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
             guard(["sweep"], "seed", checks.integer, "seed", sweep["seed"], ge=0)
         if "duration" in sweep:
             guard(["sweep"], "duration", checks.number, "duration", sweep["duration"], gt=0.0)
-        count = n if method == "monte-carlo" else int(np.prod([len(v) for v in axes.values()], dtype=float))
-        guard(["sweep"], "samples" if method == "monte-carlo" else "grid", checks.require,
-              "samples" if method == "monte-carlo" else "grid", count, "MAX_SWEEP_SAMPLES", "sweep samples:")
+        # (a Sobol sweep has `samples` samples, as a Monte-Carlo one; a grid its product)
+        count = sw.sample_count(method, n, axes)
+        guard(["sweep"], "grid" if method == "grid" else "samples", checks.require,
+              "grid" if method == "grid" else "samples", count, "MAX_SWEEP_SAMPLES", "sweep samples:")
         _, sbase = guard(["sweep"], "scenario", _section_scenario, Matrix(path, out, None, None), sweep)
         guard(["sweep"], "duration", _check_mujoco, sbase)
         for ax, vals in axes.items():
             # every value a sample can take must make a scenario that runs (the ends of a range)
-            for v in (vals if method == "grid" else [vals[0], vals[-1]]):
-                if ax == "tau":
-                    if method == "monte-carlo":
-                        v = round(v / sw.TAU_GRID) * sw.TAU_GRID
-                    guard(["sweep", axes_key], ax, _check_tau, sbase, float(v))
-                else:
-                    guard(["sweep", axes_key], ax, lambda v=v: sbase.with_(variant={**sbase.variant, ax: float(v)}))
+            guard(["sweep", axes_key], ax, sw.check_values, sbase, method, {ax: vals})
     swingup = data.get("swingup")
     if swingup is not None:
         if not isinstance(swingup, dict):
@@ -323,12 +318,6 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
                                            for v in lv):
             raise err(["swingup"], "levels", "must be a list of numbers > 0")
     return Matrix(path=path, scenarios=out, margins=margins, sweep=sweep, swingup=swingup)
-
-
-def _check_tau(sc: Scenario, tau: float) -> None:
-    if not tau >= 0:
-        raise RiplmiError(f"tau must be >= 0, got {tau:g}")
-    _check_mujoco(sc.with_(tau=tau))
 
 
 def _check_rip_controller(field: str, spec: Any) -> None:

@@ -60,6 +60,27 @@ def samples(spec: SweepSpec, seed: int | None = None) -> list[dict[str, float]]:
     return [{k: float(v[i]) for k, v in draws.items()} for i in range(spec.samples)]
 
 
+def check_values(base: Scenario, method: str, axes: dict[str, list[float]]) -> None:
+    """Every value a sample can take (a grid's values, a range's ends, ``tau`` on its grid) makes
+    a scenario that runs, checked as a run checks its entry (sizes against the limits): a
+    one-line :class:`RiplmiError` otherwise, before any sample runs."""
+    for ax, vals in axes.items():
+        for v in (vals if method == "grid" else [vals[0], vals[-1]]):
+            if ax == "tau":
+                v = v if method == "grid" else round(v / TAU_GRID) * TAU_GRID
+                if not v >= 0:
+                    raise RiplmiError(f"tau must be >= 0, got {v:g}")
+                sc = base.with_(tau=float(v))
+            else:
+                sc = base.with_(variant={**base.variant, ax: float(v)})
+            closed_loop.check_entry(sc, save=None, spawn=False, connect=None, progress=None, stream_every=0.25)
+
+
+def sample_count(method: str, samples: int, axes: dict[str, list[float]]) -> int:
+    """How many samples a sweep has: ``samples`` (Monte Carlo, Sobol), or the grid's product."""
+    return int(samples) if method != "grid" else int(np.prod([len(v) for v in axes.values()], dtype=float))
+
+
 def _split(sample: dict[str, float]) -> tuple[dict[str, float], float | None]:
     var = {k: v for k, v in sample.items() if k != "tau"}
     return var, sample.get("tau")

@@ -35,6 +35,7 @@ from typing import Any, Iterator, Sequence, TextIO
 
 from riplmi._util import checks, outdir
 from riplmi._util.progress import Progress as _Progress
+from riplmi.loop import closed_loop
 from riplmi.sweeps import dataset
 from riplmi.sweeps import sweep
 from riplmi.sweeps.sweep import SweepFailed, run_chunk
@@ -144,6 +145,17 @@ def plan_of_table(table: dict[str, Any], base: Scenario, source: str, *, samples
     check_table(t, "")
     dur = t.get("duration")
     sc = base.with_(duration=float(dur)) if dur else base
+    method, axes_key = t.get("method", "monte-carlo"), ("grid" if t.get("method") == "grid" else "ranges")
+    # the limits a validate matrix's [sweep] has, here too: the samples, every run's size
+    count = sweep.sample_count(method, t.get("samples", 64), t[axes_key])
+    checks.require("--samples" if samples is not None else ("grid" if method == "grid" else "samples"), count,
+                   "MAX_SWEEP_SAMPLES", "sweep samples:")
+    closed_loop.check_entry(sc, save=None, spawn=False, connect=None, progress=None, stream_every=0.25)
+    for ax, vals in t[axes_key].items():
+        try:
+            sweep.check_values(sc, method, {ax: vals})
+        except RiplmiError as e:
+            raise RiplmiError(f"{axes_key}.{ax}: {e}") from None
     spec = sweep.SweepSpec(scenario=t.get("scenario", "balance"), method=t.get("method", "monte-carlo"),
                            samples=int(t.get("samples", 64)), seed=int(t.get("seed", 0)),
                            duration=float(dur) if dur else None, ranges=t.get("ranges"), grid=t.get("grid"))
