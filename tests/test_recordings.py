@@ -87,3 +87,26 @@ def test_one_colour_per_variable():
     assert len(set(states)) == 4 and states == [c[n] for n in recording.STATE_NAMES]
     outs = {recording.color_of("output", i) for i in range(2)} | {recording.color_of("input", i) for i in range(4)}
     assert not outs & set(states) and len(outs) == 6
+
+
+def test_the_cli_run_records_and_prints_the_certificate_it_states(riplmi_cli, rerun_exe, tmp_path):
+    """What `riplmi run` says of the loop's certificate is in its recording (the text panel and
+    the properties) and in its JSON, the same words; a gain from a file is named with its digest."""
+    import json
+
+    from rerun.experimental import RrdReader
+
+    rrd = tmp_path / "r.rrd"
+    p = riplmi_cli("run", "--duration", "0.5", "--save", str(rrd), "--gain", "examples/gain-dd.toml")
+    assert p.returncode == 0, p.stderr
+    (line,) = [ln.strip() for ln in p.stdout.splitlines() if "certificate of the loop" in ln]
+    assert "however fast it varies" in line and "gain-dd.toml (sha256 " in p.stdout
+    store = RrdReader(str(rrd)).stream().collect()
+    summary = store.reader(index=None, contents="/run/summary").to_arrow_table()
+    s = summary.column("/run/summary:TextDocument:text").to_pylist()[-1][0]
+    assert line in s and "gain-dd.toml (sha256 " in s and "our di controller" in s.split("run here with")[0]
+    props = _print(rerun_exe, rrd)
+    assert "/__properties/certificate" in _entities(props)
+    j = json.loads(riplmi_cli("run", "--duration", "0.5", "--json", "--gain", "examples/gain-dd.toml").stdout)
+    assert j["certificate"]["text"] == line and j["certificate"]["covered"] in (True, False)
+    assert j["certificate"]["delay_class"].startswith("time-varying")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import socket
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, TextIO
 from urllib.parse import urlparse
 
@@ -56,6 +56,10 @@ class RunResult:
         the certificate says nothing).
     mode : ndarray of int8, shape (N,)
         The controller's mode: 0 balancing, 1 swinging up.
+    certificate : dict or None
+        What a certificate covers of the run's sampled loop, when the caller had it computed
+        (``on_result`` of :func:`run`; ``riplmi run`` does): its ``text``, the delay class, the
+        bound and whether the loop is covered, with the true state and through the estimator.
     metrics : dict
     passed : bool
         The scenario's criteria held and the run completed.
@@ -76,11 +80,15 @@ class RunResult:
     gain: dict[str, Any] = field(default_factory=dict)
     poses: dict[str, np.ndarray] = field(default_factory=dict)
     mode: np.ndarray | None = None
+    certificate: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Metrics, ``passed`` and the reason, as JSON-ready data."""
-        return {"scenario": self.scenario.name, "passed": self.passed, "reason": self.reason,
-                "expect": self.scenario.expect, **self.metrics, "controller": self.gain}
+        out = {"scenario": self.scenario.name, "passed": self.passed, "reason": self.reason,
+               "expect": self.scenario.expect, **self.metrics, "controller": self.gain}
+        if self.certificate is not None:
+            out["certificate"] = self.certificate
+        return out
 
 
 def check_connect(addr: str, timeout: float = 1.0) -> str:
@@ -166,6 +174,7 @@ def run(
     progress: TextIO | None = None,
     stream_every: float = 0.25,
     recorder: Callable[..., Any] | None = None,
+    on_result: Callable[[RunResult], dict[str, Any] | None] | None = None,
     **changes: Any,
 ) -> RunResult:
     """Run a scenario of the MuJoCo pendulum in closed loop.
@@ -187,6 +196,10 @@ def run(
         ``recorder(sc, save=, spawn=, url=, gain=, background=)`` returns a stream with
         ``send``, ``finish`` and ``close`` (:class:`riplmi.review.recording.RipStream`, which
         :func:`riplmi.run` passes; the loop does not reach up to the recording layer itself).
+    on_result : callable, optional
+        Called with the result before the recording is finished; what it returns (a dict) is the
+        result's ``certificate``, in the recording too. ``riplmi run`` prints its verdict there
+        and then computes the certificate.
     **changes
         Other fields of :class:`Scenario` to override (``control_rate``, ``estimator``,
         ``latency``, ``jitter``, ``sensor_noise``, ``seed``, ...), and ``timestep`` for the
@@ -250,6 +263,15 @@ def run(
         part = ro.record(sent)
         rec.send(*(part[k] for k in _COLUMNS))
     result = finish(setup, ro, wall_time=wall)
+    if on_result is not None:
+        try:
+            cert = on_result(result)
+            if cert is not None:
+                result = replace(result, certificate=cert)
+        except BaseException:
+            if rec is not None:
+                rec.finish(result)
+            raise
     if rec is not None:
         rec.finish(result)
     return result

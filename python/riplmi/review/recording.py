@@ -255,6 +255,17 @@ def _properties(rec, name: str | None, groups: dict[str, dict[str, Any]]) -> Non
             rec.send_property(group, rr.AnyValues(**clean))
 
 
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested dict as one level (``kalman_covered``), for the recording's properties."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}_"))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def _without_wall_time(m: dict[str, Any]) -> dict[str, Any]:
     # the wall-clock time of a run differs between identical runs: it stays out of recordings
     return {k: v for k, v in m.items() if k != "wall_time_s"}
@@ -685,6 +696,7 @@ class RipStream:
                   "V(t) not computed: far from upright the certificate says nothing"
                   if getattr(sc, "swing_up", False) and result is not None and result.metrics.get("catch_level") is not None else
                   f"- V(t): {'recorded' if self.certified else 'none: ' + self._why_no_lyapunov()}"),
+                 *([f"- **{result.certificate['text']}**"] if result is not None and getattr(result, "certificate", None) else []),
                  "", f"riplmi {ver['riplmi']}, MuJoCo {ver['mujoco']}, Rerun {ver['rerun']}", "",
                  "Gear play: the dark tooth is the motor side, drawn %g× further from the arm's light tooth than "
                  "it is." % PLAY_SCALE]
@@ -748,6 +760,9 @@ class RipStream:
             "outcome": {"passed": bool(result.passed), "reason": result.reason,
                         "settling_time": m.get("settling_time"), "max_abs_alpha": m.get("max_abs_alpha"),
                         "lyapunov_recorded": result.lyapunov is not None}})
+        cert = getattr(result, "certificate", None)
+        if cert:
+            _properties(self.rec, None, {"certificate": {k: v for k, v in _flat(cert).items() if v is not None}})
         self.close()
 
     def _summary_chain(self) -> str:

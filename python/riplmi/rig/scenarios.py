@@ -165,10 +165,31 @@ class Scenario:
             raise RiplmiError(f"{at}variant: {e}") from None
 
     def with_(self, **changes: Any) -> "Scenario":
-        """A copy with fields changed (``None`` values are ignored)."""
-        s = replace(self, **{k: v for k, v in changes.items() if v is not None})
+        """A copy with fields changed (``None`` values are ignored). A new ``controller`` that the
+        description does not mention is named in it (with a gain file's name and digest), so no
+        report calls a user's gain by the scenario's built-in controller."""
+        changes = {k: v for k, v in changes.items() if v is not None}
+        ctrl = changes.get("controller")
+        if ctrl is not None and ctrl != self.controller and "description" not in changes:
+            changes["description"] = f"{self.description}; run here with {controller_label(ctrl)} instead of {self.controller}"
+        s = replace(self, **changes)
         s.validate()
         return s
+
+
+def controller_label(spec: str) -> str:
+    """A controller in words: ``the dd controller``, or for a gain file its name and the first
+    digits of its contents' SHA-256 (``the gain file mygain.toml, sha256 3f2a…``)."""
+    import hashlib
+
+    if os.path.isfile(spec):
+        try:
+            with open(spec, "rb") as fh:
+                digest = hashlib.sha256(fh.read()).hexdigest()[:12]
+        except OSError:
+            digest = "unreadable"
+        return f"the gain file {os.path.basename(spec)} (sha256 {digest})"
+    return f"the {spec} controller"
 
 
 _FIELDS = {f.name: f for f in fields(Scenario)}

@@ -214,6 +214,9 @@ def load_matrix(path: str = DEFAULT_MATRIX, *, gain: str | None = None) -> Matri
             kw[k] = v
         if gain:
             kw["controller"] = gain
+            if "description" not in kw and base.controller != gain:
+                kw["description"] = (f"{base.description}; run here with {_scenarios.controller_label(gain)} "
+                                     f"instead of {base.controller}")
         try:
             s = replace(base, name=name, **kw)
             s.validate()
