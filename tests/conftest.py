@@ -20,10 +20,17 @@ except ImportError:  # pragma: no cover
 
 @pytest.fixture(autouse=True, scope="session")
 def _own_certificate_cache(tmp_path_factory):
-    """The tests share one certificate cache of their own (a fresh folder per test session, so no
-    result comes from a user's cache or an earlier session); the CLI's child processes inherit it."""
+    """The tests share one certificate cache of their own (a fresh folder per test run, so no
+    result comes from a user's cache or an earlier run); the CLI's child processes inherit it."""
     before = os.environ.get("RIPLMI_CACHE_DIR")
-    os.environ["RIPLMI_CACHE_DIR"] = str(tmp_path_factory.mktemp("riplmi-cache"))
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        # one cache for the run's workers (their temporary folders share a parent): a
+        # certificate two tests need is solved once
+        d = tmp_path_factory.getbasetemp().parent / "riplmi-cache"
+        d.mkdir(exist_ok=True)
+    else:
+        d = tmp_path_factory.mktemp("riplmi-cache")
+    os.environ["RIPLMI_CACHE_DIR"] = str(d)
     yield
     if before is None:
         os.environ.pop("RIPLMI_CACHE_DIR", None)

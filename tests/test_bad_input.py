@@ -730,7 +730,7 @@ def test_a_signal_stops_a_sweep_keeping_whole_chunks(tmp_path, engine, sig):
     p = _start(["sweep", "--spec", "spec.toml", "--out", "out", "--chunk", "2", "--jobs", "1", "--engine", engine],
                tmp_path)
     rows = tmp_path / "out" / "rows"
-    for _ in range(1200):
+    for _ in range(6000):  # (a local Ray cluster on a busy machine takes its time to start)
         if p.poll() is not None or (rows.is_dir() and any(f.endswith(".parquet") for f in os.listdir(rows))):
             break
         time.sleep(0.05)

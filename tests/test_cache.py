@@ -165,3 +165,31 @@ def test_the_cli_gives_the_same_output_from_the_cache_and_clears_it(riplmi_cli, 
     cleared = riplmi_cli("cache", "clear")
     assert cleared.returncode == 0 and f"removed {n} entries" in cleared.stdout
     assert cache.info()["entries"] == 0
+
+
+def _slow_compute(args):
+    d, marker = args
+    os.environ["RIPLMI_CACHE_DIR"] = d
+
+    def compute():
+        with open(marker, "a") as fh:  # one line per computation
+            fh.write("x\n")
+        import time
+
+        time.sleep(0.5)
+        return {"margin": 0.0025}
+
+    return cache.cached("loop_margin", {"F": [1.0]}, compute)
+
+
+def test_processes_asking_for_one_key_at_once_compute_it_once(store, tmp_path):
+    """A certificate several processes need at the same time is solved by one of them; the
+    others wait for it and read it (validate's parallel margins, the test workers)."""
+    marker = tmp_path / "computed"
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(3) as pool:
+        results = pool.map(_slow_compute, [(str(store), str(marker))] * 3)
+    assert results == [{"margin": 0.0025}] * 3
+    assert marker.read_text().count("x") == 1
+    cache.clear()
+    assert not [p for p in store.rglob("*") if p.is_file()]

@@ -19,11 +19,13 @@ inputs (floats by their exact bits), in ``$XDG_CACHE_HOME/riplmi`` (default ``~/
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
 import tempfile
-from typing import Any, Callable
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -164,9 +166,37 @@ def cached(kind: str, inputs: Any, compute: Callable[[], Any], *,
     hit, value = _read(kind, k)
     if hit and (verify is None or _verified(verify, value)):
         return value
-    value = _jsonable(compute())
-    _write(kind, k, value)
+    with _computing(kind, k):
+        if not hit:
+            # another process may have computed it while this one waited for the key
+            hit, value = _read(kind, k)
+            if hit and (verify is None or _verified(verify, value)):
+                return value
+        value = _jsonable(compute())
+        _write(kind, k, value)
     return value
+
+
+@contextmanager
+def _computing(kind: str, k: str) -> Iterator[None]:
+    """Hold the key's lock while its value is computed: a second process asking for the same
+    key waits for the first one's result instead of solving the same LMI beside it (Ctrl-C
+    still interrupts the wait). Without a writable cache, no lock: only time is at stake."""
+    path = _path(kind, k) + ".lock"
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:
+        yield
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:
+            pass
+        yield
+    finally:
+        os.close(fd)
 
 
 def _verified(verify: Callable[[Any], bool], value: Any) -> bool:
@@ -182,7 +212,7 @@ def info() -> dict[str, Any]:
     count = size = 0
     for root, _, files in os.walk(d):
         for f in files:
-            if _ours(f) and not f.startswith(".partial-"):
+            if _ours(f) and not f.startswith(".partial-") and not f.endswith(".lock"):
                 count += 1
                 try:
                     size += os.path.getsize(os.path.join(root, f))
@@ -192,6 +222,8 @@ def info() -> dict[str, Any]:
 
 
 def _ours(name: str) -> bool:
+    if name.endswith(".json.lock"):
+        return _ours(name[:-5])
     stem = name[:-5] if name.endswith(".json") else ""
     return (len(stem) == 64 and all(c in "0123456789abcdef" for c in stem)) or (name.startswith(".partial-") and bool(stem))
 
