@@ -20,7 +20,7 @@ import numpy as np
 import riplmi._native as _native
 from riplmi._native import RiplmiError
 
-__all__ = ["limit", "require", "number", "integer", "string", "flag", "system", "matrix", "vector", "out_file",
+__all__ = ["limit", "require", "number", "integer", "string", "flag", "system", "matrix", "vector", "out_file", "writable", "steps", "strings", "mapping", "stream",
            "read_file", "PY_LIMITS"]
 
 #: Limits of the Python layer: name -> (default, what it bounds). Overridable by RIPLMI_<NAME>.
@@ -56,9 +56,18 @@ def limit(name: str) -> int:
 def require(field: str, value: float, name: str, what: str) -> None:
     """A one-line error unless ``value <= limit(name)``."""
     lim = limit(name)
-    if not value <= lim:
+    if not value <= lim:  # (NaN and inf fail too)
         shown = f"{value:.6g}" if isinstance(value, float) else str(value)
         raise RiplmiError(f"{field}: {what} {shown} exceeds the limit of {lim} (raise it with RIPLMI_{name})")
+
+
+def steps(field: str, span: float, step: float, name: str, what: str, *, plus: int = 0) -> int:
+    """The whole number of steps ``round(span / step) + plus`` within ``limit(name)`` (a one-line
+    error naming ``field``); a quotient that overflows (a subnormal step, a span of 1e308) is
+    over the limit, never an OverflowError of ``round``."""
+    q = float(span) / float(step) + plus
+    require(field, abs(q), name, what)
+    return int(round(q))
 
 
 def _is_number(v: Any) -> bool:
@@ -114,6 +123,38 @@ def string(field: str, v: Any, *, choices: Iterable[str] | None = None, none: bo
         choices = list(choices)
         if v not in choices:
             raise RiplmiError(f"{field}: must be one of {', '.join(choices)}, got {v!r}")
+    return v
+
+
+def strings(field: str, v: Any, *, length: int | None = None, none: bool = False) -> list[str] | None:
+    """A list (or tuple) of strings, of ``length`` when given."""
+    if v is None and none:
+        return None
+    if isinstance(v, (str, bytes)) or not isinstance(v, (list, tuple)):
+        raise RiplmiError(f"{field}: must be a list of strings, got {type(v).__name__}")
+    for x in v:
+        if not isinstance(x, str):
+            raise RiplmiError(f"{field}: must be a list of strings, got an item of type {type(x).__name__}")
+    if length is not None and len(v) != length:
+        raise RiplmiError(f"{field}: expected {length} names, got {len(v)}")
+    return list(v)
+
+
+def mapping(field: str, v: Any, *, none: bool = False) -> dict | None:
+    """A dict."""
+    if v is None and none:
+        return None
+    if not isinstance(v, dict):
+        raise RiplmiError(f"{field}: must be a table (dict), got {type(v).__name__}")
+    return v
+
+
+def stream(field: str, v: Any, *, none: bool = True):
+    """A text stream (with ``write``)."""
+    if v is None and none:
+        return None
+    if not callable(getattr(v, "write", None)):
+        raise RiplmiError(f"{field}: must be a text stream (with write), got {type(v).__name__}")
     return v
 
 
@@ -180,12 +221,47 @@ def out_file(field: str, path: Any, suffixes: tuple[str, ...]) -> str:
         raise RiplmiError(f"{field}: {path} is a directory, not a file")
     if not path.lower().endswith(suffixes):
         raise RiplmiError(f"{field}: {path}: the file written is {' or '.join(suffixes)}; name it so")
+    writable(field, path)
+    return path
+
+
+def writable(field: str, path: str, *, directory: bool = False) -> None:
+    """A one-line error, before any work, unless a file (or with ``directory`` a directory) can
+    be written at ``path`` as riplmi writes (a temporary name beside it, renamed onto it): not a
+    symbolic link that resolves to nothing (dangling, or a loop), its directory there, writable in
+    fact (a file created and removed there: read-only mounts, immutable directories), an existing
+    file open for writing (immutable files), and space left on the device."""
+    import errno
+    import tempfile
+
+    if os.path.islink(path):
+        try:
+            os.stat(path)
+        except OSError as e:
+            why = "a loop of symbolic links" if e.errno == errno.ELOOP else "a symbolic link to nothing"
+            raise RiplmiError(f"{field}: {path}: {why}") from None
     d = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(d):
         raise RiplmiError(f"{field}: {path}: directory {d} does not exist")
     if not os.access(d, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
         raise RiplmiError(f"{field}: {path}: not writable")
-    return path
+    if os.path.isfile(path) and not directory:
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_APPEND))
+        except OSError as e:
+            raise RiplmiError(f"{field}: {path}: not writable: {e.strerror or e}") from None
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".riplmi-probe-", dir=d)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise RiplmiError(f"{field}: {path}: cannot write in {d}: {e.strerror or e}") from None
+    try:
+        st = os.statvfs(d)
+    except OSError:
+        return
+    if st.f_blocks > 0 and st.f_bavail == 0:
+        raise RiplmiError(f"{field}: {path}: no space left on the device of {d}")
 
 
 def read_toml(field: str, path: Any) -> dict:

@@ -40,6 +40,7 @@ def check_out_dir(field: str, out_dir: Any) -> str:
         raise RiplmiError(f"{field}: {parent} is not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise RiplmiError(f"{field}: {parent} is not writable")
+    checks.writable(field, out_dir, directory=True)
     return out_dir
 
 
@@ -143,12 +144,12 @@ def write_atomically(out_dir: str, build: Callable[[str], Any], *, field: str = 
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def check_writable(path: str) -> None:
-    """Raise a one-line error if ``path`` cannot be written (before any work starts)."""
-    d = os.path.dirname(os.path.abspath(path))
+def check_writable(path: str, field: str = "path") -> None:
+    """Raise a one-line error if ``path`` cannot be written (before any work starts): see
+    :func:`riplmi._util.checks.writable`."""
+    from riplmi._util import checks
+
+    path = checks.string(field, path)
     if os.path.isdir(path):
-        raise RiplmiError(f"{path}: is a directory, not a file")
-    if not os.path.isdir(d):
-        raise RiplmiError(f"{path}: directory {d} does not exist")
-    if not os.access(d, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
-        raise RiplmiError(f"{path}: not writable")
+        raise RiplmiError(f"{field}: {path}: is a directory, not a file")
+    checks.writable(field, path)

@@ -7,6 +7,7 @@ unverified; the JSON is still printed), 2 bad input (one line on stderr).
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import re
 import sys
@@ -252,6 +253,28 @@ def _one_line(e: BaseException) -> str:
     return text or type(e).__name__
 
 
+#: errno values of a write the device refused (not a bug): full, over quota, read-only, I/O error
+_WRITE_ERRNOS = {getattr(errno, n) for n in ("ENOSPC", "EDQUOT", "EROFS", "EIO", "EFBIG", "EPIPE") if hasattr(errno, n)}
+
+
+def _flushed(code: int) -> int:
+    """``code``, once what was written to stdout is flushed (a full device fails here, inside
+    main's handlers, not in the interpreter's exit as a traceback)."""
+    sys.stdout.flush()
+    return code
+
+
+def _drop_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's last flush of what could not be written
+    prints nothing."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``riplmi`` command.
 
@@ -272,11 +295,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.given_flags = given_flags(argv)
         cmd = f"riplmi {args.command}"
         if not getattr(args, "no_cache", False):
-            return int(args.func(args))
+            return _flushed(int(args.func(args)))
         before = os.environ.get("RIPLMI_NO_CACHE")
         os.environ["RIPLMI_NO_CACHE"] = "1"  # (the workers of validate inherit it)
         try:
-            return int(args.func(args))
+            return _flushed(int(args.func(args)))
         finally:
             if before is None:
                 del os.environ["RIPLMI_NO_CACHE"]
@@ -291,6 +314,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit:
         raise
     except BrokenPipeError:
+        _drop_stdout()
+        return 1
+    except OSError as e:
+        if e.errno not in _WRITE_ERRNOS:
+            if os.environ.get("RIPLMI_TRACEBACK"):
+                raise
+            print(f"{cmd}: internal error: {type(e).__name__}: {_one_line(e)} "
+                  "(a bug in riplmi; RIPLMI_TRACEBACK=1 shows where)", file=sys.stderr)
+            return 3
+        # the device, not riplmi: a full disk (stdout on /dev/full), a read-only or quota-bound target
+        _drop_stdout()
+        where = f": {e.filename}" if e.filename else " (standard output or a file written)"
+        print(f"{cmd}: error: cannot write{where}: {e.strerror or e}", file=sys.stderr)
         return 1
     except Exception as e:  # noqa: BLE001 - a bug, not bad input: one line, the traceback on request
         if os.environ.get("RIPLMI_TRACEBACK"):

@@ -13,6 +13,29 @@ from riplmi.design import certificates
 from riplmi.cli._common import UsageError, refuse_with, system_of
 
 
+def _check_loop(args: argparse.Namespace) -> None:
+    """The loop's options in the ranges a sampled loop has, before any work (a huge jitter
+    otherwise failed deep inside the certificate, naming one of its matrices)."""
+    from riplmi._util import checks
+
+    lim = checks.limit("MAX_MARGIN_DELAY")
+    if not args.period <= lim:
+        raise UsageError(f"--period: {args.period:g} s must be at most {lim:g} s (RIPLMI_MAX_MARGIN_DELAY)")
+    if not args.upper <= lim:
+        raise UsageError(f"--upper: {args.upper:g} s must be at most {lim:g} s (RIPLMI_MAX_MARGIN_DELAY)")
+    if not args.period >= 1e-6:
+        raise UsageError(f"--period: {args.period:g} s must be at least 1e-06 s (a loop of at most 1 MHz)")
+    if not args.upper >= 1e-6:
+        raise UsageError(f"--upper: {args.upper:g} s must be at least 1e-06 s")
+    if not args.latency < args.period:
+        raise UsageError(f"--latency: {args.latency:g} s must be below the control period --period {args.period:g} s")
+    if not args.jitter < args.period:
+        raise UsageError(f"--jitter: {args.jitter:g} s must be below the control period --period {args.period:g} s")
+    if args.filtered is not None and not args.filtered < 0.5 / args.period:
+        raise UsageError(f"--filtered: {args.filtered:g} Hz must be below the Nyquist rate {0.5 / args.period:g} Hz "
+                         "of --period")
+
+
 def margin(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi margin``: the certified loop-delay margin of a gain (the analysis LMI,
     docs/loop-analysis.md) beside the spectral one; exit 0 when a loop delay is certified, 1 when
@@ -26,6 +49,7 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
                 "the scenario sets its own system, gain, estimator and loop")
     if args.scenario is not None:
         return _margin_of_scenario(args, out)
+    _check_loop(args)
     sys_ = system_of(args)
     loop_delay = args.design_loop_delay
     try:

@@ -34,8 +34,15 @@ def simulate(args: argparse.Namespace, out=sys.stdout) -> int:
         raise UsageError("--x0: required for a system from a file")
     if len(x0) != sys_.nstates:
         raise UsageError(f"--x0: expected {sys_.nstates} values for {sys_.name}, got {len(x0)}")
-    checks.require("--t-end", round(args.t_end / args.dt), "MAX_STEPS", "--t-end / --dt =")
-    checks.require("--dt", round(sys_.tau / args.dt) + 2, "MAX_STEPS", "a delay history of tau / dt + 2 =")
+    checks.number("--t-end", args.t_end, gt=0.0)
+    checks.number("--dt", args.dt, gt=0.0)
+    checks.steps("--t-end", args.t_end, args.dt, "MAX_STEPS", "--t-end / --dt =")
+    checks.steps("--tau" if getattr(args, "tau", None) is not None else "--dt", sys_.tau, args.dt, "MAX_STEPS",
+                 "a delay history of tau / dt + 2 =", plus=2)
+    if args.dt > args.t_end:
+        raise UsageError(f"--dt: must be <= --t-end = {args.t_end:g} (a run needs at least one step), got {args.dt:g}")
+    if sys_.tau > 0 and args.dt > sys_.tau:
+        raise UsageError(f"--dt: must divide tau = {sys_.tau:g} (at most tau), got {args.dt:g}")
     design = system_of(args, args.design_system, also=(args.system,)) if args.design_system else None
     try:
         gain = controller.resolve(args.controller, sys_, synthesis_system=design)

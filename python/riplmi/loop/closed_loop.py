@@ -235,7 +235,7 @@ def run(
     # chunks of simulated time: a live viewer gets each as it is done (every stream_every), a
     # progress line too; otherwise chunks of _QUIET_CHUNK steps (tens of milliseconds). Ctrl-C
     # is answered between chunks.
-    chunk = max(1, int(round(stream_every / setup.dt)))
+    chunk = max(1, int(round(min(stream_every, sc.duration) / setup.dt)))
     if not live and progress is None:
         chunk = max(chunk, _QUIET_CHUNK)
     sent = 0

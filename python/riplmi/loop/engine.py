@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 import riplmi._native as _native
+from riplmi._util import checks
 from riplmi.rig import estimator
 from riplmi.rig import plant
 from riplmi._native import RiplmiError
@@ -122,6 +123,9 @@ def loop_steps(sc: Scenario, dt: float) -> dict[str, int]:
     for name, value, unit, what in (("period", period, dt, "physics"), ("latency", sc.latency, dt, "physics"),
                                     ("tau", sc.tau, dt, "physics"), ("measurement_delay", sc.measurement_delay, period, "control"),
                                     ("actuation_delay", sc.actuation_delay, period, "control")):
+        # a quotient past the limits (or overflowing) is refused before round() meets it
+        checks.require(name if name != "period" else "control_rate", value / unit,
+                       "MAX_RUN_STEPS" if what == "physics" else "MAX_DELAY_STEPS", f"{value:g} s in {what} steps of {unit:g} s:")
         k = round(value / unit)
         if abs(k * unit - value) > 1e-9 * max(1.0, value):
             if name == "period":

@@ -70,8 +70,12 @@ def simulate(
     dt = checks.number("dt", dt, gt=0.0)
     # a run of zero length has no outcome to decide
     t_end = checks.number("t_end", t_end, gt=0.0)
-    checks.require("t_end", round(t_end / dt), "MAX_STEPS", "t_end / dt =")
-    checks.require("dt", round(system.tau / dt) + 2, "MAX_STEPS", "a delay history of tau / dt + 2 =")
+    checks.steps("t_end", t_end, dt, "MAX_STEPS", "t_end / dt =")
+    checks.steps("dt", system.tau, dt, "MAX_STEPS", "a delay history of tau / dt + 2 =", plus=2)
+    if dt > t_end:
+        raise RiplmiError(f"dt: must be <= t_end = {t_end:g} (a run needs at least one step), got {dt:g}")
+    if system.tau > 0 and dt > system.tau:
+        raise RiplmiError(f"dt: must divide tau = {system.tau:g} (at most tau), got {dt:g}")
     uncertainty = checks.flag("uncertainty", uncertainty)
     sgn_smoothing = checks.number("sgn_smoothing", sgn_smoothing, gt=0.0, none=True)
     divergence_bound = checks.number("divergence_bound", divergence_bound, gt=0.0)

@@ -44,3 +44,12 @@ class Trajectory:
     @property
     def ninputs(self) -> int:
         return self.inputs.shape[1]
+
+
+def check(field: str, v: Any) -> Trajectory:
+    """A :class:`Trajectory` (a one-line :class:`riplmi.RiplmiError` naming ``field`` otherwise)."""
+    from riplmi._native import RiplmiError
+
+    if not isinstance(v, Trajectory):
+        raise RiplmiError(f"{field}: must be a riplmi Trajectory (riplmi.simulate(...)), got {type(v).__name__}")
+    return v

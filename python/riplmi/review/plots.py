@@ -8,7 +8,7 @@ from typing import Sequence
 
 import numpy as np
 
-from riplmi._util.outdir import check_writable
+from riplmi._native import RiplmiError
 from riplmi.loop.trajectory import Trajectory
 from riplmi.review.style import COLORS, STATE_NAMES, color_of, outcome_text
 
@@ -24,8 +24,16 @@ def _pyplot():
     return plt
 
 
+def _text(field: str, v) -> str:
+    if not isinstance(v, str):
+        raise RiplmiError(f"{field}: must be a string, got {type(v).__name__}")
+    return v
+
+
 def _save(fig, path: str) -> None:
-    check_writable(path)
+    from riplmi._util import checks
+
+    checks.out_file("path", path, (".png",))
     tmp = path + ".partial.png"
     fig.savefig(tmp, dpi=110, metadata={"Software": None})
     os.replace(tmp, path)
@@ -71,7 +79,16 @@ def plot_trajectory(traj: Trajectory, path: str, *, title: str = "", state_names
                     units: Sequence[str] | None = None, input_unit: str | None = None) -> None:
     """States, outputs, control (and ``V(t)`` where recorded) of one run, one panel each, to a
     PNG file; a variable has the colour it has in the recordings, legends sit beside the data."""
+    from riplmi._util import checks
+    from riplmi.loop import trajectory
 
+    trajectory.check("traj", traj)
+    checks.out_file("path", path, (".png",))
+    _text("title", title)
+    state_names = checks.strings("state_names", state_names, length=traj.nstates, none=True)
+    units = checks.strings("units", units, length=traj.nstates, none=True)
+    if input_unit is not None:
+        _text("input_unit", input_unit)
     plt = _pyplot()
     if state_names is None and traj.nstates == 4 and title.lower().startswith("rip"):
         state_names = STATE_NAMES  # the pendulum's (12): [alpha, alpha_dot, theta, theta_dot]
@@ -115,6 +132,19 @@ def plot_comparison(
     short, the title's second line. The paper's printed gain is drawn in black, on top; where
     another run outgrows the rest (diverges), the panel's axis is symmetric-log, linear over the
     range of the runs that stayed bounded (shaded), so the paper's curve stays readable."""
+    from riplmi._util import checks
+    from riplmi.loop import trajectory
+
+    if isinstance(trajs, (str, bytes)) or not isinstance(trajs, (list, tuple)) or not trajs:
+        raise RiplmiError(f"trajs: must be a non-empty list of Trajectory, got {type(trajs).__name__}")
+    for i, t in enumerate(trajs):
+        trajectory.check(f"trajs[{i}]", t)
+    labels = checks.strings("labels", labels, length=len(trajs))
+    checks.out_file("path", path, (".png",))
+    what = checks.string("what", what, choices=("states", "outputs", "inputs", "lyapunov"))
+    _text("title", title)
+    names = checks.strings("names", names, none=True)
+    units = checks.strings("units", units, none=True)
     plt = _pyplot()
     if what == "lyapunov":
         pairs = [(t, lab) for t, lab in zip(trajs, labels) if t.lyapunov is not None]

@@ -58,6 +58,13 @@ _PENDULUM_LENGTH = 0.5762  # l_p (m), rip.xml
 _LABEL = {"alpha": "α (rad)", "alpha_dot": "dα/dt (rad/s)", "theta": "θ (rad)", "theta_dot": "dθ/dt (rad/s)"}
 
 
+def _text(field: str, v: Any) -> str:
+    """A string (empty allowed)."""
+    if not isinstance(v, str):
+        raise RiplmiError(f"{field}: must be a string, got {type(v).__name__}")
+    return v
+
+
 def versions() -> dict[str, str]:
     """The versions a result was made with: riplmi, MuJoCo, Rerun (read once per process: the
     package metadata takes tens of milliseconds to parse)."""
@@ -107,6 +114,15 @@ def blueprint(nstates: int, ninputs: int, noutputs: int, lyapunov: bool, *, why_
     """The layout of a delay-differential recording: states, outputs, control, ``V`` (or why it
     is absent) and the run's text."""
     import rerun.blueprint as rrb
+
+    from riplmi._util import checks
+
+    lim = checks.limit("MAX_STATES")
+    for k, v in (("nstates", nstates), ("ninputs", ninputs), ("noutputs", noutputs)):
+        checks.integer(k, v, ge=0, le=lim)
+    checks.flag("lyapunov", lyapunov)
+    _text("why_no_lyapunov", why_no_lyapunov)
+    units = checks.strings("units", units, none=True)
 
     unit = f" ({units[0]})" if units and len(set(units)) == 1 else (f" ({', '.join(units)})" if units else "")
     views = [
@@ -292,7 +308,16 @@ def record(
     why ``V(t)`` is absent (a default reason otherwise)."""
     import rerun as rr
 
-    check_writable(path)
+    from riplmi._util import checks
+    from riplmi.loop import trajectory
+
+    trajectory.check("traj", traj)
+    checks.out_file("path", path, (".rrd",))
+    state_names = checks.strings("state_names", state_names, length=traj.nstates, none=True)
+    _text("title", title)
+    units = checks.strings("units", units, length=traj.nstates, none=True)
+    if why_no_lyapunov is not None:
+        _text("why_no_lyapunov", why_no_lyapunov)
     if state_names is None and traj.nstates == 4 and title.lower().startswith("rip"):
         state_names = STATE_NAMES
     if units is None and state_names is not None and tuple(state_names) == STATE_NAMES:
@@ -352,6 +377,12 @@ def rip_blueprint(*, lyapunov: bool = True, fell_to: Sequence[float] | None = No
     ended: the eye looks between the motor and there and stands back far enough that the whole
     sweep of the fall (arm and pendulum, about a metre) stays in view."""
     import rerun.blueprint as rrb
+
+    from riplmi._util import checks
+
+    checks.flag("lyapunov", lyapunov)
+    checks.flag("swing", swing)
+    fell_to = checks.vector("fell_to", fell_to, none=True)
 
     if fell_to is not None:
         c = 0.5 * (np.array([0.0, 0.0, 0.42]) + np.asarray(fell_to, dtype=float))
@@ -569,6 +600,16 @@ class RipStream:
                  background: bool = False):
         import rerun as rr
 
+        from riplmi._util import checks
+        from riplmi.rig import scenarios
+
+        scenarios.check("scenario", scenario)
+        if save is not None:
+            checks.out_file("save", save, (".rrd",))
+        checks.flag("spawn", spawn)
+        checks.string("url", url, none=True)
+        checks.mapping("gain", gain)
+        checks.flag("background", background)
         self.scenario = scenario
         self.gain = gain
         meta = json.dumps({"scenario": scenario.__dict__, "controller": gain}, sort_keys=True, default=str)
@@ -812,7 +853,18 @@ def screenshot(rrd: str, png: str, *, window_size: str = "1600x1000", timeout: f
     import subprocess
     import tempfile
 
-    check_writable(png)
+    import re
+
+    from riplmi._util import checks
+
+    checks.out_file("png", png, (".png",))
+    checks.string("rrd", rrd)
+    if not os.path.isfile(rrd):
+        raise RiplmiError(f"rrd: {rrd}: no such file")
+    checks.string("window_size", window_size)
+    if not re.fullmatch(r"[1-9][0-9]{0,4}x[1-9][0-9]{0,4}", window_size):
+        raise RiplmiError(f"window_size: must be WIDTHxHEIGHT in pixels (e.g. 1600x1000), got {window_size!r}")
+    checks.number("timeout", timeout, gt=0.0)
     tmp = png + ".partial.png"
     with tempfile.TemporaryDirectory(prefix="riplmi-viewer-") as home:
         env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}

@@ -24,6 +24,12 @@ STATE_NAMES = ("alpha", "alpha_dot", "theta", "theta_dot")
 def color_of(kind: str, i: int = 0) -> tuple[int, int, int]:
     """The colour of a variable: ``kind`` a key of :data:`COLORS`, or ``state``/``output``/
     ``input`` with its index ``i`` (a delay-differential run's ``x1…``, ``y1…``, ``u1…``)."""
+    from riplmi._native import RiplmiError
+
+    if not isinstance(kind, str) or kind not in COLORS and kind not in ("state", "output", "input"):
+        raise RiplmiError(f"kind: must be one of {', '.join([*COLORS, 'state', 'output', 'input'])}, got {kind!r}")
+    if isinstance(i, bool) or not isinstance(i, int):
+        raise RiplmiError(f"i: must be a whole number, got {type(i).__name__}")
     if kind in COLORS:
         return COLORS[kind]
     table = {"state": _PALETTE, "output": _OUTPUTS, "input": _INPUTS}[kind]
@@ -33,6 +39,10 @@ def color_of(kind: str, i: int = 0) -> tuple[int, int, int]:
 def outcome_text(m: dict) -> str:
     """The outcome of a run with its figure: ``converged (rate -0.59 /s)``, ``bounded (ultimate
     bound 0.109)``, ``diverged at t = 11.4 s`` or ``diverged (growing, rate +0.28 /s)``."""
+    if not isinstance(m, dict):
+        from riplmi._native import RiplmiError
+
+        raise RiplmiError(f"m: must be a run's metrics (a dict), got {type(m).__name__}")
     o = m.get("outcome")
     rate = m.get("envelope_rate")
     rate_txt = "" if rate is None else f"rate {rate:+.3g} /s"

@@ -42,6 +42,12 @@ DEFAULT_CRITERIA = {
 }
 
 
+#: The largest ``sensor_noise`` (rad, one standard deviation): half a turn.
+SENSOR_NOISE_MAX = math.pi
+#: The largest ``process_noise`` density ((rad/s²)²/Hz): far past the observer-speed rule's 1e8.
+PROCESS_NOISE_MAX = 1e12
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One closed-loop run of the MuJoCo pendulum."""
@@ -87,15 +93,16 @@ class Scenario:
     def validate(self, where: str = "") -> None:
         """Raise a one-line :class:`RiplmiError` naming the first bad field."""
         at = f"{where}[{self.name}]." if where else f"{self.name}."
-        if len(self.x0) != 4 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in self.x0):
+        # (a bool is no number: True is not a delay of 1 s)
+        num = lambda v: not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)  # noqa: E731
+        if not isinstance(self.x0, (tuple, list)) or len(self.x0) != 4 or not all(num(v) for v in self.x0):
             raise RiplmiError(f"{at}x0: expected 4 finite numbers [alpha, alpha_dot, theta, theta_dot]")
         for k in ("tau", "measurement_delay", "actuation_delay"):
             v = getattr(self, k)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            if not (num(v) and v >= 0):
                 raise RiplmiError(f"{at}{k}: must be a finite number >= 0, got {v!r}")
-        if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration) and self.duration > 0):
+        if not (num(self.duration) and self.duration > 0):
             raise RiplmiError(f"{at}duration: must be > 0, got {self.duration!r}")
-        num = lambda v: not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)  # noqa: E731
         for k in ("control_rate", "estimator_bandwidth", "observer_speed", "swing_bandwidth"):
             v = getattr(self, k)
             if not (num(v) and v > 0):
@@ -132,6 +139,15 @@ class Scenario:
             raise RiplmiError(f"{at}estimator: must be one of {', '.join(KINDS)}, got {self.estimator!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise RiplmiError(f"{at}seed: must be a whole number >= 0, got {self.seed!r}")
+        if not 1.0 / self.control_rate <= self.duration:
+            raise RiplmiError(f"{at}control_rate: {self.control_rate:g} Hz gives no control period within the "
+                              f"duration {self.duration:g} s")
+        # ranges past which the estimator's design has no meaning (and its numbers overflow)
+        if self.sensor_noise > SENSOR_NOISE_MAX:
+            raise RiplmiError(f"{at}sensor_noise: {self.sensor_noise:g} rad must be at most {SENSOR_NOISE_MAX:g} rad "
+                              "(a noise of more than half a turn measures nothing)")
+        if self.process_noise > PROCESS_NOISE_MAX:
+            raise RiplmiError(f"{at}process_noise: {self.process_noise:g} (rad/s^2)^2/Hz must be at most {PROCESS_NOISE_MAX:g}")
         if self.latency >= 1.0 / self.control_rate:
             raise RiplmiError(f"{at}latency: {self.latency} s must be below the control period {1.0 / self.control_rate:g} s "
                               "(a longer delay is an actuation_delay)")
@@ -175,6 +191,14 @@ class Scenario:
         s = replace(self, **changes)
         s.validate()
         return s
+
+
+def check(field: str, v: Any) -> "Scenario":
+    """A :class:`Scenario` (a one-line error naming ``field`` otherwise), validated."""
+    if not isinstance(v, Scenario):
+        raise RiplmiError(f"{field}: must be a Scenario (riplmi.rig.scenarios.get(name)), got {type(v).__name__}")
+    v.validate()
+    return v
 
 
 def controller_label(spec: str) -> str:

@@ -31,6 +31,8 @@ import riplmi._native as _native
 from riplmi.design import certificates
 from riplmi.loop import closed_loop
 from riplmi.design import systems
+from riplmi._util import checks
+from riplmi.rig import scenarios as _scenarios
 from riplmi.rig.scenarios import Scenario
 
 __all__ = ["predicted", "measured", "certified", "certified_gain", "kalman_covers", "ultimate_bound", "limit_cycle"]
@@ -42,6 +44,20 @@ RIP_POSITIONS = [0, 2]
 FILTER_BANDWIDTHS = (20.0, 10.0, 5.0, 2.0)
 
 
+def _gain(F, sys_) -> np.ndarray:
+    """The gain ``F`` checked against the design system ``sys_`` (inputs x states)."""
+    return checks.matrix("F", F, shape=(int(np.shape(sys_.B)[1]), int(sys_.nstates)))
+
+
+def _args(F, sc):
+    """``F`` and ``sc`` checked (a one-line RiplmiError naming the argument), with the design system."""
+    from riplmi.loop import engine
+
+    sc = _scenarios.check("sc", sc)
+    sys_ = engine.design_of(sc)
+    return _gain(F, sys_), sc, sys_
+
+
 def _abscissa(sys_, F: np.ndarray, h: float) -> float:
     BF = sys_.B @ F
     a, _ = _native.spectral_abscissa_multi(np.ascontiguousarray(sys_.A), [(np.ascontiguousarray(sys_.A1), sys_.tau),
@@ -51,8 +67,15 @@ def _abscissa(sys_, F: np.ndarray, h: float) -> float:
 
 def predicted(F: np.ndarray, *, tau: float = 2.0, h_max: float = 0.5, step: float = 0.002, tol: float = 1e-4) -> dict[str, Any]:
     """The predicted margin (s) of gain ``F`` on ``rip-mujoco`` (None: unstable at ``h = 0``)."""
+    tau = checks.number("tau", tau, ge=0.0)
+    lim = checks.limit("MAX_MARGIN_DELAY")
+    h_max = checks.number("h_max", h_max, gt=0.0, le=lim)
+    step = checks.number("step", step, gt=0.0, le=h_max)
+    checks.require("step", h_max / step, "MAX_STEPS", "h_max / step =")
+    tol = checks.number("tol", tol, gt=0.0, le=step)
+    checks.require("tol", step / tol, "MAX_STEPS", "step / tol =")
     sys_ = systems.get("rip-mujoco", tau=tau)
-    F = np.atleast_2d(np.asarray(F, dtype=float))
+    F = _gain(F, sys_)
     a0 = _abscissa(sys_, F, 0.0)
     if a0 >= 0:
         return {"margin": None, "abscissa_at_zero": a0, "note": "unstable without loop delay"}
@@ -70,6 +93,10 @@ def predicted(F: np.ndarray, *, tau: float = 2.0, h_max: float = 0.5, step: floa
 
 def measured(sc: Scenario, *, h_max: float = 0.2, resolution: float = 0.001) -> dict[str, Any]:
     """The largest actuation delay (a whole number of control periods) at which ``sc`` passes."""
+    sc = _scenarios.check("sc", sc)
+    h_max = checks.number("h_max", h_max, gt=0.0, le=checks.limit("MAX_MARGIN_DELAY"))
+    resolution = checks.number("resolution", resolution, gt=0.0, le=h_max)
+
     def passes(h: float) -> bool:
         return closed_loop.run(sc.with_(actuation_delay=h)).passed
 
@@ -108,6 +135,7 @@ def observer_of(F: np.ndarray, sc: Scenario) -> tuple:
     which is fed the input sent)."""
     from riplmi.loop import engine
 
+    F, sc, _ = _args(F, sc)
     T = 1.0 / sc.control_rate
     k = engine.loop_observer(sc, T, F)
     return (k["Phi"], k["Gamma"], k["Gd"], k["C"], k["K"], int(k["delay"]), T, float(sc.jitter),
@@ -119,7 +147,7 @@ def kalman_covers(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     measurement and actuation delays as they are) has a verified certificate: one solve."""
     from riplmi.loop import engine
 
-    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    F, sc, _ = _args(F, sc)
     return certificates.loop_certified(engine.design_of(sc), F, observer=observer_of(F, sc))
 
 
@@ -133,8 +161,8 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
     from riplmi.loop import engine
     from riplmi.rig.scenarios import loop_delay_bound
 
-    sys_ = engine.design_of(sc)
-    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    F, sc, sys_ = _args(F, sc)
+    estimator = checks.string("estimator", estimator, choices=("state", "filtered", "kalman"))
     # the samples on the grid: the jitter is the angles' first-order error, in each loop below
     own = loop_delay_bound(sc.with_(actuation_delay=0.0), jitter=False)
     if estimator == "filtered":
@@ -179,8 +207,7 @@ def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     from riplmi.rig.plant import RipVariant
     from riplmi.rig.scenarios import loop_delay_bound
 
-    sys_ = engine.design_of(sc)
-    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    F, sc, sys_ = _args(F, sc)
     v = RipVariant(**sc.variant)
     friction = float(v.coulomb) + float(v.stiction)
     pivot = float(v.pendulum_coulomb)
@@ -214,6 +241,8 @@ def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
 def limit_cycle(sc: Scenario, *, duration: float = 10.0) -> dict[str, Any]:
     """The measured amplitude of ``α`` over the second half of a run of ``sc`` (the limit cycle the
     friction and the play leave), in MuJoCo."""
+    sc = _scenarios.check("sc", sc)
+    duration = checks.number("duration", duration, gt=0.0)
     r = closed_loop.run(sc.with_(duration=max(duration, float(sc.duration))))
     t, a = np.asarray(r.time), np.asarray(r.states)[:, 0]
     tail = t >= 0.5 * t[-1]
@@ -226,7 +255,9 @@ def certified(info: dict[str, Any], sc: Scenario) -> dict[str, Any]:
     certificate), ``actuation`` the actuation delay it leaves on top of ``sc``'s own loop."""
     from riplmi.rig.scenarios import loop_delay_bound
 
-    h = info.get("loop_delay")
+    info = checks.mapping("info", info)
+    sc = _scenarios.check("sc", sc)
+    h = checks.number("info['loop_delay']", info.get("loop_delay"), ge=0.0, none=True)
     if h is None:
         return {"loop": None, "actuation": None, "note": "no loop-delay certificate (designed for u = F x(t))"}
     own = loop_delay_bound(sc.with_(actuation_delay=0.0))

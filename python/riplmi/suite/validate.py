@@ -371,11 +371,12 @@ def _check_dde(d: dict[str, Any], sec: list[str], err, guard, scale_given: bool)
     guard(sec, "x0", checks.vector, "x0", d["x0"], length=s.nstates)
     dt = guard(sec, "dt", checks.number, "dt", d["dt"], gt=0.0)
     T = guard(sec, "duration", checks.number, "duration", d["duration"], gt=0.0)
-    k = round(s.tau / dt)
-    if abs(k * dt - s.tau) > 1e-9 * max(s.tau, dt):
+    guard(sec, "duration", checks.steps, "duration", T, dt, "MAX_STEPS", "duration / dt =")
+    k = guard(sec, "dt", checks.steps, "dt", s.tau, dt, "MAX_STEPS", "a delay history of tau / dt + 2 =", plus=2) - 2
+    if abs(k * dt - s.tau) > 1e-9 * max(s.tau, dt) or (s.tau > 0 and k < 1):
         raise err(sec, "dt", f"must divide the system's tau = {s.tau:g}: tau / dt = {s.tau / dt:g}")
-    guard(sec, "duration", checks.require, "duration", round(T / dt), "MAX_STEPS", "duration / dt =")
-    guard(sec, "dt", checks.require, "dt", k + 2, "MAX_STEPS", "a delay history of tau / dt + 2 =")
+    if dt > T:
+        raise err(sec, "dt", f"must be <= the duration {T:g} (a run needs at least one step), got {dt:g}")
     c = d["controller"]
     if not isinstance(c, str) or not c:
         raise err(sec, "controller", "must be paper, di, dd or a gain file")

@@ -41,6 +41,7 @@ from riplmi.sweeps import sweep
 from riplmi.sweeps.sweep import SweepFailed, run_chunk
 from riplmi._native import RiplmiError
 from riplmi.rig.scenarios import Scenario
+from riplmi.rig.scenarios import check as _scenarios_check
 
 __all__ = ["Plan", "plan_from_file", "run", "run_chunk", "LocalEngine", "SweepInterrupted",
            "SweepFailed", "METHODS", "SPEC_KEYS", "scenario_of_manifest"]
@@ -95,6 +96,9 @@ def _num(v: Any) -> bool:
 def check_table(t: dict[str, Any], where: str) -> None:
     """Check a sweep table (a spec file, or a matrix's ``[sweep]``): a one-line
     :class:`RiplmiError` ``WHERE: KEY: …`` naming the first bad key."""
+    checks.mapping("table", t)
+    if not isinstance(where, str):
+        raise RiplmiError(f"where: must be a string, got {type(where).__name__}")
     for k in t:
         if k not in SPEC_KEYS:
             raise RiplmiError(f"{where}{k}: unknown key (known: {', '.join(SPEC_KEYS)})")
@@ -127,7 +131,10 @@ def check_table(t: dict[str, Any], where: str) -> None:
 
 def plan_of_table(table: dict[str, Any], base: Scenario, source: str, *, samples: int | None = None, seed: int | None = None,
           duration: float | None = None, method: str | None = None) -> Plan:
-    t = dict(table)
+    t = dict(checks.mapping("table", table))
+    _scenarios_check("base", base)
+    checks.string("source", source)
+    checks.string("--method", method, none=True)
     if method is not None:
         if method not in METHODS:
             raise RiplmiError(f"--method: must be one of {', '.join(METHODS)}, got {method!r}")
@@ -186,9 +193,18 @@ def plan_from_file(path: str, **overrides: Any) -> Plan:
 
 def scenario_of_manifest(man: dict[str, Any]) -> Scenario:
     """The scenario a sweep's manifest recorded (to re-run one of its samples)."""
-    d = dict(man["scenario"])
+    man = checks.mapping("man", man)
+    d = checks.mapping("man['scenario']", man.get("scenario"))
+    d = dict(d)
+    if not isinstance(d.get("x0"), (list, tuple)):
+        raise RiplmiError("man['scenario'].x0: must be a list of 4 numbers")
     d["x0"] = tuple(d["x0"])
-    return Scenario(**d)
+    try:
+        sc = Scenario(**d)
+    except TypeError as e:
+        raise RiplmiError(f"man['scenario']: {e}") from None
+    sc.validate("man['scenario']")
+    return sc
 
 
 class LocalEngine:
@@ -263,6 +279,17 @@ def run(plan: Plan, out: str, *, engine: str = "local", jobs: int | None = None,
     :class:`SweepFailed` when a chunk fails on every retry."""
     from riplmi.loop import closed_loop
 
+    if not isinstance(plan, Plan):
+        raise RiplmiError(f"plan: must be a sweep Plan (plan_from_file or plan_of_table), got {type(plan).__name__}")
+    out = checks.string("--out", out)
+    engine = checks.string("--engine", engine)
+    # a bool, not a truthy value: resume='no' is no resume
+    resume = checks.flag("--resume", resume)
+    report = checks.flag("report", report)
+    checks.stream("progress", progress)
+    checks.mapping("hooks", hooks, none=True)
+    checks.string("--address", address, none=True)
+    checks.string("--metric", metric)
     if engine not in ("local", "ray"):
         raise RiplmiError(f"--engine: must be 'local' or 'ray', got {engine!r}")
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
@@ -345,6 +372,10 @@ def rerun(out: str, index: int, save: str | None = None):
     from riplmi.loop import closed_loop
     from riplmi.review.recording import RipStream
 
+    out = checks.string("--out", out)
+    checks.integer("--rerun", index, ge=0)
+    if save is not None:
+        checks.out_file("--save", save, (".rrd",))
     man = dataset.read_manifest(out) if os.path.isdir(out) else None
     if man is None:
         raise RiplmiError(f"--out: {out} holds no sweep ({dataset.MANIFEST} missing)")
