@@ -277,3 +277,24 @@ def test_public_functions_raise_one_line_riplmi_error_naming_the_parameter(i):
         f(*a, **kw)
     msg = str(e.value)
     assert len(msg.splitlines()) == 1 and needle in msg, msg
+
+
+def test_a_truncated_parquet_part_is_a_one_line_error_naming_it(tmp_path):
+    from riplmi.sweeps import dataset
+
+    d = tmp_path / "sweep"
+    os.makedirs(d / dataset.ROWS)
+    part = d / dataset.ROWS / "part-000000000-000000003.parquet"
+    part.write_bytes(b"PAR1\x00\x01truncated")
+    with pytest.raises(RiplmiError, match="not a readable Parquet part") as e:
+        dataset.done_indices(str(d))
+    assert str(part) in str(e.value) and len(str(e.value).splitlines()) == 1
+
+
+def test_lipschitz_half_widths_whose_squares_overflow_are_refused():
+    from riplmi.design import systems
+
+    s = systems.get("example-a")
+    for hw in (1e200, 1e308):
+        with pytest.raises(RiplmiError, match="half_widths"):
+            systems.lipschitz_check(s, half_widths=[hw] * s.nstates, samples=100)

@@ -163,6 +163,10 @@ def from_matrices(
     )
 
 
+#: The largest finite half-width a Lipschitz check samples (its squares stay far from overflow).
+HALF_WIDTH_MAX = 1e100
+
+
 def lipschitz_check(sys: System, *, half_widths: list[float] | None = None, samples: int = 20000) -> dict:
     """Sample ``‖ψ(x)‖ / ‖Lx‖`` (sector form (4)) and the incremental ratio on a box.
 
@@ -179,6 +183,10 @@ def lipschitz_check(sys: System, *, half_widths: list[float] | None = None, samp
         for h in half_widths:
             if not checks._is_number(h) or math.isnan(float(h)) or float(h) < 0:
                 raise RiplmiError(f"half_widths: every half-width must be a number >= 0 (inf for a free coordinate), got {h!r}")
+            if math.isfinite(float(h)) and float(h) > HALF_WIDTH_MAX:
+                # squares of the samples overflow: every ratio would read 0 and the bound "hold"
+                raise RiplmiError(f"half_widths: {float(h):g} exceeds {HALF_WIDTH_MAX:g} (inf for a free coordinate): "
+                                  "the samples' squares overflow there")
             hw.append(float(h))
         if len(hw) != sys.nstates:
             raise RiplmiError(f"half_widths: expected {sys.nstates} values, got {len(hw)}")

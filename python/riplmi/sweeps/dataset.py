@@ -99,7 +99,16 @@ def read(out_dir: str, columns: Iterable[str] | None = None):
     parts = _parts(out_dir)
     if not parts:
         return None
-    t = pa.concat_tables([pq.read_table(p, columns=list(columns) if columns else None) for p in parts])
+    tables = []
+    for p in parts:
+        try:
+            tables.append(pq.read_table(p, columns=list(columns) if columns else None))
+        except (OSError, pa.ArrowException, ValueError) as e:
+            # parts are written whole and renamed: one that does not read was damaged afterwards
+            why = " ".join(str(e).split())[:200]
+            raise RiplmiError(f"--out: {p}: not a readable Parquet part ({why}); remove it and --resume runs "
+                              "its samples again") from None
+    t = pa.concat_tables(tables)
     if "index" in t.column_names:
         t = t.take(pc.sort_indices(t, sort_keys=[("index", "ascending")]))
         idx = t.column("index")
