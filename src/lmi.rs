@@ -424,6 +424,46 @@ pub struct SolverSettings {
     /// 1e-8). A larger one lets some ill-conditioned problems finish where the default stops on
     /// numerical errors; it changes the path, not the problem.
     pub regularization: Option<f64>,
+    /// How the KKT system of each iteration is factorised.
+    pub factorization: Factorization,
+    /// How the cliques of the chordal decomposition of a sparse PSD constraint are merged.
+    pub merge: CliqueMerge,
+}
+
+/// The factorisation of Clarabel's KKT systems.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Factorization {
+    /// QDLDL, Clarabel's default: a scalar up-looking LDLᵀ.
+    Qdldl,
+    /// Faer's supernodal LDLᵀ on one thread: dense kernels on the blocks of the PSD cones
+    /// (about three times faster than QDLDL on a loop LMI of side 80).
+    Faer,
+}
+
+/// The merge of the cliques of Clarabel's chordal decomposition.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CliqueMerge {
+    /// Clarabel's default ("clique_graph").
+    CliqueGraph,
+    /// "parent_child": merges along the clique tree only.
+    ParentChild,
+}
+
+impl SolverSettings {
+    /// The settings of a fixed-gain loop certificate ([`crate::analysis::certify`]): Faer's
+    /// factorisation, the parent–child merge and a static regularisation of `1e-7` (the one
+    /// [`crate::analysis::RETRY_REGULARIZATION`] retries with: the Kalman loops near their margin
+    /// solve with it and stop on numerical errors at Clarabel's `1e-8`). Every certificate is
+    /// verified from its matrices, so how the solver got there does not matter to its soundness;
+    /// these only make it get there in fewer, cheaper iterations.
+    pub fn analysis() -> Self {
+        SolverSettings {
+            factorization: Factorization::Faer,
+            merge: CliqueMerge::ParentChild,
+            regularization: Some(1e-7),
+            ..SolverSettings::default()
+        }
+    }
 }
 
 impl Default for SolverSettings {
@@ -432,6 +472,8 @@ impl Default for SolverSettings {
             max_iter: 200,
             tol: 1e-8,
             regularization: None,
+            factorization: Factorization::Qdldl,
+            merge: CliqueMerge::CliqueGraph,
         }
     }
 }
@@ -618,6 +660,13 @@ impl Model {
         let mut s = s;
         if let Some(r) = settings.regularization {
             s.static_regularization_constant = r;
+        }
+        if settings.factorization == Factorization::Faer {
+            s.direct_solve_method = "faer".to_string();
+            s.max_threads = 1;
+        }
+        if settings.merge == CliqueMerge::ParentChild {
+            s.chordal_decomposition_merge_method = "parent_child".to_string();
         }
         // Clarabel can panic on some problems (seen in its chordal decomposition on a large loop
         // LMI): that is a solve that did not conclude, reported as such, never a panic across

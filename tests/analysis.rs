@@ -6,7 +6,7 @@
 mod common;
 
 use nalgebra::DMatrix;
-use riplmi::analysis::{DEFAULT_ANALYSIS_MARGIN, certify, filtered_loop, gain_loop, max_delay, verify, Certificate, Delayed, Disturbance, Goal, Loop, Observer, Sampling};
+use riplmi::analysis::{DEFAULT_ANALYSIS_MARGIN, certify, filtered_loop, gain_loop, max_delay, verify, verify_stored, Certificate, Delayed, Disturbance, Goal, Loop, LoopCertificate, Observer, Sampling};
 use riplmi::certificate::loop_abscissa;
 use riplmi::lmi::SolverSettings;
 use riplmi::synthesis::{synthesize, Method, Status, SynthesisSettings};
@@ -180,6 +180,44 @@ fn verification_rejects_a_tampered_certificate() {
     assert!(verify(&lp, &bad, REL).unwrap().is_none(), "a sign-flipped P2 passed");
     // the same certificate does not cover a longer delay
     assert!(verify(&scalar(0.0, 1.0, 1.7), &good, REL).unwrap().is_none());
+}
+
+#[test]
+fn a_certificate_read_back_from_json_verifies_and_a_tampered_one_does_not() {
+    // the filtered pendulum loop (4 states, three delays, the jitter's uncertainty): every kind
+    // of matrix a certificate has, through the JSON a cache stores
+    let (sys, F) = pendulum();
+    let s = Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3, actuation: 0.0, spread: 0.0 };
+    let lp = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 10.0, s, vec![]).unwrap();
+    // (the settings of the observer loops: Faer's factorisation; the default's are checked below)
+    let c = certify(&lp, 0.0, REL, Goal::Feasible, SolverSettings::analysis()).unwrap().expect("certified");
+    let c_default = certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().expect("certified by the default settings too");
+    assert!(verify_stored(&lp, &c_default, REL).unwrap().is_some());
+    let back: LoopCertificate = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+    let rho = verify_stored(&lp, &back, REL).unwrap().expect("the stored certificate verifies");
+    assert_eq!(rho, c.margin_found, "the same matrices give the same margin");
+    let tampered = |what: &str, f: &dyn Fn(&mut LoopCertificate)| {
+        let mut bad = back.clone();
+        f(&mut bad);
+        assert!(verify_stored(&lp, &bad, REL).unwrap().is_none(), "{what} passed");
+    };
+    tampered("P scaled by 100", &|b| b.P.iter_mut().flatten().for_each(|v| *v *= 100.0));
+    tampered("P scaled by 1/100", &|b| b.P.iter_mut().flatten().for_each(|v| *v *= 0.01));
+    tampered("a changed entry of P2", &|b| b.P2[0][0] += 100.0 * (1.0 + b.P2[0][0].abs()));
+    tampered("a sign-flipped S12", &|b| b.delay_terms[0][2].iter_mut().flatten().for_each(|v| *v = -*v));
+    tampered("a negative decay rate", &|b| b.alpha = -1.0);
+    tampered("a negative epsilon", &|b| b.epsilon = -1.0 - b.epsilon.abs());
+    // the same certificate does not cover the loop at a much longer output delay
+    let far = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 10.0, Sampling { output: 0.2, ..s }, vec![]).unwrap();
+    assert!(verify_stored(&far, &back, REL).unwrap().is_none());
+    // shapes that do not fit the loop are an error naming the field
+    let mut short = back.clone();
+    short.P.pop();
+    let e = verify_stored(&lp, &short, REL).unwrap_err().to_string();
+    assert!(e.contains("certificate.P"), "{e}");
+    let mut fewer = back.clone();
+    fewer.delay_terms.pop();
+    assert!(verify_stored(&lp, &fewer, REL).is_err());
 }
 
 #[test]

@@ -4,7 +4,7 @@
 //! one.
 
 use nalgebra::DMatrix;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::assembly::{own_anchors, psi, Layout, Unknowns};
 use super::{Delayed, Disturbance, Loop, Uncertain};
@@ -13,8 +13,9 @@ use crate::linalg::{all_finite, min_eig, sym};
 use crate::lmi::{Expr, Model, SolveStatus, SolverSettings, Var};
 use crate::synthesis::DESIGN_FACTOR;
 
-/// The matrices of a certificate (symmetric weights, `S12ⱼ` and `P2, P3` full).
-#[derive(Debug, Clone, Serialize)]
+/// The matrices of a certificate (symmetric weights, `S12ⱼ` and `P2, P3` full), rows of rows; read
+/// back ([`LoopCertificate::certificate`], [`verify_stored`]) it is checked like a fresh one.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct LoopCertificate {
     pub alpha: f64,
     pub P: Vec<Vec<f64>>,
@@ -38,6 +39,56 @@ pub struct LoopCertificate {
     /// `√(c (P⁻¹)ᵢᵢ)`, the bound on `|zᵢ|` (empty without disturbances).
     pub bounds: Vec<f64>,
     pub iterations: u32,
+}
+
+impl LoopCertificate {
+    /// The matrices as a [`Certificate`] of a loop of side `n`, every shape and count checked
+    /// (an error naming the field otherwise): the inverse of what [`certify`] writes.
+    pub fn certificate(&self, n: usize) -> Result<Certificate> {
+        let mat = |field: &str, rows: &Vec<Vec<f64>>| -> Result<DMatrix<f64>> {
+            if rows.len() != n || rows.iter().any(|r| r.len() != n) {
+                return Err(Error::invalid(format!("certificate.{field}"), format!("must be {n} x {n}")));
+            }
+            let M = DMatrix::from_fn(n, n, |i, j| rows[i][j]);
+            if !all_finite(&M) {
+                return Err(Error::NonFinite { field: format!("certificate.{field}") });
+            }
+            Ok(M)
+        };
+        let scalar = |field: &str, v: f64| -> Result<f64> {
+            if v.is_finite() { Ok(v) } else { Err(Error::NonFinite { field: format!("certificate.{field}") }) }
+        };
+        Ok(Certificate {
+            alpha: scalar("alpha", self.alpha)?,
+            P: mat("P", &self.P)?,
+            S: mat("S", &self.S)?,
+            R: mat("R", &self.R)?,
+            terms: self.delay_terms.iter().enumerate()
+                .map(|(j, [a, b, c])| Ok((mat(&format!("delay_terms[{j}][0]"), a)?, mat(&format!("delay_terms[{j}][1]"), b)?, mat(&format!("delay_terms[{j}][2]"), c)?)))
+                .collect::<Result<_>>()?,
+            anchors: self.anchor_terms.iter().enumerate()
+                .map(|(a, [x, y])| Ok((mat(&format!("anchor_terms[{a}][0]"), x)?, mat(&format!("anchor_terms[{a}][1]"), y)?)))
+                .collect::<Result<_>>()?,
+            P2: mat("P2", &self.P2)?,
+            P3: mat("P3", &self.P3)?,
+            eps: scalar("epsilon", self.epsilon)?,
+            nu: self.nu.iter().map(|&v| scalar("nu", v)).collect::<Result<_>>()?,
+            gamma: self.gamma.iter().map(|&v| scalar("gamma", v)).collect::<Result<_>>()?,
+        })
+    }
+}
+
+/// [`verify`] of a stored certificate (read back from JSON, a cache): its matrices rebuilt into
+/// `Ψ` of `lp` and checked at the relative margin `rel`, independently of how they were found.
+/// `Ok(None)` when it does not hold (a decay rate `α < 0` proves nothing and is refused too);
+/// an error when its shapes do not fit the loop.
+pub fn verify_stored(lp: &Loop, c: &LoopCertificate, rel: f64) -> Result<Option<f64>> {
+    lp.check()?;
+    let cert = c.certificate(lp.n())?;
+    if !(cert.alpha >= 0.0) {
+        return Ok(None);
+    }
+    verify(lp, &cert, rel)
 }
 
 /// What [`certify`] should find.
@@ -196,62 +247,65 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
         }
     }
     let sol = md.solve(solver)?;
-    // a solve that stopped short (numerical errors, no progress, the iteration limit) may still
-    // have reached a point that satisfies the LMI: its iterate is verified like any other, and
-    // only where that fails is it a solve that did not conclude
-    let stopped = matches!(sol.status, SolveStatus::Inaccurate);
-    if !stopped && !sol.status.is_solved() {
-        return Ok(Attempt::None);
-    }
-    let refused = if stopped { Attempt::Inaccurate } else { Attempt::None };
-    if stopped && !sol.x.iter().all(|x| x.is_finite()) {
-        return Ok(refused);
-    }
-    let v = |x: &Var| sol.value(x);
-    let symv = |x: &Var| sym(&sol.value(x));
-    // back to z: every matrix of the functional and the multipliers P2, P3 by the congruence T⁻¹
-    let back = |M: DMatrix<f64>| Ti.transpose() * M * &Ti;
-    let sback = |M: DMatrix<f64>| sym(&back(M));
-    let lp = lp_orig;
-    let mut cert = Certificate {
-        alpha,
-        P: sback(symv(&Pv)), S: sback(symv(&Sv)), R: sback(symv(&Rv)),
-        terms: tv.iter().map(|(a, b, c)| (sback(symv(a)), sback(symv(b)), back(v(c)))).collect(),
-        anchors: av.iter().map(|(a, b)| (sback(symv(a)), sback(symv(b)))).collect(),
-        P2: back(v(&P2v)), P3: back(v(&P3v)), eps: sol.scalar(&epsv),
-        nu: nuv.iter().map(|x| sol.scalar(x)).collect(),
-        gamma: gv.iter().map(|x| sol.scalar(x)).collect(),
-    };
-    // the solver's tiny negative multipliers are rounded up to 0 (a larger multiplier only
-    // loosens nothing: each is checked in verify)
-    for g in cert.gamma.iter_mut().chain(cert.nu.iter_mut()) {
-        *g = g.max(0.0);
-    }
-    let found = verify(lp, &cert, rel)?;
-    let Some(rho) = found else { return Ok(refused) };
-    let level: f64 = cert.gamma.iter().zip(&lp.disturbances).map(|(g, w)| g * w.bound * w.bound).sum::<f64>()
-        / if alpha > 0.0 { 2.0 * alpha } else { f64::NAN };
-    let bounds = if level.is_finite() && level > 0.0 {
-        match crate::linalg::spd_inverse(&cert.P) {
-            Some(Pi) => (0..n).map(|i| (level * Pi[(i, i)]).sqrt()).collect(),
-            None => return Ok(Attempt::None),
+    let conclude = |sol: &crate::lmi::Solution| -> Result<Attempt> {
+        // a solve that stopped short (numerical errors, no progress, the iteration limit) may still
+        // have reached a point that satisfies the LMI: its iterate is verified like any other, and
+        // only where that fails is it a solve that did not conclude
+        let stopped = matches!(sol.status, SolveStatus::Inaccurate);
+        if !stopped && !sol.status.is_solved() {
+            return Ok(Attempt::None);
         }
-    } else {
-        Vec::new()
+        let refused = if stopped { Attempt::Inaccurate } else { Attempt::None };
+        if stopped && !sol.x.iter().all(|x| x.is_finite()) {
+            return Ok(refused);
+        }
+        let v = |x: &Var| sol.value(x);
+        let symv = |x: &Var| sym(&sol.value(x));
+        // back to z: every matrix of the functional and the multipliers P2, P3 by the congruence T⁻¹
+        let back = |M: DMatrix<f64>| Ti.transpose() * M * &Ti;
+        let sback = |M: DMatrix<f64>| sym(&back(M));
+        let lp = lp_orig;
+        let mut cert = Certificate {
+            alpha,
+            P: sback(symv(&Pv)), S: sback(symv(&Sv)), R: sback(symv(&Rv)),
+            terms: tv.iter().map(|(a, b, c)| (sback(symv(a)), sback(symv(b)), back(v(c)))).collect(),
+            anchors: av.iter().map(|(a, b)| (sback(symv(a)), sback(symv(b)))).collect(),
+            P2: back(v(&P2v)), P3: back(v(&P3v)), eps: sol.scalar(&epsv),
+            nu: nuv.iter().map(|x| sol.scalar(x)).collect(),
+            gamma: gv.iter().map(|x| sol.scalar(x)).collect(),
+        };
+        // the solver's tiny negative multipliers are rounded up to 0 (a larger multiplier only
+        // loosens nothing: each is checked in verify)
+        for g in cert.gamma.iter_mut().chain(cert.nu.iter_mut()) {
+            *g = g.max(0.0);
+        }
+        let found = verify(lp, &cert, rel)?;
+        let Some(rho) = found else { return Ok(refused) };
+        let level: f64 = cert.gamma.iter().zip(&lp.disturbances).map(|(g, w)| g * w.bound * w.bound).sum::<f64>()
+            / if alpha > 0.0 { 2.0 * alpha } else { f64::NAN };
+        let bounds = if level.is_finite() && level > 0.0 {
+            match crate::linalg::spd_inverse(&cert.P) {
+                Some(Pi) => (0..n).map(|i| (level * Pi[(i, i)]).sqrt()).collect(),
+                None => return Ok(Attempt::None),
+            }
+        } else {
+            Vec::new()
+        };
+        let rows = crate::linalg::to_rows;
+        Ok(Attempt::Found(LoopCertificate {
+            alpha,
+            P: rows(&cert.P), S: rows(&cert.S), R: rows(&cert.R),
+            delay_terms: cert.terms.iter().map(|(a, b, c)| [rows(a), rows(b), rows(c)]).collect(),
+            anchor_terms: cert.anchors.iter().map(|(a, b)| [rows(a), rows(b)]).collect(),
+            P2: rows(&cert.P2), P3: rows(&cert.P3),
+            epsilon: cert.eps, nu: cert.nu.clone(), gamma: cert.gamma.clone(),
+            relative_margin: rel, margin_found: rho,
+            level: if level.is_finite() { level } else { 0.0 },
+            bounds,
+            iterations: sol.iterations,
+        }))
     };
-    let rows = crate::linalg::to_rows;
-    Ok(Attempt::Found(LoopCertificate {
-        alpha,
-        P: rows(&cert.P), S: rows(&cert.S), R: rows(&cert.R),
-        delay_terms: cert.terms.iter().map(|(a, b, c)| [rows(a), rows(b), rows(c)]).collect(),
-        anchor_terms: cert.anchors.iter().map(|(a, b)| [rows(a), rows(b)]).collect(),
-        P2: rows(&cert.P2), P3: rows(&cert.P3),
-        epsilon: cert.eps, nu: cert.nu.clone(), gamma: cert.gamma.clone(),
-        relative_margin: rel, margin_found: rho,
-        level: if level.is_finite() { level } else { 0.0 },
-        bounds,
-        iterations: sol.iterations,
-    }))
+    conclude(&sol)
 }
 
 /// A change of coordinates `z = T z̃` after which the loop's natural Lyapunov matrix is `I`: `T =
@@ -395,8 +449,18 @@ pub fn verify(lp: &Loop, c: &Certificate, rel: f64) -> Result<Option<f64>> {
     Ok(if ok { Some(rho) } else { None })
 }
 
-/// The largest `h` in `[0, upper]` (to `resolution`) for which `build(h)` has a certificate,
-/// by doubling from `resolution` and bisection; `None` when `build(0)` has none.
+/// The largest `h` in `[0, upper]` (to `resolution`) for which `build(h)` has a certificate; `None`
+/// when `build(0)` has none. `build` must widen with `h` (each delay interval of `build(h')`
+/// contains that of `build(h)` for `h' ≥ h`), so that a certificate at `h` covers every smaller
+/// `h` and none exists past a point where the loop is unstable.
+///
+/// The search is a bisection on the grid `k · resolution` (`upper` its last point) between a
+/// certified `lo` and a `hi` known to have no certificate. `hi` comes from the spectrum first:
+/// the first point where [`spectral_check`](super::spectral_check) finds a root with `Re ≥ 0`
+/// (the certificate would cover that constant delay, so none exists there nor beyond), by
+/// doubling and bisection on the abscissa alone (milliseconds, against seconds for a solve). Each
+/// probe first checks the last certificate found on the wider loop ([`verify`]: when it still
+/// holds there, no solve is needed), and solves only when it does not.
 pub fn max_delay(build: impl Fn(f64) -> Loop, upper: f64, resolution: f64, rel: f64, solver: SolverSettings) -> Result<Option<(f64, LoopCertificate)>> {
     if !(upper.is_finite() && upper > 0.0) {
         return Err(Error::invalid("upper", "must be finite and > 0"));
@@ -406,26 +470,52 @@ pub fn max_delay(build: impl Fn(f64) -> Loop, upper: f64, resolution: f64, rel: 
     }
     let probe = |h: f64| certify(&build(h), 0.0, rel, Goal::Feasible, solver);
     let Some(c0) = probe(0.0)? else { return Ok(None) };
-    let (mut lo, mut best) = (0.0, c0);
-    let mut hi = resolution;
-    loop {
+    // the grid: h(k) = k · resolution, the last point `upper` itself
+    let last = (upper / resolution).ceil() as u64;
+    let at = |k: u64| if k >= last { upper } else { k as f64 * resolution };
+    let unstable = |k: u64| -> Result<bool> {
         crate::limits::check()?;
-        match probe(hi)? {
-            Some(c) => {
-                lo = hi;
-                best = c;
-                if hi >= upper {
-                    return Ok(Some((lo, best)));
-                }
-                hi = (2.0 * hi).min(upper);
-            }
-            None => break,
+        Ok(super::spectral_check(&build(at(k))).iter().any(|a| !(*a < 0.0)))
+    };
+    // hi: the first grid point with an unstable spectrum (last + 1: none up to upper)
+    let mut stable = 0;
+    let mut hi = last + 1;
+    let mut k = 1;
+    while k <= last {
+        if unstable(k)? {
+            hi = k;
+            break;
+        }
+        stable = k;
+        if k == last {
+            break;
+        }
+        k = (2 * k).min(last);
+    }
+    while hi <= last && hi - stable > 1 {
+        let mid = stable + (hi - stable) / 2;
+        if unstable(mid)? {
+            hi = mid;
+        } else {
+            stable = mid;
         }
     }
-    while hi - lo > resolution {
+    let (mut lo, mut best) = (0, c0);
+    while hi - lo > 1 {
         crate::limits::check()?;
-        let mid = 0.5 * (lo + hi);
-        match probe(mid)? {
+        let mid = lo + (hi - lo) / 2;
+        let lp = build(at(mid));
+        // the last certificate may still hold on the wider loop
+        // (not where the loop's terms differ: the one at 0 may merge two delays that part above it)
+        let kept = match best.certificate(lp.n()) {
+            Ok(c) if c.terms.len() == lp.delayed.len() && c.anchors.len() == own_anchors(&lp).len() => verify(&lp, &c, rel)?,
+            _ => None,
+        };
+        let found = match kept {
+            Some(rho) => Some(LoopCertificate { margin_found: rho, ..best.clone() }),
+            None => probe(at(mid))?,
+        };
+        match found {
             Some(c) => {
                 lo = mid;
                 best = c;
@@ -433,5 +523,5 @@ pub fn max_delay(build: impl Fn(f64) -> Loop, upper: f64, resolution: f64, rel: 
             None => hi = mid,
         }
     }
-    Ok(Some((lo, best)))
+    Ok(Some((at(lo), best)))
 }

@@ -42,7 +42,7 @@ mod assembly;
 mod certify;
 mod loops;
 
-pub use certify::{certify, max_delay, verify, Certificate, Goal, LoopCertificate, RETRY_REGULARIZATION};
+pub use certify::{certify, max_delay, verify, verify_stored, Certificate, Goal, LoopCertificate, RETRY_REGULARIZATION};
 pub use loops::{filtered_loop, gain_loop, observer_loop, sampled_gain_loop, Observer, Sampling};
 
 /// The default stated relative margin of an analysis. Lower than a design's

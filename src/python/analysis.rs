@@ -8,9 +8,9 @@ use nalgebra::DMatrix;
 use pyo3::prelude::*;
 use serde_json::json;
 
-use super::args::{arg_f64, arg_items, arg_matrix, arg_system, arg_usize, arg_usizes, arg_vector, opt, or};
+use super::args::{arg_bool, arg_f64, arg_items, arg_matrix, arg_str, arg_system, arg_usize, arg_usizes, arg_vector, opt, or};
 use super::interruptible;
-use crate::analysis::{self, certify, filtered_loop, observer_loop, max_delay, sampled_gain_loop, spectral_check, Disturbance, Goal, Sampling, DEFAULT_ANALYSIS_MARGIN};
+use crate::analysis::{self, certify, filtered_loop, observer_loop, max_delay, sampled_gain_loop, spectral_check, verify_stored, Disturbance, Goal, LoopCertificate, Sampling, DEFAULT_ANALYSIS_MARGIN};
 use crate::error::Error;
 use crate::lmi::SolverSettings;
 use crate::spectrum;
@@ -123,8 +123,10 @@ fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, jitter: Option<&Boun
 /// actuation delay a part of `output`) the loop through
 /// that observer (the Kalman filter), `margin` the largest extra output delay certified on top of
 /// `output`, for every extra delay from 0 to it. `margin` is null when none is certified at 0.
+/// With `certificate=True` also the found certificate's matrices (`certificate`, at `h = margin`:
+/// what [`loop_verify`] checks).
 #[pyfunction]
-#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, upper=None, resolution=None, relative_margin=None))]
+#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, upper=None, resolution=None, relative_margin=None, certificate=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn loop_margin(
     py: Python<'_>,
@@ -136,20 +138,26 @@ pub fn loop_margin(
     upper: Option<&Bound<'_, PyAny>>,
     resolution: Option<&Bound<'_, PyAny>>,
     relative_margin: Option<&Bound<'_, PyAny>>,
+    certificate: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
+    let with_cert = or(certificate, false, |v| arg_bool(v, "certificate"))?;
     let upper = or(upper, 0.5, |v| arg_f64(v, "upper"))?;
     let resolution = or(resolution, 1e-4, |v| arg_f64(v, "resolution"))?;
     let rel = rel_of(relative_margin)?;
     let (build, kind) = loop_of(system, F, jitter, filtered, observer)?;
-    let solver = SolverSettings::default();
+    let solver = solver_for(kind);
     interruptible(py, move || {
         let found = max_delay(|h| build(h).expect("checked"), upper, resolution, rel, solver)?;
         Ok(match found {
             None => json!({"kind": kind, "margin": null, "relative_margin": rel}).to_string(),
             Some((h, c)) => {
                 let abscissa = agreeing_spectrum(&build(h).expect("checked"), h)?;
-                json!({"kind": kind, "margin": h, "relative_margin": rel, "margin_found": c.margin_found,
-                       "abscissa": abscissa, "upper": upper, "resolution": resolution, "reached_upper": h >= upper}).to_string()
+                let mut out = json!({"kind": kind, "margin": h, "relative_margin": rel, "margin_found": c.margin_found,
+                       "abscissa": abscissa, "upper": upper, "resolution": resolution, "reached_upper": h >= upper});
+                if with_cert {
+                    out["certificate"] = certificate_json(&c)?;
+                }
+                out.to_string()
             }
         })
     })
@@ -167,9 +175,11 @@ fn agreeing_spectrum(lp: &analysis::Loop, h: f64) -> crate::error::Result<[f64; 
 
 /// Whether the loop of [`loop_margin`] with an extra output delay `h` (default 0) has a verified
 /// certificate, as JSON: `certified`, and with one `margin_found` and the spectral `abscissa`.
-/// One solve instead of a search.
+/// One solve instead of a search. With `certificate=True` the certificate's matrices too
+/// (`certificate`, what [`loop_verify`] checks).
 #[pyfunction]
-#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, h=None, relative_margin=None))]
+#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, h=None, relative_margin=None, certificate=None))]
+#[allow(clippy::too_many_arguments)]
 pub fn loop_certified(
     py: Python<'_>,
     system: &Bound<'_, PyAny>,
@@ -179,22 +189,81 @@ pub fn loop_certified(
     observer: Option<&Bound<'_, PyAny>>,
     h: Option<&Bound<'_, PyAny>>,
     relative_margin: Option<&Bound<'_, PyAny>>,
+    certificate: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
-    let h = or(h, 0.0, |v| arg_f64(v, "h"))?;
-    if !(h.is_finite() && h >= 0.0) {
-        return Err(Error::invalid("h", "must be finite and >= 0").into());
-    }
+    let with_cert = or(certificate, false, |v| arg_bool(v, "certificate"))?;
+    let h = h_of(h)?;
     let rel = rel_of(relative_margin)?;
     let (build, kind) = loop_of(system, F, jitter, filtered, observer)?;
     let lp = build(h)?;
     interruptible(py, move || {
-        Ok(match certify(&lp, 0.0, rel, Goal::Feasible, SolverSettings::default())? {
+        Ok(match certify(&lp, 0.0, rel, Goal::Feasible, solver_for(kind))? {
             None => json!({"kind": kind, "h": h, "certified": false, "relative_margin": rel}).to_string(),
             Some(c) => {
                 let abscissa = agreeing_spectrum(&lp, h)?;
-                json!({"kind": kind, "h": h, "certified": true, "relative_margin": rel, "margin_found": c.margin_found, "abscissa": abscissa}).to_string()
+                let mut out = json!({"kind": kind, "h": h, "certified": true, "relative_margin": rel, "margin_found": c.margin_found, "abscissa": abscissa});
+                if with_cert {
+                    out["certificate"] = certificate_json(&c)?;
+                }
+                out.to_string()
             }
         })
+    })
+}
+
+/// The solver's settings for a loop of `kind`: through an observer (LMIs of side 80 to 100, the
+/// Kalman filter's) [`SolverSettings::analysis`], several times faster there; the smaller state
+/// and filtered loops keep Clarabel's defaults (a solve of a fraction of a second; their margins
+/// as they were).
+fn solver_for(kind: &str) -> SolverSettings {
+    if kind == "observer" { SolverSettings::analysis() } else { SolverSettings::default() }
+}
+
+fn h_of(h: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
+    let h = or(h, 0.0, |v| arg_f64(v, "h"))?;
+    if !(h.is_finite() && h >= 0.0) {
+        return Err(Error::invalid("h", "must be finite and >= 0").into());
+    }
+    Ok(h)
+}
+
+fn certificate_json(c: &LoopCertificate) -> crate::error::Result<serde_json::Value> {
+    serde_json::to_value(c).map_err(|e| Error::invalid("certificate", format!("cannot be written as JSON: {e}")))
+}
+
+/// Check a certificate returned by [`loop_certified`] or [`loop_margin`] (`certificate=True`; its
+/// JSON text, or the parsed object) against the loop of the same arguments at the extra output
+/// delay `h` (a margin's: `h = margin`): `Ψ` rebuilt from its matrices alone and checked by
+/// eigenvalues at `relative_margin`, as every fresh certificate is. JSON with `verified` and
+/// `margin_found` (the margin it holds with; null when it fails). A certificate whose shapes do
+/// not fit the loop is an error naming the field.
+#[pyfunction]
+#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, h=None, relative_margin=None, certificate))]
+#[allow(clippy::too_many_arguments)]
+pub fn loop_verify(
+    py: Python<'_>,
+    system: &Bound<'_, PyAny>,
+    F: &Bound<'_, PyAny>,
+    jitter: Option<&Bound<'_, PyAny>>,
+    filtered: Option<&Bound<'_, PyAny>>,
+    observer: Option<&Bound<'_, PyAny>>,
+    h: Option<&Bound<'_, PyAny>>,
+    relative_margin: Option<&Bound<'_, PyAny>>,
+    certificate: &Bound<'_, PyAny>,
+) -> PyResult<String> {
+    let h = h_of(h)?;
+    let rel = rel_of(relative_margin)?;
+    let text = if certificate.is_instance_of::<pyo3::types::PyString>() {
+        arg_str(certificate, "certificate")?
+    } else {
+        py.import("json")?.call_method1("dumps", (certificate,)).map_err(|_| Error::invalid("certificate", "must be JSON text or an object json.dumps writes"))?.extract::<String>()?
+    };
+    let cert: LoopCertificate = serde_json::from_str(&text).map_err(|e| Error::invalid("certificate", format!("is not a loop certificate: {e}")))?;
+    let (build, kind) = loop_of(system, F, jitter, filtered, observer)?;
+    let lp = build(h)?;
+    interruptible(py, move || {
+        let found = verify_stored(&lp, &cert, rel)?;
+        Ok(json!({"kind": kind, "h": h, "relative_margin": rel, "verified": found.is_some(), "margin_found": found}).to_string())
     })
 }
 

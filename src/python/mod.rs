@@ -142,6 +142,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(cancel, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::loop_margin, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::loop_certified, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::loop_verify, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::loop_ultimate_bound, m)?)?;
     m.add_function(wrap_pyfunction!(sim::control_quality, m)?)?;
     m.add_function(wrap_pyfunction!(design::synthesize, m)?)?;
