@@ -163,12 +163,49 @@ pub struct Rollout {
 }
 
 impl Rollout {
+    /// The address of the MjData this rollout steps (one rollout per MjData at a time).
+    pub fn data_address(&self) -> usize {
+        self.ptr.data as usize
+    }
+
     /// A rollout; the MjData must already hold the initial state (`mj_forward` done).
     ///
     /// # Safety
     /// `ptr` must address live MuJoCo objects of the library `step_fn` belongs to, with arrays
     /// at least as long as the indices in `plan` need, for as long as the rollout is stepped.
     pub unsafe fn new(plan: Plan, ptr: MjPointers, step_fn: MjStep, controller: LoopController) -> Result<Self> {
+        // sizes against the limits before anything is allocated (a tau_steps of 10^12 aborted)
+        use crate::limits::{require, MAX_STEPS};
+        require("steps", plan.steps as f64, "MAX_STEPS", MAX_STEPS, "physics steps:")?;
+        require("tau_steps", plan.tau_steps as f64 + 1.0, "MAX_STEPS", MAX_STEPS, "a delay history of tau_steps + 1 =")?;
+        if !(plan.dt.is_finite() && plan.dt > 0.0) {
+            return Err(Error::invalid("dt", format!("must be finite and > 0, got {}", plan.dt)));
+        }
+        // (inf: a swing-up never falls; NaN compares false and would never stop a fall either)
+        if !(plan.fall_angle > 0.0) {
+            return Err(Error::invalid("fall_angle", format!("must be > 0 (inf: no fall), got {}", plan.fall_angle)));
+        }
+        if !plan.coupling.is_finite() {
+            return Err(Error::invalid("coupling", format!("must be finite, got {}", plan.coupling)));
+        }
+        if plan.x0.iter().any(|v| !v.is_finite()) {
+            return Err(Error::invalid("x0", "must be finite numbers"));
+        }
+        if let Some((a, b, c)) = plan.stiction {
+            if !(a.is_finite() && b.is_finite() && c.is_finite()) {
+                return Err(Error::invalid("stiction", "must be finite numbers"));
+            }
+        }
+        if let Some((t0, t1, _, torque)) = plan.disturbance {
+            if !(t0.is_finite() && t1.is_finite() && torque.is_finite()) {
+                return Err(Error::invalid("disturbance", "must be finite numbers"));
+            }
+        }
+        for (name, v) in [("jitter", &plan.jitter), ("noise", &plan.noise)] {
+            if v.as_ref().is_some_and(|v| v.iter().any(|x| !x.is_finite())) {
+                return Err(Error::invalid(name, "must be finite numbers"));
+            }
+        }
         if plan.every == 0 || plan.latency >= plan.every {
             return Err(Error::invalid("latency", "must be below one control period"));
         }

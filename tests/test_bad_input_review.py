@@ -298,3 +298,99 @@ def test_lipschitz_half_widths_whose_squares_overflow_are_refused():
     for hw in (1e200, 1e308):
         with pytest.raises(RiplmiError, match="half_widths"):
             systems.lipschitz_check(s, half_widths=[hw] * s.nstates, samples=100)
+
+
+# --- 5. the native layer: forged addresses, huge sizes, NaN, one MjData for two rollouts --------
+
+def _rollout_kwargs(**changes):
+    """The arguments engine.rollout passes to the native Rollout for the balance scenario."""
+    from riplmi.loop import engine
+    from riplmi.rig import scenarios
+
+    s = engine.prepare(scenarios.get("balance").with_(duration=0.05))
+    captured = {}
+    real = engine._native.Rollout
+
+    class Capture:
+        def __init__(self, *a, **kw):
+            captured["a"], captured["kw"] = a, kw
+
+    engine._native.Rollout = Capture
+    try:
+        engine.rollout(s)
+    finally:
+        engine._native.Rollout = real
+    a, kw = list(captured["a"]), dict(captured["kw"])
+    for k, v in changes.items():
+        if k in ("model", "data"):
+            a[0 if k == "model" else 1] = v
+        else:
+            kw[k] = v
+    return s, a, kw
+
+
+class _Forged:
+    """An object that looks like an MjModel/MjData to duck typing, at a made-up address."""
+
+    def __init__(self, real):
+        self._address = 12345678
+        for k in ("qpos", "qvel", "ctrl", "qfrc_applied", "dof_frictionloss", "xpos", "xquat", "warning"):
+            if hasattr(real, k):
+                setattr(self, k, getattr(real, k))
+
+
+@pytest.mark.parametrize("change, needle", [
+    ("forged model", "model"), ("forged data", "data"), ("data of another model", "data"),
+    ({"tau_steps": 10**12}, "tau_steps"), ({"steps": 10**12}, "steps"),
+    ({"dt": math.nan}, "dt"), ({"fall_angle": math.nan}, "fall_angle"), ({"x0": [math.nan, 0, 0, 0]}, "x0"),
+    ({"coupling": math.inf}, "coupling"),
+])
+def test_the_native_rollout_refuses_forged_objects_sizes_and_nan(change, needle):
+    # in a child process: an extension built before these checks segfaults here, and that must
+    # fail this test, not end the test run
+    _in_child(f"_native_case({change!r}, {needle!r})")
+
+
+def test_two_rollouts_on_one_mjdata_are_refused_and_zero_threads_too():
+    _in_child("_shared_case()")
+
+
+def _in_child(call: str) -> None:
+    code = f"import sys; from math import nan, inf; sys.path.insert(0, {os.path.dirname(__file__)!r}); import test_bad_input_review as T; T.{call}"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
+
+
+def _native_case(change, needle):
+    import mujoco
+
+    from riplmi import _native
+
+    if change == "forged model":
+        s, a, kw = _rollout_kwargs()
+        a[0] = _Forged(a[0])
+    elif change == "forged data":
+        s, a, kw = _rollout_kwargs()
+        a[1] = _Forged(a[1])
+    elif change == "data of another model":
+        s, a, kw = _rollout_kwargs()
+        other = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
+        a[1] = mujoco.MjData(other)
+    else:
+        s, a, kw = _rollout_kwargs(**change)
+    with pytest.raises(RiplmiError) as e:
+        _native.Rollout(*a, **kw)
+    assert str(e.value).startswith(needle), str(e.value)
+
+
+def _shared_case():
+    from riplmi import _native
+
+    s, a, kw = _rollout_kwargs()
+    r1, r2 = _native.Rollout(*a, **kw), _native.Rollout(*a, **kw)
+    with pytest.raises(RiplmiError, match="shares its MjData"):
+        _native.run_rollouts([r1, r2], 2)
+    with pytest.raises(RiplmiError, match="threads"):
+        _native.run_rollouts([r1], 0)
+    _native.run_rollouts([r1], 1)
+    assert r1.done

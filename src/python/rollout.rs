@@ -27,6 +27,20 @@ fn array_ptr<'py, T: numpy::Element>(obj: &Bound<'py, PyAny>, field: &str, name:
 
 /// One closed-loop rollout of the MuJoCo pendulum in native code (see the crate's `rollout`
 /// module); holds its model and data alive.
+/// `obj` an instance of `mujoco.<class>` (the Python package's own type), so its `_address` is a
+/// live MuJoCo object and not a number someone wrote.
+fn mujoco_object(obj: &Bound<'_, PyAny>, field: &str, class: &str) -> PyResult<()> {
+    let py = obj.py();
+    let ty = py
+        .import("mujoco")
+        .and_then(|m| m.getattr(class))
+        .map_err(|_| Error::invalid(field, format!("needs the mujoco package's {class}")))?;
+    if !obj.is_instance(&ty).unwrap_or(false) {
+        return Err(Error::invalid(field, format!("must be a mujoco.{class}, got {}", args::type_name(obj))).into());
+    }
+    Ok(())
+}
+
 #[pyclass(name = "Rollout", module = "riplmi._native")]
 pub struct PyRollout {
     inner: crate::rollout::Rollout,
@@ -98,6 +112,16 @@ impl PyRollout {
             let d = arg_items(v, "disturbance", Some(4))?;
             Ok((arg_f64(&d[0], "disturbance[0]")?, arg_f64(&d[1], "disturbance[1]")?, arg_bool(&d[2], "disturbance[2]")?, arg_f64(&d[3], "disturbance[3]")?))
         })?;
+        // the addresses only of MuJoCo's own objects (a forged _address segfaulted), the data of
+        // that model
+        mujoco_object(model, "model", "MjModel")?;
+        mujoco_object(data, "data", "MjData")?;
+        if let Ok(m) = data.getattr("model") {
+            let same = |o: &Bound<'_, PyAny>| o.getattr("_address").and_then(|a| a.extract::<usize>()).ok();
+            if same(&m).is_none() || same(&m) != same(model) {
+                return Err(Error::invalid("data", "is not an MjData of this model").into());
+            }
+        }
         let step_fn = crate::rollout::mj_step_of(&libmujoco, version)?;
         let addr = |o: &Bound<'_, PyAny>, field: &str| -> PyResult<usize> {
             o.getattr("_address")
@@ -200,6 +224,9 @@ impl PyRollout {
 pub fn run_rollouts(py: Python<'_>, rollouts: &Bound<'_, PyAny>, threads: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
     let items = arg_items(rollouts, "rollouts", None)?;
     let threads = or(threads, 1, |v| arg_usize(v, "threads"))?;
+    if threads == 0 {
+        return Err(Error::invalid("threads", "must be >= 1, got 0").into());
+    }
     let mut rs = items
         .iter()
         .enumerate()
@@ -210,6 +237,16 @@ pub fn run_rollouts(py: Python<'_>, rollouts: &Bound<'_, PyAny>, threads: Option
                 .map_err(|_| Error::invalid(&field, "is in use (the same rollout twice?)").into())
         })
         .collect::<PyResult<Vec<PyRefMut<'_, PyRollout>>>>()?;
+    // one MjData per rollout: two stepping one MjData on two threads segfaulted (and one after
+    // the other, the second would start where the first ended)
+    {
+        let mut seen = std::collections::HashMap::new();
+        for (k, r) in rs.iter().enumerate() {
+            if let Some(j) = seen.insert(r.inner.data_address(), k) {
+                return Err(Error::invalid(&format!("rollouts[{k}]"), format!("shares its MjData with rollouts[{j}]: one MjData per rollout run at once")).into());
+            }
+        }
+    }
     let mut refs: Vec<&mut crate::rollout::Rollout> = rs.iter_mut().map(|r| &mut r.inner).collect();
     interruptible(py, move || crate::rollout::run_all(&mut refs, threads))
 }
