@@ -140,10 +140,14 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     let T = precondition(lp);
     let I = DMatrix::identity(n, n);
     let mut a = certify_in(lp, &T, alpha, rel, &goal, solver)?;
-    if matches!(a, Attempt::Inaccurate) && T != I {
+    // (with the larger regularisation from the start, SolverSettings::analysis, a stop there is
+    // final: on the Kalman loops the original coordinates never finished where those did not,
+    // and each try of an LMI that has no certificate costs a whole solve)
+    let retry = solver.regularization.is_none_or(|r| r < RETRY_REGULARIZATION);
+    if matches!(a, Attempt::Inaccurate) && T != I && retry {
         a = certify_in(lp, &I, alpha, rel, &goal, solver)?;
     }
-    if matches!(a, Attempt::Inaccurate) && solver.regularization.is_none_or(|r| r < RETRY_REGULARIZATION) {
+    if matches!(a, Attempt::Inaccurate) && retry {
         a = certify_in(lp, &T, alpha, rel, &goal, SolverSettings { regularization: Some(RETRY_REGULARIZATION), ..solver })?;
     }
     Ok(a.found())

@@ -5,6 +5,12 @@ Each function here is the compiled core's of the same name (``riplmi._native``),
 and its result kept in :mod:`riplmi._util.cache` under the exact inputs: the design system's
 matrices, the gain, every argument. A second run of the same loop reads the result back instead
 of solving the LMI again (seconds each through a Kalman filter).
+
+A margin or a coverage that was certified is stored with its certificate's matrices
+(``certificate=True``), and read back only when :func:`riplmi._native.loop_verify` finds that
+they still prove it: the loop rebuilt from the same inputs, ``Ψ`` rebuilt from the matrices and
+checked by eigenvalues at the stated relative margin. The value returned is the same dict
+without the matrices, so that what a report shows is the same, cached or not.
 """
 
 from __future__ import annotations
@@ -19,6 +25,10 @@ from riplmi._util import cache
 
 __all__ = ["loop_margin", "loop_certified", "loop_ultimate_bound"]
 
+#: The arguments of ``loop_margin`` that choose the loop (the rest, ``upper`` and ``resolution``,
+#: only the search); ``loop_verify`` takes these.
+_LOOP_ARGS = ("jitter", "filtered", "observer", "relative_margin")
+
 
 def _system(sys_: Any) -> dict[str, Any]:
     """What of a system an analysis LMI reads (its nonlinearity only through ``L`` and ``G``)."""
@@ -29,21 +39,48 @@ def _system(sys_: Any) -> dict[str, Any]:
     return out
 
 
-def _call(name: str, sys_: Any, F: Any, *args: Any, **kwargs: Any) -> dict[str, Any]:
+def _call(name: str, sys_: Any, F: Any, *args: Any, verify: Any = None, native_kwargs: dict[str, Any] | None = None,
+          **kwargs: Any) -> dict[str, Any]:
     fn = getattr(_native, name)
     F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
     inputs = {"system": _system(sys_), "F": F, "args": list(args), "kwargs": kwargs}
-    return cache.cached(name, inputs, lambda: json.loads(fn(sys_, F, *args, **kwargs)))
+    check = None if verify is None else (lambda v: verify(sys_, F, v))
+    return cache.cached(name, inputs, lambda: json.loads(fn(sys_, F, *args, **kwargs, **(native_kwargs or {}))),
+                        verify=check)
+
+
+def _without_certificate(value: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in value.items() if k != "certificate"}
+
+
+def _verifier(h_key: str, ok_key: str, kwargs: dict[str, Any]):
+    """A check of a stored result: one that claims a certificate must carry its matrices, and
+    they must verify on the loop of the same arguments at the claimed ``h``."""
+    loop_kwargs = {k: v for k, v in kwargs.items() if k in _LOOP_ARGS}
+
+    def verify(sys_: Any, F: np.ndarray, value: dict[str, Any]) -> bool:
+        claimed = value.get(ok_key)
+        if claimed is None or claimed is False:
+            return True  # nothing certified, nothing to check
+        cert = value.get("certificate")
+        if cert is None:
+            return False
+        r = json.loads(_native.loop_verify(sys_, F, h=float(value[h_key]), certificate=cert, **loop_kwargs))
+        return bool(r["verified"])
+
+    return verify
 
 
 def loop_margin(sys_: Any, F: Any, **kwargs: Any) -> dict[str, Any]:
-    """:func:`riplmi._native.loop_margin`, parsed and cached."""
-    return _call("loop_margin", sys_, F, **kwargs)
+    """:func:`riplmi._native.loop_margin`, parsed and cached (its certificate verified when read)."""
+    return _without_certificate(_call("loop_margin", sys_, F, verify=_verifier("margin", "margin", kwargs),
+                                      native_kwargs={"certificate": True}, **kwargs))
 
 
 def loop_certified(sys_: Any, F: Any, **kwargs: Any) -> dict[str, Any]:
-    """:func:`riplmi._native.loop_certified`, parsed and cached."""
-    return _call("loop_certified", sys_, F, **kwargs)
+    """:func:`riplmi._native.loop_certified`, parsed and cached (its certificate verified when read)."""
+    return _without_certificate(_call("loop_certified", sys_, F, verify=_verifier("h", "certified", kwargs),
+                                      native_kwargs={"certificate": True}, **kwargs))
 
 
 def loop_ultimate_bound(sys_: Any, F: Any, h: float, disturbances: Any, **kwargs: Any) -> dict[str, Any]:
