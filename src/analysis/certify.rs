@@ -141,8 +141,9 @@ pub fn certify(lp: &Loop, alpha: f64, rel: f64, goal: Goal, solver: SolverSettin
     let I = DMatrix::identity(n, n);
     let mut a = certify_in(lp, &T, alpha, rel, &goal, solver)?;
     // (with the larger regularisation from the start, SolverSettings::analysis, a stop there is
-    // final: on the Kalman loops the original coordinates never finished where those did not,
-    // and each try of an LMI that has no certificate costs a whole solve)
+    // final: on the Kalman loops measured, balance's dd at 0 to 34 ms, the original coordinates
+    // never finished where those did not, and each try of an LMI that has no certificate costs a
+    // whole solve)
     let retry = solver.regularization.is_none_or(|r| r < RETRY_REGULARIZATION);
     if matches!(a, Attempt::Inaccurate) && T != I && retry {
         a = certify_in(lp, &I, alpha, rel, &goal, solver)?;
