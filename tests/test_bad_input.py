@@ -224,6 +224,7 @@ def _instances():
     n, m = s.nstates, s.ninputs
     g = ctl.resolve("paper", s)
     F, ff = np.ascontiguousarray(g.F, dtype=float), np.ascontiguousarray(g.feedforward, dtype=float)
+    F_di = np.ascontiguousarray(ctl.resolve("di", s).F, dtype=float)
     est4 = _native.Estimator.state(4, 1)
     c = _native.Controller(np.zeros((1, 4)), np.zeros(1), nsim=2)
     # a rollout's arguments as the engine gives them (the rough rig: jitter, noise, stiction)
@@ -281,9 +282,13 @@ def _instances():
         "loop_abscissa": dict(system=s, F=F, h=0.001),
         "cancel": dict(on=False),
         "loop_margin": dict(system=s, F=F, jitter=([0], 1e-4), filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer, upper=0.01,
-                            resolution=0.005, relative_margin=1e-3),
+                            resolution=0.005, relative_margin=1e-3, certificate=False),
         "loop_certified": dict(system=s, F=F, jitter=([0], 1e-4), filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer, h=0.001,
-                               relative_margin=1e-3),
+                               relative_margin=1e-3, certificate=False),
+        # (a certificate of the di gain's jitter loop: example-a's filtered and observer loops have none)
+        "loop_verify": dict(system=s, F=F_di, jitter=([0], 1e-4), filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer,
+                            h=0.0, relative_margin=1e-3, certificate=json.dumps(json.loads(_native.loop_certified(
+                                s, F_di, jitter=([0], 1e-4), h=0.0, relative_margin=1e-3, certificate=True))["certificate"])),
         "loop_ultimate_bound": dict(system=s, F=F, h=0.001, disturbances=[(np.ones((n, 1)), 0.1)], jitter=([0], 1e-4), index=0,
                                     alphas=[0.5], region=[1.0] * n, relative_margin=1e-3),
         "closed_loop_abscissa": dict(system=s, F=F),
@@ -401,7 +406,11 @@ def _kind(v):
 
 #: Keyword arguments that exclude each other: a valid call gives one of each group, and a wrong
 #: value of one is tried with the others left out.
-EXCLUSIVE = {"loop_margin": ("jitter", "filtered", "observer"), "loop_certified": ("jitter", "filtered", "observer")}
+EXCLUSIVE = {"loop_margin": ("jitter", "filtered", "observer"), "loop_certified": ("jitter", "filtered", "observer"),
+             "loop_verify": ("jitter", "filtered", "observer")}
+#: the rivals whose valid value makes a valid call with the others' (loop_verify's certificate fits
+#: one loop: the jitter loop it was found for)
+VALID_RIVALS = {"loop_verify": ("jitter",)}
 
 
 def _without_rivals(name, kw, keep):
@@ -424,7 +433,7 @@ def test_every_native_parameter_has_a_valid_value(native_api):
     # the API of the issue is all there (the introspection finds it)
     for want in ["System.builtin", "System.from_toml", "System.from_matrices", "Controller", "Estimator.state",
                  "Estimator.difference", "Estimator.observer", "Estimator.wrapping", "Rollout", "run_rollouts",
-                 "synthesize", "max_loop_delay", "loop_abscissa", "loop_margin", "loop_certified", "loop_ultimate_bound", "spectral_abscissa", "spectral_abscissa_multi",
+                 "synthesize", "max_loop_delay", "loop_abscissa", "loop_margin", "loop_certified", "loop_verify", "loop_ultimate_bound", "spectral_abscissa", "spectral_abscissa_multi",
                  "simulate", "closed_loop_abscissa", "control_quality", "printed", "Controller.step",
                  "Controller.step_into", "Controller.step_batch", "Controller.mode", "System.f",
                  "System.lipschitz_check", "parse_gain", "limit"]:
@@ -434,7 +443,7 @@ def test_every_native_parameter_has_a_valid_value(native_api):
             continue  # the classes made by factories (below)
         missing = [p.name for p in params if p.name not in valid.get(name, {})]
         assert not missing, f"add valid values of {name}({', '.join(missing)}) to VALID in _instances"
-        group = EXCLUSIVE.get(name, (None,))
+        group = VALID_RIVALS.get(name, EXCLUSIVE.get(name, (None,)))
         for keep in group:  # valid together: the errors below are the wrong argument's
             f(**_plain(_without_rivals(name, valid.get(name, {}), keep)))
 

@@ -9,6 +9,7 @@ import sys
 
 import pytest
 
+from riplmi import RiplmiError
 from riplmi.sweeps import dataset
 from riplmi.sweeps import maps
 from riplmi.sweeps import sweep
@@ -142,8 +143,21 @@ def test_cli_sweep_interrupted_then_resumed_ends_with_the_same_rows(tmp_path, lo
     assert p.returncode == 2 and "--resume" in p.stderr and "samples" in p.stderr
 
 
-def test_a_sample_that_cannot_run_is_an_error_row(tmp_path):
-    spec = _spec(tmp_path, 'method = "grid"\nduration = 0.5\n[grid]\nplay = [-0.01, 0.01]\n')
+def test_a_sample_that_cannot_run_is_an_error_row(tmp_path, monkeypatch):
+    # a value that can never run is refused before the sweep starts, as a matrix's [sweep] is
+    bad = _spec(tmp_path, 'method = "grid"\nduration = 0.5\n[grid]\nplay = [-0.01, 0.01]\n')
+    with pytest.raises(RiplmiError, match=r"grid\.play: .*play: must be >= 0"):
+        sweep_run.plan_from_file(bad)
+    # a sample that fails only when it runs (here made to) is an error row, and the sweep goes on
+    real = sweep._setup
+
+    def fails_at_run_time(sc, sample):
+        if sample["play"] == 0.02:
+            raise RiplmiError("play: this variant cannot be built")
+        return real(sc, sample)
+
+    monkeypatch.setattr(sweep, "_setup", fails_at_run_time)
+    spec = _spec(tmp_path, 'method = "grid"\nduration = 0.5\n[grid]\nplay = [0.02, 0.01]\n')
     out = str(tmp_path / "err")
     s = sweep_run.run(sweep_run.plan_from_file(spec), out, chunk=1, jobs=1)
     rows = dataset.read(out).to_pylist()
@@ -180,6 +194,7 @@ def test_report_maps_boundary_and_worst_samples_with_a_rerun_command(plan, tmp_p
     w = rep["worst"][0]
     assert w["outcome"] != "pass" or rep["counts"]["fail"] == 0
     # the command of a worst sample re-runs it, with the same verdict as its row, and records it
+    (tmp_path / "rec").mkdir()  # (as for riplmi run --save, the recording's folder must exist)
     rec = str(tmp_path / "rec" / "w.rrd")
     r, sample, row = sweep_run.rerun(out, w["index"], save=rec)
     assert (r.passed, r.reason) == (row["passed"], row["reason"]) and r.metrics["peak_abs_u"] == row["peak_abs_u"]

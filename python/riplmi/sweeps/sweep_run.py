@@ -385,8 +385,6 @@ def rerun(out: str, index: int, save: str | None = None):
     if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(smp):
         raise RiplmiError(f"--rerun: must be a sample index in [0, {len(smp) - 1}], got {index!r}")
     var, tau = sweep._split(smp[index])
-    if save and os.path.dirname(save):
-        os.makedirs(os.path.dirname(save), exist_ok=True)
     r = closed_loop.run(sc.with_(variant={**sc.variant, **var}, tau=tau), save=save, recorder=RipStream)
     t = dataset.read(out)
     row = None
