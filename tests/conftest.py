@@ -69,3 +69,12 @@ def rerun_exe():
 
     exe = os.path.join(os.path.dirname(sys.executable), "rerun")
     return exe if os.path.exists(exe) else shutil.which("rerun")
+
+
+@pytest.fixture
+def store(tmp_path, monkeypatch):
+    """An empty certificate cache of the test's own (its folder, not yet made), the cache on."""
+    d = tmp_path / "cache"
+    monkeypatch.setenv("RIPLMI_CACHE_DIR", str(d))
+    monkeypatch.delenv("RIPLMI_NO_CACHE", raising=False)
+    return d

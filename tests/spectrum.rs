@@ -129,26 +129,20 @@ fn big_system() -> (DMatrix<f64>, DMatrix<f64>) {
 #[test]
 fn the_eigenvalue_step_answers_a_request_to_stop_within_a_poll() {
     use riplmi::spectrum::{try_spectrum, try_spectrum_multi};
-    use std::time::Instant;
     let (A0, A1) = big_system();
     // uninterrupted (a hook that never asks to stop): the full result, as without a hook
-    let t = Instant::now();
     let (full, stopped) = riplmi::limits::with_hook(|| false, || try_spectrum(&A0, &A1, 1.0, 24));
-    let took = t.elapsed();
     let full = full.expect("not interrupted");
     assert!(!stopped && full.abscissa.is_finite());
     assert_eq!(full.abscissa, spectrum(&A0, &A1, 1.0, 24).abscissa);
-    // a hook that asks to stop: Interrupted at its first poll (50 ms), before the decomposition ends
+    // a hook that asks to stop: Interrupted at its first poll (50 ms), before the decomposition
+    // ends (had it ended first, the full result would have come back, not Interrupted)
     for multi in [false, true] {
-        let t = Instant::now();
         let (r, stopped) = riplmi::limits::with_hook(
             || true,
             || if multi { try_spectrum_multi(&A0, &[(A1.clone(), 1.0), (A1.clone(), 0.5)], 24) } else { try_spectrum(&A0, &A1, 1.0, 24) },
         );
-        let waited = t.elapsed();
         assert!(matches!(r, Err(riplmi::Error::Interrupted)) && stopped, "multi {multi}: {r:?}");
-        // (how soon, in absolute terms, is a benchmark's figure: a busy machine stretches both)
-        assert!(waited < took, "multi {multi}: {waited:?} (the whole step: {took:?})");
     }
     // the infallible form reports an interrupted spectrum as unknown
     let (s, _) = riplmi::limits::with_hook(|| true, || spectrum(&A0, &A1, 1.0, 24));

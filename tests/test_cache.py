@@ -14,14 +14,6 @@ import pytest
 from riplmi._util import cache
 
 
-@pytest.fixture
-def store(tmp_path, monkeypatch):
-    d = tmp_path / "cache"
-    monkeypatch.setenv("RIPLMI_CACHE_DIR", str(d))
-    monkeypatch.delenv("RIPLMI_NO_CACHE", raising=False)
-    return d
-
-
 class Counter:
     def __init__(self, value):
         self.calls, self.value = 0, value

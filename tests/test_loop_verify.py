@@ -94,14 +94,6 @@ def test_a_margin_through_an_observer_returns_its_certificate_at_the_margin():
     assert not _verified(sys_, F, bad, observer=obs, h=r["margin"])["verified"]
 
 
-@pytest.fixture
-def store(tmp_path, monkeypatch):
-    d = tmp_path / "cache"
-    monkeypatch.setenv("RIPLMI_CACHE_DIR", str(d))
-    monkeypatch.delenv("RIPLMI_NO_CACHE", raising=False)
-    return d
-
-
 def test_the_cache_reads_a_margin_back_only_while_its_certificate_verifies(store, dd, monkeypatch):
     sys_, F = dd
     kw = dict(jitter=([0, 2], 1e-4), resolution=1e-3)
