@@ -302,8 +302,12 @@ def _sweep_rates(sc: Any, n: int, k: int, thread_counts: list[int], repeat: int)
 
 
 def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
-    """The default matrix with --jobs 1 and --jobs 2, and a 256-sample sweep on 2 threads
-    against the same sweep on one, in one run."""
+    """``riplmi validate`` on the default matrix as a user runs it, each in a fresh process:
+    cold (an empty certificate cache) with --jobs 1 and --jobs 2, and warm (the cache the cold
+    --jobs 2 run filled) with --jobs 2; then a 256-sample sweep on 2 threads against the same
+    sweep on one, in one run."""
+    import os
+    import subprocess
     import tempfile
 
     from riplmi.rig import scenarios as scs
@@ -312,13 +316,23 @@ def validate(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
 
     m = v.load_matrix(v.DEFAULT_MATRIX)
     times = {}
-    for jobs in (1, 2):
+    cache = None
+    for label, jobs, fresh in (("cold, --jobs 1", 1, True), ("cold, --jobs 2", 2, True), ("warm, --jobs 2", 2, False)):
+        if fresh:
+            cache = tempfile.mkdtemp(prefix="riplmi-bench-cache-")
         d = tempfile.mkdtemp()
         t0 = time.perf_counter()
-        v.validate(m, d + "/out", jobs=jobs)
-        times[jobs] = time.perf_counter() - t0
-    out.write(f"default matrix ({len(m.scenarios)} scenarios, margins, {m.sweep.get('samples')}-sample sweep)\n")
-    out.write(f"  --jobs 1: {times[1]:7.1f} s\n  --jobs 2: {times[2]:7.1f} s   ({times[1] / times[2]:.2f}x)\n")
+        p = subprocess.run([sys.executable, "-m", "riplmi", "validate", "--out", d + "/out", "--jobs", str(jobs)],
+                           capture_output=True, text=True, env={**os.environ, "RIPLMI_CACHE_DIR": cache})
+        times[label] = time.perf_counter() - t0
+        if p.returncode not in (0, 1):
+            out.write(f"  {label}: validate exited {p.returncode}: {p.stderr.strip()[-500:]}\n")
+            return 1
+    out.write(f"default matrix ({len(m.scenarios)} scenarios, margins, {m.sweep.get('samples')}-sample sweep; "
+              f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.2f})\n")
+    base = times["cold, --jobs 1"]
+    for label, s in times.items():
+        out.write(f"  {label}: {s:7.1f} s   ({base / s:.2f}x the cold --jobs 1 run)\n")
     sc = scs.get("balance").with_(duration=2.0)
     smp = sw.samples(sw.SweepSpec(samples=256, seed=0, ranges={"pendulum_mass_scale": [0.6, 1.4], "play": [0.001, 0.04]}))
     t0 = time.perf_counter()
