@@ -100,6 +100,8 @@ def test_junit_is_red_exactly_where_the_job_fails(riplmi_cli, tmp_path):
     skip = cases["optional"].find("skipped")
     assert skip is not None and skip.get("message").startswith("not required: failed: max_abs_alpha")
     assert suite.get("skipped") == "1" and all(float(c.get("time")) > 0 for c in cases.values())
+    md = (out / "report.md").read_text()
+    assert "| `optional` | fail (not required) |" in md and "| `ok` | **pass** |" in md
     out = tmp_path / "red"
     p = riplmi_cli("validate", "--matrix", _matrix(tmp_path, f"[scenario.needed]\n{tight}"), "--out", str(out))
     assert p.returncode == 1

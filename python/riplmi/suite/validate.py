@@ -832,7 +832,9 @@ def _markdown(data: dict[str, Any]) -> str:
         why = r["reason"] + (f" (expected to fail: {r.get('expected_reason')})" if r["expect"] == "fail" else "")
         if r.get("recording"):
             why += f"; recording `{r['recording']}`"
-        L.append(f"| `{_cell(r['name'])}` | **{r['outcome']}** | {_cell(crit)} | {_cell(meas)} | {_cell(why)} |")
+        # bold where the job fails; a failure that is not required (the job passes) says so, plain
+        shown = f"**{r['outcome']}**" if r["required"] or r["outcome"] != "fail" else "fail (not required)"
+        L.append(f"| `{_cell(r['name'])}` | {shown} | {_cell(crit)} | {_cell(meas)} | {_cell(why)} |")
     L += ["", "Per-scenario descriptions:", ""] + [f"- `{r['name']}`: {r['description']}" for r in data["scenarios"]]
     if data["delay_margins"]:
         L += ["", "## Delay margins (loop delay, s)", "",
