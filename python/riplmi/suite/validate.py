@@ -743,7 +743,7 @@ def _margin_plots(rows: list[dict[str, Any]], d: str) -> list[str]:
     ax.set_xlabel("actuation-delay margin (ms) on top of the loop's own")
     ax.grid(True, axis="x", alpha=0.3)
     handles = [plt.Rectangle((0, 0), 1, 1, color=c) for _, c in kinds]
-    ax.legend(handles, [k for k, _ in kinds], fontsize=7, loc="upper left", bbox_to_anchor=(0, -0.14), ncol=3, frameon=False)
+    legends = [(ax, handles, [k for k, _ in kinds], 3)]
     ub = [(m["controller"], u) for m in rows for u in m.get("ultimate", [])]
     for j, (c, u) in enumerate(ub):
         if u["bound"] is not None:
@@ -756,12 +756,17 @@ def _margin_plots(rows: list[dict[str, Any]], d: str) -> list[str]:
     bx.set_xscale("log")
     bx.set_xlabel("|alpha| (rad)")
     bx.grid(True, axis="x", alpha=0.3)
-    bx.legend([plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:green", "tab:gray", "tab:orange")],
-              ["predicted bound, inside the Lipschitz region", "predicted bound, past the region (not a proof)",
-               "measured limit cycle (second half of a run)"], fontsize=7, loc="upper left", bbox_to_anchor=(0, -0.14),
-              frameon=False)
+    legends.append((bx, [plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:green", "tab:gray", "tab:orange")],
+                    ["predicted bound, inside the Lipschitz region", "predicted bound, past the region (not a proof)",
+                     "measured limit cycle (second half of a run)"], 1))
     fig.suptitle("delay margins and ultimate bounds", fontsize=10)
-    fig.tight_layout()
+    # the legends in a band of their own under the axes (a fixed height, whatever the rows): inside
+    # an axes' frame they ran into its label when there were few rows
+    band = 0.6 / fig.get_figheight()
+    fig.tight_layout(rect=(0, band, 1, 1))
+    for a, hs, labels, ncol in legends:
+        fig.legend(hs, labels, fontsize=7, loc="lower left", bbox_to_anchor=(a.get_position().x0, 0.0), ncol=ncol,
+                   frameon=False)
     _save(fig, os.path.join(d, "margins.png"))
     plt.close(fig)
     return ["margins.png"]
