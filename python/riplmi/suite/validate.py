@@ -838,7 +838,7 @@ def _markdown(data: dict[str, Any]) -> str:
         if r.get("recording"):
             why += f"; recording `{r['recording']}`"
         # bold where the job fails; a failure that is not required (the job passes) says so, plain
-        shown = f"**{r['outcome']}**" if r["required"] or r["outcome"] != "fail" else "fail (not required)"
+        shown = f"**{r['outcome']}**" if r.get("required", True) or r["outcome"] != "fail" else "fail (not required)"
         L.append(f"| `{_cell(r['name'])}` | {shown} | {_cell(crit)} | {_cell(meas)} | {_cell(why)} |")
     L += ["", "Per-scenario descriptions:", ""] + [f"- `{r['name']}`: {r['description']}" for r in data["scenarios"]]
     if data["delay_margins"]:
