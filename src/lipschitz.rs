@@ -221,23 +221,39 @@ pub fn try_check(sys: &impl Residual, region: &Region, samples: usize) -> crate:
 
 /// Largest `r ≤ r_max` (to `1e-4` relative) such that the sector bound holds on `region(r)`,
 /// by bisection (the boxes are nested, so the supremum grows with `r`); 0 when none was found.
+/// A request to stop ([`crate::limits`]) counts as a box that fails (see [`try_largest_region`]).
 pub fn largest_region(
     sys: &impl Residual,
     region: impl Fn(f64) -> Region,
     r_max: f64,
     samples: usize,
 ) -> f64 {
-    if check(sys, &region(r_max), samples).holds {
-        return r_max;
+    search_region(sys, region, r_max, |sys, reg| Ok(check(sys, reg, samples).holds)).unwrap_or(0.0)
+}
+
+/// [`largest_region`], or [`crate::Error::Interrupted`] when a request to stop ended a sampling (its
+/// answer then unknown, not a box that fails).
+pub fn try_largest_region(
+    sys: &impl Residual,
+    region: impl Fn(f64) -> Region,
+    r_max: f64,
+    samples: usize,
+) -> crate::Result<f64> {
+    search_region(sys, region, r_max, |sys, reg| Ok(try_check(sys, reg, samples)?.holds))
+}
+
+fn search_region<S: Residual>(sys: &S, region: impl Fn(f64) -> Region, r_max: f64, holds: impl Fn(&S, &Region) -> crate::Result<bool>) -> crate::Result<f64> {
+    if holds(sys, &region(r_max))? {
+        return Ok(r_max);
     }
     let (mut lo, mut hi) = (0.0, r_max);
     while hi - lo > 1e-4 * hi {
         let mid = 0.5 * (lo + hi);
-        if check(sys, &region(mid), samples).holds {
+        if holds(sys, &region(mid))? {
             lo = mid;
         } else {
             hi = mid;
         }
     }
-    lo
+    Ok(lo)
 }

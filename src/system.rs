@@ -251,6 +251,26 @@ pub fn example_a_dB() -> DMatrix<f64> {
 /// Samples per box in the region search of `rip-linearized`.
 pub const RIP_REGION_SAMPLES: usize = 4000;
 
+/// The half-width of `rip-linearized`'s region for `ℓ` ([`crate::lipschitz::largest_region`],
+/// a few hundred thousand residual samples), found once per `ℓ` in a process: the search is
+/// deterministic (its samples are seeded), so the remembered value is the one it would find again.
+/// A search that a request to stop cut short is not remembered.
+fn rip_region_of(sys: &System, ell: f64) -> f64 {
+    static FOUND: std::sync::OnceLock<std::sync::Mutex<std::collections::HashMap<u64, f64>>> = std::sync::OnceLock::new();
+    let found = FOUND.get_or_init(Default::default);
+    if let Some(&r) = found.lock().unwrap_or_else(|e| e.into_inner()).get(&ell.to_bits()) {
+        return r;
+    }
+    match crate::lipschitz::try_largest_region(sys, rip_region, std::f64::consts::PI, RIP_REGION_SAMPLES) {
+        Ok(r) => {
+            found.lock().unwrap_or_else(|e| e.into_inner()).insert(ell.to_bits(), r);
+            r
+        }
+        // a request to stop ended the search: no region (the command is stopping), not kept
+        Err(_) => 0.0,
+    }
+}
+
 /// Region on which `rip-linearized`'s `L = ℓ I` is searched for: `|α|, |α̇|, |θ̇| ≤ r`, `θ` free.
 pub fn rip_region(r: f64) -> Region {
     Region {
@@ -375,7 +395,7 @@ impl System {
     /// and the Coulomb term `−0.43 sgn(x4)` as a bounded disturbance.
     pub fn rip_linearized(ell: f64) -> System {
         let mut sys = Self::rip_linearized_unchecked(ell);
-        let r = crate::lipschitz::largest_region(&sys, rip_region, std::f64::consts::PI, RIP_REGION_SAMPLES);
+        let r = rip_region_of(&sys, ell);
         sys.region = Some(rip_region(r));
         sys.notes.push(format!(
             "L = {ell} I bounds psi (sector form (4)) on |alpha|, |alpha_dot|, |theta_dot| <= {r:.4} \

@@ -200,3 +200,23 @@ fn the_lipschitz_sampling_answers_a_request_to_stop() {
     let (c, _) = riplmi::limits::with_hook(|| true, || check(&s, &region, 1_000_000));
     assert!(!c.checked && c.samples == 0);
 }
+
+#[test]
+fn rip_linearized_remembers_the_region_it_found_and_only_a_whole_search() {
+    use riplmi::lipschitz::{largest_region, try_largest_region};
+    let build = || System::builtin("rip-linearized", SystemOptions { lipschitz: 0.7, ..Default::default() }).unwrap();
+    let first = build();
+    let r = first.region.as_ref().unwrap().half_widths[0];
+    // the remembered half-width is the one the search finds afresh, bit for bit
+    assert_eq!(r.to_bits(), largest_region(&first, rip_region, std::f64::consts::PI, riplmi::system::RIP_REGION_SAMPLES).to_bits());
+    assert_eq!(build().region.unwrap().half_widths[0].to_bits(), r.to_bits());
+    // a search cut short by a request to stop is an error, not a smaller region
+    let (cut, _) = riplmi::limits::with_hook(|| true, || try_largest_region(&first, rip_region, std::f64::consts::PI, riplmi::system::RIP_REGION_SAMPLES));
+    assert!(matches!(cut, Err(Error::Interrupted)), "{cut:?}");
+    // and it leaves nothing behind: an ℓ first asked under a stop request is searched again later
+    let stopped = riplmi::limits::with_hook(|| true, || System::builtin("rip-linearized", SystemOptions { lipschitz: 0.8, ..Default::default() })).0.unwrap();
+    assert_eq!(stopped.region.unwrap().half_widths[0], 0.0);
+    let later = System::builtin("rip-linearized", SystemOptions { lipschitz: 0.8, ..Default::default() }).unwrap();
+    let r8 = later.region.as_ref().unwrap().half_widths[0];
+    assert!(r8 > 0.0 && check(&later, &rip_region(r8), 20000).holds);
+}
