@@ -39,7 +39,7 @@ def test_an_envelope_certificate_holds_on_the_box_it_proves_the_state_never_leav
     assert found is not None and found["h"] == 0.02
     assert np.all(np.asarray(found["bounds"]) <= np.asarray(found["region"])) and found["ratio"] <= 1.0
     assert found["region"][0] <= mujoco_system.REGION_CAP
-    s = mujoco_system.with_region(sys_, found["lipschitz"], found["region"])
+    s = mujoco_system.with_region(sys_, found["sector"], found["region"])
     chk = mujoco_system.lipschitz_check(s, half_widths=found["region"], samples=50000)
     assert chk["holds"], chk
     # x0 itself lies in the ellipsoid: V(0) >= x0' P x0
@@ -59,7 +59,8 @@ def test_a_tampered_envelope_is_refused(di, found):
         t.update(change)
         return t
 
-    assert not envelope.verify(sys_, F, tampered(lipschitz=found["lipschitz"] * 0.5), jitter=JITTER)
+    assert not envelope.verify(sys_, F, tampered(sector=[v * 0.5 for v in found["sector"]]), jitter=JITTER)
+    assert not envelope.verify(sys_, F, tampered(sector=found["sector"][:3]), jitter=JITTER)
     assert not envelope.verify(sys_, F, tampered(region=[b * 0.9 for b in found["bounds"]]), jitter=JITTER)
     assert not envelope.verify(sys_, F, tampered(x0=[4.0 * v for v in found["x0"]]), jitter=JITTER)
     for key, scale in (("P2", -1.0), ("P", 3.0)):
@@ -145,7 +146,7 @@ def test_the_loop_through_its_kalman_filter_has_an_envelope_from_its_start(di, k
     assert got is not None and got["kind"] == "observer" and got["ratio"] <= 1.0
     assert np.all(np.asarray(got["bounds"]) <= np.asarray(got["region"]))
     assert envelope.verify(sys_, F, got, observer=obs)
-    assert not envelope.verify(sys_, F, {**got, "lipschitz": 0.5 * got["lipschitz"]}, observer=obs)
+    assert not envelope.verify(sys_, F, {**got, "sector": [0.5 * v for v in got["sector"]]}, observer=obs)
     assert not envelope.verify(sys_, F, {**got, "x0": [3.0 * v for v in got["x0"]]}, observer=obs)
     # the same matrices do not prove the state loop (another loop, another functional's size)
     with pytest.raises(ValueError):

@@ -194,7 +194,7 @@ def test_run_says_what_the_certificate_covers_of_its_loop(riplmi_cli, S):
             assert kalman == "covered", line[0]
         else:
             ke = margins.kalman_envelope(F, sc, box=env["region"])
-            assert kalman == (f"from its start covered (l = {ke['lipschitz']:.3g})" if ke["covered"]
+            assert kalman == (f"from its start covered ({envelope.sector_text(ke['sector'])})" if ke["covered"]
                               else "NOT covered, from its start neither"), line[0]
 
 

@@ -143,7 +143,7 @@ def _margin_of_scenario(args: argparse.Namespace, out) -> int:
                  "own_loop": own, "state": {"certified": state["loop"], "covered": state["loop"] is not None and state["loop"] >= own}}
     env = margins.certified_envelope(F, sc)
     rep["from_start"] = {"certified": env["loop"], "covered": env["loop"] is not None and env["loop"] >= own,
-                         "delay_class": envelope.CLASS, **{k: env[k] for k in ("x0", "lipschitz", "region", "bounds", "note") if k in env}}
+                         "delay_class": envelope.CLASS, **{k: env[k] for k in ("x0", "sector", "region", "bounds", "note") if k in env}}
     if sc.estimator in ("kalman", "filtered"):
         if sys.stderr.isatty() and not args.json:
             print(f"riplmi margin: certifying the loop through its {sc.estimator} estimator "
@@ -185,7 +185,7 @@ def _margin_of_scenario(args: argparse.Namespace, out) -> int:
     else:
         reg = ", ".join(f"{r:.3g}" for r in e["region"])
         out.write(f"  from its start x0 = {e['x0']} (the envelope, {envelope.CLASS['label']}): u = F x(t - h) certified for "
-                  f"h <= {fmt(e['certified'])}, l = {e['lipschitz']:.3g} on |x| <= ({reg}), the box it proves the "
+                  f"h <= {fmt(e['certified'])}, {envelope.sector_text(e['sector'])} on |x| <= ({reg}), the box it proves the "
                   f"state never leaves: {'covered' if e['covered'] else 'NOT covered'}\n")
     if "through_estimator" in rep:
         t = rep["through_estimator"]
@@ -198,7 +198,7 @@ def _margin_of_scenario(args: argparse.Namespace, out) -> int:
             k = t.get("from_start")
             if k is not None:
                 out.write("  through its kalman estimator from its start (the envelope, the filter starting from "
-                          + (f"x^ = x0): this loop covered, l = {k['lipschitz']:.3g} on |x| <= "
+                          + (f"x^ = x0): this loop covered, {envelope.sector_text(k['sector'])} on |x| <= "
                              f"({', '.join(f'{r:.3g}' for r in k['region'])})\n" if k["covered"] else f"x^ = x0): {k['note']}\n"))
     return 0 if ok else 1
 

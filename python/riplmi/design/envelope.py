@@ -1,25 +1,28 @@
-"""The envelope certificate of a balancing loop: the region and ``ℓ`` chosen together.
+"""The envelope certificate of a balancing loop: the region and the sector chosen together.
 
 A loop certificate of ``rip-mujoco`` (or of a rig's system) bounds the residual ``ψ`` of MuJoCo's
-dynamics by ``‖ψ‖ ≤ ℓ ‖x‖``, which holds only on a region. The fixed ``ℓ = 1`` of the design
-system holds on a large box and costs the certificate most of the loop's margin
+dynamics in the sector form ``‖ψ‖ ≤ ‖L x‖``, which holds only on a region. The fixed ``L = I``
+of the design system holds on a large box and costs the certificate most of the loop's margin
 (``docs/loop-analysis.md``). Here the region is the one the certificate itself proves the loop
 never leaves, from the scenario's start:
 
-1. on a box ``|xᵢ| ≤ rᵢ``, ``ℓ`` is the sampled bound of ``ψ`` there
-   (:func:`riplmi.design.mujoco_system.lipschitz_on`);
+1. on a box ``|xᵢ| ≤ rᵢ``, ``L = diag(d)`` is the sampled diagonal sector of ``ψ`` there
+   (:func:`riplmi.design.mujoco_system.sector_on`: the weight goes to the coordinates ``ψ`` grows
+   with, ``α`` on the pendulum, where ``ℓ I`` spreads it over all four);
 2. the envelope LMI (``loop_envelope``: Jensen's functional with ``V ≤ 1`` at the constant
    history ``x ≡ x₀`` and ``xᵀPx ≤ 1`` as deep inside the box as it goes) gives the box
    ``√(V(0) (P⁻¹)ᵢᵢ)`` the solution never leaves;
 3. when that box lies inside the first, the bound holds all along and the certificate is a proof
-   for that start; else the next box is that box, ``GROWTH`` wider, and ``ℓ`` is found again.
+   for that start; else the next box is that box, ``GROWTH`` wider, and the sector is found again.
 
 The first box's shape decides the ellipsoid's: the first boxes are fractions of the peaks of the
 delay-free linear loop's response from ``x₀`` (a box given first, where there is one: the last
 certificate's in a search).
 
-``ℓ`` is found on :data:`ITERATION_SAMPLES` samples of each box, and again on
-:data:`CHECK_SAMPLES` of the accepted one; where that is larger, the same box is tried with it. :func:`margin` bisects the largest loop-delay bound with such a certificate.
+The sector is found on :data:`ITERATION_SAMPLES` samples of each box, and checked on
+:data:`CHECK_SAMPLES` of the accepted one; where it fails there, the same box is tried with the
+sector widened until it holds. :func:`margin` bisects the largest loop-delay bound with such a
+certificate.
 """
 
 from __future__ import annotations
@@ -35,16 +38,16 @@ import riplmi._native as _native
 from riplmi._util import cache, checks
 from riplmi.design import certificates, mujoco_system
 
-__all__ = ["applies", "at", "certified_at", "margin", "verify", "GROWTH", "MAX_ITERATIONS", "CHECK_SAMPLES", "START_FRACTIONS", "CLASS"]
+__all__ = ["applies", "at", "certified_at", "margin", "verify", "sector_text", "GROWTH", "MAX_ITERATIONS", "CHECK_SAMPLES", "START_FRACTIONS", "CLASS"]
 
 #: The next box: the certificate's own box, this much wider (a fixed point needs some room).
 GROWTH = 1.05
 #: Boxes tried for one delay bound before it counts as not certified.
 MAX_ITERATIONS = 12
-#: Samples of ``ℓ`` on each box of the iteration (a guess: the accepted box is checked on
-#: :data:`CHECK_SAMPLES`, and ``verify`` asks ``ℓ`` of its box on ``REGION_SAMPLES``).
+#: Samples of the sector on each box of the iteration (a guess: the accepted box is checked on
+#: :data:`CHECK_SAMPLES`, and so is every stored one before its use).
 ITERATION_SAMPLES = 1000
-#: Samples of the final check of ``ℓ`` on the accepted box (5× the region search's).
+#: Samples of the final check of the sector on the accepted box (5× the region search's).
 CHECK_SAMPLES = 20000
 #: The resolution (s) of :func:`margin`'s search (each probe is a few solves and samplings; the
 #: rollout runs whole control periods of 2 ms).
@@ -114,34 +117,46 @@ def _iterate(sys: _native.System, F: np.ndarray, x0: np.ndarray, h: float, loop:
     rig = mujoco_system._rig_of(sys)
     z0 = _initial(x0, loop)
     free = [math.inf] * (len(z0) - len(x0))
-    floor = 0.0  # ℓ of the check on the current box, once it has been made there
+    scale = 1.0  # how much the check on the current box widened its sector, once it has been made
     for k in range(MAX_ITERATIONS):
         if cur[0] > mujoco_system.REGION_CAP:
             return None
-        ell = max(mujoco_system.lipschitz_on(cur, rig, samples=ITERATION_SAMPLES), floor)
-        s = mujoco_system.with_region(sys, ell, cur)
+        d = mujoco_system.sector_on(cur, rig, samples=ITERATION_SAMPLES) * scale
+        s = mujoco_system.with_region(sys, d, cur)
         r = json.loads(_native.loop_envelope(s, F, h, z0.tolist(), cur + free, certificate=True, **loop))
         if not r["certified"]:
             return None
         bounds = [float(b) for b in r["bounds"][:len(x0)]]
         if r["inside"]:
-            need = mujoco_system.lipschitz_on(cur, rig, samples=CHECK_SAMPLES) if checked else None
-            if need is None or need <= ell:
-                return {"h": h, "lipschitz": ell, "region": cur, "bounds": bounds, "ratio": r["ratio"],
-                        "lipschitz_checked": need, "level": r["level"], "iterations": k + 1,
+            need = _need(d, cur, rig) if checked else None
+            if need is None or need <= 1.0:
+                return {"h": h, "sector": d.tolist(), "region": cur, "bounds": bounds,
+                        "ratio": r["ratio"], "sector_checked": need, "level": r["level"], "iterations": k + 1,
                         "margin_found": r["margin_found"], "x0": x0.tolist(), "kind": r["kind"],
                         "certificate": r["certificate"]}
-            floor = need  # the same box again, with the checked bound
+            scale *= need  # the same box again, its sector widened to hold on the check's samples
             continue
         cur = [b * GROWTH for b in bounds]
-        floor = 0.0
+        scale = 1.0
     return None
+
+
+def _need(d: Any, box: list[float], rig: Any) -> float:
+    """How much the sector ``diag(d)`` must widen to hold, with the margin, on
+    :data:`CHECK_SAMPLES` samples of ``box`` (at most 1: it holds)."""
+    return mujoco_system.sector_ratio(d, box, rig, samples=CHECK_SAMPLES) / mujoco_system.REGION_MARGIN
 
 
 def _loop(jitter: Any, observer: Any) -> dict[str, Any]:
     if jitter is not None and observer is not None:
         raise _native.RiplmiError("observer: give jitter (the state loop) or observer, not both (the observer carries its own)")
     return {"observer": observer} if observer is not None else {"jitter": jitter}
+
+
+def sector_text(d: Any) -> str:
+    """The sector of an envelope as its lines print it: ``L = diag(d₁, …, d₄)``, the bound
+    ``‖ψ‖ ≤ ‖L x‖`` on its box."""
+    return "L = diag(" + ", ".join(f"{float(v):.3g}" for v in d) + ")"
 
 
 def applies(sys: Any) -> bool:
@@ -168,19 +183,20 @@ def at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any = None, ob
     then the extra actuation delay on top of its own loop, the filter starting from ``x̂ = x0``),
     or None when the iteration finds none (the LMI infeasible on a box, a box past
     ``|α| ≤ π/2``, or none it fits in :data:`MAX_ITERATIONS` tries, from each first box).
-    ``box``: the first box tried (then those of :data:`START_FRACTIONS`). The dict: ``h``, ``lipschitz``,
-    ``region`` (the box ``ℓ`` holds on), ``bounds`` (the box the solution never leaves), ``ratio``
-    (max ``bounds/region``), ``lipschitz_checked`` (``ℓ`` of the box on :data:`CHECK_SAMPLES`
-    samples, at most ``lipschitz``), ``level`` (``V(0)``),
-    ``iterations`` and ``certificate`` (the matrices :func:`verify` checks)."""
+    ``box``: the first box tried (then those of :data:`START_FRACTIONS`). The dict: ``h``,
+    ``sector`` (``d`` of ``L = diag(d)``), ``region`` (the box the sector holds on), ``bounds``
+    (the box the solution never leaves), ``ratio`` (max ``bounds/region``), ``sector_checked``
+    (how much the sector would have to widen to hold on :data:`CHECK_SAMPLES` samples of the box,
+    at most 1), ``level`` (``V(0)``), ``iterations`` and ``certificate`` (the matrices
+    :func:`verify` checks)."""
     F, x0 = _args(sys, F, x0)
     h = checks.number("h", h, ge=0.0)
     return _solve(sys, F, x0, h, _loop(jitter, observer), _given(box) + _starts(sys, F, x0), True)
 
 
 def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any = None, observer: Any = None) -> bool:
-    """Whether ``result`` (of :func:`at`) proves what it claims, from its numbers alone: ``ℓ``
-    bounds ``ψ`` on its box again (:func:`~riplmi.design.mujoco_system.lipschitz_on`, on
+    """Whether ``result`` (of :func:`at`) proves what it claims, from its numbers alone: its
+    sector bounds ``ψ`` on its box again (:func:`~riplmi.design.mujoco_system.sector_ratio`, on
     :data:`CHECK_SAMPLES` samples), ``Ψ`` of
     the loop on that system at ``h`` rebuilt from the matrices and checked by eigenvalues, and
     ``V(0)`` at the start and the box the solution never leaves recomputed from ``P`` and the
@@ -190,10 +206,11 @@ def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any =
     box = [float(r) for r in result["region"]]
     if not (len(box) == len(x0) and box[0] <= mujoco_system.REGION_CAP):
         return False
-    ell = float(result["lipschitz"])
-    if not ell >= mujoco_system.lipschitz_on(box, mujoco_system._rig_of(sys), samples=CHECK_SAMPLES):
+    d = np.asarray(result.get("sector", []), dtype=float)
+    if not (d.shape == (len(x0),) and np.all(np.isfinite(d)) and np.all(d >= 0)
+            and _need(d, box, mujoco_system._rig_of(sys)) <= 1.0):
         return False
-    s = mujoco_system.with_region(sys, ell, box)
+    s = mujoco_system.with_region(sys, d, box)
     cert = result["certificate"]
     if int(cert.get("order", 0)) != 0:
         return False
@@ -222,7 +239,8 @@ def certified_at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any 
 def _inputs(sys: _native.System, F: np.ndarray, x0: np.ndarray, loop: dict[str, Any], **more: Any) -> dict[str, Any]:
     """The cache's key of an envelope: the inputs and the iteration's settings."""
     return {"system": certificates._system(sys), "F": F, "x0": x0, "loop": loop, **more,
-            "growth": GROWTH, "iterations": MAX_ITERATIONS, "starts": START_FRACTIONS}
+            "growth": GROWTH, "iterations": MAX_ITERATIONS, "starts": START_FRACTIONS, "sector": "diagonal",
+            "floor": mujoco_system.SECTOR_FLOOR}
 
 
 def _without(c: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -235,7 +253,7 @@ def margin(sys: _native.System, F: Any, x0: Any, *, jitter: Any = None, observer
     certificate (:func:`at`) from ``x0``: ``{"margin": h, "certificate": ...}`` (the dict of
     :func:`at` without the matrices), ``margin`` None when there is none even at ``h = 0``; with
     the delay class (:data:`CLASS`). Each bisection step starts from the box of the last
-    certificate found; ``ℓ`` on :data:`CHECK_SAMPLES` samples is checked on the one returned
+    certificate found; the sector on :data:`CHECK_SAMPLES` samples is checked on the one returned
     (and the search made again with that check at every step where it fails). Cached with its
     matrices (:mod:`riplmi._util.cache`), read back only when :func:`verify` passes."""
     F, x0 = _args(sys, F, x0)
@@ -255,9 +273,9 @@ def margin(sys: _native.System, F: Any, x0: Any, *, jitter: Any = None, observer
             h, best = got
             if checked:
                 return {"margin": h, "best": best}
-            need = mujoco_system.lipschitz_on(best["region"], mujoco_system._rig_of(sys), samples=CHECK_SAMPLES)
-            if need <= best["lipschitz"]:
-                return {"margin": h, "best": {**best, "lipschitz_checked": need}}
+            need = _need(best["sector"], best["region"], mujoco_system._rig_of(sys))
+            if need <= 1.0:
+                return {"margin": h, "best": {**best, "sector_checked": need}}
         raise AssertionError("unreachable")
 
     v = cache.cached("envelope_margin", inputs, compute, verify=check)

@@ -24,11 +24,12 @@ import math
 from typing import Any
 
 import numpy as np
+import scipy.optimize
 
 from riplmi.rig import plant
 from riplmi._native import System
 
-__all__ = ["rip_mujoco", "rig_system", "lipschitz_check", "lipschitz_on", "with_region", "residual", "torque_channel", "RIG_PREFIX"]
+__all__ = ["rip_mujoco", "rig_system", "lipschitz_check", "lipschitz_on", "sector_on", "sector_ratio", "with_region", "residual", "torque_channel", "RIG_PREFIX"]
 
 #: The name of a rig's system: ``rig:`` and the rig's preset name or file path.
 RIG_PREFIX = "rig:"
@@ -144,25 +145,78 @@ def lipschitz_on(half_widths: Any, rig: Any = None, *, samples: int = REGION_SAM
     ``|xᵢ| ≤ rᵢ`` (every half-width finite, ``θ`` included: ``ψ`` depends on it through the
     arm's stiffness), by the rig's (or ``rip-mujoco``'s) MuJoCo dynamics: the sampled maximum
     ratio, widened by the same margin as the regions of :func:`rip_mujoco`."""
-    h = np.array([float(r) for r in half_widths])
-    if h.shape != (4,) or not np.all(np.isfinite(h)) or np.any(h <= 0):
-        raise ValueError(f"half_widths: must be 4 finite numbers > 0, got {list(half_widths)}")
+    h = _box(half_widths)
     X = _samples(h, samples)
     num = np.linalg.norm(_residual(X, _key(rig)), axis=1)
     den = np.linalg.norm(X, axis=1)
     return float(np.max(np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0))) / REGION_MARGIN
 
 
-def with_region(sys: System, lipschitz: float, half_widths: Any) -> System:
-    """``sys`` (``rip-mujoco`` or a ``rig:`` system) with ``L = ℓ I`` on the box ``half_widths``
-    instead of its own: the system of an envelope certificate (:mod:`riplmi.design.envelope`),
-    ``ℓ`` from :func:`lipschitz_on` on that box."""
+#: The least weight of a diagonal sector (:func:`sector_on`), relative to the isotropic ``ℓ`` of
+#: the same samples: no coordinate is left out of the bound (``ψ`` is tiny but not 0 where ``α``
+#: vanishes, through the arm's stiffness), and a denser check does not find a sample it misses.
+SECTOR_FLOOR = 1e-3
+
+
+def _box(half_widths: Any) -> np.ndarray:
+    h = np.array([float(r) for r in half_widths])
+    if h.shape != (4,) or not np.all(np.isfinite(h)) or np.any(h <= 0):
+        raise ValueError(f"half_widths: must be 4 finite numbers > 0, got {list(half_widths)}")
+    return h
+
+
+def sector_on(half_widths: Any, rig: Any = None, *, samples: int = REGION_SAMPLES) -> np.ndarray:
+    """The diagonal sector ``d`` with ``‖ψ(x)‖ ≤ REGION_MARGIN ‖diag(d) x‖`` on the samples of the
+    box ``|xᵢ| ≤ rᵢ`` (the samples of :func:`lipschitz_on`), by the rig's (or ``rip-mujoco``'s)
+    MuJoCo dynamics: the linear programme in ``mᵢ = dᵢ²`` that minimises ``Σ mᵢ rᵢ²`` (the bound
+    at the box's half-widths, one axis at a time) subject to ``Σ mᵢ xᵢ² ≥ ‖ψ‖²/REGION_MARGIN²`` at
+    every sample and ``dᵢ ≥`` :data:`SECTOR_FLOOR` ``· ℓ``. ``ℓ I`` (``ℓ`` of :func:`lipschitz_on`)
+    is one of its points: where ``ψ`` grows with some coordinates only (``α`` times the rates, on
+    the pendulum), the programme puts the weight on them."""
+    h = _box(half_widths)
+    X = _samples(h, samples)
+    psi = _residual(X, _key(rig))
+    psi2, x2 = np.sum(psi ** 2, axis=1) / REGION_MARGIN ** 2, X ** 2
+    n2 = np.sum(x2, axis=1)
+    ell2 = float(np.max(np.where(n2 > 0, psi2 / np.where(n2 > 0, n2, 1.0), 0.0)))
+    if ell2 == 0.0:
+        return np.zeros(4)
+    floor = SECTOR_FLOOR ** 2 * ell2
+    r = scipy.optimize.linprog(h ** 2, A_ub=-x2, b_ub=-psi2, bounds=[(floor, None)] * 4, method="highs")
+    d = np.sqrt(np.maximum(r.x, floor)) if r.status == 0 else np.full(4, math.sqrt(ell2))
+    # the programme's solution holds to its own tolerance: scaled to hold on every sample exactly
+    return d * max(1.0, _ratio(psi, X, d) / REGION_MARGIN)
+
+
+def _ratio(psi: np.ndarray, X: np.ndarray, d: np.ndarray) -> float:
+    num = np.linalg.norm(psi, axis=1)
+    den = np.linalg.norm(X * d, axis=1)
+    with np.errstate(divide="ignore"):
+        return float(np.max(np.where(num == 0, 0.0, num / den)))
+
+
+def sector_ratio(d: Any, half_widths: Any, rig: Any = None, *, samples: int = REGION_SAMPLES) -> float:
+    """``max ‖ψ(x)‖ / ‖diag(d) x‖`` on the samples of the box (of :func:`lipschitz_on`): the
+    sector ``diag(d)`` holds there with the margin when this is at most ``REGION_MARGIN``."""
+    h = _box(half_widths)
+    X = _samples(h, samples)
+    return _ratio(_residual(X, _key(rig)), X, np.asarray(d, dtype=float).reshape(-1))
+
+
+def with_region(sys: System, lipschitz: Any, half_widths: Any) -> System:
+    """``sys`` (``rip-mujoco`` or a ``rig:`` system) with ``L = ℓ I`` (``lipschitz`` a number, of
+    :func:`lipschitz_on`) or ``L = diag(d)`` (four numbers, of :func:`sector_on`) on the box
+    ``half_widths`` instead of its own: the system of an envelope certificate
+    (:mod:`riplmi.design.envelope`)."""
     box = [float(r) for r in half_widths]
+    d = np.asarray(lipschitz, dtype=float).reshape(-1)
+    L = float(d[0]) * np.eye(4) if d.size == 1 else np.diag(d)
+    form = f"L = {float(d[0]):.4g} I" if d.size == 1 else "L = diag(" + ", ".join(f"{v:.4g}" for v in d) + ")"
     notes = [n for n in sys.notes if not n.startswith("L = ")]
-    notes.insert(1, f"L = {lipschitz:.4g} I bounds psi (MuJoCo's accelerations minus A x) on the box |x_i| <= "
-                 f"{', '.join(f'{r:.4g}' for r in box)} (alpha, alpha_dot, theta, theta_dot), over {REGION_SAMPLES} "
+    notes.insert(1, f"{form} bounds psi (MuJoCo's accelerations minus A x) on the box |x_i| <= "
+                 f"{', '.join(f'{r:.4g}' for r in box)} (alpha, alpha_dot, theta, theta_dot), over its "
                  f"samples (with a {1 - REGION_MARGIN:.0%} margin)")
-    return System.from_matrices(A=sys.A, A1=sys.A1, B=sys.B, C=sys.C, L=float(lipschitz) * np.eye(4), G=sys.G,
+    return System.from_matrices(A=sys.A, A1=sys.A1, B=sys.B, C=sys.C, L=L, G=sys.G,
                                 tau=sys.tau, disturbance_bound=sys.disturbance_bound, name=sys.name, notes=notes,
                                 region=box)
 

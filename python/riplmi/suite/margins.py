@@ -226,7 +226,7 @@ def kalman_envelope(F: np.ndarray, sc: Scenario, *, box: Any = None) -> dict[str
     got = envelope.certified_at(sys_, F, list(sc.x0), 0.0, observer=observer_of(F, sc), box=box)
     if got is None:
         return {"covered": False, "note": f"no envelope certificate through the Kalman filter from x0 = {list(sc.x0)}"}
-    return {"covered": True, **{k: got[k] for k in ("lipschitz", "region", "bounds", "x0")}}
+    return {"covered": True, **{k: got[k] for k in ("sector", "region", "bounds", "x0")}}
 
 
 def certified_envelope(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
@@ -251,7 +251,7 @@ def certified_envelope(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
         return {"loop": None, "actuation": None, "own_loop": own, "x0": list(sc.x0),
                 "note": f"no envelope certificate from x0 = {list(sc.x0)} even at h = 0"}
     out = {"loop": r["margin"], "actuation": r["margin"] - own, "own_loop": own, "order": 0, "x0": list(sc.x0),
-           "lipschitz": c["lipschitz"], "region": c["region"], "bounds": c["bounds"]}
+           "sector": c["sector"], "region": c["region"], "bounds": c["bounds"]}
     if r["margin"] < own:
         out["note"] = f"certified h {r['margin']:.4g} s from x0 is below the loop's own {own:.4g} s"
     return out
@@ -366,7 +366,7 @@ def _run_envelope(r: Any, own: float, progress: Any) -> dict[str, Any] | None:
                                 jitter=(RIP_POSITIONS, float(sc.jitter)))
     if got is None:
         return {"covered": False, "note": f"no envelope certificate from x0 = {list(sc.x0)} at h = {own * 1e3:.3g} ms"}
-    return {"covered": True, **{k: got[k] for k in ("lipschitz", "region", "bounds", "x0")}}
+    return {"covered": True, **{k: got[k] for k in ("sector", "region", "bounds", "x0")}}
 
 
 def _run_certificate_line(r: Any, progress: Any) -> tuple[str, dict, dict | None]:
@@ -396,7 +396,7 @@ def _run_certificate_line(r: Any, progress: Any) -> tuple[str, dict, dict | None
     env = _run_envelope(r, own, progress)
     if env is not None:
         state["envelope"] = env
-        line += (f"; from its start (the envelope, Jensen: l = {env['lipschitz']:.3g} on the box it proves the state never leaves): covered"
+        line += (f"; from its start (the envelope, Jensen: {envelope.sector_text(env['sector'])} on the box it proves the state never leaves): covered"
                  if env["covered"] else f"; from its start: NOT covered ({env['note']})")
     if r.scenario.estimator == "kalman":
         progress.stage("certifying the loop through its observer (one LMI of side about 80)")
@@ -409,7 +409,7 @@ def _run_certificate_line(r: Any, progress: Any) -> tuple[str, dict, dict | None
                 progress.stage("certifying the loop through its observer from its start (the envelope)")
                 ke = kalman_envelope(F, r.scenario, box=env["region"])
                 kalman = {"covered": bool(ke["covered"]), "from_start": ke}
-                line += (f"; through its observer: from its start covered (l = {ke['lipschitz']:.3g})" if ke["covered"]
+                line += (f"; through its observer: from its start covered ({envelope.sector_text(ke['sector'])})" if ke["covered"]
                          else "; through its observer: NOT covered, from its start neither")
             else:
                 line += f"; through its observer: {'covered' if k['certified'] else 'NOT covered'}"

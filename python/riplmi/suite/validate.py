@@ -30,6 +30,7 @@ import numpy as np
 
 from riplmi.rig import rigfile, scenarios as _scenarios
 from riplmi._util.progress import Progress
+from riplmi.design import envelope
 from riplmi.design.certificates import LOOP_CLASS, STATE_LOOP_ORDER, loop_class
 from riplmi.review.report import jsonable
 from riplmi.review.style import no_boundary
@@ -822,7 +823,7 @@ def _margin_row(matrix: Matrix, ctrl: str) -> dict[str, Any]:
                "certified_filtered_actuation": filt["actuation"], "certified_filtered_bandwidth": filt.get("bandwidth"),
                "certified_kalman_actuation": kal["actuation"],
                "certified_envelope": env["loop"], "certified_envelope_actuation": env["actuation"],
-               "envelope": {k: env[k] for k in ("x0", "lipschitz", "region", "bounds") if k in env},
+               "envelope": {k: env[k] for k in ("x0", "sector", "region", "bounds") if k in env},
                "own_loop": ana["own_loop"],
                "predicted": pred["margin"], "measured": meas["margin"],
                "certified_note": "; ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
@@ -903,7 +904,7 @@ def _margin_row(matrix: Matrix, ctrl: str) -> dict[str, Any]:
         # promise checked by the run it certifies, without the play and the friction
         if sc.estimator == "kalman" and kal["actuation"] is None and env["loop"] is not None:
             ke = margins.kalman_envelope(F, sc, box=env["region"])
-            row["kalman_from_start"] = {k: ke[k] for k in ("covered", "lipschitz", "region", "note") if k in ke}
+            row["kalman_from_start"] = {k: ke[k] for k in ("covered", "sector", "region", "note") if k in ke}
             if ke["covered"]:
                 runk = closed_loop.run(sck)
                 row["runs"] += 1
@@ -1234,12 +1235,12 @@ def _markdown(data: dict[str, Any]) -> str:
                 kal += f" (measured without play and friction: {_delay(m['measured_kalman_frictionless'])})"
             kfs = m.get("kalman_from_start")
             if kfs is not None:
-                kal += (f"; from the start: its own loop covered (l = {_f(kfs['lipschitz'])})" if kfs["covered"]
+                kal += (f"; from the start: its own loop covered ({envelope.sector_text(kfs['sector'])})" if kfs["covered"]
                         else "; from the start: none")
             env = _row_cell(m, "certified_envelope_actuation")
             e = m.get("envelope") or {}
             if m.get("certified_envelope_actuation") is not None and e:
-                env += f" (l = {_f(e['lipschitz'])} for alpha within +-{_f(e['region'][0])} rad)"
+                env += f" ({envelope.sector_text(e['sector'])} for alpha within +-{_f(e['region'][0])} rad)"
             if m.get("certified_envelope_actuation_ideal") is not None:
                 env += f"; ideal plant from x0: {_row_cell(m, 'measured_ideal_envelope', 'not measured')}"
             L.append(f"| {_cell(m['controller'])} | {cert} | {env} | {filt} | {kal} | {_row_cell(m, 'measured')} | "
