@@ -164,3 +164,20 @@ def test_the_kalman_envelope_holds_in_mujoco(di, kalman):
     assert r.passed, r.reason
     peak = np.max(np.abs(np.asarray(r.states)), axis=0)
     assert np.all(peak <= np.asarray(got["bounds"])), (peak, got["bounds"])
+
+
+def test_the_diagonal_sector_holds_on_its_samples_and_is_no_wider_than_the_isotropic_one():
+    """sector_on's programme: its sector bounds psi on every sample it was found on (with the
+    regions' margin), and at the box's half-widths it is no larger than l I of the same samples
+    (a feasible point of the programme, to HiGHS's feasibility tolerance); on the pendulum it puts
+    the weight on alpha."""
+    box = [0.17, 1.4, 0.49, 2.0]
+    d = mujoco_system.sector_on(box, samples=1000)
+    ell = mujoco_system.lipschitz_on(box, samples=1000)
+    assert d.shape == (4,) and np.all(d >= mujoco_system.SECTOR_FLOOR * ell * (1 - 1e-12))
+    assert mujoco_system.sector_ratio(d, box, samples=1000) <= mujoco_system.REGION_MARGIN * (1 + 1e-12)
+    r2 = np.asarray(box) ** 2
+    assert np.sum(d ** 2 * r2) <= ell ** 2 * np.sum(r2) * (1 + 1e-6)
+    assert d[0] == np.max(d) and d[0] > ell
+    # halved, it fails on those samples: the check that widens it would see it
+    assert mujoco_system.sector_ratio(0.5 * d, box, samples=1000) > mujoco_system.REGION_MARGIN
