@@ -257,3 +257,47 @@ fn search_region<S: Residual>(sys: &S, region: impl Fn(f64) -> Region, r_max: f6
     }
     Ok(lo)
 }
+
+/// The diagonal sector of sampled residuals: `m = (d₁², …, d_k²)` minimising `Σ wᵢ mᵢ` subject
+/// to `Σᵢ mᵢ xₛᵢ² ≥ ‖ψₛ‖²` at every sample `s` (`x2` holds the `xₛᵢ²` row by row, `psi2` the
+/// `‖ψₛ‖²`) and `mᵢ ≥ floor`: a linear programme, solved by Clarabel (each row scaled by
+/// `Σᵢ xₛᵢ²`, which leaves its set alone). None when the solver stops short of a solution (then
+/// a caller falls back to the isotropic bound). Samples at the origin carry no constraint.
+pub fn diagonal_sector(x2: &DMatrix<f64>, psi2: &[f64], weights: &[f64], floor: f64) -> crate::Result<Option<Vec<f64>>> {
+    use crate::lmi::{Expr, Model, SolverSettings};
+    let (n, k) = x2.shape();
+    let bad = |field: &str, why: &str| crate::Error::invalid(field, why);
+    if k == 0 || !x2.iter().all(|v| v.is_finite() && *v >= 0.0) {
+        return Err(bad("x2", "must be a matrix of finite numbers >= 0 with at least one column"));
+    }
+    if psi2.len() != n || !psi2.iter().all(|v| v.is_finite() && *v >= 0.0) {
+        return Err(bad("psi2", "must be one finite number >= 0 per row of x2"));
+    }
+    if weights.len() != k || !weights.iter().all(|v| v.is_finite() && *v > 0.0) {
+        return Err(bad("weights", "must be one finite number > 0 per column of x2"));
+    }
+    if !(floor.is_finite() && floor >= 0.0) {
+        return Err(bad("floor", "must be finite and >= 0"));
+    }
+    let mut md = Model::new();
+    let m: Vec<_> = (0..k).map(|i| md.scalar(&format!("m{i}"))).collect();
+    for (s, row) in x2.row_iter().enumerate() {
+        let scale: f64 = row.iter().sum();
+        if scale == 0.0 {
+            continue;
+        }
+        let mut e = Expr::identity(1, -psi2[s] / scale);
+        for (i, v) in m.iter().enumerate() {
+            e = e + v.expr() * (row[i] / scale);
+        }
+        md.psd(e);
+    }
+    let mut obj = Expr::zeros(1, 1);
+    for (i, v) in m.iter().enumerate() {
+        md.psd(v.expr() - Expr::identity(1, floor));
+        obj = obj + v.expr() * weights[i];
+    }
+    md.minimize(obj);
+    let sol = md.solve(SolverSettings::default())?;
+    Ok(sol.status.is_solved().then(|| m.iter().map(|v| sol.scalar(v).max(floor)).collect()))
+}

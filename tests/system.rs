@@ -220,3 +220,26 @@ fn rip_linearized_remembers_the_region_it_found_and_only_a_whole_search() {
     let r8 = later.region.as_ref().unwrap().half_widths[0];
     assert!(r8 > 0.0 && check(&later, &rip_region(r8), 20000).holds);
 }
+
+#[test]
+fn the_diagonal_sector_is_the_least_weighted_one_that_holds_on_every_sample() {
+    use nalgebra::DMatrix;
+    use riplmi::lipschitz::diagonal_sector;
+    // ψ² = 4 x₁² + x₂² on three samples: the samples ask m₁ ≥ 4, m₂ ≥ 1 and m₁ + m₂ ≥ 5, so the
+    // least sector under equal weights is (4, 1), with equality on every sample
+    let x2 = DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
+    let psi2 = [4.0, 1.0, 5.0];
+    let m = diagonal_sector(&x2, &psi2, &[1.0, 1.0], 0.0).unwrap().expect("solved");
+    assert!((m[0] - 4.0).abs() < 1e-6 && (m[1] - 1.0).abs() < 1e-6, "{m:?}");
+    // every sample holds to the solver's tolerance, and the floor binds where the samples ask less
+    let m = diagonal_sector(&x2, &[4.0, 0.0, 4.0], &[1.0, 1.0], 0.5).unwrap().expect("solved");
+    assert!((m[0] - 4.0).abs() < 1e-6 && (m[1] - 0.5).abs() < 1e-6, "{m:?}");
+    // a sample at the origin carries no constraint; bad input names its field
+    let m = diagonal_sector(&DMatrix::from_row_slice(2, 1, &[0.0, 1.0]), &[3.0, 2.0], &[1.0], 0.0).unwrap().expect("solved");
+    assert!((m[0] - 2.0).abs() < 1e-6, "{m:?}");
+    let field = |r: riplmi::Result<Option<Vec<f64>>>| match r { Err(Error::Invalid { field, .. }) => field, other => panic!("{other:?}") };
+    assert_eq!(field(diagonal_sector(&x2, &psi2, &[1.0], 0.0)), "weights");
+    assert_eq!(field(diagonal_sector(&x2, &psi2[..2], &[1.0, 1.0], 0.0)), "psi2");
+    assert_eq!(field(diagonal_sector(&(-&x2), &psi2, &[1.0, 1.0], 0.0)), "x2");
+    assert_eq!(field(diagonal_sector(&x2, &psi2, &[1.0, 1.0], -1.0)), "floor");
+}

@@ -296,6 +296,8 @@ def _instances():
                               filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer, relative_margin=1e-3,
                               certificate=False),
         "closed_loop_abscissa": dict(system=s, F=F),
+        "expm": dict(M=eye * -1.0),
+        "diagonal_sector": dict(x2=np.ones((3, 2)), psi2=[1.0, 1.0, 1.0], weights=[1.0, 2.0], floor=0.0),
         "spectral_abscissa": dict(A0=eye * -1.0, A1=z, tau=1.0, nodes=8),
         "spectral_abscissa_multi": dict(A0=eye * -1.0, delayed=[(z, 1.0)], nodes=8),
         "simulate": dict(system=s, F=F, feedforward=ff, x0=[0.1] * n, dt=dt, t_end=2 * dt, history=np.zeros((11, n)),

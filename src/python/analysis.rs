@@ -515,3 +515,24 @@ pub fn spectral_abscissa_multi(py: Python<'_>, A0: &Bound<'_, PyAny>, delayed: &
     let s = interruptible(py, move || spectrum::try_spectrum_multi(&A0, &terms, nodes))?;
     Ok((s.abscissa, s.roots.iter().map(|z| (z.re, z.im)).collect()))
 }
+
+/// `e^M` of a square matrix ([`crate::linalg::expm`]: scaling and squaring), as rows.
+#[pyfunction]
+pub fn expm(M: &Bound<'_, PyAny>) -> PyResult<Vec<Vec<f64>>> {
+    let M = arg_matrix(M, "M")?;
+    if M.nrows() != M.ncols() || M.nrows() == 0 {
+        return Err(Error::invalid("M", "must be a square matrix of side >= 1").into());
+    }
+    Ok(crate::linalg::to_rows(&crate::linalg::expm(&M)))
+}
+
+/// The diagonal sector of sampled residuals ([`crate::lipschitz::diagonal_sector`]): the
+/// squared weights `mᵢ = dᵢ²`, or None when the solver stops short.
+#[pyfunction]
+#[pyo3(signature = (x2, psi2, weights, floor))]
+pub fn diagonal_sector(x2: &Bound<'_, PyAny>, psi2: &Bound<'_, PyAny>, weights: &Bound<'_, PyAny>, floor: &Bound<'_, PyAny>) -> PyResult<Option<Vec<f64>>> {
+    let x2 = arg_matrix(x2, "x2")?;
+    let (psi2, weights) = (arg_vector(psi2, "psi2")?, arg_vector(weights, "weights")?);
+    let floor = arg_f64(floor, "floor")?;
+    Ok(crate::lipschitz::diagonal_sector(&x2, &psi2, &weights, floor)?)
+}

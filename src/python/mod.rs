@@ -150,6 +150,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(classes::multi_delay_verify, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::loop_ultimate_bound, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::loop_envelope, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::expm, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::diagonal_sector, m)?)?;
     m.add_function(wrap_pyfunction!(sim::control_quality, m)?)?;
     m.add_function(wrap_pyfunction!(design::synthesize, m)?)?;
     m.add_function(wrap_pyfunction!(design::max_loop_delay, m)?)?;

@@ -32,7 +32,6 @@ import math
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 import riplmi._native as _native
 from riplmi._util import cache, checks
@@ -71,7 +70,7 @@ def _peaks(sys: _native.System, F: np.ndarray, x0: np.ndarray) -> np.ndarray:
     over :data:`PEAK_SPAN` seconds (each at least 1e-3 of ``‖x0‖∞``): the shape of the first
     boxes."""
     Acl = np.asarray(sys.A) + np.asarray(sys.A1) + np.asarray(sys.B) @ F
-    E = scipy.linalg.expm(Acl * PEAK_STEP)
+    E = np.asarray(_native.expm(Acl * PEAK_STEP))
     x, peak = x0.copy(), np.abs(x0)
     for _ in range(int(round(PEAK_SPAN / PEAK_STEP))):
         x = E @ x
@@ -239,7 +238,7 @@ def certified_at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any 
 def _inputs(sys: _native.System, F: np.ndarray, x0: np.ndarray, loop: dict[str, Any], **more: Any) -> dict[str, Any]:
     """The cache's key of an envelope: the inputs and the iteration's settings."""
     return {"system": certificates._system(sys), "F": F, "x0": x0, "loop": loop, **more,
-            "growth": GROWTH, "iterations": MAX_ITERATIONS, "starts": START_FRACTIONS, "sector": "diagonal",
+            "growth": GROWTH, "iterations": MAX_ITERATIONS, "starts": START_FRACTIONS, "sector": "diagonal, by Clarabel",
             "floor": mujoco_system.SECTOR_FLOOR}
 
 

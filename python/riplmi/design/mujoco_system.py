@@ -24,8 +24,8 @@ import math
 from typing import Any
 
 import numpy as np
-import scipy.optimize
 
+import riplmi._native as _native
 from riplmi.rig import plant
 from riplmi._native import System
 
@@ -170,7 +170,7 @@ def sector_on(half_widths: Any, rig: Any = None, *, samples: int = REGION_SAMPLE
     box ``|xᵢ| ≤ rᵢ`` (the samples of :func:`lipschitz_on`), by the rig's (or ``rip-mujoco``'s)
     MuJoCo dynamics: the linear programme in ``mᵢ = dᵢ²`` that minimises ``Σ mᵢ rᵢ²`` (the bound
     at the box's half-widths, one axis at a time) subject to ``Σ mᵢ xᵢ² ≥ ‖ψ‖²/REGION_MARGIN²`` at
-    every sample and ``dᵢ ≥`` :data:`SECTOR_FLOOR` ``· ℓ``. ``ℓ I`` (``ℓ`` of :func:`lipschitz_on`)
+    every sample and ``dᵢ ≥`` :data:`SECTOR_FLOOR` ``· ℓ`` (``_native.diagonal_sector``, by Clarabel). ``ℓ I`` (``ℓ`` of :func:`lipschitz_on`)
     is one of its points: where ``ψ`` grows with some coordinates only (``α`` times the rates, on
     the pendulum), the programme puts the weight on them."""
     h = _box(half_widths)
@@ -182,8 +182,8 @@ def sector_on(half_widths: Any, rig: Any = None, *, samples: int = REGION_SAMPLE
     if ell2 == 0.0:
         return np.zeros(4)
     floor = SECTOR_FLOOR ** 2 * ell2
-    r = scipy.optimize.linprog(h ** 2, A_ub=-x2, b_ub=-psi2, bounds=[(floor, None)] * 4, method="highs")
-    d = np.sqrt(np.maximum(r.x, floor)) if r.status == 0 else np.full(4, math.sqrt(ell2))
+    m = _native.diagonal_sector(x2, psi2.tolist(), (h ** 2).tolist(), floor)
+    d = np.sqrt(np.asarray(m)) if m is not None else np.full(4, math.sqrt(ell2))
     # the programme's solution holds to its own tolerance: scaled to hold on every sample exactly
     return d * max(1.0, _ratio(psi, X, d) / REGION_MARGIN)
 
@@ -246,10 +246,8 @@ def _region(ell: float, key: str | None = None) -> float:
 
 def rip_mujoco(*, lipschitz: float = 1.0, tau: float | None = None) -> System:
     """The ``rip-mujoco`` system (see the module doc); ``L = ℓ I`` with ``ℓ = lipschitz``."""
-    from riplmi._native import RiplmiError
-
     if not (isinstance(lipschitz, (int, float)) and math.isfinite(lipschitz) and lipschitz > 0):
-        raise RiplmiError(f"lipschitz: must be finite and > 0, got {lipschitz}")
+        raise _native.RiplmiError(f"lipschitz: must be finite and > 0, got {lipschitz}")
     m, _, A, B, M = _model()
     mo, _, a = plant._dofs(m)
     Mi = np.linalg.inv(M)
@@ -283,11 +281,10 @@ def rig_system(rig: Any, *, lipschitz: float = 1.0, tau: float | None = None) ->
     linearisation at upright (ideal variant), ``L = ℓ I`` on the region found against its
     residual, its Coulomb friction the bounded disturbance; ``A1`` the paper's delayed coupling
     only for a rig file with ``delayed_coupling = true`` (else 0, ``τ = 0`` by default)."""
-    from riplmi._native import RiplmiError
     from riplmi.rig import rigfile
 
     if not (isinstance(lipschitz, (int, float)) and math.isfinite(lipschitz) and lipschitz > 0):
-        raise RiplmiError(f"lipschitz: must be finite and > 0, got {lipschitz}")
+        raise _native.RiplmiError(f"lipschitz: must be finite and > 0, got {lipschitz}")
     r = rigfile.load_rig(rig)
     key = _key(r)
     m, _, A, B, M = _model(key)
