@@ -10,6 +10,8 @@
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
+use crate::lmi::{Expr, Model, SolverSettings};
+
 /// A box `|xᵢ| ≤ rᵢ` of state space (`rᵢ = ∞` for a free coordinate).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Region {
@@ -264,7 +266,6 @@ fn search_region<S: Residual>(sys: &S, region: impl Fn(f64) -> Region, r_max: f6
 /// `Σᵢ xₛᵢ²`, which leaves its set alone). None when the solver stops short of a solution (then
 /// a caller falls back to the isotropic bound). Samples at the origin carry no constraint.
 pub fn diagonal_sector(x2: &DMatrix<f64>, psi2: &[f64], weights: &[f64], floor: f64) -> crate::Result<Option<Vec<f64>>> {
-    use crate::lmi::{Expr, Model, SolverSettings};
     let (n, k) = x2.shape();
     let bad = |field: &str, why: &str| crate::Error::invalid(field, why);
     if k == 0 || !x2.iter().all(|v| v.is_finite() && *v >= 0.0) {

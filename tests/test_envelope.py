@@ -181,3 +181,20 @@ def test_the_diagonal_sector_holds_on_its_samples_and_is_no_wider_than_the_isotr
     assert d[0] == np.max(d) and d[0] > ell
     # halved, it fails on those samples: the check that widens it would see it
     assert mujoco_system.sector_ratio(0.5 * d, box, samples=1000) > mujoco_system.REGION_MARGIN
+
+
+def test_the_native_matrix_exponential_is_scipys_to_round_off(di):
+    """The first boxes come from e^{A h} of the linear loop (_native.expm, so that nothing imports
+    SciPy at start): the same as SciPy's to a few ulps of its norm, on the loop it is used for and
+    on one of large norm (scaling and squaring); bad input names the field."""
+    import scipy.linalg
+
+    sc, F, sys_ = di
+    Acl = np.asarray(sys_.A) + np.asarray(sys_.A1) + np.asarray(sys_.B) @ F
+    for M in (Acl * envelope.PEAK_STEP, Acl * 0.5, np.array([[0.0, 30.0], [-30.0, -1.0]])):
+        want = scipy.linalg.expm(M)
+        got = np.asarray(_native.expm(M))
+        assert np.max(np.abs(got - want)) <= 1e-12 * max(1.0, np.max(np.abs(want))) * np.linalg.norm(M, 1) ** 2, M
+    for bad in (np.ones((2, 3)), np.full((2, 2), np.nan)):
+        with pytest.raises(_native.RiplmiError, match=r"^M: "):
+            _native.expm(bad)

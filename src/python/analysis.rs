@@ -523,6 +523,9 @@ pub fn expm(M: &Bound<'_, PyAny>) -> PyResult<Vec<Vec<f64>>> {
     if M.nrows() != M.ncols() || M.nrows() == 0 {
         return Err(Error::invalid("M", "must be a square matrix of side >= 1").into());
     }
+    if !crate::linalg::all_finite(&M) {
+        return Err(Error::NonFinite { field: "M".into() }.into());
+    }
     Ok(crate::linalg::to_rows(&crate::linalg::expm(&M)))
 }
 

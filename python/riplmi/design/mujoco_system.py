@@ -170,8 +170,8 @@ def sector_on(half_widths: Any, rig: Any = None, *, samples: int = REGION_SAMPLE
     box ``|xᵢ| ≤ rᵢ`` (the samples of :func:`lipschitz_on`), by the rig's (or ``rip-mujoco``'s)
     MuJoCo dynamics: the linear programme in ``mᵢ = dᵢ²`` that minimises ``Σ mᵢ rᵢ²`` (the bound
     at the box's half-widths, one axis at a time) subject to ``Σ mᵢ xᵢ² ≥ ‖ψ‖²/REGION_MARGIN²`` at
-    every sample and ``dᵢ ≥`` :data:`SECTOR_FLOOR` ``· ℓ`` (``_native.diagonal_sector``, by Clarabel). ``ℓ I`` (``ℓ`` of :func:`lipschitz_on`)
-    is one of its points: where ``ψ`` grows with some coordinates only (``α`` times the rates, on
+    every sample and ``dᵢ ≥`` :data:`SECTOR_FLOOR` ``· ℓ`` (``_native.diagonal_sector``, by
+    Clarabel). ``ℓ I`` (``ℓ`` of :func:`lipschitz_on`) is one of its points: where ``ψ`` grows with some coordinates only (``α`` times the rates, on
     the pendulum), the programme puts the weight on them."""
     h = _box(half_widths)
     X = _samples(h, samples)
@@ -191,7 +191,7 @@ def sector_on(half_widths: Any, rig: Any = None, *, samples: int = REGION_SAMPLE
 def _ratio(psi: np.ndarray, X: np.ndarray, d: np.ndarray) -> float:
     num = np.linalg.norm(psi, axis=1)
     den = np.linalg.norm(X * d, axis=1)
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):
         return float(np.max(np.where(num == 0, 0.0, num / den)))
 
 
