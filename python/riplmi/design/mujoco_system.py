@@ -147,9 +147,7 @@ def lipschitz_on(half_widths: Any, rig: Any = None, *, samples: int = REGION_SAM
     ratio, widened by the same margin as the regions of :func:`rip_mujoco`."""
     h = _box(half_widths)
     X = _samples(h, samples)
-    num = np.linalg.norm(_residual(X, _key(rig)), axis=1)
-    den = np.linalg.norm(X, axis=1)
-    return float(np.max(np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0))) / REGION_MARGIN
+    return _ratio(_residual(X, _key(rig)), X, np.ones(4)) / REGION_MARGIN
 
 
 #: The least weight of a diagonal sector (:func:`sector_on`), relative to the isotropic ``ℓ`` of
@@ -176,14 +174,12 @@ def sector_on(half_widths: Any, rig: Any = None, *, samples: int = REGION_SAMPLE
     h = _box(half_widths)
     X = _samples(h, samples)
     psi = _residual(X, _key(rig))
-    psi2, x2 = np.sum(psi ** 2, axis=1) / REGION_MARGIN ** 2, X ** 2
-    n2 = np.sum(x2, axis=1)
-    ell2 = float(np.max(np.where(n2 > 0, psi2 / np.where(n2 > 0, n2, 1.0), 0.0)))
-    if ell2 == 0.0:
+    ell = _ratio(psi, X, np.ones(4)) / REGION_MARGIN  # the isotropic bound of these samples
+    if ell == 0.0:
         return np.zeros(4)
-    floor = SECTOR_FLOOR ** 2 * ell2
-    m = _native.diagonal_sector(x2, psi2.tolist(), (h ** 2).tolist(), floor)
-    d = np.sqrt(np.asarray(m)) if m is not None else np.full(4, math.sqrt(ell2))
+    psi2 = np.sum(psi ** 2, axis=1) / REGION_MARGIN ** 2
+    m = _native.diagonal_sector(X ** 2, psi2.tolist(), (h ** 2).tolist(), (SECTOR_FLOOR * ell) ** 2)
+    d = np.sqrt(np.asarray(m)) if m is not None else np.full(4, ell)
     # the programme's solution holds to its own tolerance: scaled to hold on every sample exactly
     return d * max(1.0, _ratio(psi, X, d) / REGION_MARGIN)
 

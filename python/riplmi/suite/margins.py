@@ -226,6 +226,11 @@ def kalman_envelope(F: np.ndarray, sc: Scenario, *, box: Any = None) -> dict[str
     got = envelope.certified_at(sys_, F, list(sc.x0), 0.0, observer=observer_of(F, sc), box=box)
     if got is None:
         return {"covered": False, "note": f"no envelope certificate through the Kalman filter from x0 = {list(sc.x0)}"}
+    return _covered(got)
+
+
+def _covered(got: dict[str, Any]) -> dict[str, Any]:
+    """A loop an envelope certificate covers, as the run and validate report it."""
     return {"covered": True, **{k: got[k] for k in ("sector", "region", "bounds", "x0")}}
 
 
@@ -366,7 +371,7 @@ def _run_envelope(r: Any, own: float, progress: Any) -> dict[str, Any] | None:
                                 jitter=(RIP_POSITIONS, float(sc.jitter)))
     if got is None:
         return {"covered": False, "note": f"no envelope certificate from x0 = {list(sc.x0)} at h = {own * 1e3:.3g} ms"}
-    return {"covered": True, **{k: got[k] for k in ("sector", "region", "bounds", "x0")}}
+    return _covered(got)
 
 
 def _run_certificate_line(r: Any, progress: Any) -> tuple[str, dict, dict | None]:
