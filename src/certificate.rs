@@ -63,6 +63,22 @@ pub struct LoopTerms {
     pub R: DMatrix<f64>,
     /// The reciprocally convex coupling `S12`.
     pub S12: DMatrix<f64>,
+    /// The sampled class's terms (`None`: fast-varying, every `h(t) ∈ [0, h̄]`); `S`, `R`, `S12`
+    /// are then those of the interval `[η, η + T]`.
+    pub sampled: Option<SampledTerms>,
+}
+
+/// The terms of a sampled `dd-loop` certificate (`docs/dd-loop.md`, "The sampled class").
+#[derive(Debug, Clone)]
+pub struct SampledTerms {
+    /// The sampling it is for.
+    pub sampling: crate::synthesis::Sampling,
+    /// `(S₀, R₀)` of the constant segment `[t − η, t]` (`None` when `η = 0`).
+    pub S0: Option<(DMatrix<f64>, DMatrix<f64>)>,
+    /// `W` of the sawtooth term (Wirtinger's inequality).
+    pub W: DMatrix<f64>,
+    /// `Z` of the jitter's term (`None` without jitter).
+    pub Z: Option<DMatrix<f64>>,
 }
 
 /// The certificate's matrices in `x` coordinates.
@@ -267,6 +283,110 @@ pub fn dd_loop_matrix(sys: &System, c: &Certificate) -> Option<DMatrix<f64>> {
     Some(Psi)
 }
 
+/// The sampled loop's matrix `Ψ_s` of `docs/dd-loop.md` on
+/// `ξ = [x, ẋ, x_τ, (x_η), x_k, x_b, (e), ψ]` (`x_η` absent when `η = 0`, `e` without jitter).
+pub fn sampled_loop_matrix(sys: &System, c: &Certificate) -> Option<DMatrix<f64>> {
+    let n = sys.nstates();
+    let q = sys.G.ncols();
+    let P2 = c.P2.as_ref()?;
+    let R = c.R.as_ref()?;
+    let lt = c.loop_terms.as_ref()?;
+    let st = lt.sampled.as_ref()?;
+    let (T, j) = (st.sampling.period, st.sampling.jitter);
+    let lat = st.sampling.latency(lt.h).max(0.0);
+    if st.S0.is_some() != (lat > 0.0) || st.Z.is_some() != (j > 0.0) {
+        return None;
+    }
+    let P3 = P2 * c.delta;
+    let S = &c.P1;
+    let A = &sys.A;
+    let BF = &sys.B * &c.F;
+    let tau = sys.tau;
+    let (S1, R1, S12, W) = (&lt.S, &lt.R, &lt.S12, &st.W);
+    let ie = if st.S0.is_some() { 3 } else { 0 };
+    let ik = if st.S0.is_some() { 4 } else { 3 };
+    let ib = ik + 1;
+    let ij = st.Z.as_ref().map(|_| ib + 1);
+    let nb = ij.map_or(ib + 1, |i| i + 1);
+    let size = nb * n + q;
+    let u = &sys.uncertainty;
+    let mut Psi = DMatrix::zeros(size, size);
+    let mut put = |i: usize, k: usize, M: &DMatrix<f64>| {
+        let (r, cc) = (M.nrows(), M.ncols());
+        let mut blk = Psi.view_mut((i * n, k * n), (r, cc));
+        blk += M;
+        if i != k {
+            let mut blk = Psi.view_mut((k * n, i * n), (cc, r));
+            blk += M.transpose();
+        }
+    };
+    let P2t = P2.transpose();
+    let P3t = P3.transpose();
+    let w = std::f64::consts::PI * std::f64::consts::PI / 4.0;
+    put(0, 0, &(&P2t * A + A.transpose() * P2 + S - R + sys.L.transpose() * &sys.L * c.epsilon));
+    put(0, 1, &(&c.P - &P2t + A.transpose() * &P3));
+    put(0, 2, &(&P2t * &sys.A1 + R));
+    let mut b11 = -(&P3 + &P3t) + R * (tau * tau) + R1 * (T * T) + W * (T * T);
+    put(1, 2, &(&P3t * &sys.A1));
+    put(2, 2, &(-(S + R)));
+    if let Some((S0, R0)) = &st.S0 {
+        put(0, 0, &(S0 - R0));
+        put(0, ie, R0);
+        put(ie, ie, &(-(S0 + R0)));
+        b11 += R0 * (lat * lat);
+    }
+    put(ie, ie, &(S1 - R1 - W * w));
+    put(ie, ik, &(R1 - S12 + W * w));
+    put(ie, ib, S12);
+    put(ik, ik, &(-(R1 * 2.0) + S12 + S12.transpose() - W * w));
+    put(ik, ib, &(R1 - S12));
+    put(ib, ib, &(-(S1 + R1)));
+    let mut inputs = vec![ik];
+    put(0, ik, &(&P2t * &BF));
+    put(1, ik, &(&P3t * &BF));
+    if let (Some(ij), Some(Z)) = (ij, &st.Z) {
+        put(0, ij, &(&P2t * &BF));
+        put(1, ij, &(&P3t * &BF));
+        put(ij, ij, &(-Z));
+        b11 += Z * (j * (T + j));
+        inputs.push(ij);
+    }
+    put(1, 1, &b11);
+    // ψ
+    let PG2 = &P2t * &sys.G;
+    let PG3 = &P3t * &sys.G;
+    Psi.view_mut((0, nb * n), (n, q)).copy_from(&PG2);
+    Psi.view_mut((nb * n, 0), (q, n)).copy_from(&PG2.transpose());
+    Psi.view_mut((n, nb * n), (n, q)).copy_from(&PG3);
+    Psi.view_mut((nb * n, n), (q, n)).copy_from(&PG3.transpose());
+    Psi.view_mut((nb * n, nb * n), (q, q)).copy_from(&(DMatrix::identity(q, q) * -c.epsilon));
+    // Young: the left factor [P2ᵀ; P3ᵀ] on the x and ẋ rows; E_A on x, E_B F on x_k + e
+    let mut left = DMatrix::zeros(2 * n, n);
+    left.view_mut((0, 0), (n, n)).copy_from(&P2t);
+    left.view_mut((n, 0), (n, n)).copy_from(&P3t);
+    if u.has_a() {
+        let LD = &left * &u.DA;
+        let mut top = Psi.view_mut((0, 0), (2 * n, 2 * n));
+        top += &LD * LD.transpose() * c.mu_a;
+        let mut x = Psi.view_mut((0, 0), (n, n));
+        x += u.EA.transpose() * &u.EA / c.mu_a;
+    }
+    if u.has_b() {
+        let LD = &left * &u.DB;
+        let mut top = Psi.view_mut((0, 0), (2 * n, 2 * n));
+        top += &LD * LD.transpose() * c.mu_b;
+        let EF = &u.EB * &c.F;
+        let FF = EF.transpose() * EF / c.mu_b;
+        for &a in &inputs {
+            for &b in &inputs {
+                let mut blk = Psi.view_mut((a * n, b * n), (n, n));
+                blk += &FF;
+            }
+        }
+    }
+    Some(Psi)
+}
+
 /// The relative margin `ρ = −λmax(T M Tᵀ)` of the module doc: `M` on state-sized blocks (as
 /// many as fit) followed by the `ψ` block of side `q`; `NaN` when `P` is not positive definite or
 /// `ε ≤ 0`.
@@ -309,6 +429,7 @@ pub fn verify(sys: &System, c: &Certificate, delay_dependent: bool) -> Verificat
     let M = match (delay_dependent, &c.loop_terms) {
         (false, _) => Some(di_matrix(sys, c)),
         (true, None) => dd_matrix(sys, c),
+        (true, Some(lt)) if lt.sampled.is_some() => sampled_loop_matrix(sys, c),
         (true, Some(_)) => dd_loop_matrix(sys, c),
     };
     let mut failures = Vec::new();
@@ -364,12 +485,37 @@ pub fn verify(sys: &System, c: &Certificate, delay_dependent: bool) -> Verificat
             failures.push(format!("[R_h, S12; S12^T, R_h] not positive semidefinite: smallest eigenvalue {e:.3e}"));
         }
         coupling_min_eig = Some(e);
+        if let Some(st) = &lt.sampled {
+            if let Some((S0, R0)) = &st.S0 {
+                for (name, X) in [("S_0", S0), ("R_0", R0)] {
+                    let e = min_eig(X);
+                    if !(e > scale(X)) {
+                        failures.push(format!("{name} not positive definite: smallest eigenvalue {e:.3e}"));
+                    }
+                }
+            }
+            for (name, X) in [("W", Some(&st.W)), ("Z", st.Z.as_ref())] {
+                if let Some(X) = X {
+                    let e = min_eig(X);
+                    if !(e >= -scale(X)) {
+                        failures.push(format!("{name} not positive semidefinite: smallest eigenvalue {e:.3e}"));
+                    }
+                }
+            }
+            if let Err(e) = st.sampling.check(lt.h) {
+                failures.push(format!("the sampling does not fit the loop-delay bound: {e}"));
+            }
+        }
     }
     let spectral_abscissa = match (delay_dependent, &c.loop_terms) {
-        (true, Some(lt)) => [0.0, 0.5 * lt.h, lt.h]
+        (true, Some(lt)) => {
+            // the delays the certificate covers: [0, h̄], or [η − j, h̄] in the sampled class
+            let lo = lt.sampled.as_ref().map_or(0.0, |st| (st.sampling.latency(lt.h) - st.sampling.jitter).max(0.0));
+            [lo, 0.5 * (lo + lt.h), lt.h]
             .iter()
             .map(|&h| loop_abscissa(sys, &c.F, h))
-            .fold(f64::NEG_INFINITY, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) }),
+            .fold(f64::NEG_INFINITY, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) })
+        }
         _ => closed_loop_abscissa(sys, &c.F),
     };
     if !(spectral_abscissa < 0.0) {

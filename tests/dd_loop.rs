@@ -5,8 +5,8 @@
 mod common;
 
 use nalgebra::DMatrix;
-use riplmi::certificate::{loop_abscissa, verify, Certificate, LoopTerms};
-use riplmi::synthesis::{max_loop_delay, synthesize, Method, Status, SynthesisSettings, DEFAULT_RELATIVE_MARGIN};
+use riplmi::certificate::{loop_abscissa, verify, Certificate, LoopTerms, SampledTerms};
+use riplmi::synthesis::{max_loop_delay, synthesize, Method, Sampling, Status, SynthesisSettings, DEFAULT_RELATIVE_MARGIN};
 use riplmi::system::{System, SystemOptions};
 
 /// `ẋ = a x + u(t − h)`: static feedback `u = −k x(t − h)` stabilises it for a constant delay
@@ -98,7 +98,7 @@ fn scalar_certificate() -> (System, Certificate) {
         epsilon: 1.0,
         mu_a: 0.0,
         mu_b: 0.0,
-        loop_terms: Some(LoopTerms { h: 0.1, S: m(0.1), R: m(0.1), S12: m(0.0) }),
+        loop_terms: Some(LoopTerms { h: 0.1, S: m(0.1), R: m(0.1), S12: m(0.0), sampled: None }),
         margin: DEFAULT_RELATIVE_MARGIN,
     };
     (s, c)
@@ -142,4 +142,115 @@ fn bad_search_bounds_are_refused_naming_the_field() {
     assert!(e.to_string().starts_with("loop_delay_upper: "), "{e}");
     let e = max_loop_delay(&s, &SynthesisSettings::default(), 1.0, 0.0).unwrap_err();
     assert!(e.to_string().starts_with("loop_delay_resolution: "), "{e}");
+}
+
+fn sampled(h: f64, period: f64, jitter: f64) -> SynthesisSettings {
+    SynthesisSettings { loop_delay: Some(h), sampling: Some(Sampling { period, jitter }), ..Default::default() }
+}
+
+/// The hand-written certificate of [`scalar_certificate`] in the sampled class with `η = 0`,
+/// `T = h̄ = 0.1`, no jitter and the sawtooth weight `w`.
+fn scalar_sampled_certificate(w: f64) -> (System, Certificate) {
+    let (s, mut c) = scalar_certificate();
+    let lt = c.loop_terms.as_mut().unwrap();
+    lt.sampled = Some(SampledTerms {
+        sampling: Sampling { period: 0.1, jitter: 0.0 },
+        S0: None,
+        W: DMatrix::from_element(1, 1, w),
+        Z: None,
+    });
+    (s, c)
+}
+
+#[test]
+fn the_sampled_matrix_is_the_fast_varying_one_plus_the_sawtooth_terms() {
+    // with η = 0 and W = 0 the sampled class's matrix is the fast-varying matrix of [0, T]
+    let (s, c0) = scalar_certificate();
+    let fast = riplmi::certificate::dd_loop_matrix(&s, &c0).unwrap();
+    let (_, c) = scalar_sampled_certificate(0.0);
+    let M = riplmi::certificate::sampled_loop_matrix(&s, &c).unwrap();
+    assert_eq!(M.shape(), fast.shape());
+    assert!((&M - &fast).abs().max() < 1e-15, "{M} vs {fast}");
+    // W adds T² W on ẋ and −(π²/4)(x − x_k)ᵀW(x − x_k) (docs/dd-loop.md, "The sampled class")
+    let w = 0.05;
+    let (_, cw) = scalar_sampled_certificate(w);
+    let Mw = riplmi::certificate::sampled_loop_matrix(&s, &cw).unwrap();
+    let k = std::f64::consts::PI.powi(2) / 4.0;
+    let D = &Mw - &fast;
+    for (i, j, want) in [(0, 0, -k * w), (0, 3, k * w), (3, 0, k * w), (3, 3, -k * w), (1, 1, 0.01 * w)] {
+        assert!((D[(i, j)] - want).abs() < 1e-15, "({i}, {j}): {} vs {want}", D[(i, j)]);
+    }
+    assert!(D.iter().filter(|v| v.abs() > 1e-15).count() == 5, "{D}");
+    // the sawtooth term only helps: the certificate with W verifies with a larger margin
+    let (v0, vw) = (verify(&s, &c, true), verify(&s, &cw, true));
+    assert!(v0.verified && vw.verified, "{:?} {:?}", v0.failures, vw.failures);
+    assert!(vw.achieved_margin > v0.achieved_margin, "{} vs {}", vw.achieved_margin, v0.achieved_margin);
+}
+
+#[test]
+fn the_verification_catches_broken_sampled_terms() {
+    let (s, c) = scalar_sampled_certificate(0.05);
+    assert!(verify(&s, &c, true).verified);
+    // W must be semidefinite (V_W ≥ 0 needs it)
+    let mut bad = c.clone();
+    bad.loop_terms.as_mut().unwrap().sampled.as_mut().unwrap().W = DMatrix::from_element(1, 1, -0.05);
+    let v = verify(&s, &bad, true);
+    assert!(!v.verified && v.failures.iter().any(|f| f.starts_with("W not positive semidefinite")), "{:?}", v.failures);
+    // a jitter the certificate has no term for, or a latency it has no segment for
+    for (period, jitter) in [(0.1, 0.01), (0.05, 0.0)] {
+        let mut bad = c.clone();
+        bad.loop_terms.as_mut().unwrap().sampled.as_mut().unwrap().sampling = Sampling { period, jitter };
+        let v = verify(&s, &bad, true);
+        assert!(!v.verified && v.failures.iter().any(|f| f.contains("lacks")), "{period} {jitter}: {:?}", v.failures);
+    }
+    // a sampling that does not fit the bound: the latency would be negative
+    let mut bad = c;
+    bad.loop_terms.as_mut().unwrap().sampled.as_mut().unwrap().sampling = Sampling { period: 0.2, jitter: 0.0 };
+    let v = verify(&s, &bad, true);
+    assert!(!v.verified && v.failures.iter().any(|f| f.contains("does not fit")), "{:?}", v.failures);
+}
+
+#[test]
+fn a_sampled_design_is_verified_and_certifies_more_than_the_fast_varying_class() {
+    let s = unstable_scalar(1.0);
+    for (T, j) in [(0.1, 0.0), (0.1, 0.01)] {
+        let r = synthesize(&s, Method::DdLoop, &sampled(0.5, T, j)).unwrap();
+        assert_eq!(r.status, Status::Feasible, "{}", r.reason);
+        assert_eq!(r.sampling, Some(Sampling { period: T, jitter: j }));
+        assert!(r.reason.contains("sampled loop-delay descriptor LMI"), "{}", r.reason);
+        let v = r.verification.unwrap();
+        assert!(v.verified && v.achieved_margin >= v.margin);
+    }
+    // the sawtooth is what the fast-varying class cannot use: a longer loop is certified
+    let st = SynthesisSettings { sampling: Some(Sampling { period: 0.1, jitter: 0.0 }), ..Default::default() };
+    let (_, fast) = max_loop_delay(&s, &SynthesisSettings::default(), 2.0, 1e-3).unwrap();
+    let (r, samp) = max_loop_delay(&s, &st, 2.0, 1e-3).unwrap();
+    let (f, h) = (fast.certified.unwrap(), samp.certified.unwrap());
+    assert!(h > f + 0.01 && h < 1.0 + 0.1, "sampled {h} vs fast-varying {f}");
+    assert_eq!(samp.probes[0].0, 0.1, "the search starts at T + 2j");
+    assert_eq!(r.loop_delay, Some(h));
+}
+
+#[test]
+fn bad_sampling_is_refused_naming_the_field() {
+    let s = unstable_scalar(1.0);
+    let cases: Vec<(Method, SynthesisSettings, &str)> = vec![
+        (Method::DdLoop, sampled(0.5, 0.0, 0.0), "period: "),
+        (Method::DdLoop, sampled(0.5, f64::NAN, 0.0), "period: "),
+        (Method::DdLoop, sampled(0.5, 0.1, -1e-3), "jitter: "),
+        (Method::DdLoop, sampled(0.5, 0.1, f64::INFINITY), "jitter: "),
+        (Method::DdLoop, sampled(0.05, 0.1, 0.0), "loop_delay: the sampled class needs"),
+        (Method::DdLoop, sampled(0.11, 0.1, 0.01), "loop_delay: the sampled class needs"),
+        (Method::Dd, SynthesisSettings { sampling: Some(Sampling { period: 0.1, jitter: 0.0 }), ..Default::default() }, "period: only dd-loop"),
+    ];
+    for (m, st, want) in cases {
+        let e = synthesize(&s, m, &st).unwrap_err();
+        assert!(e.to_string().starts_with(want), "{e} (wanted {want})");
+    }
+    let st = SynthesisSettings { sampling: Some(Sampling { period: 0.5, jitter: 0.0 }), ..Default::default() };
+    let e = max_loop_delay(&s, &st, 0.2, 1e-3).unwrap_err();
+    assert!(e.to_string().starts_with("loop_delay_upper: "), "{e}");
+    let st = SynthesisSettings { sampling: Some(Sampling { period: -0.5, jitter: 0.0 }), ..Default::default() };
+    let e = max_loop_delay(&s, &st, 0.2, 1e-3).unwrap_err();
+    assert!(e.to_string().starts_with("period: "), "{e}");
 }

@@ -55,7 +55,7 @@ def test_synth_cli_dd_loop(riplmi_cli, synth_json):
     assert d["verification"]["achieved_margin"] >= d["verification"]["margin"]
     p = riplmi_cli("synth", "--system", "rip-mujoco", "--method", "dd-loop", "--loop-delay", "0.01")
     assert p.returncode == 0
-    assert "certified for every 0 <= h(t) <= 0.01 s" in p.stdout and "relative margin" in p.stdout
+    assert "class    fast-varying, every 0 <= h(t) <= 0.01 s" in p.stdout and "relative margin" in p.stdout
     for args, needle in [(["--method", "dd-loop"], "--loop-delay: required"),
                          (["--method", "dd-loop", "--loop-delay", "-1"], "--loop-delay"),
                          (["--method", "dd-loop", "--loop-delay", "soon"], "--loop-delay"),

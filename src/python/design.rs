@@ -370,8 +370,17 @@ fn settings_from(
     dd_deltas: Option<&Bound<'_, PyAny>>,
     max_iter: Option<&Bound<'_, PyAny>>,
     tol: Option<&Bound<'_, PyAny>>,
+    period: Option<&Bound<'_, PyAny>>,
+    jitter: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<SynthesisSettings> {
     let d = SynthesisSettings::default();
+    let period = arg_opt_f64(period, "period")?;
+    let jitter = arg_opt_f64(jitter, "jitter")?;
+    let sampling = match (period, jitter) {
+        (Some(period), j) => Some(synthesis::Sampling { period, jitter: j.unwrap_or(0.0) }),
+        (None, Some(_)) => return Err(Error::invalid("jitter", "is a property of the sampled class: give the period too").into()),
+        (None, None) => None,
+    };
     let tol = or(tol, d.solver.tol, |v| arg_f64(v, "tol"))?;
     if !(tol.is_finite() && tol > 0.0) {
         return Err(Error::invalid("tol", "must be finite and > 0").into());
@@ -380,6 +389,7 @@ fn settings_from(
         margin: or(margin, d.margin, |v| arg_f64(v, "margin"))?,
         relative_margin: or(relative_margin, d.relative_margin, |v| arg_f64(v, "relative_margin"))?,
         loop_delay: arg_opt_f64(loop_delay, "loop_delay")?,
+        sampling,
         moderate_gain: or(moderate_gain, true, |v| arg_bool(v, "moderate_gain"))?,
         gamma_grid: or(gamma_grid, d.gamma_grid, |v| arg_vector(v, "gamma_grid"))?,
         dd_deltas: or(dd_deltas, d.dd_deltas, |v| arg_vector(v, "dd_deltas"))?,
@@ -389,8 +399,8 @@ fn settings_from(
 
 /// Synthesise `u = F x − B⁺ f(0)` for `system` by `method` (`paper`, `di`, `dd`, `dd-loop`).
 #[pyfunction]
-#[pyo3(signature = (system, method=None, *, margin=None, relative_margin=None, loop_delay=None, moderate_gain=None, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None),
-       text_signature = "(system, method=\"di\", *, margin=None, relative_margin=None, loop_delay=None, moderate_gain=True, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None)")]
+#[pyo3(signature = (system, method=None, *, margin=None, relative_margin=None, loop_delay=None, moderate_gain=None, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None),
+       text_signature = "(system, method=\"di\", *, margin=None, relative_margin=None, loop_delay=None, moderate_gain=True, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None)")]
 #[allow(clippy::too_many_arguments)]
 pub fn synthesize(
     py: Python<'_>,
@@ -404,10 +414,12 @@ pub fn synthesize(
     dd_deltas: Option<&Bound<'_, PyAny>>,
     max_iter: Option<&Bound<'_, PyAny>>,
     tol: Option<&Bound<'_, PyAny>>,
+    period: Option<&Bound<'_, PyAny>>,
+    jitter: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PySynthesis> {
     let sys = arg_system(system, "system")?.clone();
     let method = Method::parse(&or(method, "di".to_string(), |v| arg_str(v, "method"))?)?;
-    let settings = settings_from(margin, relative_margin, loop_delay, moderate_gain, gamma_grid, dd_deltas, max_iter, tol)?;
+    let settings = settings_from(margin, relative_margin, loop_delay, moderate_gain, gamma_grid, dd_deltas, max_iter, tol, period, jitter)?;
     synthesis::check_size(&sys, method, &settings)?;
     let r = interruptible(py, move || synthesis::synthesize(&sys, method, &settings))?;
     Ok(PySynthesis { inner: r })
@@ -416,8 +428,8 @@ pub fn synthesize(
 /// The largest loop-delay bound with a verified `dd-loop` certificate: `(synthesis at it, search
 /// JSON)`.
 #[pyfunction]
-#[pyo3(signature = (system, *, upper=None, resolution=None, margin=None, relative_margin=None, moderate_gain=None, dd_deltas=None, max_iter=None, tol=None),
-       text_signature = "(system, *, upper=0.2, resolution=1e-4, margin=None, relative_margin=None, moderate_gain=True, dd_deltas=None, max_iter=None, tol=None)")]
+#[pyo3(signature = (system, *, upper=None, resolution=None, margin=None, relative_margin=None, moderate_gain=None, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None),
+       text_signature = "(system, *, upper=0.2, resolution=1e-4, margin=None, relative_margin=None, moderate_gain=True, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None)")]
 #[allow(clippy::too_many_arguments)]
 pub fn max_loop_delay(
     py: Python<'_>,
@@ -430,11 +442,13 @@ pub fn max_loop_delay(
     dd_deltas: Option<&Bound<'_, PyAny>>,
     max_iter: Option<&Bound<'_, PyAny>>,
     tol: Option<&Bound<'_, PyAny>>,
+    period: Option<&Bound<'_, PyAny>>,
+    jitter: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<(PySynthesis, String)> {
     let sys = arg_system(system, "system")?.clone();
     let upper = or(upper, 0.2, |v| arg_f64(v, "upper"))?;
     let resolution = or(resolution, 1e-4, |v| arg_f64(v, "resolution"))?;
-    let settings = settings_from(margin, relative_margin, None, moderate_gain, None, dd_deltas, max_iter, tol)?;
+    let settings = settings_from(margin, relative_margin, None, moderate_gain, None, dd_deltas, max_iter, tol, period, jitter)?;
     let (r, search) = py.detach(move || synthesis::max_loop_delay(&sys, &settings, upper, resolution))?;
     Ok((PySynthesis { inner: r }, serde_json::to_string(&search).unwrap_or_default()))
 }

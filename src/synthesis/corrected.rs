@@ -4,9 +4,9 @@
 
 use nalgebra::DMatrix;
 
-use super::lmis::{dd_lmi, dd_loop_lmi, di_lmi, Vars};
+use super::lmis::{dd_lmi, dd_loop_lmi, di_lmi, sampled_loop_lmi, Vars};
 use super::{describe, Method, Status, Synthesis, SynthesisSettings, DESIGN_FACTOR};
-use crate::certificate::{verify, Certificate, LoopTerms, Verification};
+use crate::certificate::{verify, Certificate, LoopTerms, SampledTerms, Verification};
 use crate::error::Result;
 use crate::linalg::{norm2, spd_inverse};
 use crate::lmi::{Expr, Model, SolveStatus, Solution, Var};
@@ -29,7 +29,10 @@ pub(super) fn build_model(sys: &System, method: Method, delta: f64, settings: &S
     let rel = settings.relative_margin * DESIGN_FACTOR;
     let (vars, lmi) = match method {
         Method::Dd => dd_lmi(sys, &mut md, delta, rel),
-        Method::DdLoop => dd_loop_lmi(sys, &mut md, delta, settings.loop_delay.unwrap_or(0.0), rel),
+        Method::DdLoop => match settings.sampling {
+            Some(sp) => sampled_loop_lmi(sys, &mut md, delta, settings.loop_delay.unwrap_or(0.0), sp, rel),
+            None => dd_loop_lmi(sys, &mut md, delta, settings.loop_delay.unwrap_or(0.0), rel),
+        },
         _ => di_lmi(sys, &mut md, rel, settings.margin),
     };
     md.neg_def(lmi, settings.margin);
@@ -45,6 +48,17 @@ pub(super) fn build_model(sys: &System, method: Method, delta: f64, settings: &S
         // the reciprocally convex coupling [R̄_h, S̄12; S̄12ᵀ, R̄_h] ⪰ 0
         let (rh, s12) = (Rh.expr(), S12.expr());
         md.psd(Expr::sym_blocks(&[vec![Some(rh.clone()), Some(s12)], vec![None, Some(rh)]]));
+    }
+    if let Some(sv) = &vars.sampled {
+        if let Some((S0, R0)) = &sv.S0 {
+            md.pos_def(S0.expr(), settings.margin);
+            md.pos_def(R0.expr(), settings.margin);
+        }
+        // the sawtooth's and the jitter's weights need only be semidefinite (V ≥ 0)
+        md.psd(sv.W.expr());
+        if let Some(Z) = &sv.Z {
+            md.psd(Z.expr());
+        }
     }
     let kappa = gain_stage.then(|| {
         let kappa = md.scalar("kappa");
@@ -91,6 +105,15 @@ pub(super) fn candidate(method: Method, delta: f64, vars: &Vars, sol: &Solution,
                     S: sym_part(&back(sol.value(Sh))),
                     R: sym_part(&back(sol.value(Rh))),
                     S12: back(sol.value(S12)),
+                    sampled: match (&vars.sampled, settings.sampling) {
+                        (Some(sv), Some(sp)) => Some(SampledTerms {
+                            sampling: sp,
+                            S0: sv.S0.as_ref().map(|(S0, R0)| (sym_part(&back(sol.value(S0))), sym_part(&back(sol.value(R0))))),
+                            W: sym_part(&back(sol.value(&sv.W))),
+                            Z: sv.Z.as_ref().map(|Z| sym_part(&back(sol.value(Z))) / (sp.jitter * (sp.period + sp.jitter))),
+                        }),
+                        _ => None,
+                    },
                 }),
                 None => None,
             };
@@ -228,7 +251,16 @@ pub(super) fn corrected(sys: &System, method: Method, settings: &SynthesisSettin
     }
     let label = match method {
         Method::Dd => "delay-dependent descriptor LMI".to_string(),
-        Method::DdLoop => format!("loop-delay descriptor LMI (h <= {} s)", settings.loop_delay.unwrap_or(0.0)),
+        Method::DdLoop => match settings.sampling {
+            Some(sp) => format!(
+                "sampled loop-delay descriptor LMI (samples at most {} s apart, jitter {} s, latency {} s, h <= {} s)",
+                sp.period,
+                sp.jitter,
+                sp.latency(settings.loop_delay.unwrap_or(0.0)),
+                settings.loop_delay.unwrap_or(0.0)
+            ),
+            None => format!("loop-delay descriptor LMI (h <= {} s)", settings.loop_delay.unwrap_or(0.0)),
+        },
         _ => "corrected delay-independent LMI".to_string(),
     };
     match chosen {

@@ -184,6 +184,10 @@ pub struct SynthesisSettings {
     /// The bound `h̄` on the loop delay of `dd-loop`, seconds (required by `dd-loop`, refused
     /// by the others).
     pub loop_delay: Option<f64>,
+    /// The sampled class of `dd-loop` (`docs/dd-loop.md`, "The sampled class"): the loop's
+    /// samples at most `period` apart, each taken up to `jitter` late and applied a constant
+    /// time after its nominal instant; `None` is the fast-varying class (every `h(t) ∈ [0, h̄]`).
+    pub sampling: Option<Sampling>,
     /// Run the moderate-gain second stage.
     pub moderate_gain: bool,
     /// Grid for each of `γ_A, γ_B, γ_C` of `paper`.
@@ -200,11 +204,52 @@ impl Default for SynthesisSettings {
             margin: 1e-3,
             relative_margin: DEFAULT_RELATIVE_MARGIN,
             loop_delay: None,
+            sampling: None,
             moderate_gain: true,
             gamma_grid: vec![0.1, 1.0, 10.0],
             dd_deltas: vec![0.03, 0.1, 0.3, 1.0, 3.0],
             solver: SolverSettings::default(),
         }
+    }
+}
+
+/// The sampled class of a `dd-loop` design: the sample-and-hold of `u = F x(sₖ)` with
+/// `sₖ − tₖ ∈ [0, jitter]`, `tₖ₊₁ − tₖ ≤ period`, applied on `[tₖ + η, tₖ₊₁ + η)`,
+/// `η = h̄ − period − jitter` (the latency and the constant delays of the loop).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Sampling {
+    /// The longest sampling interval `T`, seconds.
+    pub period: f64,
+    /// The largest sampling jitter `j`, seconds.
+    pub jitter: f64,
+}
+
+impl Sampling {
+    /// `η = h̄ − T − j`, the constant part of the loop delay.
+    pub fn latency(&self, loop_delay: f64) -> f64 {
+        loop_delay - self.period - self.jitter
+    }
+
+    /// The settings' own checks for a loop-delay bound `h̄`: `T > 0`, `j ≥ 0`, and `η ≥ j` (a
+    /// sample is applied after it is taken).
+    pub fn check(&self, loop_delay: f64) -> Result<()> {
+        if !(self.period.is_finite() && self.period > 0.0) {
+            return Err(Error::invalid("period", &format!("must be finite and > 0 (s), got {}", self.period)));
+        }
+        if !(self.jitter.is_finite() && self.jitter >= 0.0) {
+            return Err(Error::invalid("jitter", &format!("must be finite and >= 0 (s), got {}", self.jitter)));
+        }
+        let eta = self.latency(loop_delay);
+        if !(eta >= self.jitter - 1e-15 * loop_delay.abs().max(1.0)) {
+            return Err(Error::invalid(
+                "loop_delay",
+                &format!(
+                    "the sampled class needs loop_delay >= period + 2 jitter = {} s (a sample is applied no earlier than it is taken), got {loop_delay}",
+                    self.period + 2.0 * self.jitter
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -236,6 +281,8 @@ pub struct Synthesis {
     pub R: Option<DMatrix<f64>>,
     /// The loop-delay bound `h̄` a `dd-loop` certificate covers (every `h(t) ∈ [0, h̄]`).
     pub loop_delay: Option<f64>,
+    /// The sampled class the `dd-loop` certificate is for (`None`: fast-varying).
+    pub sampling: Option<Sampling>,
     /// The constant term `B⁺ f(0)` of the controller.
     #[serde(skip)]
     pub feedforward: nalgebra::DVector<f64>,
@@ -319,6 +366,11 @@ pub fn synthesize(sys: &System, method: Method, settings: &SynthesisSettings) ->
         (_, Some(_)) => return Err(Error::invalid("loop_delay", &format!("only dd-loop designs for a loop delay, not {}", method.name()))),
         (_, None) => {}
     }
+    match (method, settings.sampling, settings.loop_delay) {
+        (Method::DdLoop, Some(sp), Some(h)) => sp.check(h)?,
+        (Method::DdLoop, _, _) | (_, None, _) => {}
+        (_, Some(_), _) => return Err(Error::invalid("period", &format!("only dd-loop designs for a sampled loop, not {}", method.name()))),
+    }
     let start = Instant::now();
     let mut out = Synthesis {
         system: sys.name.clone(),
@@ -331,6 +383,7 @@ pub fn synthesize(sys: &System, method: Method, settings: &SynthesisSettings) ->
         H: None,
         R: None,
         loop_delay: settings.loop_delay,
+        sampling: settings.sampling,
         feedforward: sys.b_inverse() * &sys.f0,
         multipliers: BTreeMap::new(),
         verification: None,

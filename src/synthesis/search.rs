@@ -14,6 +14,9 @@ use crate::system::System;
 fn synthesize_check(sys: &System, settings: &SynthesisSettings) -> Result<()> {
     sys.validate()?;
     let s = SynthesisSettings { loop_delay: Some(0.0), ..settings.clone() };
+    if let Some(sp) = s.sampling {
+        sp.check(sp.period + 2.0 * sp.jitter)?;
+    }
     if !(s.margin.is_finite() && s.margin > 0.0) {
         return Err(Error::invalid("margin", "must be finite and > 0"));
     }
@@ -84,16 +87,22 @@ pub fn max_loop_delay(sys: &System, settings: &SynthesisSettings, upper: f64, re
     };
     let mut lo: Option<f64> = None;
     let mut hi: Option<f64> = None;
-    if probe(0.0, &mut probes)? {
-        lo = Some(0.0);
-        let mut h = 1e-3f64.min(upper);
+    // the smallest bound the class takes: 0, or `T + 2j` in the sampled class (`η = j`)
+    let floor = settings.sampling.map_or(0.0, |sp| sp.period + 2.0 * sp.jitter);
+    if floor > upper {
+        return Err(Error::invalid("loop_delay_upper", &format!("must be at least period + 2 jitter = {floor} s in the sampled class, got {upper}")));
+    }
+    if probe(floor, &mut probes)? {
+        lo = Some(floor);
+        let mut d = 1e-3f64;
         loop {
+            let h = (floor + d).min(upper);
             if probe(h, &mut probes)? {
                 lo = Some(h);
                 if h >= upper {
                     break;
                 }
-                h = (2.0 * h).min(upper);
+                d *= 2.0;
             } else {
                 hi = Some(h);
                 break;
@@ -112,9 +121,9 @@ pub fn max_loop_delay(sys: &System, settings: &SynthesisSettings, upper: f64, re
             hi = Some(u);
         }
     } else {
-        hi = Some(0.0);
+        hi = Some(floor);
     }
-    let h = lo.unwrap_or(0.0);
+    let h = lo.unwrap_or(floor);
     let mut out = synthesize(sys, Method::DdLoop, &SynthesisSettings { loop_delay: Some(h), ..settings.clone() })?;
     out.iterations += iterations;
     out.solves.insert(

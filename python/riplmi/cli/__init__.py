@@ -71,6 +71,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="dd-loop: the bound on the loop delay (s) to design for, or 'max' for the largest certified")
     s.add_argument("--loop-delay-upper", type=finite("--loop-delay-upper", positive=True), default=0.2, metavar="S",
                    help="with --loop-delay max: the largest bound tried (default 0.2 s)")
+    s.add_argument("--period", type=finite("--period", positive=True), metavar="T",
+                   help="dd-loop: design in the sampled class, samples at most T s apart (the latency is "
+                        "the loop delay less T and the jitter; default: the fast-varying class)")
+    s.add_argument("--jitter", type=finite("--jitter", nonneg=True), metavar="J",
+                   help="with --period: each sample up to J s late (default 0)")
     s.add_argument("--relative-margin", type=finite("--relative-margin", nonneg=True), metavar="D",
                    help="the stated relative margin of the certificate (default 1e-2)")
     system_args(s)

@@ -14,6 +14,17 @@ from riplmi.cli._common import UsageError, fmt_box, finite, fmt_matrix, system_o
 
 def synth(args: argparse.Namespace, out=sys.stdout) -> int:
     """``riplmi synth``: synthesise, verify, print; returns the exit code."""
+    # the options' own rules first: a usage error needs no system
+    loop_delay = getattr(args, "loop_delay", None)
+    if args.method == "dd-loop" and loop_delay is None:
+        raise UsageError("--loop-delay: required with --method dd-loop (seconds, or 'max' for the largest certified)")
+    if args.method != "dd-loop" and loop_delay is not None:
+        raise UsageError(f"--loop-delay: only --method dd-loop designs for a loop delay, not {args.method}")
+    period, jitter = getattr(args, "period", None), getattr(args, "jitter", None)
+    if period is not None and args.method != "dd-loop":
+        raise UsageError(f"--period: only --method dd-loop designs for a sampled loop, not {args.method}")
+    if jitter is not None and period is None:
+        raise UsageError("--jitter: a property of the sampled class; give --period too")
     sys_ = system_of(args)
     check = systems.lipschitz_check(sys_)
     warnings = []
@@ -23,18 +34,13 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
             f"sup |psi(x)|/|Lx| = {check['sector_ratio']:.4g} > 1 at x = {fmt_vec(check['sector_worst_x'])} "
             f"(incremental ratio {check['incremental_ratio']:.4g}, {check['samples']} samples)"
         )
-    loop_delay = getattr(args, "loop_delay", None)
-    if args.method == "dd-loop" and loop_delay is None:
-        raise UsageError("--loop-delay: required with --method dd-loop (seconds, or 'max' for the largest certified)")
-    if args.method != "dd-loop" and loop_delay is not None:
-        raise UsageError(f"--loop-delay: only --method dd-loop designs for a loop delay, not {args.method}")
     rel = getattr(args, "relative_margin", None)
     if loop_delay == "max":
         from riplmi.design.synthesis import max_loop_delay
 
-        result = max_loop_delay(sys_, upper=args.loop_delay_upper, relative_margin=rel)
+        result = max_loop_delay(sys_, upper=args.loop_delay_upper, relative_margin=rel, period=period, jitter=jitter)
     else:
-        result = synthesize(sys_, args.method, loop_delay=loop_delay, relative_margin=rel)
+        result = synthesize(sys_, args.method, loop_delay=loop_delay, relative_margin=rel, period=period, jitter=jitter)
     if args.json:
         d = result.to_dict()
         d["system_notes"] = sys_.notes
@@ -59,7 +65,7 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
             lines.append(f"search   certified loop-delay margin {cert} ({refused}; resolution {ls['resolution']:g} s, "
                          f"{len(ls['probes'])} probes)")
         if result.loop_delay is not None:
-            lines.append(f"loop     u(t) = F x(t - h(t)) certified for every 0 <= h(t) <= {result.loop_delay:.6g} s")
+            lines.append(f"class    {result.delay_class}")
         if result.F is not None:
             lines += ["F =", fmt_matrix(result.F), f"B+ f(0) = {fmt_vec(result.feedforward.tolist())}"]
         if v:

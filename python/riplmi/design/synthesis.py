@@ -50,7 +50,11 @@ class Synthesis:
         stated relative margin), ``achieved_margin`` (the one found in ``x`` coordinates),
         ``verified``, ``failures``.
     loop_delay : float or None
-        The loop-delay bound ``h̄`` a ``dd-loop`` certificate covers (every ``h(t) ∈ [0, h̄]``).
+        The loop-delay bound ``h̄`` a ``dd-loop`` certificate covers (every ``h(t) ∈ [0, h̄]``,
+        or in the sampled class the oldest sample with the jitter read as a delay).
+    sampling : dict or None
+        The sampled class of a ``dd-loop`` certificate (``period``, ``jitter``; ``docs/dd-loop.md``,
+        "The sampled class"); None for the fast-varying class.
     claim : {"asymptotic", "ultimately_bounded", "none"}
     """
 
@@ -73,11 +77,24 @@ class Synthesis:
     solves: list[str] = field(default_factory=list)
     loop_delay: float | None = None
     loop_search: dict[str, Any] | None = None
+    sampling: dict[str, float] | None = None
 
     @property
     def feasible(self) -> bool:
         """True when a verified certificate was found."""
         return self.status == "feasible"
+
+    @property
+    def delay_class(self) -> str | None:
+        """The delay class of a ``dd-loop`` certificate in words (None for the other methods)."""
+        if self.loop_delay is None:
+            return None
+        if self.sampling is None:
+            return f"fast-varying, every 0 <= h(t) <= {self.loop_delay:.6g} s"
+        T, j = self.sampling["period"], self.sampling["jitter"]
+        eta = self.loop_delay - T - j
+        return (f"sampled: samples at most {T:.6g} s apart, jitter {j:.6g} s, applied {eta:.6g} s after "
+                f"their nominal instant (h <= {self.loop_delay:.6g} s)")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (lists for matrices), as printed by ``riplmi synth --json``."""
@@ -109,6 +126,7 @@ def _from_native(r: Any, loop_search: dict[str, Any] | None = None) -> Synthesis
         solves=d["solves"],
         loop_delay=d.get("loop_delay"),
         loop_search=loop_search,
+        sampling=d.get("sampling"),
     )
 
 
@@ -124,6 +142,8 @@ def synthesize(
     dd_deltas: list[float] | None = None,
     max_iter: int | None = None,
     tol: float | None = None,
+    period: float | None = None,
+    jitter: float | None = None,
 ) -> Synthesis:
     """Synthesise and verify a controller for ``system``.
 
@@ -151,6 +171,10 @@ def synthesize(
         Values of ``δ`` (``P3 = δ P2``) scanned by ``dd`` and ``dd-loop``.
     max_iter, tol : optional
         Solver iteration limit and tolerance.
+    period, jitter : float, optional
+        ``dd-loop`` only: design in the sampled class (``docs/dd-loop.md``, "The sampled
+        class"): samples at most ``period`` s apart, each up to ``jitter`` s late, applied
+        ``loop_delay − period − jitter`` s after its nominal instant (which must be ``≥ jitter``).
     """
     from riplmi._util import checks
 
@@ -171,7 +195,7 @@ def synthesize(
     r = _native.synthesize(
         system, method, margin=margin, relative_margin=relative_margin, loop_delay=loop_delay,
         moderate_gain=moderate_gain, gamma_grid=grids.get("gamma_grid"), dd_deltas=grids.get("dd_deltas"),
-        max_iter=max_iter, tol=tol,
+        max_iter=max_iter, tol=tol, period=period, jitter=jitter,
     )
     return _from_native(r)
 
@@ -184,10 +208,14 @@ def max_loop_delay(
     relative_margin: float | None = None,
     moderate_gain: bool = True,
     dd_deltas: list[float] | None = None,
+    period: float | None = None,
+    jitter: float | None = None,
 ) -> Synthesis:
     """The ``dd-loop`` design at the largest loop-delay bound ``h̄ ≤ upper`` with a verified
     certificate (the certified loop-delay margin), found to ``resolution`` (s) by doubling from
-    1 ms and bisecting; ``.loop_search`` holds ``certified``, ``refused`` and every probe."""
+    1 ms and bisecting; ``.loop_search`` holds ``certified``, ``refused`` and every probe. With
+    ``period`` (and ``jitter``) in the sampled class, the period fixed: the search starts at
+    ``period + 2 jitter`` and grows the latency."""
     r, search = _native.max_loop_delay(system, upper=upper, resolution=resolution, relative_margin=relative_margin,
-                                       moderate_gain=moderate_gain, dd_deltas=dd_deltas)
+                                       moderate_gain=moderate_gain, dd_deltas=dd_deltas, period=period, jitter=jitter)
     return _from_native(r, json.loads(search))
