@@ -360,6 +360,12 @@ pub fn loop_ultimate_bound(
     // (the radii are checked by certify, before its first solve)
     let solver = SolverSettings::default();
     interruptible(py, move || {
+        // a decay rate only adds to the loop's LMI (2αP on x, the weights e^{−2αh} ≤ 1 on the
+        // negative Jensen terms), so a loop with no certificate at α = 0 has none at any α: one
+        // solve decides it instead of one per rate and goal
+        if certify(&lp, 0.0, rel, Goal::Feasible, solver)?.is_none() {
+            return Ok(json!({"bound": null, "alphas": alphas, "region_fit": null, "stable_certificate": false}).to_string());
+        }
         // the ellipsoid deepest inside the region: max_i bound_i / r_i, ≤ 1 when inside
         let mut fit: Option<(f64, analysis::LoopCertificate)> = None;
         if let Some(r) = &region {

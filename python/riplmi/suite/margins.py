@@ -290,6 +290,8 @@ def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     region = sys_.region
     r = certificates.loop_ultimate_bound(sys_, F, h, dist, jitter=(RIP_POSITIONS, float(sc.jitter)), index=0, region=region)
     if r["bound"] is None:
+        if r.get("stable_certificate") is False:
+            return {**out, "bound": None, "note": f"no certificate of the loop at h = {h:.4g} s, so none with a decay rate"}
         return {**out, "bound": None, "note": f"no certificate with a decay rate at h = {h:.4g} s"}
     fit = r.get("region_fit")
     if fit is not None and fit["inside"]:
