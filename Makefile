@@ -11,8 +11,13 @@ run: setup
 	.venv/bin/riplmi run --save out/balance.rrd
 
 # the whole test suite: cargo tests, the maturin build (in setup), pytest (the docs' strict build
-# included, tests/test_docs.py)
-test: setup
+# included, tests/test_docs.py). The cargo tests' build starts beside the set-up: it compiles the
+# solver's crates while pip installs the Python dependencies, and the extension's build (which
+# waits for cargo's lock) reuses them
+test:
+	@mkdir -p target; cargo test --release --no-run --quiet > target/test-build.log 2>&1 & b=$$!; \
+	  scripts/setup.sh || { wait $$b; exit 1; }; \
+	  wait $$b || { cat target/test-build.log; echo "make test: the cargo tests did not build" >&2; exit 1; }
 	cargo test --release
 	.venv/bin/python -m pytest -q
 
