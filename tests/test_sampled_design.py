@@ -94,3 +94,40 @@ def test_synth_cli_sampled_class(riplmi_cli, synth_json):
                         (["--method", "dd-loop", "--loop-delay", "0.01", "--period", "-1"], "--period")]:
         p = riplmi_cli("synth", "--system", "rip-linearized", *bad)
         assert p.returncode == 2 and needle in p.stderr and len(p.stderr.strip().splitlines()) == 1, (bad, p.stderr)
+
+
+def test_the_library_lifted_loop_agrees_with_scipys():
+    # riplmi.design.lifted (the native exponential) against the SciPy one above, on random loops
+    from riplmi.design import lifted
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        n, m = int(rng.integers(1, 4)), int(rng.integers(1, 3))
+        A, B, F = rng.normal(size=(n, n)), rng.normal(size=(n, m)), rng.normal(size=(m, n))
+        T = float(rng.uniform(0.01, 0.5))
+        eta = float(rng.uniform(0.0, 3.0)) * T
+        a, b = lifted.radius(A, B, F, T, eta), lifted_radius(A, B, F, T, eta)
+        assert abs(a - b) <= 1e-9 * max(1.0, b), (a, b)
+
+
+def test_the_latency_limit_is_where_the_lifted_loop_stops_being_stable():
+    from riplmi.design import lifted
+
+    A, B, F = np.array([[1.0]]), np.array([[1.0]]), np.array([[-1.2]])
+    lim = lifted.latency_limit(A, B, F, 0.1, upper=2.0, resolution=1e-6)
+    assert 0.3 < lim < 1.0
+    assert lifted_radius(A, B, F, 0.1, lim - 2e-6) < 1.0 <= lifted_radius(A, B, F, 0.1, lim)
+    # a gain that does not stabilise at all, and one stable on the whole scan
+    assert lifted.latency_limit(A, B, np.array([[0.5]]), 0.1, upper=1.0) == 0.0
+    assert lifted.latency_limit(-A, B, np.array([[0.0]]), 0.1, upper=1.0) is None
+
+
+def test_lifted_bad_input_names_the_field():
+    from riplmi.design import lifted
+
+    A, B, F = np.eye(2), np.ones((2, 1)), np.ones((1, 2))
+    for args, field in [((A, B, F, 0.0, 0.1), "period"), ((A, B, F, 0.1, -1.0), "latency"),
+                        ((A, B, np.ones((2, 2)), 0.1, 0.1), "F"), ((A, np.ones((3, 1)), F, 0.1, 0.1), "B"),
+                        ((np.ones((2, 3)), B, F, 0.1, 0.1), "A"), ((A, B, F, 0.001, 1.0), "latency")]:
+        with pytest.raises(ValueError, match=rf"^{field}: "):
+            lifted.radius(*args)

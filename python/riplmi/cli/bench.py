@@ -14,8 +14,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from riplmi.design import systems
-from riplmi.design.synthesis import synthesize
+from riplmi.design import lifted, systems
+from riplmi.design.synthesis import max_loop_delay, synthesize
 
 __all__ = ["di_cvxpy", "synth", "run"]
 
@@ -562,6 +562,45 @@ def sweep(*, samples: int = 512, out: TextIO = sys.stdout, duration: float = 0.5
     return 0 if same else 1
 
 
+def _sampled_designs(repeat: int, out: TextIO) -> list[tuple[str, bool]]:
+    """The second table of ``bench certificates``: ``dd-loop`` designs at the largest certified
+    latency for a sample-and-hold of period ``T``, in the fast-varying class (``h(t) ≤ H``, so a
+    latency ``H − T``) and the sampled class, each against the exact latency limit of the gain it
+    designed (:mod:`riplmi.design.lifted`)."""
+    rip = systems.get("rip-linearized")
+    plants = [("x' = x + u", np.array([[1.0]]), np.array([[1.0]]), (0.05, 0.1, 0.3), 2.0, 1e-3),
+              ("rip-linearized without its A1 term", np.array(rip.A), np.array(rip.B), (0.002, 0.01), 0.2, 1e-4)]
+    out.write("designs for a sampled loop (dd-loop at the largest certified latency; exact: the loop lifted over one period)\n\n")
+    out.write("| plant | T | class | certified latency | exact latency of its gain | ratio | solve |\n|---|---|---|---|---|---|---|\n")
+    goals: list[tuple[str, bool]] = []
+    for name, A, B, periods, upper, res in plants:
+        n = A.shape[0]
+        p = systems.from_matrices(name=name, A=A, B=B, A1=np.zeros((n, n)), C=np.eye(n), L=np.zeros((n, n)), tau=0.0)
+        fast = max_loop_delay(p, upper=upper, resolution=res)
+        t_fast = _median_time(lambda: max_loop_delay(p, upper=upper, resolution=res), repeat)
+        for T in periods:
+            t_samp = _median_time(lambda: max_loop_delay(p, upper=upper, resolution=res, period=T), repeat)
+            samp = max_loop_delay(p, upper=upper, resolution=res, period=T)
+            lat = {}
+            for cls, r, t in (("fast-varying", fast, t_fast), ("sampled", samp, t_samp)):
+                if not r.feasible:
+                    out.write(f"| {name} | {T:g} | {cls} | none | | | {1e3 * t:.0f} ms |\n")
+                    continue
+                eta = r.loop_delay - T
+                lat[cls] = eta
+                exact = lifted.latency_limit(A, B, r.F, T, upper=upper + T, resolution=res / 10)
+                ex = "none" if exact is None else f"{exact:.4f}"
+                ratio = "-" if not exact else f"{eta / exact:.3f}"
+                out.write(f"| {name} | {T:g} | {cls} | {eta:.4f} | {ex} | {ratio} | {1e3 * t:.0f} ms |\n")
+                if exact is not None:
+                    goals.append((f"{name}, T = {T:g}, {cls} design: certified latency below the exact one of its gain",
+                                  eta < exact))
+            if len(lat) == 2:
+                goals.append((f"{name}, T = {T:g}: the sampled design certifies at least the fast-varying one's latency",
+                              lat["sampled"] >= lat["fast-varying"] - res))
+    return goals
+
+
 def certificates(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
     """``riplmi bench certificates``: for every built-in delay system (the literature's
     benchmarks, ``riplmi margin --delay-system``), each of its delay classes and, for the
@@ -636,6 +675,8 @@ def certificates(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
     out.write("\n")
     for i, ref in enumerate(refs):
         out.write(f"[{i + 1}] {ref}\n")
+    out.write("\n")
+    goals += _sampled_designs(repeat, out)
     out.write("\n")
     for what, ok in goals:
         out.write(f"goal {'met' if ok else 'MISSED'}: {what}\n")
