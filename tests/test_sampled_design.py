@@ -88,6 +88,11 @@ def test_synth_cli_sampled_class(riplmi_cli, synth_json):
     p = riplmi_cli("synth", *args)
     assert p.returncode == 0
     assert "class    sampled: samples at most 0.002 s apart, jitter 5e-05 s" in p.stdout
+    # the search's figure is a latency with a certificate of its own, not a margin below it
+    p = riplmi_cli("synth", "--system", "rip-linearized", "--method", "dd-loop", "--loop-delay", "max",
+                   "--period", "0.002", "--jitter", "5e-5")
+    assert p.returncode == 0
+    assert "search   the largest latency with a certificate of its own: " in p.stdout and "margin" not in p.stdout.split("search")[1].split("\n")[0]
     for bad, needle in [(["--method", "di", "--period", "0.002"], "--period: only --method dd-loop"),
                         (["--method", "dd-loop", "--loop-delay", "0.01", "--jitter", "1e-4"], "--jitter: "),
                         (["--method", "dd-loop", "--loop-delay", "0.001", "--period", "0.002"], "loop_delay: the sampled class needs"),

@@ -592,6 +592,8 @@ def _sampled_designs(repeat: int, out: TextIO) -> list[tuple[str, bool]]:
                 ex = "none" if exact is None else f"{exact:.4f}"
                 ratio = "-" if not exact else f"{eta / exact:.3f}"
                 out.write(f"| {name} | {T:g} | {cls} | {eta:.4f} | {ex} | {ratio} | {1e3 * t:.0f} ms |\n")
+                goals.append((f"{name}, T = {T:g}, {cls} design: its lifted loop stable at the certified latency",
+                              lifted.radius(A, B, r.F, T, eta) < 1.0))
                 if exact is not None:
                     goals.append((f"{name}, T = {T:g}, {cls} design: certified latency below the exact one of its gain",
                                   eta < exact))

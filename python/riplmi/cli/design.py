@@ -62,8 +62,16 @@ def synth(args: argparse.Namespace, out=sys.stdout) -> int:
             ls = result.loop_search
             cert = "none (no certificate even at h = 0)" if ls["certified"] is None else f"{ls['certified']:.6g} s"
             refused = f"first refused {ls['refused']:.6g} s" if ls["refused"] is not None else f"certified up to the bound {ls['upper']:g} s"
-            lines.append(f"search   certified loop-delay margin {cert} ({refused}; resolution {ls['resolution']:g} s, "
-                         f"{len(ls['probes'])} probes)")
+            if result.sampling is None:
+                lines.append(f"search   certified loop-delay margin {cert} ({refused}; resolution {ls['resolution']:g} s, "
+                             f"{len(ls['probes'])} probes)")
+            else:
+                # a sampled certificate is for its own latency: the search's figure is the largest
+                # latency with one, not a margin below which every latency is covered
+                sp = result.sampling
+                lat = "none" if ls["certified"] is None else f"{ls['certified'] - sp['period'] - sp['jitter']:.6g} s (h = {cert})"
+                lines.append(f"search   the largest latency with a certificate of its own: {lat} ({refused}; "
+                             f"resolution {ls['resolution']:g} s, {len(ls['probes'])} probes)")
         if result.loop_delay is not None:
             lines.append(f"class    {result.delay_class}")
         if result.F is not None:
