@@ -302,3 +302,55 @@ pub fn diagonal_sector(x2: &DMatrix<f64>, psi2: &[f64], weights: &[f64], floor: 
     let sol = md.solve(SolverSettings::default())?;
     Ok(sol.status.is_solved().then(|| m.iter().map(|v| sol.scalar(v).max(floor)).collect()))
 }
+
+/// The matrix sector of sampled residuals: the symmetric `M ⪰ lower` minimising
+/// `Σ wᵢ Mᵢᵢ` (`tr(M W)`, `W = diag(w)`) subject to `xₛᵀ M xₛ ≥ ‖ψₛ‖²` at every sample `s`
+/// (`x` holds the samples row by row, `psi2` the `‖ψₛ‖²`): a semidefinite programme, solved by
+/// Clarabel (each sample's row scaled by `‖xₛ‖²`, which leaves its set alone). `‖ψ‖ ≤ ‖L x‖`
+/// with `LᵀL = M` then holds on the samples; the off-diagonal entries let the bound follow a
+/// residual that grows with products of coordinates. `lower` (symmetric, positive semidefinite)
+/// keeps the bound from vanishing along directions the samples do not see: a fraction of the
+/// [`diagonal_sector`] of the same samples, where `floor · I` alone lets the programme put a
+/// near-null direction of `M` where the residual is small on every sample but not between them.
+/// None when the solver stops short of a solution. Samples at the origin carry no constraint.
+pub fn matrix_sector(x: &DMatrix<f64>, psi2: &[f64], weights: &[f64], lower: &DMatrix<f64>) -> crate::Result<Option<DMatrix<f64>>> {
+    let (n, k) = x.shape();
+    let bad = |field: &str, why: &str| crate::Error::invalid(field, why);
+    if k == 0 || !x.iter().all(|v| v.is_finite()) {
+        return Err(bad("x", "must be a matrix of finite numbers with at least one column"));
+    }
+    if psi2.len() != n || !psi2.iter().all(|v| v.is_finite() && *v >= 0.0) {
+        return Err(bad("psi2", "must be one finite number >= 0 per row of x"));
+    }
+    if weights.len() != k || !weights.iter().all(|v| v.is_finite() && *v > 0.0) {
+        return Err(bad("weights", "must be one finite number > 0 per column of x"));
+    }
+    if lower.shape() != (k, k) || !lower.iter().all(|v| v.is_finite()) || (lower - lower.transpose()).amax() > 1e-12 * lower.amax().max(1.0)
+        || crate::linalg::min_eig(lower) < -1e-12 * lower.amax().max(1.0)
+    {
+        return Err(bad("lower", "must be a finite symmetric positive semidefinite matrix, one row and column per column of x"));
+    }
+    let mut md = Model::new();
+    let M = md.symmetric("M", k);
+    let me = M.expr();
+    for (s, row) in x.row_iter().enumerate() {
+        let scale: f64 = row.iter().map(|v| v * v).sum();
+        if scale == 0.0 {
+            continue;
+        }
+        let xt = DMatrix::from_iterator(1, k, row.iter().map(|v| v / scale.sqrt()));
+        let e = me.lmul(&xt).rmul(&xt.transpose()) - Expr::identity(1, psi2[s] / scale);
+        md.psd(e);
+    }
+    md.psd(me.clone() - Expr::constant(lower));
+    let mut obj = Expr::zeros(1, 1);
+    for (i, w) in weights.iter().enumerate() {
+        obj = obj + me.entry(i, i) * *w;
+    }
+    md.minimize(obj);
+    let sol = md.solve(SolverSettings::default())?;
+    Ok(sol.status.is_solved().then(|| {
+        let v = sol.value(&M);
+        (&v + v.transpose()) * 0.5
+    }))
+}

@@ -243,3 +243,39 @@ fn the_diagonal_sector_is_the_least_weighted_one_that_holds_on_every_sample() {
     assert_eq!(field(diagonal_sector(&(-&x2), &psi2, &[1.0, 1.0], 0.0)), "x2");
     assert_eq!(field(diagonal_sector(&x2, &psi2, &[1.0, 1.0], -1.0)), "floor");
 }
+
+#[test]
+fn the_matrix_sector_is_the_least_weighted_one_that_holds_on_every_sample() {
+    use nalgebra::DMatrix;
+    use riplmi::lipschitz::matrix_sector;
+    let close = |M: &DMatrix<f64>, want: &[f64]| M.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-6);
+    // ψ² = 4 x₁² + x₂² on four samples: M₁₁ ≥ 4, M₂₂ ≥ 1 and M₁₁ ± 2M₁₂ + M₂₂ ≥ 5, so the least
+    // trace is diag(4, 1)
+    let x = DMatrix::from_row_slice(4, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, -1.0]);
+    let zero = DMatrix::zeros(2, 2);
+    let M = matrix_sector(&x, &[4.0, 1.0, 5.0, 5.0], &[1.0, 1.0], &zero).unwrap().expect("solved");
+    assert!(close(&M, &[4.0, 0.0, 0.0, 1.0]), "{M}");
+    // ψ = x₁ + x₂: every diagonal sector needs a trace of 4 (m₁ + m₂ ≥ 4 at (1, 1)); the matrix
+    // one is ψ² itself, [1 1; 1 1], of trace 2
+    let M = matrix_sector(&x, &[1.0, 1.0, 4.0, 0.0], &[1.0, 1.0], &zero).unwrap().expect("solved");
+    assert!(close(&M, &[1.0, 1.0, 1.0, 1.0]), "{M}");
+    // the lower bound binds where the samples ask less: half the diagonal sector diag(2, 2),
+    // M ⪰ I, keeps it definite: M = I + ½[1 1; 1 1], of trace 3 (between the diagonal's 4 and
+    // the free one's 2)
+    let half = DMatrix::from_diagonal_element(2, 2, 1.0);
+    let M = matrix_sector(&x, &[1.0, 1.0, 4.0, 0.0], &[1.0, 1.0], &half).unwrap().expect("solved");
+    assert!(close(&M, &[1.5, 0.5, 0.5, 1.5]), "{M}");
+    let M = matrix_sector(&x, &[4.0, 0.0, 4.0, 4.0], &[1.0, 1.0], &DMatrix::from_diagonal_element(2, 2, 0.5)).unwrap().expect("solved");
+    assert!(close(&M, &[4.0, 0.0, 0.0, 0.5]), "{M}");
+    // a sample at the origin carries no constraint
+    let M = matrix_sector(&DMatrix::from_row_slice(2, 1, &[0.0, 1.0]), &[3.0, 2.0], &[1.0], &DMatrix::zeros(1, 1)).unwrap().expect("solved");
+    assert!((M[(0, 0)] - 2.0).abs() < 1e-6, "{M}");
+    // bad input names its field
+    let psi2 = [4.0, 1.0, 5.0, 5.0];
+    let field = |r: riplmi::Result<Option<DMatrix<f64>>>| match r { Err(Error::Invalid { field, .. }) => field, other => panic!("{other:?}") };
+    assert_eq!(field(matrix_sector(&x, &psi2, &[1.0], &zero)), "weights");
+    assert_eq!(field(matrix_sector(&x, &psi2[..2], &[1.0, 1.0], &zero)), "psi2");
+    assert_eq!(field(matrix_sector(&x.map(|_| f64::NAN), &psi2, &[1.0, 1.0], &zero)), "x");
+    assert_eq!(field(matrix_sector(&x, &psi2, &[1.0, 1.0], &(-&half))), "lower");
+    assert_eq!(field(matrix_sector(&x, &psi2, &[1.0, 1.0], &DMatrix::zeros(3, 3))), "lower");
+}

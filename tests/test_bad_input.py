@@ -298,6 +298,7 @@ def _instances():
         "closed_loop_abscissa": dict(system=s, F=F),
         "expm": dict(M=eye * -1.0),
         "diagonal_sector": dict(x2=np.ones((3, 2)), psi2=[1.0, 1.0, 1.0], weights=[1.0, 2.0], floor=0.0),
+        "matrix_sector": dict(x=np.ones((3, 2)), psi2=[1.0, 1.0, 1.0], weights=[1.0, 2.0], lower=np.zeros((2, 2))),
         "spectral_abscissa": dict(A0=eye * -1.0, A1=z, tau=1.0, nodes=8),
         "spectral_abscissa_multi": dict(A0=eye * -1.0, delayed=[(z, 1.0)], nodes=8),
         "simulate": dict(system=s, F=F, feedforward=ff, x0=[0.1] * n, dt=dt, t_end=2 * dt, history=np.zeros((11, n)),

@@ -59,7 +59,7 @@ def test_a_tampered_envelope_is_refused(di, found):
         t.update(change)
         return t
 
-    assert not envelope.verify(sys_, F, tampered(sector=[v * 0.5 for v in found["sector"]]), jitter=JITTER)
+    assert not envelope.verify(sys_, F, tampered(sector=(0.5 * np.asarray(found["sector"])).tolist()), jitter=JITTER)
     assert not envelope.verify(sys_, F, tampered(sector=found["sector"][:3]), jitter=JITTER)
     assert not envelope.verify(sys_, F, tampered(region=[b * 0.9 for b in found["bounds"]]), jitter=JITTER)
     assert not envelope.verify(sys_, F, tampered(x0=[4.0 * v for v in found["x0"]]), jitter=JITTER)
@@ -146,7 +146,7 @@ def test_the_loop_through_its_kalman_filter_has_an_envelope_from_its_start(di, k
     assert got is not None and got["kind"] == "observer" and got["ratio"] <= 1.0
     assert np.all(np.asarray(got["bounds"]) <= np.asarray(got["region"]))
     assert envelope.verify(sys_, F, got, observer=obs)
-    assert not envelope.verify(sys_, F, {**got, "sector": [0.5 * v for v in got["sector"]]}, observer=obs)
+    assert not envelope.verify(sys_, F, {**got, "sector": (0.5 * np.asarray(got["sector"])).tolist()}, observer=obs)
     assert not envelope.verify(sys_, F, {**got, "x0": [3.0 * v for v in got["x0"]]}, observer=obs)
     # the same matrices do not prove the state loop (another loop, another functional's size)
     with pytest.raises(ValueError):
@@ -166,21 +166,29 @@ def test_the_kalman_envelope_holds_in_mujoco(di, kalman):
     assert np.all(peak <= np.asarray(got["bounds"])), (peak, got["bounds"])
 
 
-def test_the_diagonal_sector_holds_on_its_samples_and_is_no_wider_than_the_isotropic_one():
+def test_the_sector_holds_on_its_samples_and_is_no_wider_than_the_isotropic_one():
     """sector_on's programme: its sector bounds psi on every sample it was found on (with the
-    regions' margin), and at the box's half-widths it is no larger than l I of the same samples
-    (a feasible point of the programme, to HiGHS's feasibility tolerance); on the pendulum it puts
-    the weight on alpha."""
+    regions' margin), and at the box's half-widths (tr(LᵀL R²), the programme's objective) it is
+    no larger than l I of the same samples, nor than the best diagonal sector (both feasible
+    points of it, to the solver's tolerance); on the pendulum it puts the weight on alpha and on
+    its product with the arm's rate."""
     box = [0.17, 1.4, 0.49, 2.0]
-    d = mujoco_system.sector_on(box, samples=1000)
+    L = mujoco_system.sector_on(box, samples=1000)
     ell = mujoco_system.lipschitz_on(box, samples=1000)
-    assert d.shape == (4,) and np.all(d >= mujoco_system.SECTOR_FLOOR * ell * (1 - 1e-12))
-    assert mujoco_system.sector_ratio(d, box, samples=1000) <= mujoco_system.REGION_MARGIN * (1 + 1e-12)
-    r2 = np.asarray(box) ** 2
-    assert np.sum(d ** 2 * r2) <= ell ** 2 * np.sum(r2) * (1 + 1e-6)
-    assert d[0] == np.max(d) and d[0] > ell
+    assert L.shape == (4, 4) and np.allclose(L, L.T)
+    assert np.min(np.linalg.eigvalsh(L)) >= mujoco_system.SECTOR_FLOOR * ell * (1 - 1e-9)
+    assert mujoco_system.sector_ratio(L, box, samples=1000) <= mujoco_system.REGION_MARGIN * (1 + 1e-12)
+    R2 = np.diag(np.asarray(box) ** 2)
+    cost = np.trace(L.T @ L @ R2)
+    assert cost <= ell ** 2 * np.trace(R2) * (1 + 1e-6)
+    M = L.T @ L
+    assert np.argmax(np.diag(M)) == 0 and M[0, 0] > ell ** 2
+    assert abs(M[0, 3]) > 0.1 * np.sqrt(M[0, 0] * M[3, 3])  # the alpha-theta_dot coupling
     # halved, it fails on those samples: the check that widens it would see it
-    assert mujoco_system.sector_ratio(0.5 * d, box, samples=1000) > mujoco_system.REGION_MARGIN
+    assert mujoco_system.sector_ratio(0.5 * L, box, samples=1000) > mujoco_system.REGION_MARGIN
+    # a diagonal sector given as four numbers is read as diag(d)
+    d = np.sqrt(np.diag(M))
+    assert mujoco_system.sector_ratio(d, box, samples=1000) == mujoco_system.sector_ratio(np.diag(d), box, samples=1000)
 
 
 def test_the_native_matrix_exponential_is_scipys_to_round_off(di):

@@ -545,3 +545,14 @@ pub fn diagonal_sector(x2: &Bound<'_, PyAny>, psi2: &Bound<'_, PyAny>, weights: 
     let floor = arg_f64(floor, "floor")?;
     Ok(crate::lipschitz::diagonal_sector(&x2, &psi2, &weights, floor)?)
 }
+
+/// The matrix sector of sampled residuals ([`crate::lipschitz::matrix_sector`]): `M` (rows),
+/// with `xᵀMx ≥ ‖ψ‖²` on every sample and `M ⪰ lower`, or None when the solver stops short.
+#[pyfunction]
+#[pyo3(signature = (x, psi2, weights, lower))]
+pub fn matrix_sector(x: &Bound<'_, PyAny>, psi2: &Bound<'_, PyAny>, weights: &Bound<'_, PyAny>, lower: &Bound<'_, PyAny>) -> PyResult<Option<Vec<Vec<f64>>>> {
+    let x = arg_matrix(x, "x")?;
+    let (psi2, weights) = (arg_vector(psi2, "psi2")?, arg_vector(weights, "weights")?);
+    let lower = arg_matrix(lower, "lower")?;
+    Ok(crate::lipschitz::matrix_sector(&x, &psi2, &weights, &lower)?.map(|M| crate::linalg::to_rows(&M)))
+}

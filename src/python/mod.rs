@@ -152,6 +152,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(analysis::loop_envelope, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::expm, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::diagonal_sector, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::matrix_sector, m)?)?;
     m.add_function(wrap_pyfunction!(sim::control_quality, m)?)?;
     m.add_function(wrap_pyfunction!(design::synthesize, m)?)?;
     m.add_function(wrap_pyfunction!(design::max_loop_delay, m)?)?;

@@ -6,9 +6,10 @@ of the design system holds on a large box and costs the certificate most of the 
 (``docs/loop-analysis.md``). Here the region is the one the certificate itself proves the loop
 never leaves, from the scenario's start:
 
-1. on a box ``|xᵢ| ≤ rᵢ``, ``L = diag(d)`` is the sampled diagonal sector of ``ψ`` there
+1. on a box ``|xᵢ| ≤ rᵢ``, ``L`` is the sampled matrix sector of ``ψ`` there
    (:func:`riplmi.design.mujoco_system.sector_on`: the weight goes to the coordinates ``ψ`` grows
-   with, ``α`` on the pendulum, where ``ℓ I`` spreads it over all four);
+   with and to their products, ``α`` and ``α θ̇`` on the pendulum, where ``ℓ I`` spreads it over
+   all four);
 2. the envelope LMI (``loop_envelope``: Jensen's functional with ``V ≤ 1`` at the constant
    history ``x ≡ x₀`` and ``xᵀPx ≤ 1`` as deep inside the box as it goes) gives the box
    ``√(V(0) (P⁻¹)ᵢᵢ)`` the solution never leaves;
@@ -141,7 +142,7 @@ def _iterate(sys: _native.System, F: np.ndarray, x0: np.ndarray, h: float, loop:
 
 
 def _need(d: Any, box: list[float], rig: Any) -> float:
-    """How much the sector ``diag(d)`` must widen to hold, with the margin, on
+    """How much the sector ``L`` must widen to hold, with the margin, on
     :data:`CHECK_SAMPLES` samples of ``box`` (at most 1: it holds)."""
     return mujoco_system.sector_ratio(d, box, rig, samples=CHECK_SAMPLES) / mujoco_system.REGION_MARGIN
 
@@ -153,9 +154,12 @@ def _loop(jitter: Any, observer: Any) -> dict[str, Any]:
 
 
 def sector_text(d: Any) -> str:
-    """The sector of an envelope as its lines print it: ``L = diag(d₁, …, d₄)``, the bound
-    ``‖ψ‖ ≤ ‖L x‖`` on its box."""
-    return "L = diag(" + ", ".join(f"{float(v):.3g}" for v in d) + ")"
+    """The sector of an envelope as its lines print it: ``L = [row; row; …]`` (2 digits), or
+    ``L = diag(d₁, …, d₄)`` for a diagonal one: the bound ``‖ψ‖ ≤ ‖L x‖`` on its box."""
+    L = np.asarray(d, dtype=float)
+    if L.ndim == 1 or not np.any(L - np.diag(np.diag(L))):
+        return "L = diag(" + ", ".join(f"{float(v):.3g}" for v in (L if L.ndim == 1 else np.diag(L))) + ")"
+    return "L = [" + "; ".join(" ".join(f"{float(v):.2g}" for v in row) for row in L) + "]"
 
 
 def applies(sys: Any) -> bool:
@@ -183,7 +187,7 @@ def at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any = None, ob
     or None when the iteration finds none (the LMI infeasible on a box, a box past
     ``|α| ≤ π/2``, or none it fits in :data:`MAX_ITERATIONS` tries, from each first box).
     ``box``: the first box tried (then those of :data:`START_FRACTIONS`). The dict: ``h``,
-    ``sector`` (``d`` of ``L = diag(d)``), ``region`` (the box the sector holds on), ``bounds``
+    ``sector`` (``L``, 4 × 4, rows), ``region`` (the box the sector holds on), ``bounds``
     (the box the solution never leaves), ``ratio`` (max ``bounds/region``), ``sector_checked``
     (how much the sector would have to widen to hold on :data:`CHECK_SAMPLES` samples of the box,
     at most 1), ``level`` (``V(0)``), ``iterations`` and ``certificate`` (the matrices
@@ -206,7 +210,7 @@ def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any =
     if not (len(box) == len(x0) and box[0] <= mujoco_system.REGION_CAP):
         return False
     d = np.asarray(result.get("sector", []), dtype=float)
-    if not (d.shape == (len(x0),) and np.all(np.isfinite(d)) and np.all(d >= 0)
+    if not (d.shape == (len(x0), len(x0)) and np.all(np.isfinite(d))
             and _need(d, box, mujoco_system._rig_of(sys)) <= 1.0):
         return False
     s = mujoco_system.with_region(sys, d, box)
@@ -238,7 +242,7 @@ def certified_at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any 
 def _inputs(sys: _native.System, F: np.ndarray, x0: np.ndarray, loop: dict[str, Any], **more: Any) -> dict[str, Any]:
     """The cache's key of an envelope: the inputs and the iteration's settings."""
     return {"system": certificates._system(sys), "F": F, "x0": x0, "loop": loop, **more,
-            "growth": GROWTH, "iterations": MAX_ITERATIONS, "starts": START_FRACTIONS, "sector": "diagonal, by Clarabel",
+            "growth": GROWTH, "iterations": MAX_ITERATIONS, "starts": START_FRACTIONS, "sector": "matrix, by Clarabel",
             "floor": mujoco_system.SECTOR_FLOOR}
 
 

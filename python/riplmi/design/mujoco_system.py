@@ -150,8 +150,8 @@ def lipschitz_on(half_widths: Any, rig: Any = None, *, samples: int = REGION_SAM
     return _ratio(_residual(X, _key(rig)), X, np.ones(4)) / REGION_MARGIN
 
 
-#: The least weight of a diagonal sector (:func:`sector_on`), relative to the isotropic ``ℓ`` of
-#: the same samples: no coordinate is left out of the bound (``ψ`` is tiny but not 0 where ``α``
+#: The least eigenvalue of a sector ``L`` (:func:`sector_on`), relative to the isotropic ``ℓ`` of
+#: the same samples: no direction is left out of the bound (``ψ`` is tiny but not 0 where ``α``
 #: vanishes, through the arm's stiffness), and a denser check does not find a sample it misses.
 SECTOR_FLOOR = 1e-3
 
@@ -163,51 +163,80 @@ def _box(half_widths: Any) -> np.ndarray:
     return h
 
 
+#: How far below the diagonal sector of the same samples the matrix sector may go, in any
+#: direction (:func:`sector_on`: ``M ⪰ SECTOR_ANCHOR · diag(m)``). With only the floor, the
+#: programme lays a near-null direction of ``M`` where ``ψ`` is small on every sample but not
+#: between them: on ``balance``'s box that sector failed a check on 50000 samples by a factor 1.9.
+#: At one half it holds on 200000 samples as well as the diagonal one does (``docs/loop-analysis.md``).
+SECTOR_ANCHOR = 0.5
+
+
 def sector_on(half_widths: Any, rig: Any = None, *, samples: int = REGION_SAMPLES) -> np.ndarray:
-    """The diagonal sector ``d`` with ``‖ψ(x)‖ ≤ REGION_MARGIN ‖diag(d) x‖`` on the samples of the
-    box ``|xᵢ| ≤ rᵢ`` (the samples of :func:`lipschitz_on`), by the rig's (or ``rip-mujoco``'s)
-    MuJoCo dynamics: the linear programme in ``mᵢ = dᵢ²`` that minimises ``Σ mᵢ rᵢ²`` (the bound
-    at the box's half-widths, one axis at a time) subject to ``Σ mᵢ xᵢ² ≥ ‖ψ‖²/REGION_MARGIN²`` at
-    every sample and ``dᵢ ≥`` :data:`SECTOR_FLOOR` ``· ℓ`` (``_native.diagonal_sector``, by
-    Clarabel). ``ℓ I`` (``ℓ`` of :func:`lipschitz_on`) is one of its points: where ``ψ`` grows with some coordinates only (``α`` times the rates, on
-    the pendulum), the programme puts the weight on them."""
+    """The sector ``L`` (4 × 4, symmetric, positive definite) with ``‖ψ(x)‖ ≤ REGION_MARGIN ‖L x‖``
+    on the samples of the box ``|xᵢ| ≤ rᵢ`` (the samples of :func:`lipschitz_on`), by the rig's (or
+    ``rip-mujoco``'s) MuJoCo dynamics, in two programmes solved by Clarabel. First the diagonal
+    sector ``m = d²``: the linear programme that minimises ``Σ mᵢ rᵢ²`` (the bound at the box's
+    half-widths, one axis at a time) subject to ``Σ mᵢ xᵢ² ≥ ‖ψ‖²/REGION_MARGIN²`` at every sample
+    and ``dᵢ ≥`` :data:`SECTOR_FLOOR` ``· ℓ`` (``_native.diagonal_sector``). Then ``L = M^{1/2}``
+    for the semidefinite programme in ``M = LᵀL`` with the same objective ``tr(M R²)`` and
+    samples, and ``M ⪰`` :data:`SECTOR_ANCHOR` ``· diag(m)`` (``_native.matrix_sector``): the
+    off-diagonal entries follow a residual that grows with products of coordinates (on the pendulum
+    ``ψ`` is ``α`` times the rates, plus ``α²``: the weight goes to ``α`` and to ``α θ̇``), and
+    the anchor keeps the bound from vanishing in a direction the samples do not see. ``ℓ I`` is a
+    point of the first programme, ``diag(m)`` of the second."""
     h = _box(half_widths)
     X = _samples(h, samples)
     psi = _residual(X, _key(rig))
     ell = _ratio(psi, X, np.ones(4)) / REGION_MARGIN  # the isotropic bound of these samples
     if ell == 0.0:
-        return np.zeros(4)
+        return np.zeros((4, 4))
     psi2 = np.sum(psi ** 2, axis=1) / REGION_MARGIN ** 2
-    m = _native.diagonal_sector(X ** 2, psi2.tolist(), (h ** 2).tolist(), (SECTOR_FLOOR * ell) ** 2)
-    d = np.sqrt(np.asarray(m)) if m is not None else np.full(4, ell)
-    # the programme's solution holds to its own tolerance: scaled to hold on every sample exactly
-    return d * max(1.0, _ratio(psi, X, d) / REGION_MARGIN)
+    floor = (SECTOR_FLOOR * ell) ** 2
+    m = _native.diagonal_sector(X ** 2, psi2.tolist(), (h ** 2).tolist(), floor)
+    m = np.maximum(np.asarray(m), floor) if m is not None else np.full(4, ell ** 2)
+    M = _native.matrix_sector(X, psi2.tolist(), (h ** 2).tolist(), np.diag(SECTOR_ANCHOR * m))
+    if M is None:
+        L = np.diag(np.sqrt(m))
+    else:
+        w, V = np.linalg.eigh(np.asarray(M))
+        L = (V * np.sqrt(np.maximum(w, SECTOR_ANCHOR * np.min(m)))) @ V.T
+        L = 0.5 * (L + L.T)
+    # the programmes' solution holds to their tolerance: scaled to hold on every sample exactly
+    return L * max(1.0, _ratio(psi, X, L) / REGION_MARGIN)
 
 
-def _ratio(psi: np.ndarray, X: np.ndarray, d: np.ndarray) -> float:
+def _ratio(psi: np.ndarray, X: np.ndarray, L: np.ndarray) -> float:
+    """``max ‖ψ‖ / ‖L x‖`` over the samples: ``L`` a matrix, or a vector ``d`` for ``diag(d)``."""
     num = np.linalg.norm(psi, axis=1)
-    den = np.linalg.norm(X * d, axis=1)
+    den = np.linalg.norm(X @ L.T if L.ndim == 2 else X * L, axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         return float(np.max(np.where(num == 0, 0.0, num / den)))
 
 
 def sector_ratio(d: Any, half_widths: Any, rig: Any = None, *, samples: int = REGION_SAMPLES) -> float:
-    """``max ‖ψ(x)‖ / ‖diag(d) x‖`` on the samples of the box (of :func:`lipschitz_on`): the
-    sector ``diag(d)`` holds there with the margin when this is at most ``REGION_MARGIN``."""
+    """``max ‖ψ(x)‖ / ‖L x‖`` on the samples of the box (of :func:`lipschitz_on`), ``L`` a 4 × 4
+    sector (of :func:`sector_on`) or four numbers ``d`` for ``diag(d)``: the sector holds there
+    with the margin when this is at most ``REGION_MARGIN``."""
     h = _box(half_widths)
     X = _samples(h, samples)
-    return _ratio(_residual(X, _key(rig)), X, np.asarray(d, dtype=float).reshape(-1))
+    L = np.asarray(d, dtype=float)
+    return _ratio(_residual(X, _key(rig)), X, L if L.ndim == 2 else L.reshape(-1))
 
 
 def with_region(sys: System, lipschitz: Any, half_widths: Any) -> System:
     """``sys`` (``rip-mujoco`` or a ``rig:`` system) with ``L = ℓ I`` (``lipschitz`` a number, of
-    :func:`lipschitz_on`) or ``L = diag(d)`` (four numbers, of :func:`sector_on`) on the box
-    ``half_widths`` instead of its own: the system of an envelope certificate
-    (:mod:`riplmi.design.envelope`)."""
+    :func:`lipschitz_on`), ``L = diag(d)`` (four numbers) or ``L`` itself (4 × 4, of
+    :func:`sector_on`) on the box ``half_widths`` instead of its own: the system of an envelope
+    certificate (:mod:`riplmi.design.envelope`)."""
     box = [float(r) for r in half_widths]
-    d = np.asarray(lipschitz, dtype=float).reshape(-1)
-    L = float(d[0]) * np.eye(4) if d.size == 1 else np.diag(d)
-    form = f"L = {float(d[0]):.4g} I" if d.size == 1 else "L = diag(" + ", ".join(f"{v:.4g}" for v in d) + ")"
+    a = np.asarray(lipschitz, dtype=float)
+    if a.ndim == 2:
+        L = a
+        form = "L = [" + "; ".join(" ".join(f"{v:.4g}" for v in row) for row in a) + "]"
+    else:
+        d = a.reshape(-1)
+        L = float(d[0]) * np.eye(4) if d.size == 1 else np.diag(d)
+        form = f"L = {float(d[0]):.4g} I" if d.size == 1 else "L = diag(" + ", ".join(f"{v:.4g}" for v in d) + ")"
     notes = [n for n in sys.notes if not n.startswith("L = ")]
     notes.insert(1, f"{form} bounds psi (MuJoCo's accelerations minus A x) on the box |x_i| <= "
                  f"{', '.join(f'{r:.4g}' for r in box)} (alpha, alpha_dot, theta, theta_dot), over its "
