@@ -34,6 +34,7 @@ import numpy as np
 
 import riplmi._native as _native
 from riplmi._native import RiplmiError
+from riplmi._util import cache
 
 __all__ = ["KINDS", "OBSERVER_SPEED", "build", "kalman", "observer_model", "observer_poles"]
 
@@ -119,16 +120,29 @@ def _by_speed_cached(key, period, tau, speed, rates):
     if not target < 0.5 * math.pi / period:
         raise RiplmiError(f"observer_speed: {speed:g} x the closed loop's fastest pole is {target:.4g} rad/s, "
                           f"past what a control period of {period:g} s resolves")
-    lo, hi = -10.0, 8.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        k = kalman(A, B, A1, C, period=period, tau=tau, measurement_var=var, process_noise=10.0 ** mid, rates=rates)
-        if np.abs(observer_poles(k, C, period)).min() < target:
-            lo = mid
-        else:
-            hi = mid
-    q = 10.0 ** hi
-    return kalman(A, B, A1, C, period=period, tau=tau, measurement_var=var, process_noise=q, rates=rates), q
+
+    def design(q: float) -> dict[str, object]:
+        return kalman(A, B, A1, C, period=period, tau=tau, measurement_var=var, process_noise=q, rates=rates)
+
+    def fast_enough(q: float) -> bool:
+        return bool(np.abs(observer_poles(design(q), C, period)).min() >= target)
+
+    def bisect() -> dict[str, float]:
+        lo, hi = -10.0, 8.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if fast_enough(10.0 ** mid):
+                hi = mid
+            else:
+                lo = mid
+        return {"q": 10.0 ** hi}
+
+    # the density is kept in the certificate cache (sixty Riccati solves, the same on every run):
+    # a stored one is read back only when its observer is still as fast as asked
+    inputs = {"A": A, "B": B, "A1": A1, "C": C, "F": F, "var": var, "period": period, "tau": tau, "speed": speed,
+              "rates": list(rates), "steps": 60}
+    q = float(cache.cached("observer_density", inputs, bisect, verify=lambda v: fast_enough(float(v["q"])))["q"])
+    return design(q), q
 
 
 def observer_model(*, period: float, nstates: int = 4, system: "_native.System | None" = None,
