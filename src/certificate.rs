@@ -232,7 +232,6 @@ pub fn dd_loop_matrix(sys: &System, c: &Certificate) -> Option<DMatrix<f64>> {
     let BF = &sys.B * &c.F;
     let (tau, h) = (sys.tau, lt.h);
     let (Sh, Rh, S12) = (&lt.S, &lt.R, &lt.S12);
-    let u = &sys.uncertainty;
     let mut Psi = DMatrix::zeros(5 * n + q, 5 * n + q);
     let mut put = |i: usize, j: usize, M: DMatrix<f64>| {
         let (r, cc) = (M.nrows(), M.ncols());
@@ -261,10 +260,20 @@ pub fn dd_loop_matrix(sys: &System, c: &Certificate) -> Option<DMatrix<f64>> {
     put(3, 4, Rh - S12);
     put(4, 4, -(Sh + Rh));
     put(5, 5, DMatrix::identity(q, q) * -c.epsilon);
-    // Young: the left factor [P2ᵀ; P3ᵀ] on the x and ẋ rows; E_A on x, E_B F on x(t − h)
+    // Young: E_B F on x(t − h)
+    loop_young(&mut Psi, sys, c, &P2t, &P3t, &[3]);
+    Some(Psi)
+}
+
+/// The Young terms of a loop matrix on blocks of side `n`: the left factor `[P2ᵀ; P3ᵀ]` on the
+/// `x` and `ẋ` rows (`μ l D Dᵀ lᵀ` for `ΔA` and `ΔB`), `μ_A⁻¹ E_AᵀE_A` on `x`, and
+/// `μ_B⁻¹ (E_B F)ᵀ(E_B F)` on the sum of the blocks `inputs` (what the uncertain input acts on).
+fn loop_young(Psi: &mut DMatrix<f64>, sys: &System, c: &Certificate, P2t: &DMatrix<f64>, P3t: &DMatrix<f64>, inputs: &[usize]) {
+    let n = sys.nstates();
+    let u = &sys.uncertainty;
     let mut left = DMatrix::zeros(2 * n, n);
-    left.view_mut((0, 0), (n, n)).copy_from(&P2t);
-    left.view_mut((n, 0), (n, n)).copy_from(&P3t);
+    left.view_mut((0, 0), (n, n)).copy_from(P2t);
+    left.view_mut((n, 0), (n, n)).copy_from(P3t);
     if u.has_a() {
         let LD = &left * &u.DA;
         let mut top = Psi.view_mut((0, 0), (2 * n, 2 * n));
@@ -277,10 +286,14 @@ pub fn dd_loop_matrix(sys: &System, c: &Certificate) -> Option<DMatrix<f64>> {
         let mut top = Psi.view_mut((0, 0), (2 * n, 2 * n));
         top += &LD * LD.transpose() * c.mu_b;
         let EF = &u.EB * &c.F;
-        let mut xh = Psi.view_mut((3 * n, 3 * n), (n, n));
-        xh += EF.transpose() * EF / c.mu_b;
+        let FF = EF.transpose() * EF / c.mu_b;
+        for &a in inputs {
+            for &b in inputs {
+                let mut blk = Psi.view_mut((a * n, b * n), (n, n));
+                blk += &FF;
+            }
+        }
     }
-    Some(Psi)
 }
 
 /// The sampled loop's matrix `Ψ_s` of `docs/dd-loop.md` on
@@ -309,7 +322,6 @@ pub fn sampled_loop_matrix(sys: &System, c: &Certificate) -> Option<DMatrix<f64>
     let ij = st.Z.as_ref().map(|_| ib + 1);
     let nb = ij.map_or(ib + 1, |i| i + 1);
     let size = nb * n + q;
-    let u = &sys.uncertainty;
     let mut Psi = DMatrix::zeros(size, size);
     let mut put = |i: usize, k: usize, M: &DMatrix<f64>| {
         let (r, cc) = (M.nrows(), M.ncols());
@@ -360,30 +372,8 @@ pub fn sampled_loop_matrix(sys: &System, c: &Certificate) -> Option<DMatrix<f64>
     Psi.view_mut((n, nb * n), (n, q)).copy_from(&PG3);
     Psi.view_mut((nb * n, n), (q, n)).copy_from(&PG3.transpose());
     Psi.view_mut((nb * n, nb * n), (q, q)).copy_from(&(DMatrix::identity(q, q) * -c.epsilon));
-    // Young: the left factor [P2ᵀ; P3ᵀ] on the x and ẋ rows; E_A on x, E_B F on x_k + e
-    let mut left = DMatrix::zeros(2 * n, n);
-    left.view_mut((0, 0), (n, n)).copy_from(&P2t);
-    left.view_mut((n, 0), (n, n)).copy_from(&P3t);
-    if u.has_a() {
-        let LD = &left * &u.DA;
-        let mut top = Psi.view_mut((0, 0), (2 * n, 2 * n));
-        top += &LD * LD.transpose() * c.mu_a;
-        let mut x = Psi.view_mut((0, 0), (n, n));
-        x += u.EA.transpose() * &u.EA / c.mu_a;
-    }
-    if u.has_b() {
-        let LD = &left * &u.DB;
-        let mut top = Psi.view_mut((0, 0), (2 * n, 2 * n));
-        top += &LD * LD.transpose() * c.mu_b;
-        let EF = &u.EB * &c.F;
-        let FF = EF.transpose() * EF / c.mu_b;
-        for &a in &inputs {
-            for &b in &inputs {
-                let mut blk = Psi.view_mut((a * n, b * n), (n, n));
-                blk += &FF;
-            }
-        }
-    }
+    // Young: E_B F on x_k + e
+    loop_young(&mut Psi, sys, c, &P2t, &P3t, &inputs);
     Some(Psi)
 }
 

@@ -57,9 +57,8 @@ def radius(A: Any, B: Any, F: Any, period: float, latency: float) -> float:
     r = max(eta - steps * T, 0.0)
     n = A.shape[0]
     Phi, G_all = _held(A, B, T)
-    _, G_head = _held(A, B, T - r)  # ∫₀^{T−r}
-    G2 = G_head
-    G1 = G_all - G_head  # ∫_{T−r}^{T}
+    _, G2 = _held(A, B, T - r)  # ∫₀^{T−r}
+    G1 = G_all - G2  # ∫_{T−r}^{T}
     k = steps + 2
     L = np.zeros((n * k, n * k))
     L[:n, :n] = Phi
