@@ -281,8 +281,60 @@ fn an_envelope_is_the_ellipsoid_through_the_start_and_contains_it() {
     assert!(err(&lp, Goal::Envelope { radii: vec![f64::INFINITY], initial: vec![z0] }).contains("region"));
     let disturbed = Loop { disturbances: vec![Disturbance { B: m1(1.0), bound: 0.1 }], ..scalar(-1.0, 0.5, 0.5) };
     assert!(err(&disturbed, Goal::Envelope { radii: vec![1.0], initial: vec![z0] }).contains("disturbances"));
-    assert!(riplmi::analysis::certify_order(&lp, 0.0, REL, Goal::Envelope { radii: vec![1.0], initial: vec![z0] }, solver(), 1)
+    assert!(riplmi::analysis::certify_order(&lp, 0.0, REL, Goal::Envelope { radii: vec![1.0], initial: vec![z0] }, solver(), 2)
         .unwrap_err().to_string().contains("order"));
+}
+
+/// `(max |z(t)|, min z(t))` over `[0, span]` of `ż = −k z(t − h(t))` from the constant history
+/// `z ≡ z0`, by Euler's method at step `dt` (`h(t)` a whole number of steps, chosen by
+/// `delay(step)`).
+fn peak_of_delayed(k: f64, z0: f64, dt: f64, span: f64, delay: impl Fn(usize) -> usize) -> (f64, f64) {
+    let steps = (span / dt) as usize;
+    let mut z = vec![z0; 1];
+    let (mut peak, mut low) = (z0.abs(), z0);
+    for i in 0..steps {
+        let back = delay(i).min(i);
+        let zd = if back >= z.len() { z0 } else { z[z.len() - 1 - back] };
+        let next = z[z.len() - 1] - dt * k * zd;
+        peak = peak.max(next.abs());
+        low = low.min(next);
+        z.push(next);
+    }
+    (peak, low)
+}
+
+#[test]
+fn an_order_1_envelope_holds_the_solution_and_is_no_looser_than_jensens() {
+    // ż = −z(t − h(t)), h̄ = 0.6: the solution from z ≡ z₀ overshoots through 0. Wirtinger's
+    // functional carries ζ = (z, ∫_{t−h̄}^t z): at the constant start ζ₀ = (z₀, h̄ z₀), and the box is
+    // √(V(0) (P̂⁻¹)₀₀), not √(V(0)/p)
+    let (k, h, z0) = (1.0, 0.6, 0.3);
+    let lp = scalar(0.0, k, h);
+    let goal = || Goal::Envelope { radii: vec![1.0], initial: vec![z0] };
+    let c0 = certify(&lp, 0.0, REL, goal(), solver()).unwrap().expect("Jensen's envelope");
+    let c1 = riplmi::analysis::certify_order(&lp, 0.0, REL, goal(), solver(), 1).unwrap().expect("Wirtinger's envelope");
+    assert_eq!((c0.order, c1.order), (0, 1));
+    // V(0) from the matrices: ζ₀ᵀP̂ζ₀ + h̄ z₀ S₁ z₀ (the double integral vanishes on a constant history)
+    let (p, q, u, s1) = (c1.P[0][0], c1.Q[0][0][0], c1.U[0][0][0], c1.delay_terms[0][0][0][0]);
+    let level = p * z0 * z0 + 2.0 * q * z0 * (h * z0) + u * (h * z0) * (h * z0) + h * s1 * z0 * z0;
+    assert!((c1.level - level).abs() <= 1e-12 * level.abs().max(1.0), "{} against {level}", c1.level);
+    let box1 = (c1.level * u / (p * u - q * q)).sqrt();
+    assert!((c1.bounds[0] - box1).abs() <= 1e-9 * box1, "{:?} against {box1}", c1.bounds);
+    // monotone in the order: Wirtinger's box no wider than Jensen's (the solver's accuracy)
+    assert!(c1.bounds[0] <= c0.bounds[0] * (1.0 + 1e-6), "{:?} against {:?}", c1.bounds, c0.bounds);
+    // what it claims, run (Euler at 1e-4: its error is far below the gap to the bound): the
+    // constant delay and one switching between 0 and h̄ every 50 ms stay in the box
+    let dt = 1e-4;
+    let full = (h / dt).round() as usize;
+    let (constant, low) = peak_of_delayed(k, z0, dt, 30.0, |_| full);
+    let (switching, _) = peak_of_delayed(k, z0, dt, 30.0, |i| if (i / 500) % 2 == 0 { full } else { 0 });
+    assert!(low < 0.0, "the delayed solution swings through 0: {low}");
+    assert!(constant <= c1.bounds[0] && switching <= c1.bounds[0], "{constant} {switching} against {:?}", c1.bounds);
+    // a tampered coupling is refused by the verification
+    let mut bad = c1.clone();
+    bad.Q[0][0][0] = 10.0 * (p * u).sqrt();
+    assert!(verify_stored(&lp, &bad, REL).unwrap().is_none());
+    assert!(verify_stored(&lp, &c1, REL).unwrap().is_some());
 }
 
 #[test]

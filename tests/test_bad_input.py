@@ -294,7 +294,7 @@ def _instances():
                                     alphas=[0.5], region=[1.0] * n, relative_margin=1e-3),
         "loop_envelope": dict(system=s, F=F_di, h=0.0, initial=[0.1] * n, region=[1.0] * n, jitter=([0], 1e-4),
                               filtered=([0], 20.0, 0.002, 0.0, 0.0, 0.001), observer=observer, relative_margin=1e-3,
-                              certificate=False),
+                              certificate=False, order=0),
         "closed_loop_abscissa": dict(system=s, F=F),
         "expm": dict(M=eye * -1.0),
         "diagonal_sector": dict(x2=np.ones((3, 2)), psi2=[1.0, 1.0, 1.0], weights=[1.0, 2.0], floor=0.0),

@@ -70,6 +70,29 @@ def test_a_tampered_envelope_is_refused(di, found):
     assert not envelope.verify(sys_, F, tampered(h=0.2), jitter=JITTER)
 
 
+def test_an_order_1_envelope_is_verified_and_its_coupling_is_checked(di, found):
+    """Wirtinger's envelope at the same delay: verified from its matrices (the start's level with
+    ζ₀ = (x₀, h x₀), the box through the augmented P̂, which holds more than P alone does), no
+    wider than Jensen's on the same first box, and refused with its coupling Q or its order
+    altered."""
+    sc, F, sys_ = di
+    got = envelope.at(sys_, F, sc.x0, 0.02, jitter=JITTER, order=1, box=found["region"])
+    assert got is not None and got["order"] == 1 and got["certificate"]["order"] == 1
+    assert envelope.verify(sys_, F, got, jitter=JITTER)
+    c = got["certificate"]
+    n = 4
+    Phat = np.block([[np.asarray(c["P"]), np.asarray(c["Q"][0])], [np.asarray(c["Q"][0]).T, np.asarray(c["U"][0])]])
+    bounds = np.sqrt(got["level"] * np.diag(np.linalg.inv(Phat))[:n])
+    assert np.allclose(bounds, got["bounds"], rtol=1e-9)
+    assert np.all(bounds >= np.sqrt(got["level"] * np.diag(np.linalg.inv(np.asarray(c["P"])))) * (1 - 1e-12))
+    t = copy.deepcopy(got)
+    t["certificate"]["Q"][0] = (3.0 * np.asarray(c["Q"][0]) + 3.0 * np.eye(n)).tolist()
+    assert not envelope.verify(sys_, F, t, jitter=JITTER)
+    assert not envelope.verify(sys_, F, {**got, "order": 0}, jitter=JITTER)
+    with pytest.raises(ValueError, match="^order: "):
+        envelope.at(sys_, F, sc.x0, 0.02, jitter=JITTER, order=2)
+
+
 def test_the_envelope_solution_stays_in_its_box_in_mujoco(di):
     """What the certificate claims, run: the ideal plant (the certificate's model: no play, no
     friction) from the scenario's start, with the largest actuation delay the rollout can run within
@@ -90,13 +113,19 @@ def test_the_envelope_solution_stays_in_its_box_in_mujoco(di):
 def test_the_envelope_margin_stays_below_the_spectrum_and_beats_the_fixed_bound(di):
     """The margin from the start lies below the linearised loop's spectral edge (a certificate at
     h covers every constant delay up to h), and above the fixed l = 1 certificate's, which holds on
-    a region the solution is not proven to stay in."""
+    a region the solution is not proven to stay in; Wirtinger's search (the default) is never
+    below Jensen's, and names the order of the certificate it returns."""
     sc, F, sys_ = di
     got = margins.certified_envelope(F, sc)
     pred = margins.predicted(F, tau=sc.tau)
     assert got["loop"] < pred["margin"]
     assert _native.loop_abscissa(sys_, F, got["loop"]) < 0
     assert got["loop"] > margins.certified_gain(F, sc)["loop"]
+    jensen = envelope.margin(sys_, F, list(sc.x0), jitter=(margins.RIP_POSITIONS, float(sc.jitter)),
+                             upper=float(pred["margin"]), order=0)
+    assert jensen["order"] == 0 and jensen["certificate"]["order"] == 0
+    assert got["loop"] >= jensen["margin"]
+    assert got["order"] == (1 if got["loop"] > jensen["margin"] else got["order"])
 
 
 def test_no_envelope_where_the_loop_is_unstable(di):

@@ -390,7 +390,8 @@ def _margins_data():
             "certified_gain_actuation": 0.0030000000000000001, "certified_filtered_actuation": 0.0021,
             "certified_filtered_bandwidth": 50.0, "certified_kalman_actuation": 0.001, "own_loop": 0.003,
             "certified_envelope": 0.0051, "certified_envelope_actuation": 0.0021,
-            "envelope": {"x0": [0.1, 0, 0, 0], "sector": [0.5, 0.01, 0.01, 0.02], "region": [0.2, 1.0, 0.5, 1.5], "bounds": [0.19, 0.9, 0.4, 1.4]},
+            "envelope": {"x0": [0.1, 0, 0, 0], "sector": [0.5, 0.01, 0.01, 0.02], "region": [0.2, 1.0, 0.5, 1.5], "bounds": [0.19, 0.9, 0.4, 1.4],
+                         "order": 1},
             "predicted": 0.07275000000000005, "measured": 0.062, "measured_ideal": 0.07,
             "measured_kalman_frictionless": 0.05, "consistent": True, "runs": 14, "certified_note": "",
             "predicted_note": "", "measured_note": "", "F": [1.0, 2.0, 3.0, 4.0], "ultimate": [],
@@ -429,7 +430,7 @@ def test_margins_read_in_milliseconds_with_reasons_in_two_tables():
     (dd_loop,) = [ln for ln in loop.splitlines() if ln.startswith("| dd |")]
     assert dd_loop.split(" | ")[1:] == ["3", "n/a (no loop-delay certificate (designed for u = F x(t)))", "6", "72.75 |"]
     (dd_act,) = [ln for ln in act.splitlines() if ln.startswith("| dd |")]
-    assert dd_act.split(" | ")[1:5] == ["3", "2.1 (L = diag(0.5, 0.01, 0.01, 0.02) for alpha within +-0.2 rad)", "2.1 at 50 Hz",
+    assert dd_act.split(" | ")[1:5] == ["3", "2.1 (Wirtinger, L = diag(0.5, 0.01, 0.01, 0.02) for alpha within +-0.2 rad)", "2.1 at 50 Hz",
                                         "1 (measured without play and friction: 50 ms)"]
     assert dd_act.split(" | ")[5:7] == ["62", "70"]
     (paper_act,) = [ln for ln in act.splitlines() if ln.startswith("| paper |")]

@@ -158,7 +158,8 @@ pub enum Goal {
     /// disturbance, `V ≤ 1` at the constant initial history `z ≡ initial` (each segment's weight
     /// taken over its whole length from `t`, an upper bound) and the ellipsoid `zᵀPz ≤ 1` as deep
     /// inside the box `|zᵢ| ≤ rᵢ` as it goes: minimise `σ` with `(P⁻¹)ᵢᵢ ≤ σ rᵢ²`. `σ ≤ 1` keeps
-    /// the solution from that start inside the box for ever (`zᵀPz ≤ V(t) ≤ V(0) ≤ 1`).
+    /// the solution from that start inside the box for ever (`zᵀPz ≤ V(t) ≤ V(0) ≤ 1`). At order
+    /// 1 the quadratic part is `ζᵀP̂ζ` ([`Certificate::quadratic`]) and the box `(P̂⁻¹)ᵢᵢ ≤ σ rᵢ²`.
     Envelope { radii: Vec<f64>, initial: Vec<f64> },
 }
 
@@ -180,8 +181,8 @@ fn check_order(lp: &Loop, alpha: f64, goal: &Goal, order: usize) -> Result<()> {
         return Err(Error::invalid("order", "must be 0 (Jensen) or 1 (Wirtinger)"));
     }
     if order == 1 {
-        if alpha != 0.0 || !matches!(goal, Goal::Feasible) {
-            return Err(Error::invalid("order", "1 (Wirtinger) certifies stability only: alpha = 0 and no ultimate bound (order 0 for those)"));
+        if alpha != 0.0 || !matches!(goal, Goal::Feasible | Goal::Envelope { .. }) {
+            return Err(Error::invalid("order", "1 (Wirtinger) certifies stability and envelopes only: alpha = 0 and no ultimate bound (order 0 for those)"));
         }
         let m = wirtinger_delays(lp, 1).len();
         if m > MAX_ORDER1_DELAYS {
@@ -385,10 +386,17 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
         }
         Goal::Envelope { radii, initial } => {
             md.pos_def(un.P.clone(), tiny);
-            // V(φ) ≤ 1 at φ ≡ z₀ (z₀ in the solver's coordinates, z̃₀ = T⁻¹ z₀)
+            // V(φ) ≤ 1 at φ ≡ z₀ (z₀ in the solver's coordinates, z̃₀ = T⁻¹ z₀); at order 1 the
+            // quadratic part is ζ₀ᵀP̂ζ₀ with ζ₀ = (z₀, h̄_w z₀, …), each ∫_{t−h̄_w}^t z of the constant
+            // history being h̄_w z₀
             let z0 = &Ti * DMatrix::from_column_slice(n, 1, initial);
             let weights = initial_weights(lp);
-            let mut v0 = un.P.lmul(&z0.transpose()).rmul(&z0) + un.S.lmul(&z0.transpose()).rmul(&z0) * weights.tau;
+            // the quadratic part of the functional and its argument at the start
+            let (quad, zeta0) = match &un.order1 {
+                Some(o1) => (o1.augmented(&un.P), augmented_start(lp, &wirt, &z0)),
+                None => (un.P.clone(), z0.clone()),
+            };
+            let mut v0 = quad.lmul(&zeta0.transpose()).rmul(&zeta0) + un.S.lmul(&z0.transpose()).rmul(&z0) * weights.tau;
             for ((Sj, _, _), w) in un.terms.iter().zip(&weights.terms) {
                 v0 = v0 + Sj.lmul(&z0.transpose()).rmul(&z0) * *w;
             }
@@ -397,8 +405,15 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
             }
             md.psd(Expr::identity(1, 1.0) - v0);
             let s = md.scalar("sigma");
+            // |zᵢ|² ≤ ζᵀP̂ζ (P̂⁻¹)ᵢᵢ: the unit row padded with zeros over the integrals' blocks
+            let wide = quad.shape().0;
+            let unit_wide = |i: usize| {
+                let mut e = DMatrix::zeros(1, wide);
+                e.view_mut((0, 0), (1, n)).copy_from(&T.rows(i, 1));
+                Expr::constant(&e)
+            };
             for (i, r) in radii.iter().enumerate().filter(|(_, r)| r.is_finite()) {
-                md.psd(Expr::sym_blocks(&[vec![Some(s.times(&DMatrix::from_element(1, 1, r * r))), Some(unit(i))], vec![None, Some(un.P.clone())]]));
+                md.psd(Expr::sym_blocks(&[vec![Some(s.times(&DMatrix::from_element(1, 1, r * r))), Some(unit_wide(i))], vec![None, Some(quad.clone())]]));
             }
             md.minimize(s.expr());
         }
@@ -457,7 +472,7 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
             _ => level,
         };
         let bounds = if level.is_finite() && level > 0.0 {
-            match crate::linalg::spd_inverse(&cert.P) {
+            match crate::linalg::spd_inverse(&cert.quadratic()) {
                 Some(Pi) => (0..n).map(|i| (level * Pi[(i, i)]).sqrt()).collect(),
                 None => return Ok(Attempt::None),
             }
@@ -498,14 +513,33 @@ fn initial_weights(lp: &Loop) -> InitialWeights {
     InitialWeights { tau: lp.tau, terms: lp.delayed.iter().map(|d| d.h).collect(), anchors: own_anchors(lp) }
 }
 
+/// `ζ₀ = (z₀, h̄_w z₀, …)`: the argument of an order-1 functional's quadratic part at the
+/// constant history `z ≡ z₀` (`∫_{t−h̄_w}^t z = h̄_w z₀` for each delay `w` from 0 in `wirt`).
+fn augmented_start(lp: &Loop, wirt: &[usize], z0: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = z0.nrows();
+    let mut zeta = DMatrix::zeros(n * (1 + wirt.len()), 1);
+    zeta.view_mut((0, 0), (n, 1)).copy_from(z0);
+    for (w, &j) in wirt.iter().enumerate() {
+        zeta.view_mut((n * (w + 1), 0), (n, 1)).copy_from(&(z0 * lp.delayed[j].h));
+    }
+    zeta
+}
+
 /// `V` (an upper bound, [`InitialWeights`]) at the constant initial history `z ≡ z₀` of the
-/// certificate `c`: `z₀ᵀ(P + τS + Σ h̄ⱼSⱼ + Σ cₐSₐ)z₀` (the double integrals vanish there).
+/// certificate `c`: `ζ₀ᵀP̂ζ₀ + z₀ᵀ(τS + Σ h̄ⱼSⱼ + Σ cₐSₐ)z₀` (the double integrals vanish there;
+/// at order 0 `ζ₀ = z₀` and `P̂ = P`, at order 1 [`Certificate::quadratic`] at `(z₀, h̄_w z₀, …)`).
 pub fn initial_level(lp: &Loop, c: &Certificate, z0: &[f64]) -> f64 {
     let n = lp.n();
     let z = DMatrix::from_column_slice(n, 1, z0);
     let q = |M: &DMatrix<f64>| (z.transpose() * M * &z)[(0, 0)];
     let w = initial_weights(lp);
-    q(&c.P) + w.tau * q(&c.S)
+    let wirt = wirtinger_delays(lp, usize::from(c.order1.is_some()));
+    let zeta = augmented_start(lp, &wirt, &z);
+    let Phat = c.quadratic();
+    if Phat.nrows() != zeta.nrows() {
+        return f64::NAN;
+    }
+    (zeta.transpose() * Phat * &zeta)[(0, 0)] + w.tau * q(&c.S)
         + c.terms.iter().zip(&w.terms).map(|((Sj, _, _), h)| h * q(Sj)).sum::<f64>()
         + c.anchors.iter().zip(&w.anchors).map(|((Sa, _), h)| h * q(Sa)).sum::<f64>()
 }
@@ -575,6 +609,31 @@ pub struct Certificate {
     pub gamma: Vec<f64>,
     /// The order-1 terms (None: order 0).
     pub order1: Option<Order1Matrices>,
+}
+
+impl Certificate {
+    /// The matrix of the functional's quadratic part: `P` at order 0, `P̂ = [P, Q; Qᵀ, U]` of
+    /// `ζ = (z, ∫_{t−h̄_w}^t z, …)` at order 1. `zᵀ(P̂⁻¹)₁₁⁻¹z ≤ ζᵀP̂ζ ≤ V`, so `√(V (P̂⁻¹)ᵢᵢ)`
+    /// bounds `|zᵢ|` (its first `n` diagonal entries).
+    pub fn quadratic(&self) -> DMatrix<f64> {
+        let Some(o) = &self.order1 else { return self.P.clone() };
+        let n = self.P.nrows();
+        let m = o.Q.len();
+        let mut M = DMatrix::zeros(n * (m + 1), n * (m + 1));
+        M.view_mut((0, 0), (n, n)).copy_from(&self.P);
+        for w in 0..m {
+            M.view_mut((0, n * (w + 1)), (n, n)).copy_from(&o.Q[w]);
+            M.view_mut((n * (w + 1), 0), (n, n)).copy_from(&o.Q[w].transpose());
+            for (i, u) in o.U[w].iter().enumerate() {
+                let k = w + i;
+                M.view_mut((n * (w + 1), n * (k + 1)), (n, n)).copy_from(u);
+                if k != w {
+                    M.view_mut((n * (k + 1), n * (w + 1)), (n, n)).copy_from(&u.transpose());
+                }
+            }
+        }
+        sym(&M)
+    }
 }
 
 /// The order-1 matrices of a [`Certificate`]: `Q_w`, `U_{wk}` (`w ≤ k`, row `w` from `k = w`)

@@ -269,7 +269,7 @@ fn certificate_json(c: &LoopCertificate) -> crate::error::Result<serde_json::Val
 /// `margin_found` (the margin it holds with; null when it fails). A certificate whose shapes do
 /// not fit the loop is an error naming the field. With `initial` (an envelope's start, as in
 /// [`loop_envelope`]) also `level`, `V` at the constant history `z ≡ initial`, and `bounds`,
-/// `√(level (P⁻¹)ᵢᵢ)`, both from the matrices.
+/// `√(level (P̂⁻¹)ᵢᵢ)` (`P̂ = P` at order 0), both from the matrices.
 #[pyfunction]
 #[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, h=None, relative_margin=None, certificate, initial=None))]
 #[allow(clippy::too_many_arguments)]
@@ -305,7 +305,7 @@ pub fn loop_verify(
         if let Some(z0) = &initial {
             let c = cert.certificate(lp.n())?;
             let level = analysis::initial_level(&lp, &c, z0);
-            let bounds: Vec<f64> = match crate::linalg::spd_inverse(&c.P) {
+            let bounds: Vec<f64> = match crate::linalg::spd_inverse(&c.quadratic()) {
                 Some(Pi) if level >= 0.0 => (0..lp.n()).map(|i| (level * Pi[(i, i)]).sqrt()).collect(),
                 _ => vec![f64::INFINITY; lp.n()],
             };
@@ -403,14 +403,15 @@ pub fn loop_ultimate_bound(
 /// The envelope certificate of the loop of [`loop_certified`] (the state loop with `jitter`, or
 /// through `filtered` or `observer`, at the extra output delay `h`), started at rest at `initial`
 /// (the constant history `z ≡ initial`, `z` the loop's state: `x`, with the estimator's after it):
-/// the Jensen (order 0) certificate with `V ≤ 1` there whose ellipsoid `zᵀPz ≤ V(0)` sits deepest
-/// inside the box `region` (radii, `inf` for a free coordinate). JSON with `certified`, and with
-/// one `level` (`V(0)`, recomputed from the verified matrices), `bounds` (`√(V(0) (P⁻¹)ᵢᵢ)`, the
+/// the certificate of `order` (0 Jensen, the default; 1 Wirtinger, its ellipsoid one of
+/// `ζ = (z, ∫_{t−h̄}^t z)` in `P̂`) with `V ≤ 1` there whose ellipsoid `zᵀPz ≤ V(0)` sits deepest
+/// inside the box `region` (radii, `inf` for a free coordinate). JSON with `certified`, `order`, and with
+/// one `level` (`V(0)`, recomputed from the verified matrices), `bounds` (`√(V(0) (P̂⁻¹)ᵢᵢ)`, the
 /// box the solution never leaves), `ratio` (max `bound_i / r_i`) and `inside` (`ratio ≤ 1`: the
 /// solution from that start stays in the region, so a bound `L` verified there holds all along);
 /// with `certificate=True` the matrices (what [`loop_verify`] checks, with `initial`).
 #[pyfunction]
-#[pyo3(signature = (system, F, h, initial, region, *, jitter=None, filtered=None, observer=None, relative_margin=None, certificate=None))]
+#[pyo3(signature = (system, F, h, initial, region, *, jitter=None, filtered=None, observer=None, relative_margin=None, certificate=None, order=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn loop_envelope(
     py: Python<'_>,
@@ -424,6 +425,7 @@ pub fn loop_envelope(
     observer: Option<&Bound<'_, PyAny>>,
     relative_margin: Option<&Bound<'_, PyAny>>,
     certificate: Option<&Bound<'_, PyAny>>,
+    order: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
     let with_cert = or(certificate, false, |v| arg_bool(v, "certificate"))?;
     // (required: a None is not the default 0 here)
@@ -433,17 +435,18 @@ pub fn loop_envelope(
     let rel = rel_of(relative_margin)?;
     let (build, kind) = loop_of(system, F, jitter, filtered, observer)?;
     let lp = build(h)?;
+    let order = order_of(order, kind, &lp)?;
     // (the radii and the start are checked by certify, before its solve)
     interruptible(py, move || {
         let goal = Goal::Envelope { radii: radii.clone(), initial: initial.clone() };
         // Clarabel's defaults for every kind: through the Kalman filter the analysis settings stop
         // short of a verifiable point on the envelope's objective (measured on balance's loop)
-        Ok(match certify(&lp, 0.0, rel, goal, SolverSettings::default())? {
-            None => json!({"kind": kind, "certified": false, "h": h, "relative_margin": rel, "order": 0}).to_string(),
+        Ok(match certify_order(&lp, 0.0, rel, goal, SolverSettings::default(), order)? {
+            None => json!({"kind": kind, "certified": false, "h": h, "relative_margin": rel, "order": order}).to_string(),
             Some(c) => {
                 let abscissa = agreeing_spectrum(&lp, h)?;
                 let ratio = c.bounds.iter().zip(&radii).filter(|(_, r)| r.is_finite()).map(|(b, r)| b / r).fold(0.0, f64::max);
-                let mut out = json!({"kind": kind, "certified": true, "h": h, "relative_margin": rel, "margin_found": c.margin_found, "order": 0,
+                let mut out = json!({"kind": kind, "certified": true, "h": h, "relative_margin": rel, "margin_found": c.margin_found, "order": c.order,
                                      "level": c.level, "bounds": c.bounds, "ratio": ratio, "inside": ratio <= 1.0, "abscissa": abscissa});
                 if with_cert {
                     out["certificate"] = certificate_json(&c)?;

@@ -143,7 +143,7 @@ def _margin_of_scenario(args: argparse.Namespace, out) -> int:
                  "own_loop": own, "state": {"certified": state["loop"], "covered": state["loop"] is not None and state["loop"] >= own}}
     env = margins.certified_envelope(F, sc)
     rep["from_start"] = {"certified": env["loop"], "covered": env["loop"] is not None and env["loop"] >= own,
-                         "delay_class": envelope.CLASS, **{k: env[k] for k in ("x0", "sector", "region", "bounds", "note") if k in env}}
+                         "delay_class": loop_class(env.get("order", 0)), **{k: env[k] for k in ("x0", "sector", "region", "bounds", "note") if k in env}}
     if sc.estimator in ("kalman", "filtered"):
         if sys.stderr.isatty() and not args.json:
             print(f"riplmi margin: certifying the loop through its {sc.estimator} estimator "
@@ -184,7 +184,7 @@ def _margin_of_scenario(args: argparse.Namespace, out) -> int:
         out.write(f"  from its start (the envelope): {e.get('note', 'none')}\n")
     else:
         reg = ", ".join(f"{r:.3g}" for r in e["region"])
-        out.write(f"  from its start x0 = {e['x0']} (the envelope, {envelope.CLASS['label']}): u = F x(t - h) certified for "
+        out.write(f"  from its start x0 = {e['x0']} (the envelope, {e['delay_class']['label']}): u = F x(t - h) certified for "
                   f"h <= {fmt(e['certified'])}, {envelope.sector_text(e['sector'])} on |x| <= ({reg}), the box it proves the "
                   f"state never leaves: {'covered' if e['covered'] else 'NOT covered'}\n")
     if "through_estimator" in rep:

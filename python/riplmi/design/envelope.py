@@ -52,9 +52,14 @@ CHECK_SAMPLES = 20000
 #: The resolution (s) of :func:`margin`'s search (each probe is a few solves and samplings; the
 #: rollout runs whole control periods of 2 ms).
 MARGIN_RESOLUTION = 5e-4
-#: The delay class and functional of an envelope certificate.
-CLASS: dict[str, Any] = {"class": "fast-varying", "order": 0, "label": "fast-varying, Jensen + reciprocally convex",
-                         "delays": "every loop delay h(t) in [0, h], varying however fast"}
+#: The delay class and functional of an envelope certificate at order 0 (:func:`at`, through an
+#: observer); :func:`margin` names the order of the certificate it found
+#: (:func:`riplmi.design.certificates.loop_class`).
+CLASS: dict[str, Any] = certificates.loop_class(0)
+#: The functional's order of :func:`margin`'s state loop: Jensen's search first, then Wirtinger's
+#: (order 1) above it from its box (:func:`_refine`): on ``balance`` 54.0 ms against 51.5 for
+#: ``di``, each order-1 solve about 8× an order-0 one, so it only refines.
+MARGIN_ORDER = 1
 
 
 #: The first boxes tried, as fractions of the peaks of the linear loop's response from ``x0``
@@ -102,18 +107,18 @@ def _initial(x0: np.ndarray, loop: dict[str, Any]) -> np.ndarray:
 
 
 def _solve(sys: _native.System, F: np.ndarray, x0: np.ndarray, h: float, loop: dict[str, Any], starts: list[list[float]],
-           checked: bool) -> dict[str, Any] | None:
+           checked: bool, order: int = 0) -> dict[str, Any] | None:
     """The first certificate the iteration finds from each first box of ``starts`` in turn
-    (:func:`_starts`), or None."""
+    (:func:`_starts`), with the functional of ``order``, or None."""
     for start in starts:
-        got = _iterate(sys, F, x0, h, loop, start, checked)
+        got = _iterate(sys, F, x0, h, loop, start, checked, order)
         if got is not None:
             return got
     return None
 
 
 def _iterate(sys: _native.System, F: np.ndarray, x0: np.ndarray, h: float, loop: dict[str, Any], cur: list[float],
-             checked: bool) -> dict[str, Any] | None:
+             checked: bool, order: int = 0) -> dict[str, Any] | None:
     rig = mujoco_system._rig_of(sys)
     z0 = _initial(x0, loop)
     free = [math.inf] * (len(z0) - len(x0))
@@ -123,7 +128,7 @@ def _iterate(sys: _native.System, F: np.ndarray, x0: np.ndarray, h: float, loop:
             return None
         d = mujoco_system.sector_on(cur, rig, samples=ITERATION_SAMPLES) * scale
         s = mujoco_system.with_region(sys, d, cur)
-        r = json.loads(_native.loop_envelope(s, F, h, z0.tolist(), cur + free, certificate=True, **loop))
+        r = json.loads(_native.loop_envelope(s, F, h, z0.tolist(), cur + free, certificate=True, order=order, **loop))
         if not r["certified"]:
             return None
         bounds = [float(b) for b in r["bounds"][:len(x0)]]
@@ -133,7 +138,7 @@ def _iterate(sys: _native.System, F: np.ndarray, x0: np.ndarray, h: float, loop:
                 return {"h": h, "sector": d.tolist(), "region": cur, "bounds": bounds,
                         "ratio": r["ratio"], "sector_checked": need, "level": r["level"], "iterations": k + 1,
                         "margin_found": r["margin_found"], "x0": x0.tolist(), "kind": r["kind"],
-                        "certificate": r["certificate"]}
+                        "order": int(r["order"]), "certificate": r["certificate"]}
             scale *= need  # the same box again, its sector widened to hold on the check's samples
             continue
         cur = [b * GROWTH for b in bounds]
@@ -179,7 +184,7 @@ def _args(sys: Any, F: Any, x0: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any = None, observer: Any = None,
-       box: Any = None) -> dict[str, Any] | None:
+       box: Any = None, order: int = 0) -> dict[str, Any] | None:
     """The envelope certificate of ``u = F x(t − h(t))``, ``0 ≤ h(t) ≤ h``, on ``sys``
     (``rip-mujoco`` or a rig's system; ``ψ`` bounded by its MuJoCo model) started at rest at
     ``x0`` (``observer``: through that observer, the ``observer`` argument of ``loop_margin``, ``h``
@@ -190,11 +195,18 @@ def at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any = None, ob
     ``sector`` (``L``, 4 × 4, rows), ``region`` (the box the sector holds on), ``bounds``
     (the box the solution never leaves), ``ratio`` (max ``bounds/region``), ``sector_checked``
     (how much the sector would have to widen to hold on :data:`CHECK_SAMPLES` samples of the box,
-    at most 1), ``level`` (``V(0)``), ``iterations`` and ``certificate`` (the matrices
-    :func:`verify` checks)."""
+    at most 1), ``level`` (``V(0)``), ``iterations``, ``order`` and ``certificate`` (the matrices
+    :func:`verify` checks). ``order``: the functional, 0 (Jensen) or 1 (Wirtinger: ``V`` carries
+    ``∫_{t−h}^t x``, and the box is that of the augmented ``P̂``)."""
     F, x0 = _args(sys, F, x0)
     h = checks.number("h", h, ge=0.0)
-    return _solve(sys, F, x0, h, _loop(jitter, observer), _given(box) + _starts(sys, F, x0), True)
+    return _solve(sys, F, x0, h, _loop(jitter, observer), _given(box) + _starts(sys, F, x0), True, _order(order))
+
+
+def _order(order: Any) -> int:
+    if isinstance(order, bool) or order not in (0, 1):
+        raise _native.RiplmiError(f"order: must be 0 (Jensen) or 1 (Wirtinger), got {order!r}")
+    return int(order)
 
 
 def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any = None, observer: Any = None) -> bool:
@@ -203,7 +215,8 @@ def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any =
     :data:`CHECK_SAMPLES` samples), ``Ψ`` of
     the loop on that system at ``h`` rebuilt from the matrices and checked by eigenvalues, and
     ``V(0)`` at the start and the box the solution never leaves recomputed from ``P`` and the
-    functional's weights (``loop_verify`` with ``initial``): inside the box."""
+    functional's weights (``loop_verify`` with ``initial``; at order 1 the box from the augmented
+    ``P̂``): inside the box."""
     F, x0 = _args(sys, F, result["x0"])
     loop = _loop(jitter, observer)
     box = [float(r) for r in result["region"]]
@@ -215,7 +228,7 @@ def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any =
         return False
     s = mujoco_system.with_region(sys, d, box)
     cert = result["certificate"]
-    if int(cert.get("order", 0)) != 0:
+    if int(cert.get("order", 0)) not in (0, 1) or int(cert.get("order", 0)) != int(result.get("order", 0)):
         return False
     r = json.loads(_native.loop_verify(s, F, h=float(result["h"]), certificate=cert,
                                        initial=_initial(x0, loop).tolist(), **loop))
@@ -251,24 +264,27 @@ def _without(c: dict[str, Any] | None) -> dict[str, Any] | None:
 
 
 def margin(sys: _native.System, F: Any, x0: Any, *, jitter: Any = None, observer: Any = None, upper: float = 0.2,
-           resolution: float = MARGIN_RESOLUTION) -> dict[str, Any]:
+           resolution: float = MARGIN_RESOLUTION, order: int = MARGIN_ORDER) -> dict[str, Any]:
     """The largest loop-delay bound ``h`` (to ``resolution``, up to ``upper``) with an envelope
     certificate (:func:`at`) from ``x0``: ``{"margin": h, "certificate": ...}`` (the dict of
     :func:`at` without the matrices), ``margin`` None when there is none even at ``h = 0``; with
-    the delay class (:data:`CLASS`). Each bisection step starts from the box of the last
-    certificate found; the sector on :data:`CHECK_SAMPLES` samples is checked on the one returned
-    (and the search made again with that check at every step where it fails). Cached with its
-    matrices (:mod:`riplmi._util.cache`), read back only when :func:`verify` passes."""
+    the delay class and order of the certificate found (``loop_class``). Each bisection step
+    starts from the box of the last certificate found; the sector on :data:`CHECK_SAMPLES` samples
+    is checked on the one returned (and the search made again with that check at every step where
+    it fails). At ``order`` 1 the bisection goes on above Jensen's margin with Wirtinger's
+    functional (:func:`_refine`): never below order 0's. Cached with its matrices
+    (:mod:`riplmi._util.cache`), read back only when :func:`verify` passes."""
     F, x0 = _args(sys, F, x0)
     upper = checks.number("upper", upper, gt=0.0)
     resolution = checks.number("resolution", resolution, gt=0.0)
+    order = _order(order)
     loop = _loop(jitter, observer)
-    inputs = _inputs(sys, F, x0, loop, upper=upper, resolution=resolution)
+    inputs = _inputs(sys, F, x0, loop, upper=upper, resolution=resolution, **({"order": order} if order else {}))
 
     def check(v: dict[str, Any]) -> bool:
         return v["margin"] is None or verify(sys, F, v["best"], **loop)
 
-    def compute() -> dict[str, Any]:
+    def jensen() -> dict[str, Any]:
         for checked in (False, True):
             got = _search(sys, F, x0, loop, upper, resolution, checked)
             if got is None:
@@ -281,8 +297,32 @@ def margin(sys: _native.System, F: Any, x0: Any, *, jitter: Any = None, observer
                 return {"margin": h, "best": {**best, "sector_checked": need}}
         raise AssertionError("unreachable")
 
+    def compute() -> dict[str, Any]:
+        v = jensen()
+        if order == 0 or v["margin"] is None:
+            return v
+        return _refine(sys, F, x0, loop, upper, resolution, v["margin"], v["best"])
+
     v = cache.cached("envelope_margin", inputs, compute, verify=check)
-    return {"margin": v["margin"], "certificate": _without(v["best"]), **CLASS}
+    found = 0 if v["best"] is None else int(v["best"].get("order", 0))
+    return {"margin": v["margin"], "certificate": _without(v["best"]), **certificates.loop_class(found)}
+
+
+def _refine(sys, F, x0, loop, upper, resolution, h0, best) -> dict[str, Any]:
+    """Wirtinger's envelope (order 1) above Jensen's margin ``h0`` (its certificate ``best``):
+    the bisection of :func:`_search` on ``(h0, upper]``, each probe from the box of the last
+    certificate found (only that box: Jensen's search has found its shape), the sector checked on
+    :data:`CHECK_SAMPLES` samples of every box accepted. ``best`` stands where order 1 finds
+    nothing above it."""
+    lo, hi = round(h0 / resolution), max(1, math.ceil(upper / resolution))
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        got = _solve(sys, F, x0, mid * resolution, loop, [best["region"]], True, 1)
+        if got is None:
+            hi = mid
+        else:
+            lo, best = mid, got
+    return {"margin": lo * resolution, "best": best}
 
 
 def _search(sys, F, x0, loop, upper, resolution, checked) -> tuple[float, dict[str, Any]] | None:

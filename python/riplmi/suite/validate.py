@@ -823,7 +823,7 @@ def _margin_row(matrix: Matrix, ctrl: str) -> dict[str, Any]:
                "certified_filtered_actuation": filt["actuation"], "certified_filtered_bandwidth": filt.get("bandwidth"),
                "certified_kalman_actuation": kal["actuation"],
                "certified_envelope": env["loop"], "certified_envelope_actuation": env["actuation"],
-               "envelope": {k: env[k] for k in ("x0", "sector", "region", "bounds") if k in env},
+               "envelope": {k: env[k] for k in ("x0", "sector", "region", "bounds", "order") if k in env},
                "own_loop": ana["own_loop"],
                "predicted": pred["margin"], "measured": meas["margin"],
                "certified_note": "; ".join(x for x in (cert.get("note", "") if ana["loop"] is None else "", ana.get("note", ""),
@@ -1189,7 +1189,8 @@ def _markdown(data: dict[str, Any]) -> str:
               "- *Certified* (actuation delay): the certified h minus the loop's own; negative: the sampled loop "
               "itself is not certified.",
               "- *Certified from the start* (the envelope): the same loop with l found on the box the certificate "
-              "proves the solution from the scenario's x0 never leaves (Jensen's functional; no play, no friction), "
+              "proves the solution from the scenario's x0 never leaves (Jensen's functional, then Wirtinger's above "
+              "its margin; no play, no friction), "
               "l and the box's alpha shown; checked on the ideal plant started at that x0. Through the Kalman "
               "filter, where the fixed l has no certificate: whether its own loop is covered from the start.",
               "- *Through the filter*: the same with the filtered-difference estimator in the loop's state, at the "
@@ -1240,7 +1241,8 @@ def _markdown(data: dict[str, Any]) -> str:
             env = _row_cell(m, "certified_envelope_actuation")
             e = m.get("envelope") or {}
             if m.get("certified_envelope_actuation") is not None and e:
-                env += f" ({envelope.sector_text(e['sector'])} for alpha within +-{_f(e['region'][0])} rad)"
+                env += (f" ({'Wirtinger' if e.get('order', 0) == 1 else 'Jensen'}, {envelope.sector_text(e['sector'])} "
+                        f"for alpha within +-{_f(e['region'][0])} rad)")
             if m.get("certified_envelope_actuation_ideal") is not None:
                 env += f"; ideal plant from x0: {_row_cell(m, 'measured_ideal_envelope', 'not measured')}"
             L.append(f"| {_cell(m['controller'])} | {cert} | {env} | {filt} | {kal} | {_row_cell(m, 'measured')} | "
