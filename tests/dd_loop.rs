@@ -254,3 +254,30 @@ fn bad_sampling_is_refused_naming_the_field() {
     let e = max_loop_delay(&s, &st, 0.2, 1e-3).unwrap_err();
     assert!(e.to_string().starts_with("period: "), "{e}");
 }
+
+#[test]
+fn a_given_gain_is_certified_as_it_is_and_refused_where_its_loop_fails() {
+    // ẋ = x + u in the sampled class (T = 0.1): the gain the fast-varying design found at 0.3 is
+    // certified as it is (F is the given one, bit for bit), in both classes; a gain too weak to
+    // hold the plant (F = −0.5: ẋ = 0.5 x without delay) has no certificate at any latency
+    let s = unstable_scalar(1.0);
+    let design = synthesize(&s, Method::DdLoop, &at(0.3)).unwrap();
+    let F = design.F.clone().expect("a design");
+    let given = |st: SynthesisSettings| SynthesisSettings { gain: Some(F.clone()), ..st };
+    for st in [at(0.3), sampled(0.3, 0.1, 0.0)] {
+        let r = synthesize(&s, Method::DdLoop, &given(st)).unwrap();
+        assert_eq!(r.status, Status::Feasible, "{}", r.reason);
+        assert_eq!(r.F.as_ref().unwrap(), &F);
+        assert!(r.verification.as_ref().unwrap().verified);
+    }
+    let weak = SynthesisSettings { gain: Some(DMatrix::from_element(1, 1, -0.5)), ..sampled(0.2, 0.1, 0.0) };
+    assert_ne!(synthesize(&s, Method::DdLoop, &weak).unwrap().status, Status::Feasible);
+    let (_, search) = max_loop_delay(&s, &SynthesisSettings { loop_delay: None, ..weak }, 1.0, 1e-3).unwrap();
+    assert_eq!(search.certified, None);
+    // a gain of the wrong shape, not finite, or for another method is refused naming the field
+    for (method, gain) in [(Method::DdLoop, DMatrix::zeros(1, 2)), (Method::DdLoop, DMatrix::from_element(1, 1, f64::NAN)), (Method::Di, F.clone())] {
+        let st = SynthesisSettings { gain: Some(gain), ..if method == Method::DdLoop { at(0.1) } else { Default::default() } };
+        let e = synthesize(&s, method, &st).unwrap_err().to_string();
+        assert!(e.starts_with("gain"), "{e}");
+    }
+}

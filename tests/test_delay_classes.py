@@ -187,7 +187,8 @@ def test_api_bad_input_names_the_field(kwargs, field):
      "--order: the rate-bounded class has orders 0 (Jensen) and 1 (Wirtinger)"),
     (["--delay-system", "scalar", "--class", "fast-varying", "--order", "1", "--lower", "0.1"], "--order 1 and --lower"),
     (["--delay-system", "scalar", "--controller", "dd"], "--delay-system and --controller exclude each other"),
-    (["--class", "constant"], "--class: applies to --delay-system only"),
+    (["--class", "constant"], "--class: a gain's loop is certified in the fast-varying or the sampled class, not constant"),
+    (["--order", "1"], "--order: applies to --delay-system only"),
     (["--delay-system", "scalar", "--class", "weekly"], "--class"),
 ])
 def test_cli_bad_input_one_line(riplmi_cli, args, needle):

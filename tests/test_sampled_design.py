@@ -136,3 +136,44 @@ def test_lifted_bad_input_names_the_field():
                         ((np.ones((2, 3)), B, F, 0.1, 0.1), "A"), ((A, B, F, 0.001, 1.0), "latency")]:
         with pytest.raises(ValueError, match=rf"^{field}: "):
             lifted.radius(*args)
+
+
+def test_a_given_gain_is_certified_in_the_sampled_class_below_its_exact_latency():
+    # x' = x + u, T = 0.1: the fast-varying design's gain, certified as it is in the sampled
+    # class (Y = F X imposed): the result's F is that gain, its certified latency is below the
+    # exact limit of the lifted loop and stable there, and no shorter than what the gain's own
+    # fast-varying certificate covers (every latency up to h - T)
+    from riplmi.design import lifted
+
+    A, B, T = np.array([[1.0]]), np.array([[1.0]]), 0.1
+    p = _plant(A, B)
+    fast = max_loop_delay(p, upper=2.0, resolution=1e-3)
+    given = max_loop_delay(p, upper=2.0, resolution=1e-3, period=T, gain=fast.F)
+    assert given.feasible and np.array_equal(given.F, fast.F)
+    eta = given.loop_delay - T
+    limit = lifted.latency_limit(A, B, fast.F, T, upper=2.0)
+    assert eta < limit and lifted.radius(A, B, fast.F, T, eta) < 1.0
+    assert eta >= fast.loop_delay - T - 1e-3, (eta, fast.loop_delay)
+    with pytest.raises(ValueError, match=r"^gain: "):
+        synthesize(p, "dd-loop", loop_delay=0.2, period=T, gain=np.ones((1, 2)))
+    with pytest.raises(ValueError, match=r"^gain: "):
+        synthesize(p, "di", gain=fast.F)
+
+
+def test_margin_cli_certifies_a_gain_in_the_sampled_class(riplmi_cli):
+    args = ["margin", "--system", "rip-linearized", "--controller", "dd", "--class", "sampled", "--upper", "0.06"]
+    p = riplmi_cli(*args, "--json")
+    assert p.returncode == 0, p.stderr
+    import json
+
+    d = json.loads(p.stdout)
+    assert d["delay_class"]["class"] == "sampled" and d["covered"] is True
+    assert d["certified_latency"] >= d["latency"] and d["period"] == 0.002 and d["jitter"] == 5e-5
+    t = riplmi_cli(*args)
+    assert t.returncode == 0
+    assert "class: sampled-and-held (T <= 0.002 s, jitter <= 5e-05 s)" in t.stdout and "its latency 1 ms: certified" in t.stdout
+    for bad, needle in [(["--class", "constant"], "--class: a gain's loop is certified in the fast-varying or the sampled"),
+                        (["--class", "sampled", "--latency", "1e-5"], "--latency: "),
+                        (["--class", "sampled", "--filtered", "20"], "--filtered")]:
+        q = riplmi_cli("margin", "--system", "rip-linearized", "--controller", "dd", *bad)
+        assert q.returncode == 2 and needle in q.stderr and len(q.stderr.strip().splitlines()) == 1, (bad, q.stderr)

@@ -372,8 +372,10 @@ fn settings_from(
     tol: Option<&Bound<'_, PyAny>>,
     period: Option<&Bound<'_, PyAny>>,
     jitter: Option<&Bound<'_, PyAny>>,
+    gain: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<SynthesisSettings> {
     let d = SynthesisSettings::default();
+    let gain = opt(gain, |v| arg_matrix(v, "gain"))?;
     let period = arg_opt_f64(period, "period")?;
     let jitter = arg_opt_f64(jitter, "jitter")?;
     let sampling = match (period, jitter) {
@@ -390,6 +392,7 @@ fn settings_from(
         relative_margin: or(relative_margin, d.relative_margin, |v| arg_f64(v, "relative_margin"))?,
         loop_delay: arg_opt_f64(loop_delay, "loop_delay")?,
         sampling,
+        gain,
         moderate_gain: or(moderate_gain, true, |v| arg_bool(v, "moderate_gain"))?,
         gamma_grid: or(gamma_grid, d.gamma_grid, |v| arg_vector(v, "gamma_grid"))?,
         dd_deltas: or(dd_deltas, d.dd_deltas, |v| arg_vector(v, "dd_deltas"))?,
@@ -397,10 +400,11 @@ fn settings_from(
     })
 }
 
-/// Synthesise `u = F x − B⁺ f(0)` for `system` by `method` (`paper`, `di`, `dd`, `dd-loop`).
+/// Synthesise `u = F x − B⁺ f(0)` for `system` by `method` (`paper`, `di`, `dd`, `dd-loop`); with
+/// `gain` (`dd-loop` only) certify that gain instead (`Y = F X` imposed in the LMI).
 #[pyfunction]
-#[pyo3(signature = (system, method=None, *, margin=None, relative_margin=None, loop_delay=None, moderate_gain=None, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None),
-       text_signature = "(system, method=\"di\", *, margin=None, relative_margin=None, loop_delay=None, moderate_gain=True, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None)")]
+#[pyo3(signature = (system, method=None, *, margin=None, relative_margin=None, loop_delay=None, moderate_gain=None, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None, gain=None),
+       text_signature = "(system, method=\"di\", *, margin=None, relative_margin=None, loop_delay=None, moderate_gain=True, gamma_grid=None, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None, gain=None)")]
 #[allow(clippy::too_many_arguments)]
 pub fn synthesize(
     py: Python<'_>,
@@ -416,20 +420,21 @@ pub fn synthesize(
     tol: Option<&Bound<'_, PyAny>>,
     period: Option<&Bound<'_, PyAny>>,
     jitter: Option<&Bound<'_, PyAny>>,
+    gain: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PySynthesis> {
     let sys = arg_system(system, "system")?.clone();
     let method = Method::parse(&or(method, "di".to_string(), |v| arg_str(v, "method"))?)?;
-    let settings = settings_from(margin, relative_margin, loop_delay, moderate_gain, gamma_grid, dd_deltas, max_iter, tol, period, jitter)?;
+    let settings = settings_from(margin, relative_margin, loop_delay, moderate_gain, gamma_grid, dd_deltas, max_iter, tol, period, jitter, gain)?;
     synthesis::check_size(&sys, method, &settings)?;
     let r = interruptible(py, move || synthesis::synthesize(&sys, method, &settings))?;
     Ok(PySynthesis { inner: r })
 }
 
 /// The largest loop-delay bound with a verified `dd-loop` certificate: `(synthesis at it, search
-/// JSON)`.
+/// JSON)`. With `gain` (m × n) the certificate is of that gain (`Y = F X` imposed), not a design.
 #[pyfunction]
-#[pyo3(signature = (system, *, upper=None, resolution=None, margin=None, relative_margin=None, moderate_gain=None, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None),
-       text_signature = "(system, *, upper=0.2, resolution=1e-4, margin=None, relative_margin=None, moderate_gain=True, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None)")]
+#[pyo3(signature = (system, *, upper=None, resolution=None, margin=None, relative_margin=None, moderate_gain=None, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None, gain=None),
+       text_signature = "(system, *, upper=0.2, resolution=1e-4, margin=None, relative_margin=None, moderate_gain=True, dd_deltas=None, max_iter=None, tol=None, period=None, jitter=None, gain=None)")]
 #[allow(clippy::too_many_arguments)]
 pub fn max_loop_delay(
     py: Python<'_>,
@@ -444,11 +449,12 @@ pub fn max_loop_delay(
     tol: Option<&Bound<'_, PyAny>>,
     period: Option<&Bound<'_, PyAny>>,
     jitter: Option<&Bound<'_, PyAny>>,
+    gain: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<(PySynthesis, String)> {
     let sys = arg_system(system, "system")?.clone();
     let upper = or(upper, 0.2, |v| arg_f64(v, "upper"))?;
     let resolution = or(resolution, 1e-4, |v| arg_f64(v, "resolution"))?;
-    let settings = settings_from(margin, relative_margin, None, moderate_gain, None, dd_deltas, max_iter, tol, period, jitter)?;
+    let settings = settings_from(margin, relative_margin, None, moderate_gain, None, dd_deltas, max_iter, tol, period, jitter, gain)?;
     let (r, search) = py.detach(move || synthesis::max_loop_delay(&sys, &settings, upper, resolution))?;
     Ok((PySynthesis { inner: r }, serde_json::to_string(&search).unwrap_or_default()))
 }

@@ -36,6 +36,16 @@ pub(super) fn build_model(sys: &System, method: Method, delta: f64, settings: &S
         _ => di_lmi(sys, &mut md, rel, settings.margin),
     };
     md.neg_def(lmi, settings.margin);
+    // a given gain: Y = F X, entry by entry (linear in X), so that F = Y X⁻¹ is that gain
+    if let (Some(F), Some((X, _))) = (&settings.gain, &vars.extra) {
+        let fx = X.expr().lmul(F);
+        let y = vars.Y.expr();
+        for i in 0..F.nrows() {
+            for j in 0..F.ncols() {
+                md.equal(y.entry(i, j) - fx.entry(i, j), 0.0);
+            }
+        }
+    }
     // normalisation of the homogeneous LMI
     md.pos_def(vars.main.expr(), 1.0);
     if let Some((_, R)) = &vars.extra {
@@ -119,7 +129,8 @@ pub(super) fn candidate(method: Method, delta: f64, vars: &Vars, sol: &Solution,
             };
             (
                 Certificate {
-                    F: &Y * &Xi,
+                    // a given gain is the one verified (Y X⁻¹ is it to the solver's accuracy)
+                    F: settings.gain.clone().unwrap_or_else(|| &Y * &Xi),
                     P: sym_part(&P),
                     P1: sym_part(&S),
                     R: Some(sym_part(&R)),
@@ -202,7 +213,7 @@ pub(super) fn corrected(sys: &System, method: Method, settings: &SynthesisSettin
     };
     for &delta in &deltas {
         let tag = if scan { format!(" delta={delta}") } else { String::new() };
-        if !settings.moderate_gain {
+        if !settings.moderate_gain || settings.gain.is_some() {
             candidates.extend(stage1(delta, &tag, out, &mut any_inaccurate, &mut reduced)?);
             continue;
         }

@@ -188,6 +188,10 @@ pub struct SynthesisSettings {
     /// samples at most `period` apart, each taken up to `jitter` late and applied a constant
     /// time after its nominal instant; `None` is the fast-varying class (every `h(t) ∈ [0, h̄]`).
     pub sampling: Option<Sampling>,
+    /// A given gain `F` (`m × n`) to certify instead of designing one (`dd-loop` only): the LMI
+    /// with `Y = F X` imposed, so that the certificate found is of `F` itself
+    /// ([`check_gain`]; `docs/dd-loop.md`, "A given gain").
+    pub gain: Option<DMatrix<f64>>,
     /// Run the moderate-gain second stage.
     pub moderate_gain: bool,
     /// Grid for each of `γ_A, γ_B, γ_C` of `paper`.
@@ -205,6 +209,7 @@ impl Default for SynthesisSettings {
             relative_margin: DEFAULT_RELATIVE_MARGIN,
             loop_delay: None,
             sampling: None,
+            gain: None,
             moderate_gain: true,
             gamma_grid: vec![0.1, 1.0, 10.0],
             dd_deltas: vec![0.03, 0.1, 0.3, 1.0, 3.0],
@@ -337,10 +342,26 @@ pub fn check_size(sys: &System, method: Method, settings: &SynthesisSettings) ->
     Ok(())
 }
 
+/// The checks of a given gain ([`SynthesisSettings::gain`]): `dd-loop` only, `m × n`, finite.
+pub fn check_gain(sys: &System, method: Method, settings: &SynthesisSettings) -> Result<()> {
+    let Some(F) = &settings.gain else { return Ok(()) };
+    if method != Method::DdLoop {
+        return Err(Error::invalid("gain", &format!("a given gain is certified by dd-loop's LMI only, not {}", method.name())));
+    }
+    if F.shape() != (sys.ninputs(), sys.nstates()) {
+        return Err(Error::invalid("gain", &format!("must be {} x {} (inputs x states), got {} x {}", sys.ninputs(), sys.nstates(), F.nrows(), F.ncols())));
+    }
+    if !F.iter().all(|v| v.is_finite()) {
+        return Err(Error::NonFinite { field: "gain".into() });
+    }
+    Ok(())
+}
+
 /// Synthesise a controller for `sys` with `method`.
 pub fn synthesize(sys: &System, method: Method, settings: &SynthesisSettings) -> Result<Synthesis> {
     sys.validate()?;
     check_size(sys, method, settings)?;
+    check_gain(sys, method, settings)?;
     if !(settings.margin.is_finite() && settings.margin > 0.0) {
         return Err(Error::invalid("margin", "must be finite and > 0"));
     }

@@ -13,6 +13,7 @@ use crate::system::System;
 
 fn synthesize_check(sys: &System, settings: &SynthesisSettings) -> Result<()> {
     sys.validate()?;
+    super::check_gain(sys, Method::DdLoop, settings)?;
     let s = SynthesisSettings { loop_delay: Some(0.0), ..settings.clone() };
     if let Some(sp) = s.sampling {
         sp.check(sp.period + 2.0 * sp.jitter)?;

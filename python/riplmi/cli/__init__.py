@@ -108,7 +108,8 @@ def _parser() -> argparse.ArgumentParser:
     mg.add_argument("--class", dest="delay_class", choices=delay_systems.CLASSES, metavar="CLASS",
                     help="with --delay-system: the delay class to certify (constant, fast-varying, rate-bounded, sampled, "
                          "aperiodic; "
-                         "default: the first of the file's classes)")
+                         "default: the first of the file's classes); for a gain: fast-varying (the default) or sampled "
+                         "(the sample-and-hold of --period and --jitter, its latency searched)")
     mg.add_argument("--order", type=finite("--order", kind=int, nonneg=True), metavar="N",
                     help="with --class constant: the Bessel-Legendre order (0: Jensen's inequality; default 2); with "
                          "--class fast-varying or rate-bounded: 0 (Jensen) or 1 (Wirtinger; the default)")

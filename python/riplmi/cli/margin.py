@@ -50,9 +50,13 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
                                              "--lipschitz", "--tau", "--rig"),
                     "a delay system has its own matrices, no input and no gain")
         return _margin_of_delay_system(args, out)
-    for flag in ("--class", "--order", "--cells", "--rate", "--lower"):
+    for flag in ("--order", "--cells", "--rate", "--lower"):
         if flag in getattr(args, "given_flags", frozenset()):
-            raise UsageError(f"{flag}: applies to --delay-system only (a gain's loop is certified in the fast-varying class)")
+            raise UsageError(f"{flag}: applies to --delay-system only (a gain's loop is certified in the fast-varying "
+                             "or the sampled class)")
+    if args.delay_class not in (None, "fast-varying", "sampled"):
+        raise UsageError(f"--class: a gain's loop is certified in the fast-varying or the sampled class, not {args.delay_class} "
+                         "(the other classes: --delay-system)")
     refuse_with(args, "--scenario", ("--system", "--controller", "--design-loop-delay", "--filtered", "--positions",
                                      "--period", "--latency", "--jitter", "--upper", "--uncertainty-scale",
                                      "--lipschitz", "--tau"),
@@ -70,6 +74,12 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
         print(f"riplmi margin: {e}", file=sys.stderr)
         return 1
     F = np.ascontiguousarray(np.atleast_2d(gain.F), dtype=float)
+    if args.delay_class == "sampled":
+        for flag in ("--filtered", "--positions"):
+            if flag in getattr(args, "given_flags", frozenset()):
+                raise UsageError(f"{flag}: not with --class sampled (it takes the whole sample up to --jitter late, "
+                                 "through no estimator)")
+        return _margin_sampled(args, sys_, gain.source, F, out)
     filt, jitter = None, None
     positions = args.positions if args.positions is not None else [0, 2]
     fits = all(0 <= i < sys_.nstates - 1 for i in positions)
@@ -119,6 +129,43 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
         if spectral is not None:
             out.write(f"  spectral (constant delay, linear part): stable up to about {spectral:.4g} s\n")
     return 0 if res["margin"] is not None else 1
+
+
+def _margin_sampled(args: argparse.Namespace, sys_, source: str, F: np.ndarray, out) -> int:
+    """``riplmi margin --class sampled``: the gain's loop as the sample-and-hold runs it (samples
+    at most ``--period`` apart, each up to ``--jitter`` late, applied a constant latency after its
+    nominal instant; docs/dd-loop.md, "A given gain"): whether its own ``--latency`` has a
+    certificate, and the largest latency with one of its own. Exit 0 when its own is certified."""
+    from riplmi.design import synthesis
+
+    T, j, lat = args.period, args.jitter, args.latency
+    if not lat >= j:
+        raise UsageError(f"--latency: {lat:g} s must be at least --jitter {j:g} s in the sampled class "
+                         "(a sample is applied no earlier than it is taken)")
+    if not args.upper >= T + 2 * j:
+        raise UsageError(f"--upper: {args.upper:g} s must be at least --period + 2 --jitter = {T + 2 * j:g} s")
+    own = synthesis.synthesize(sys_, "dd-loop", loop_delay=T + j + lat, period=T, jitter=j, gain=F)
+    covered = bool(own.feasible)
+    found = synthesis.max_loop_delay(sys_, upper=args.upper, resolution=1e-4, period=T, jitter=j, gain=F)
+    h = found.loop_search.get("certified")
+    latency = None if h is None else h - T - j
+    cls = {"class": "sampled", "order": 0, "label": f"sampled-and-held (T <= {T:g} s, jitter <= {j:g} s), "
+                                                    "Wirtinger's sawtooth + reciprocally convex",
+           "delays": "every sampling interval up to T, each sample up to the jitter late, applied a constant latency after it"}
+    report = {"system": sys_.name, "controller": source, "F": F.ravel().tolist(), "delay_class": cls,
+              "period": T, "jitter": j, "latency": lat, "covered": covered,
+              "certified": h, "certified_latency": latency,
+              "relative_margin": (own.verification or {}).get("margin")}
+    if args.json:
+        out.write(json.dumps(report) + "\n")
+        return 0 if covered else 1
+    best = "none" if latency is None else f"{latency * 1e3:.4g} ms (loop-delay bound {h * 1e3:.4g} ms)"
+    out.write(f"{sys_.name}, controller {source}: the sample-and-hold of u = F x(s_k), {1 / T:g} Hz, each sample up to "
+              f"{j * 1e6:g} us late\n"
+              f"  class: {cls['label']} ({cls['delays']}; each certificate covers its own latency)\n"
+              f"  its latency {lat * 1e3:g} ms: {'certified' if covered else 'NOT certified'}\n"
+              f"  the largest latency with a certificate of its own: {best}\n")
+    return 0 if covered else 1
 
 
 def _margin_of_scenario(args: argparse.Namespace, out) -> int:

@@ -144,6 +144,7 @@ def synthesize(
     tol: float | None = None,
     period: float | None = None,
     jitter: float | None = None,
+    gain: Any = None,
 ) -> Synthesis:
     """Synthesise and verify a controller for ``system``.
 
@@ -175,6 +176,10 @@ def synthesize(
         ``dd-loop`` only: design in the sampled class (``docs/dd-loop.md``, "The sampled
         class"): samples at most ``period`` s apart, each up to ``jitter`` s late, applied
         ``loop_delay − period − jitter`` s after its nominal instant (which must be ``≥ jitter``).
+    gain : array, optional
+        ``dd-loop`` only: certify this gain ``F`` (inputs × states) instead of designing one: the
+        same LMI with ``Y = F X`` imposed (``docs/dd-loop.md``, "A given gain"); the result's
+        ``F`` is it.
     """
     from riplmi._util import checks
 
@@ -195,9 +200,14 @@ def synthesize(
     r = _native.synthesize(
         system, method, margin=margin, relative_margin=relative_margin, loop_delay=loop_delay,
         moderate_gain=moderate_gain, gamma_grid=grids.get("gamma_grid"), dd_deltas=grids.get("dd_deltas"),
-        max_iter=max_iter, tol=tol, period=period, jitter=jitter,
+        max_iter=max_iter, tol=tol, period=period, jitter=jitter, gain=_gain(gain),
     )
     return _from_native(r)
+
+
+def _gain(gain: Any) -> np.ndarray | None:
+    """A given gain as the native call takes it (a row for a 1-D one), or None."""
+    return None if gain is None else np.ascontiguousarray(np.atleast_2d(np.asarray(gain, dtype=float)))
 
 
 def max_loop_delay(
@@ -210,12 +220,15 @@ def max_loop_delay(
     dd_deltas: list[float] | None = None,
     period: float | None = None,
     jitter: float | None = None,
+    gain: Any = None,
 ) -> Synthesis:
     """The ``dd-loop`` design at the largest loop-delay bound ``h̄ ≤ upper`` with a verified
     certificate (the certified loop-delay margin), found to ``resolution`` (s) by doubling from
     1 ms and bisecting; ``.loop_search`` holds ``certified``, ``refused`` and every probe. With
     ``period`` (and ``jitter``) in the sampled class, the period fixed: the search starts at
-    ``period + 2 jitter`` and grows the latency."""
+    ``period + 2 jitter`` and grows the latency. With ``gain``, the largest bound with a
+    certificate of that gain (:func:`synthesize`'s ``gain``)."""
     r, search = _native.max_loop_delay(system, upper=upper, resolution=resolution, relative_margin=relative_margin,
-                                       moderate_gain=moderate_gain, dd_deltas=dd_deltas, period=period, jitter=jitter)
+                                       moderate_gain=moderate_gain, dd_deltas=dd_deltas, period=period, jitter=jitter,
+                                       gain=_gain(gain))
     return _from_native(r, json.loads(search))
