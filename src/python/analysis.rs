@@ -439,9 +439,13 @@ pub fn loop_envelope(
     // (the radii and the start are checked by certify, before its solve)
     interruptible(py, move || {
         let goal = Goal::Envelope { radii: radii.clone(), initial: initial.clone() };
-        // Clarabel's defaults for every kind: through the Kalman filter the analysis settings stop
-        // short of a verifiable point on the envelope's objective (measured on balance's loop)
-        Ok(match certify_order(&lp, 0.0, rel, goal, SolverSettings::default(), order)? {
+        // Clarabel's defaults at order 0 and through an observer: through the Kalman filter the
+        // analysis settings stop short of a verifiable point on the envelope's objective
+        // (measured on balance's loop); at order 1 on the state loop the analysis settings, the
+        // same certificates in half the time (balance's di, dd, dd-loop: 54.0, 58.5, 61.5 ms both
+        // ways, their order-1 solves 4.5 s instead of 7.6 for di)
+        let solver = if order == 1 && kind != "observer" { SolverSettings::analysis() } else { SolverSettings::default() };
+        Ok(match certify_order(&lp, 0.0, rel, goal, solver, order)? {
             None => json!({"kind": kind, "certified": false, "h": h, "relative_margin": rel, "order": order}).to_string(),
             Some(c) => {
                 let abscissa = agreeing_spectrum(&lp, h)?;

@@ -58,7 +58,8 @@ MARGIN_RESOLUTION = 5e-4
 CLASS: dict[str, Any] = certificates.loop_class(0)
 #: The functional's order of :func:`margin`'s state loop: Jensen's search first, then Wirtinger's
 #: (order 1) above it from its box (:func:`_refine`): on ``balance`` 54.0 ms against 51.5 for
-#: ``di``, each order-1 solve about 8× an order-0 one, so it only refines.
+#: ``di``, each order-1 solve about 4× an order-0 one (at the analysis settings), so it only
+#: refines.
 MARGIN_ORDER = 1
 
 
