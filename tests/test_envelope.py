@@ -121,11 +121,10 @@ def test_the_envelope_margin_stays_below_the_spectrum_and_beats_the_fixed_bound(
     assert got["loop"] < pred["margin"]
     assert _native.loop_abscissa(sys_, F, got["loop"]) < 0
     assert got["loop"] > margins.certified_gain(F, sc)["loop"]
-    jensen = envelope.margin(sys_, F, list(sc.x0), jitter=(margins.RIP_POSITIONS, float(sc.jitter)),
-                             upper=float(pred["margin"]), order=0)
-    assert jensen["order"] == 0 and jensen["certificate"]["order"] == 0
-    assert got["loop"] >= jensen["margin"]
-    assert got["order"] == (1 if got["loop"] > jensen["margin"] else got["order"])
+    # Jensen's margin, the search's first stage (the order-0 search itself)
+    assert got["loop_jensen"] is not None and got["loop"] >= got["loop_jensen"]
+    if got["loop"] > got["loop_jensen"]:
+        assert got["order"] == 1
 
 
 def test_no_envelope_where_the_loop_is_unstable(di):

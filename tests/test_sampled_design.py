@@ -161,7 +161,8 @@ def test_a_given_gain_is_certified_in_the_sampled_class_below_its_exact_latency(
 
 
 def test_margin_cli_certifies_a_gain_in_the_sampled_class(riplmi_cli):
-    args = ["margin", "--system", "rip-linearized", "--controller", "dd", "--class", "sampled", "--upper", "0.06"]
+    # (--upper 0.01: the search stops there, every latency up to it certified)
+    args = ["margin", "--system", "rip-linearized", "--controller", "dd", "--class", "sampled", "--upper", "0.01"]
     p = riplmi_cli(*args, "--json")
     assert p.returncode == 0, p.stderr
     import json

@@ -273,14 +273,15 @@ def margin(sys: _native.System, F: Any, x0: Any, *, jitter: Any = None, observer
     starts from the box of the last certificate found; the sector on :data:`CHECK_SAMPLES` samples
     is checked on the one returned (and the search made again with that check at every step where
     it fails). At ``order`` 1 the bisection goes on above Jensen's margin with Wirtinger's
-    functional (:func:`_refine`): never below order 0's. Cached with its matrices
+    functional (:func:`_refine`): never below order 0's, which ``jensen`` gives. Cached with its matrices
     (:mod:`riplmi._util.cache`), read back only when :func:`verify` passes."""
     F, x0 = _args(sys, F, x0)
     upper = checks.number("upper", upper, gt=0.0)
     resolution = checks.number("resolution", resolution, gt=0.0)
     order = _order(order)
     loop = _loop(jitter, observer)
-    inputs = _inputs(sys, F, x0, loop, upper=upper, resolution=resolution, **({"order": order} if order else {}))
+    # (order 1's entries keep Jensen's margin beside theirs)
+    inputs = _inputs(sys, F, x0, loop, upper=upper, resolution=resolution, **({"order": order, "with": "jensen"} if order else {}))
 
     def check(v: dict[str, Any]) -> bool:
         return v["margin"] is None or verify(sys, F, v["best"], **loop)
@@ -301,12 +302,13 @@ def margin(sys: _native.System, F: Any, x0: Any, *, jitter: Any = None, observer
     def compute() -> dict[str, Any]:
         v = jensen()
         if order == 0 or v["margin"] is None:
-            return v
-        return _refine(sys, F, x0, loop, upper, resolution, v["margin"], v["best"])
+            return {**v, "jensen": v["margin"]}
+        return {**_refine(sys, F, x0, loop, upper, resolution, v["margin"], v["best"]), "jensen": v["margin"]}
 
     v = cache.cached("envelope_margin", inputs, compute, verify=check)
     found = 0 if v["best"] is None else int(v["best"].get("order", 0))
-    return {"margin": v["margin"], "certificate": _without(v["best"]), **certificates.loop_class(found)}
+    return {"margin": v["margin"], "jensen": v.get("jensen"), "certificate": _without(v["best"]),
+            **certificates.loop_class(found)}
 
 
 def _refine(sys, F, x0, loop, upper, resolution, h0, best) -> dict[str, Any]:

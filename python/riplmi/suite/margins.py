@@ -255,7 +255,8 @@ def certified_envelope(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     if r["margin"] is None:
         return {"loop": None, "actuation": None, "own_loop": own, "x0": list(sc.x0),
                 "note": f"no envelope certificate from x0 = {list(sc.x0)} even at h = 0"}
-    out = {"loop": r["margin"], "actuation": r["margin"] - own, "own_loop": own, "order": int(r["order"]), "x0": list(sc.x0),
+    out = {"loop": r["margin"], "actuation": r["margin"] - own, "own_loop": own, "order": int(r["order"]),
+           "loop_jensen": r.get("jensen"), "x0": list(sc.x0),
            "sector": c["sector"], "region": c["region"], "bounds": c["bounds"]}
     if r["margin"] < own:
         out["note"] = f"certified h {r['margin']:.4g} s from x0 is below the loop's own {own:.4g} s"
