@@ -68,6 +68,10 @@ def test_a_tampered_envelope_is_refused(di, found):
         c[key] = (np.asarray(c[key]) * scale).tolist()
         assert not envelope.verify(sys_, F, tampered(certificate=c), jitter=JITTER), key
     assert not envelope.verify(sys_, F, tampered(h=0.2), jitter=JITTER)
+    # the figures it states are the ones its matrices give: a tighter box or a lower level is refused
+    assert not envelope.verify(sys_, F, tampered(bounds=[0.5 * b for b in found["bounds"]]), jitter=JITTER)
+    assert not envelope.verify(sys_, F, tampered(level=0.5 * found["level"]), jitter=JITTER)
+    assert not envelope.verify(sys_, F, tampered(ratio=0.5 * found["ratio"]), jitter=JITTER)
 
 
 def test_an_order_1_envelope_is_verified_and_its_coupling_is_checked(di, found):

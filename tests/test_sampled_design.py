@@ -178,3 +178,11 @@ def test_margin_cli_certifies_a_gain_in_the_sampled_class(riplmi_cli):
                         (["--class", "sampled", "--filtered", "20"], "--filtered")]:
         q = riplmi_cli("margin", "--system", "rip-linearized", "--controller", "dd", *bad)
         assert q.returncode == 2 and needle in q.stderr and len(q.stderr.strip().splitlines()) == 1, (bad, q.stderr)
+
+
+@pytest.mark.parametrize("gain", ["abc", [[1.0], [1.0, 2.0]], {"F": 1}, True, [[float("nan")]]])
+def test_a_badly_typed_gain_is_one_line_naming_it(gain):
+    p = _plant([[1.0]], [[1.0]])
+    with pytest.raises(ValueError, match=r"^gain: ") as e:
+        synthesize(p, "dd-loop", loop_delay=0.2, period=0.1, gain=gain)
+    assert "\n" not in str(e.value)

@@ -34,9 +34,10 @@ pub struct LoopCertificate {
     pub relative_margin: f64,
     /// The margin found by [`verify`] (`ρ`, the largest `d` with `Ψ ⪯ −d D`).
     pub margin_found: f64,
-    /// The ultimate bound `c` of `zᵀPz ≤ c` (0 without disturbances).
+    /// The ultimate bound `c` of `zᵀPz ≤ c` (0 without disturbances); an envelope's `V(0)`.
     pub level: f64,
-    /// `√(c (P⁻¹)ᵢᵢ)`, the bound on `|zᵢ|` (empty without disturbances).
+    /// `√(c (P̂⁻¹)ᵢᵢ)`, the bound on `|zᵢ|` (`P̂ = P` at order 0, [`Certificate::quadratic`];
+    /// empty without disturbances or an envelope).
     pub bounds: Vec<f64>,
     pub iterations: u32,
     /// The order of the functional (`docs/loop-analysis.md`): 0, Jensen's inequality on every

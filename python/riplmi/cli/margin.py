@@ -59,7 +59,7 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
                          "(the other classes: --delay-system)")
     refuse_with(args, "--scenario", ("--system", "--controller", "--design-loop-delay", "--filtered", "--positions",
                                      "--period", "--latency", "--jitter", "--upper", "--uncertainty-scale",
-                                     "--lipschitz", "--tau"),
+                                     "--lipschitz", "--tau", "--class"),
                 "the scenario sets its own system, gain, estimator and loop")
     if args.scenario is not None:
         return _margin_of_scenario(args, out)
@@ -149,7 +149,7 @@ def _margin_sampled(args: argparse.Namespace, sys_, source: str, F: np.ndarray, 
     found = synthesis.max_loop_delay(sys_, upper=args.upper, resolution=1e-4, period=T, jitter=j, gain=F)
     h = found.loop_search.get("certified")
     latency = None if h is None else h - T - j
-    cls = {"class": "sampled", "order": 0, "label": f"sampled-and-held (T <= {T:g} s, jitter <= {j:g} s), "
+    cls = {"class": "sampled", "order": None, "label": f"sampled-and-held (T <= {T:g} s, jitter <= {j:g} s), "
                                                     "Wirtinger's sawtooth + reciprocally convex",
            "delays": "every sampling interval up to T, each sample up to the jitter late, applied a constant latency after it"}
     report = {"system": sys_.name, "controller": source, "F": F.ravel().tolist(), "delay_class": cls,

@@ -10,7 +10,8 @@ never leaves, from the scenario's start:
    (:func:`riplmi.design.mujoco_system.sector_on`: the weight goes to the coordinates ``ψ`` grows
    with and to their products, ``α`` and ``α θ̇`` on the pendulum, where ``ℓ I`` spreads it over
    all four);
-2. the envelope LMI (``loop_envelope``: Jensen's functional with ``V ≤ 1`` at the constant
+2. the envelope LMI (``loop_envelope``: Jensen's functional, or at order 1 Wirtinger's with the
+   box of the augmented ``P̂``, with ``V ≤ 1`` at the constant
    history ``x ≡ x₀`` and ``xᵀPx ≤ 1`` as deep inside the box as it goes) gives the box
    ``√(V(0) (P⁻¹)ᵢᵢ)`` the solution never leaves;
 3. when that box lies inside the first, the bound holds all along and the certificate is a proof
@@ -217,7 +218,8 @@ def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any =
     the loop on that system at ``h`` rebuilt from the matrices and checked by eigenvalues, and
     ``V(0)`` at the start and the box the solution never leaves recomputed from ``P`` and the
     functional's weights (``loop_verify`` with ``initial``; at order 1 the box from the augmented
-    ``P̂``): inside the box."""
+    ``P̂``): inside the box, and the ``level``, ``bounds`` and ``ratio`` the result states are
+    those (to round-off)."""
     F, x0 = _args(sys, F, result["x0"])
     loop = _loop(jitter, observer)
     box = [float(r) for r in result["region"]]
@@ -234,7 +236,14 @@ def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any =
     r = json.loads(_native.loop_verify(s, F, h=float(result["h"]), certificate=cert,
                                        initial=_initial(x0, loop).tolist(), **loop))
     bounds = r["bounds"][:len(x0)]
-    return bool(r["verified"] and r["level"] > 0 and all(b is not None and b <= q for b, q in zip(bounds, box)))
+    if not (r["verified"] and r["level"] > 0 and all(b is not None and b <= q for b, q in zip(bounds, box))):
+        return False
+    # the figures the result states (what the margins print) are the recomputed ones
+    same = lambda a, b: abs(float(a) - float(b)) <= 1e-9 * max(abs(float(b)), 1e-300)  # noqa: E731
+    stated = [float(b) for b in result.get("bounds", [])]
+    ratio = max(b / q for b, q in zip(bounds, box))
+    return bool(len(stated) == len(bounds) and all(same(a, b) for a, b in zip(stated, bounds))
+                and same(result.get("level", math.nan), r["level"]) and float(result.get("ratio", math.inf)) >= ratio * (1 - 1e-9))
 
 
 def certified_at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any = None,
@@ -265,26 +274,32 @@ def _without(c: dict[str, Any] | None) -> dict[str, Any] | None:
 
 
 def margin(sys: _native.System, F: Any, x0: Any, *, jitter: Any = None, observer: Any = None, upper: float = 0.2,
-           resolution: float = MARGIN_RESOLUTION, order: int = MARGIN_ORDER) -> dict[str, Any]:
+           resolution: float = MARGIN_RESOLUTION, order: int | None = None) -> dict[str, Any]:
     """The largest loop-delay bound ``h`` (to ``resolution``, up to ``upper``) with an envelope
     certificate (:func:`at`) from ``x0``: ``{"margin": h, "certificate": ...}`` (the dict of
     :func:`at` without the matrices), ``margin`` None when there is none even at ``h = 0``; with
     the delay class and order of the certificate found (``loop_class``). Each bisection step
     starts from the box of the last certificate found; the sector on :data:`CHECK_SAMPLES` samples
     is checked on the one returned (and the search made again with that check at every step where
-    it fails). At ``order`` 1 the bisection goes on above Jensen's margin with Wirtinger's
+    it fails). At ``order`` 1 (the default, :data:`MARGIN_ORDER`, of the state loop; through an
+    observer the default is 0) the bisection goes on above Jensen's margin with Wirtinger's
     functional (:func:`_refine`): never below order 0's, which ``jensen`` gives. Cached with its matrices
     (:mod:`riplmi._util.cache`), read back only when :func:`verify` passes."""
     F, x0 = _args(sys, F, x0)
     upper = checks.number("upper", upper, gt=0.0)
     resolution = checks.number("resolution", resolution, gt=0.0)
-    order = _order(order)
+    order = _order((MARGIN_ORDER if observer is None else 0) if order is None else order)
     loop = _loop(jitter, observer)
     # (order 1's entries keep Jensen's margin beside theirs)
     inputs = _inputs(sys, F, x0, loop, upper=upper, resolution=resolution, **({"order": order, "with": "jensen"} if order else {}))
 
     def check(v: dict[str, Any]) -> bool:
-        return v["margin"] is None or verify(sys, F, v["best"], **loop)
+        # the margin is the certificate's own delay, and Jensen's stage below it
+        if v["margin"] is None:
+            return True
+        jensen = v.get("jensen", v["margin"])
+        return (float(v["best"]["h"]) == float(v["margin"]) and (jensen is None or float(jensen) <= float(v["margin"]))
+                and verify(sys, F, v["best"], **loop))
 
     def jensen() -> dict[str, Any]:
         for checked in (False, True):
@@ -317,7 +332,8 @@ def _refine(sys, F, x0, loop, upper, resolution, h0, best) -> dict[str, Any]:
     certificate found (only that box: Jensen's search has found its shape), the sector checked on
     :data:`CHECK_SAMPLES` samples of every box accepted. ``best`` stands where order 1 finds
     nothing above it."""
-    lo, hi = round(h0 / resolution), max(1, math.ceil(upper / resolution))
+    # (hi one step past upper: order 0 failed at upper, order 1 is not known to)
+    lo, hi = round(h0 / resolution), max(1, math.ceil(upper / resolution)) + 1
     while hi - lo > 1:
         mid = (lo + hi) // 2
         got = _solve(sys, F, x0, mid * resolution, loop, [best["region"]], True, 1)

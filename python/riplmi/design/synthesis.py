@@ -207,7 +207,14 @@ def synthesize(
 
 def _gain(gain: Any) -> np.ndarray | None:
     """A given gain as the native call takes it (a row for a 1-D one), or None."""
-    return None if gain is None else np.ascontiguousarray(np.atleast_2d(np.asarray(gain, dtype=float)))
+    from riplmi._util import checks
+
+    if gain is None:
+        return None
+    if isinstance(gain, (bool, np.bool_)):
+        raise RiplmiError(f"gain: must be a numeric matrix, got {type(gain).__name__}")
+    # (checks.matrix reads a 1-D gain as one row)
+    return checks.matrix("gain", gain)
 
 
 def max_loop_delay(
