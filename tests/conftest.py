@@ -78,14 +78,3 @@ def store(tmp_path, monkeypatch):
     monkeypatch.setenv("RIPLMI_CACHE_DIR", str(d))
     monkeypatch.delenv("RIPLMI_NO_CACHE", raising=False)
     return d
-
-
-#: Modules whose tests run longest (whole validate runs, margins from the start, rigs): collected
-#: first, so that the two workers do not end on one of them while the other is idle (the longest
-#: first). Their order among themselves and every other test's is kept.
-_LONGEST_FIRST = ("test_validate.py", "test_loop_lmi.py", "test_rig_suite.py", "test_cache.py", "test_rigfile.py")
-
-
-def pytest_collection_modifyitems(session, config, items):
-    rank = {name: i for i, name in enumerate(_LONGEST_FIRST)}
-    items.sort(key=lambda it: rank.get(it.path.name, len(rank)))
