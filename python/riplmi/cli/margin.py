@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from riplmi.review.report import jsonable
-from riplmi.design import certificates, envelope
+from riplmi.design import certificates, envelope, synthesis
 from riplmi.design.certificates import LOOP_CLASS, STATE_LOOP_ORDER, class_label, loop_class
 from riplmi.cli._common import UsageError, refuse_with, system_of
 
@@ -136,8 +136,6 @@ def _margin_sampled(args: argparse.Namespace, sys_, source: str, F: np.ndarray, 
     at most ``--period`` apart, each up to ``--jitter`` late, applied a constant latency after its
     nominal instant; docs/dd-loop.md, "A given gain"): whether its own ``--latency`` has a
     certificate, and the largest latency with one of its own. Exit 0 when its own is certified."""
-    from riplmi.design import synthesis
-
     T, j, lat = args.period, args.jitter, args.latency
     if not lat >= j:
         raise UsageError(f"--latency: {lat:g} s must be at least --jitter {j:g} s in the sampled class "

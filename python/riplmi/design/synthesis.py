@@ -15,6 +15,7 @@ import numpy as np
 
 import riplmi._native as _native
 from riplmi._native import RiplmiError, System
+from riplmi._util import checks
 
 __all__ = ["Synthesis", "synthesize", "max_loop_delay", "METHODS", "DEFAULT_RELATIVE_MARGIN"]
 
@@ -181,8 +182,6 @@ def synthesize(
         same LMI with ``Y = F X`` imposed (``docs/dd-loop.md``, "A given gain"); the result's
         ``F`` is it.
     """
-    from riplmi._util import checks
-
     checks.system("system", system)
     method = checks.string("method", method)
     margin = checks.number("margin", margin, gt=0.0, none=True)
@@ -207,8 +206,6 @@ def synthesize(
 
 def _gain(gain: Any) -> np.ndarray | None:
     """A given gain as the native call takes it (a row for a 1-D one), or None."""
-    from riplmi._util import checks
-
     if gain is None:
         return None
     if isinstance(gain, (bool, np.bool_)):
