@@ -142,7 +142,7 @@ fn pendulum() -> (System, DMatrix<f64>) {
 #[test]
 fn filtered_estimator_loop_is_certified_and_its_lag_costs_margin() {
     let (sys, F) = pendulum();
-    let s = |out: f64| Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3 + out, actuation: 0.0, spread: 0.0 };
+    let s = |out: f64| Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3 + out, actuation: 0.0, spread: 0.0, sampled: false };
     let own = 2e-3 + 5e-5 + 1e-3;
     let margin = |f: f64| {
         let w = 2.0 * std::f64::consts::PI * f;
@@ -172,7 +172,7 @@ fn verification_rejects_a_tampered_certificate() {
         alpha: 0.0, P: mat(&c.P), S: mat(&c.S), R: mat(&c.R),
         terms: c.delay_terms.iter().map(|[a, b, s]| (mat(a), mat(b), mat(s))).collect(),
         anchors: c.anchor_terms.iter().map(|[a, b]| (mat(a), mat(b))).collect(),
-        P2: mat(&c.P2), P3: mat(&c.P3), eps: c.epsilon, nu: c.nu.clone(), gamma: c.gamma.clone(), order1: None,
+        P2: mat(&c.P2), P3: mat(&c.P3), eps: c.epsilon, nu: c.nu.clone(), gamma: c.gamma.clone(), order1: None, W: vec![],
     };
     assert!(verify(&lp, &good, REL).unwrap().is_some());
     let mut bad = good.clone();
@@ -187,7 +187,7 @@ fn a_certificate_read_back_from_json_verifies_and_a_tampered_one_does_not() {
     // the filtered pendulum loop (4 states, three delays, the jitter's uncertainty): every kind
     // of matrix a certificate has, through the JSON a cache stores
     let (sys, F) = pendulum();
-    let s = Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3, actuation: 0.0, spread: 0.0 };
+    let s = Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3, actuation: 0.0, spread: 0.0, sampled: false };
     let lp = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 10.0, s, vec![]).unwrap();
     // (the settings of the observer loops: Faer's factorisation; the default's are checked below)
     let c = certify(&lp, 0.0, REL, Goal::Feasible, SolverSettings::analysis()).unwrap().expect("certified");
@@ -235,7 +235,7 @@ fn bad_input_names_the_field() {
     let sys = builtin("rip-linearized");
     assert!(gain_loop(&sys, &DMatrix::zeros(1, 3), 0.01, vec![]).unwrap_err().to_string().contains("F"));
     let F = DMatrix::zeros(1, 4);
-    let s = Sampling { period: 0.0, jitter: 0.0, measurement: 0.0, output: 0.0, actuation: 0.0, spread: 0.0 };
+    let s = Sampling { period: 0.0, jitter: 0.0, measurement: 0.0, output: 0.0, actuation: 0.0, spread: 0.0, sampled: false };
     assert!(filtered_loop(&sys, &F, &[0, 2], 100.0, s, vec![]).unwrap_err().to_string().contains("period"));
     let s = Sampling { period: 1e-3, ..s };
     assert!(filtered_loop(&sys, &F, &[3], 100.0, s, vec![]).unwrap_err().to_string().contains("positions"));
@@ -342,7 +342,7 @@ fn preconditioning_lets_a_fast_filter_loop_be_solved() {
     // a 50 Hz filter on the pendulum: eigenvalues from −5 to −314 rad/s; without the change of
     // coordinates the solver stopped on numerical errors; the certificate is verified in z
     let (sys, F) = pendulum();
-    let s = Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3, actuation: 0.0, spread: 0.0 };
+    let s = Sampling { period: 2e-3, jitter: 5e-5, measurement: 0.0, output: 1e-3, actuation: 0.0, spread: 0.0, sampled: false };
     let lp = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 50.0, s, vec![]).unwrap();
     let c = certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().expect("certified");
     assert!(c.margin_found >= REL);
@@ -408,7 +408,7 @@ fn observer_of(sys: &System, T: f64, K: &[f64], Gd: DMatrix<f64>, delay: usize) 
 }
 
 fn nominal(T: f64) -> Sampling {
-    Sampling { period: T, jitter: 0.0, measurement: 0.0, output: 0.0, actuation: 0.0, spread: 0.0 }
+    Sampling { period: T, jitter: 0.0, measurement: 0.0, output: 0.0, actuation: 0.0, spread: 0.0, sampled: false }
 }
 
 #[test]
@@ -573,7 +573,7 @@ fn a_solver_panic_is_a_solve_that_did_not_conclude() {
     let F = DMatrix::from_row_slice(1, 4, &[-23.974695287834713, -25.839808797296243, -29.695662281642456, -1.34659315172361]);
     let ob = Observer { Phi: DMatrix::from_row_slice(4, 4, &[0.9910509557058771, 0.008692459799101939, 0.0018291525512218597, 8.49447658279459e-5, -2.121919569541268, 1.0440905533449298, 0.42507148376509, 0.01958520255824263, 4.395989579236972e-5, 0.0002897816259393687, 0.989841563696794, 0.007115205856725133, -0.015452609418016594, 0.06487415364770747, -2.247734248767868, 0.6906263187282881]), Gamma: DMatrix::from_row_slice(4, 1, &[6.403013540581714e-5, 0.01519291073058855, 1.2184586729054702e-5, 0.0028825527127977176]), Gd: DMatrix::from_row_slice(4, 4, &[0.03161222729742971, 0.010431520716144095, -0.02017417358098411, -0.049668183282924716, -0.037171575912802825, 0.014537405587150748, -0.046548562560035936, 0.020170069884453162, -0.03762965195799503, 0.04678796836171127, 0.037906335128238294, -0.011470301139101337, -0.006015503677021229, -0.003076216391978616, 0.048706548835840635, -0.03580273943410161]), C: DMatrix::from_row_slice(2, 4, &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]), K: DMatrix::from_row_slice(4, 2, &[0.8334769058559935, 0.0661432119939171, 4.982322693875361, 0.05138548575594912, -0.0058521585893377, 0.8361467206037266, 0.07683117065490344, 2.3724378969984734]), delay: 2 };
     let T = 0.008495060013876694;
-    let smp = Sampling { period: T, jitter: 0.0, measurement: T, output: 0.00637129501040752, actuation: 0.0, spread: 0.0 };
+    let smp = Sampling { period: T, jitter: 0.0, measurement: T, output: 0.00637129501040752, actuation: 0.0, spread: 0.0, sampled: false };
     let lp = riplmi::analysis::observer_loop(&s, &F, &ob, smp, vec![]).unwrap();
     let r = std::panic::catch_unwind(|| certify(&lp, 0.0, REL, Goal::Feasible, solver()));
     assert!(matches!(r, Ok(Ok(_))), "certify panicked or failed");
@@ -712,4 +712,104 @@ fn the_filtered_loops_law_term_with_jitter_and_an_uncertain_input_gain_is_the_ro
         let got = modelled_input(&lf, 0, &z, n, &DB, j, dB, delta);
         assert!((&got - &want).norm() <= 1e-12 * want.norm(), "filtered loop: {got} against {want}");
     }
+}
+
+/// `ż = a z + u` under `u = −k z(tₖ)` held from `tₖ + η` to `tₖ₊₁ + η` (a constant period
+/// `T`, any `η ≥ 0`): the spectral radius of the lifted map of `(z(tₖ), …, z(tₖ₋d₋₁))`,
+/// `η = dT + η'`, `0 ≤ η' < T`: over `[tₖ, tₖ + η')` the sample `k − d − 1` is applied, then
+/// the sample `k − d`, so `z(tₖ₊₁) = e^{aT} z(tₖ) − k ∫_{η'}^T e^{a(T−s)} z(tₖ₋d) − k ∫_0^{η'} e^{a(T−s)} z(tₖ₋d₋₁)`.
+fn lifted_radius(a: f64, k: f64, eta: f64, T: f64) -> f64 {
+    let d = (eta / T + 1e-12).floor() as usize;
+    let rest = (eta - d as f64 * T).max(0.0);
+    let int = |from: f64, to: f64| ((a * (T - from)).exp() - (a * (T - to)).exp()) / a;
+    let m = d + 2;
+    let mut M = DMatrix::zeros(m, m);
+    M[(0, 0)] += (a * T).exp();
+    M[(0, d)] += -k * int(rest, T);
+    M[(0, d + 1)] += -k * int(0.0, rest);
+    for i in 1..m {
+        M[(i, i - 1)] = 1.0;
+    }
+    M.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max)
+}
+
+/// The sawtooth loop of [`lifted_radius`]: one delayed term, `hⱼ(t) = η + t − tₖ`.
+fn scalar_sawtooth(a: f64, k: f64, eta: f64, T: f64) -> Loop {
+    Loop { delayed: vec![Delayed::sawtooth(m1(-k), eta, T)], ..scalar(a, k, eta + T) }
+}
+
+/// The largest period (on the grid `step`, below `upto`) with a certificate of the sawtooth loop.
+fn largest_sampled_period(a: f64, k: f64, eta: f64, step: f64, upto: f64) -> f64 {
+    let (mut lo, mut hi) = (0usize, (upto / step).floor() as usize);
+    while hi - lo > 1 {
+        let mid = (lo + hi) / 2;
+        if certify(&scalar_sawtooth(a, k, eta, mid as f64 * step), 0.0, REL, Goal::Feasible, solver()).unwrap().is_some() {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo as f64 * step
+}
+
+#[test]
+fn the_sampled_class_certifies_periods_past_the_fast_varying_bound_and_below_the_exact_limit() {
+    // ż = z − 2 z(tₖ): the exact limit of the period is ln 3 (η = 0); every constant delay up to
+    // 0.6046 is stable, and the fast-varying class certifies less than that
+    let (a, k) = (1.0, 2.0);
+    assert!((lifted_radius(a, k, 0.0, 3f64.ln() - 1e-9) - 1.0).abs() < 1e-6, "the closed form at ln 3");
+    let (fast, _) = max_delay(|h| scalar(a, k, h), 2.0, 1e-3, REL, solver()).unwrap().expect("certified at 0");
+    for eta in [0.0, 0.1, 0.2] {
+        let T = largest_sampled_period(a, k, eta, 5e-3, 2.0);
+        let exact = {
+            // the first period with radius 1 on a fine scan
+            let mut t = 1e-3;
+            while lifted_radius(a, k, eta, t) < 1.0 {
+                t += 1e-4;
+            }
+            t
+        };
+        // never above the truth: the certified period is stable, the first step past it on the
+        // exact scan not yet reached
+        assert!(T < exact, "η = {eta}: certified T = {T} at or past the exact {exact}");
+        assert!(lifted_radius(a, k, eta, T) < 1.0);
+        eprintln!("eta {eta}: sampled T {T} (eta + T = {}), exact {exact}, fast-varying {fast}", eta + T);
+        // the sawtooth certifies a longer hold than any-delay-up-to-η+T does
+        assert!(eta + T > fast + 0.05, "η = {eta}: the sampled class's η + T = {} against the fast-varying {fast}", eta + T);
+        // and its certificate is one: the sawtooth's weight, verified from the matrices
+        let c = certify(&scalar_sawtooth(a, k, eta, T), 0.0, REL, Goal::Feasible, solver()).unwrap().expect("certified");
+        assert_eq!(c.W.len(), 1);
+        let back: LoopCertificate = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert!(verify_stored(&scalar_sawtooth(a, k, eta, T), &back, REL).unwrap().is_some());
+        // a negative weight, no weight, or the same matrices on the fast-varying loop: refused
+        let mut bad = back.clone();
+        bad.W[0][0][0] = -1.0;
+        assert!(verify_stored(&scalar_sawtooth(a, k, eta, T), &bad, REL).unwrap().is_none(), "a negative W passed");
+        let mut none = back.clone();
+        none.W.clear();
+        assert!(verify_stored(&scalar_sawtooth(a, k, eta, T), &none, REL).unwrap_err().to_string().contains("certificate.W"));
+        let fv = if eta == 0.0 { scalar(a, k, eta + T) } else { Loop { delayed: vec![Delayed::within(m1(-k), eta, eta + T)], ..scalar(a, k, T) } };
+        assert!(verify_stored(&fv, &back, REL).is_err(), "a sampled certificate read as a fast-varying one");
+    }
+}
+
+#[test]
+fn the_observer_loop_in_the_sampled_class_holds_sawtooths_from_each_constant_part() {
+    let (sys, F) = pendulum();
+    let n = sys.nstates();
+    let ob = Observer { Phi: DMatrix::identity(n, n) * 0.9, Gamma: DMatrix::zeros(n, 1), Gd: DMatrix::zeros(n, n), C: DMatrix::from_fn(1, n, |_, j| if j == 0 { 1.0 } else { 0.0 }), K: DMatrix::zeros(n, 1), delay: 0 };
+    let T = 2e-3;
+    let s = Sampling { output: 5e-3, actuation: 1e-3, sampled: true, ..nominal(T) };
+    let lp = riplmi::analysis::observer_loop(&sys, &F, &ob, s, vec![]).unwrap();
+    let spans: Vec<(f64, f64, f64)> = lp.delayed.iter().map(|d| (d.lower, d.h, d.period)).collect();
+    // the law from the output delay, the last sample from 0, the fed input from the actuation delay
+    for (lower, h, period) in &spans {
+        assert_eq!(*period, T, "{spans:?}");
+        assert!((h - lower - T).abs() < 1e-15, "{spans:?}");
+    }
+    for want in [5e-3, 0.0, 1e-3] {
+        assert!(spans.iter().any(|(l, _, _)| *l == want), "no sawtooth from {want}: {spans:?}");
+    }
+    let e = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { spread: 1e-3, ..s }, vec![]).unwrap_err().to_string();
+    assert!(e.contains("spread"), "{e}");
 }

@@ -137,23 +137,25 @@ def loop_margin(system: System, F: _M, *, jitter: tuple[list[int], float] | None
                 observer: tuple[_M, _M, _M, _M, _M, int, float, float, float, float, float] | None = None,
                 upper: float | None = None, resolution: float | None = None,
                 relative_margin: float | None = None, certificate: bool | None = None,
-                order: int | None = None) -> str: ...
+                order: int | None = None, delay_class: str | None = None, period: float | None = None) -> str: ...
 def loop_certified(system: System, F: _M, *, jitter: tuple[list[int], float] | None = None,
                    filtered: tuple[list[int], float, float, float, float, float] | None = None,
                    observer: tuple[_M, _M, _M, _M, _M, int, float, float, float, float, float] | None = None,
                    h: float | None = None, relative_margin: float | None = None,
-                   certificate: bool | None = None, order: int | None = None) -> str: ...
+                   certificate: bool | None = None, order: int | None = None,
+                   delay_class: str | None = None, period: float | None = None) -> str: ...
 def loop_envelope(system: System, F: _M, h: float, initial: list[float], region: list[float], *,
                   jitter: tuple[list[int], float] | None = None,
                   filtered: tuple[list[int], float, float, float, float, float] | None = None,
                   observer: tuple[_M, _M, _M, _M, _M, int, float, float, float, float, float] | None = None,
                   relative_margin: float | None = None, certificate: bool | None = None,
-                  order: int | None = None) -> str: ...
+                  order: int | None = None, delay_class: str | None = None, period: float | None = None) -> str: ...
 def loop_verify(system: System, F: _M, *, jitter: tuple[list[int], float] | None = None,
                 filtered: tuple[list[int], float, float, float, float, float] | None = None,
                 observer: tuple[_M, _M, _M, _M, _M, int, float, float, float, float, float] | None = None,
                 h: float | None = None, relative_margin: float | None = None,
-                certificate: str | dict[str, Any], initial: list[float] | None = None) -> str: ...
+                certificate: str | dict[str, Any], initial: list[float] | None = None,
+                delay_class: str | None = None, period: float | None = None) -> str: ...
 def loop_ultimate_bound(system: System, F: _M, h: float, disturbances: list[tuple[_M, float]], *,
                         jitter: tuple[list[int], float] | None = None, index: int | None = None, alphas: list[float] | None = None, region: list[float] | None = None,
                         relative_margin: float | None = None) -> str: ...

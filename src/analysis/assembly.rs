@@ -40,6 +40,12 @@ pub(super) fn own_anchors(lp: &Loop) -> Vec<f64> {
     anchors(lp).iter().zip(&lp.delayed).filter(|(a, _)| matches!(a, Anchor::Own(_))).map(|(_, d)| d.lower).collect()
 }
 
+/// The sawtooth delays of the loop (the sampled class, [`super::Delayed::period`] `> 0`), in
+/// order: each has a weight `Wₛ` of its own.
+pub(super) fn sawtooth_delays(lp: &Loop) -> Vec<usize> {
+    lp.delayed.iter().enumerate().filter(|(_, d)| d.period > 0.0).map(|(j, _)| j).collect()
+}
+
 /// The block layout of `ξ`: `[z, ż, z_τ, (z(t − h̲ₐ))ₐ, (z_hⱼ, z_h̄ⱼ)ⱼ]`, then `ψ`, `w`, the
 /// uncertainty's rows.
 pub(super) struct Layout {
@@ -96,6 +102,8 @@ pub(super) struct Unknowns {
     pub(super) gamma: Vec<Expr>,
     /// The order-1 terms (None at order 0).
     pub(super) order1: Option<Order1>,
+    /// `Wₛ ⪰ 0` of each sawtooth delay ([`sawtooth_delays`]), the weight of its sampled-data term.
+    pub(super) W: Vec<Expr>,
 }
 
 /// The order-1 (Wirtinger) part of the functional: `ζ = (z, y₁, …, y_m)`, `y_w = ∫_{t−h̄_w}^t z`
@@ -251,6 +259,26 @@ pub(super) fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns, vertex: &[f64])
         add(&mut rows, ih, ih, (S12.sym2() - Rj.clone() * 2.0) * ej);
         add(&mut rows, ih, ib, (Rj.clone() - S12.clone()) * ej);
         add(&mut rows, ib, ib, -(Sj.clone() + Rj.clone()) * ej);
+    }
+    // the sampled class (docs/loop-analysis.md, the sawtooth): on a delay hⱼ(t) = h̲ⱼ + t − tₖ,
+    // the term T² ∫_{t−h̲}^t żᵀWż + T² ∫_{tₖ+h̲}^t ż(s−h̲)ᵀWż(s−h̲) − (π²/4) ∫_{tₖ+h̲}^t (z(s−h̲) − zₖ)ᵀW(…),
+    // each integral weighed by the decay, is ≥ 0 by Wirtinger's inequality (z(s − h̲) − zₖ
+    // vanishes at s = tₖ + h̲, the interval is at most T long), restarts at 0 at each jump, and
+    // adds T² żᵀWż − (π²/4) e^{−2α(h̲+T)} (z_h̲ − z_h)ᵀW(z_h̲ − z_h) to V̇ + 2αV
+    for (s, j) in sawtooth_delays(lp).into_iter().enumerate() {
+        let d = &lp.delayed[j];
+        let top = match anchors(lp)[j] {
+            Anchor::Now => 0,
+            Anchor::Tau => 2,
+            Anchor::Own(a) => lay.anchor(a),
+        };
+        let ih = lay.delay(j);
+        let W = &u.W[s];
+        let c = std::f64::consts::PI * std::f64::consts::PI / 4.0 * (-2.0 * alpha * (d.lower + d.period)).exp();
+        add(&mut rows, 1, 1, W.clone() * (d.period * d.period));
+        add(&mut rows, top, top, -W.clone() * c);
+        add(&mut rows, top, ih, W.clone() * c);
+        add(&mut rows, ih, ih, -W.clone() * c);
     }
     // the order-1 part of 2ζᵀP̂ζ̇ (the 2zᵀPż of P̂'s first block is above): ζ = (z, y_w),
     // ζ̇ = (ż, z − z_h̄_w), y_w = h_w ν₁ + (h̄_w − h_w) ν₂

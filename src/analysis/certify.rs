@@ -6,7 +6,7 @@
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use super::assembly::{own_anchors, psi, wirtinger_delays, Layout, Order1, Unknowns};
+use super::assembly::{own_anchors, psi, sawtooth_delays, wirtinger_delays, Layout, Order1, Unknowns};
 use super::{Delayed, Disturbance, Loop, Uncertain};
 use crate::error::{Error, Result};
 use crate::linalg::{all_finite, min_eig, sym};
@@ -54,6 +54,10 @@ pub struct LoopCertificate {
     /// Order 1: the reciprocally convex coupling `X_w` (2n × 2n) per delay from 0.
     #[serde(default)]
     pub X: Vec<Vec<Vec<f64>>>,
+    /// The sampled class: the weight `Wₛ ⪰ 0` (n × n) of each sawtooth delay, in order (empty
+    /// where every delay is fast-varying).
+    #[serde(default)]
+    pub W: Vec<Vec<Vec<f64>>>,
 }
 
 impl LoopCertificate {
@@ -127,6 +131,7 @@ impl LoopCertificate {
             nu: self.nu.iter().map(|&v| scalar("nu", v)).collect::<Result<_>>()?,
             gamma: self.gamma.iter().map(|&v| scalar("gamma", v)).collect::<Result<_>>()?,
             order1,
+            W: self.W.iter().enumerate().map(|(s, w)| mat(&format!("W[{s}]"), w)).collect::<Result<_>>()?,
         })
     }
 }
@@ -307,6 +312,7 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
     let qv: Vec<Var> = (0..m).map(|w| md.full(&format!("Q{w}"), n, n)).collect();
     let uv: Vec<Vec<Var>> = (0..m).map(|w| (w..m).map(|k| if k == w { md.symmetric(&format!("U{w}{k}"), n) } else { md.full(&format!("U{w}{k}"), n, n) }).collect()).collect();
     let xv: Vec<Var> = (0..m).map(|w| md.full(&format!("X{w}"), 2 * n, 2 * n)).collect();
+    let wv: Vec<Var> = sawtooth_delays(lp).iter().map(|j| md.symmetric(&format!("W{j}"), n)).collect();
     let s12 = |v: &Option<Var>| v.as_ref().map_or_else(|| Expr::zeros(n, n), Var::expr);
     let av: Vec<(Var, Var)> = (0..own_anchors(lp).len())
         .map(|a| (md.symmetric(&format!("Sa{a}"), n), md.symmetric(&format!("Ra{a}"), n)))
@@ -327,6 +333,7 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
             U: uv.iter().map(|r| r.iter().map(Var::expr).collect()).collect(),
             X: xv.iter().map(Var::expr).collect(),
         }),
+        W: wv.iter().map(Var::expr).collect(),
     };
     // an envelope's objective pulls the weights it does not need (the plant delay's R) to their
     // floor, where round-off would leave them indefinite: its floor is above that round-off
@@ -342,6 +349,9 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
     }
     for e in [&un.S, &un.R] {
         md.pos_def(e.clone(), tiny);
+    }
+    for W in &un.W {
+        md.psd(W.clone());
     }
     for (Sa, Ra) in &un.anchors {
         md.pos_def(Sa.clone(), tiny);
@@ -457,6 +467,7 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
                     X: xv.iter().map(|x| Ti2.transpose() * v(x) * &Ti2).collect(),
                 }
             }),
+            W: wv.iter().map(|w| sback(symv(w))).collect(),
         };
         // the solver's tiny negative multipliers are rounded up to 0 (a larger multiplier only
         // loosens nothing: each is checked in verify)
@@ -496,6 +507,7 @@ fn certify_in(lp: &Loop, T: &DMatrix<f64>, alpha: f64, rel: f64, goal: &Goal, so
             Q: cert.order1.as_ref().map_or_else(Vec::new, |o| o.Q.iter().map(rows).collect()),
             U: cert.order1.as_ref().map_or_else(Vec::new, |o| o.U.iter().flatten().map(rows).collect()),
             X: cert.order1.as_ref().map_or_else(Vec::new, |o| o.X.iter().map(rows).collect()),
+            W: cert.W.iter().map(rows).collect(),
         }))
     };
     conclude(&sol)
@@ -585,7 +597,7 @@ fn transformed(lp: &Loop, T: &DMatrix<f64>, Ti: &DMatrix<f64>) -> Loop {
         A: sim(&lp.A),
         A1: sim(&lp.A1),
         tau: lp.tau,
-        delayed: lp.delayed.iter().map(|d| Delayed { A: sim(&d.A), h: d.h, lower: d.lower }).collect(),
+        delayed: lp.delayed.iter().map(|d| Delayed { A: sim(&d.A), ..d.clone() }).collect(),
         G: Ti * &lp.G,
         L: &lp.L * T,
         uncertain: lp.uncertain.iter().map(|u| Uncertain { D: Ti * &u.D, E: u.E.iter().map(|e| e.as_ref().map(|e| e * T)).collect() }).collect(),
@@ -610,6 +622,8 @@ pub struct Certificate {
     pub gamma: Vec<f64>,
     /// The order-1 terms (None: order 0).
     pub order1: Option<Order1Matrices>,
+    /// `Wₛ` of each sawtooth delay (the sampled class), in order.
+    pub W: Vec<DMatrix<f64>>,
 }
 
 impl Certificate {
@@ -666,9 +680,14 @@ pub fn verify(lp: &Loop, c: &Certificate, rel: f64) -> Result<Option<f64>> {
             U: o.U.iter().map(|r| r.iter().map(k).collect()).collect(),
             X: o.X.iter().map(k).collect(),
         }),
+        W: c.W.iter().map(k).collect(),
     };
     if c.terms.len() != lp.delayed.len() || c.anchors.len() != own_anchors(lp).len() || c.nu.len() != lp.uncertain.len() || c.gamma.len() != lp.disturbances.len() {
         return Err(Error::invalid("certificate", "does not match the loop's terms"));
+    }
+    let saw = sawtooth_delays(lp).len();
+    if c.W.len() != saw || c.W.iter().any(|W| W.shape() != (n, n)) {
+        return Err(Error::invalid("certificate.W", format!("needs one n x n weight per sawtooth delay of the loop ({saw}): a certificate of the sampled class is of a sampled loop")));
     }
     let order = usize::from(c.order1.is_some());
     let wirt = wirtinger_delays(lp, order);
@@ -736,6 +755,10 @@ pub fn verify(lp: &Loop, c: &Certificate, rel: f64) -> Result<Option<f64>> {
     }
     for (Sa, Ra) in &c.anchors {
         ok &= pd(Sa) && pd(Ra);
+    }
+    for W in &c.W {
+        let W = sym(W);
+        ok &= min_eig(&W) >= -1e-12 * crate::linalg::norm2(&W);
     }
     for (j, (Sj, Rj, S12)) in c.terms.iter().enumerate() {
         ok &= pd(Sj) && pd(Rj);
@@ -868,7 +891,7 @@ fn probe_step(build: &impl Fn(f64) -> Loop, at: f64, best: &LoopCertificate, ord
     // (not where the loop's terms differ: the one at 0 may merge two delays that part above it)
     let kept = match best.certificate(lp.n()) {
         Ok(c) if c.terms.len() == lp.delayed.len() && c.anchors.len() == own_anchors(&lp).len()
-            && c.order1.as_ref().is_none_or(|o| o.Q.len() == wirtinger_delays(&lp, 1).len()) => verify(&lp, &c, rel)?,
+            && c.order1.as_ref().is_none_or(|o| o.Q.len() == wirtinger_delays(&lp, 1).len()) && c.W.len() == sawtooth_delays(&lp).len() => verify(&lp, &c, rel)?,
         _ => None,
     };
     Ok(match kept {

@@ -49,6 +49,24 @@ pub fn sampled_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, 
     Ok(lp)
 }
 
+/// [`sampled_gain_loop`] in the sampled class: the sample taken at `tₖ` (the nominal grid,
+/// `tₖ₊₁ − tₖ ≤ period`) applied from `tₖ + latency` until the next one, so that the delay is the
+/// sawtooth `latency + t − tₖ` ([`Delayed::sawtooth`]), not any function up to
+/// `latency + period`. The certificate is for that latency, a constant.
+pub fn sampled_class_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, latency: f64, period: f64, positions: &[usize], jitter: f64, disturbances: Vec<Disturbance>) -> Result<Loop> {
+    if !(period.is_finite() && period > 0.0) {
+        return Err(Error::invalid("period", "must be finite and > 0"));
+    }
+    if !(latency.is_finite() && latency >= 0.0) {
+        return Err(Error::invalid("latency", "must be finite and >= 0"));
+    }
+    let mut lp = sampled_gain_loop(sys, F, latency + period, positions, jitter, disturbances)?;
+    let A = lp.delayed[0].A.clone();
+    lp.delayed[0] = Delayed::sawtooth(A, latency, period);
+    lp.check()?;
+    Ok(lp)
+}
+
 /// `Π_p` (n × p, the positions into the state) and `C_r` (p × n, the positions' rates, each the
 /// next state) of the measured positions.
 fn selections(positions: &[usize], n: usize) -> (DMatrix<f64>, DMatrix<f64>) {
@@ -118,6 +136,11 @@ pub struct Sampling {
     /// value below the one it tries). The law's output bound grows by it, and the interval of the
     /// input fed to an observer widens by it.
     pub spread: f64,
+    /// The sampled class: every held signal's delay is the sawtooth of its sample
+    /// ([`Delayed::sawtooth`]), from its constant part (the output delay, the measurement delay,
+    /// …) up by `period`, instead of any function in its interval. A certificate of this class
+    /// is for the delays as given (`spread` must be 0: a longer delay is another loop).
+    pub sampled: bool,
 }
 
 /// The loop of plant (1) with positions `y = C_p x` measured (state indices `positions`, each
@@ -167,15 +190,18 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
     let Cm = &Cp + &Cr * (0.5 * s.jitter);
     let out_x = top(&(&sys.B * &Ky * &Cm), nz, nz, 0, 0);
     let out_xi = top(&(-(&sys.B * &Kx)), nz, nz, 0, n);
-    let input = Delayed::upto(top(&(&Cm * omega), nz, nz, n, 0), s.measurement + full);
+    // each held signal: any delay up to its bound, or in the sampled class the sawtooth from its
+    // constant part
+    let held = |A: DMatrix<f64>, constant: f64| if s.sampled { Delayed::sawtooth(A, constant, full) } else { Delayed::upto(A, constant + full) };
+    let input = held(top(&(&Cm * omega), nz, nz, n, 0), s.measurement);
     // the law's two terms come from one sample: one delay on z when the measurement is not
     // delayed, the x-part delayed by d_m more otherwise
     let shared = s.measurement == 0.0;
     let output = s.output + s.spread;
     let delayed = if shared {
-        vec![Delayed::upto(&out_x + &out_xi, output + full), input]
+        vec![held(&out_x + &out_xi, output), input]
     } else {
-        vec![Delayed::upto(out_x, s.measurement + output + full), Delayed::upto(out_xi, output + full), input]
+        vec![held(out_x, s.measurement + output), held(out_xi, output), input]
     };
     let u = &sys.uncertainty;
     let mut uncertain = Vec::new();
@@ -299,7 +325,9 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
     }
     let mut terms = vec![
         // the law u = F ξ(tₖ) + F K yₖ, held from tₖ + ℓ + d_a
-        Term { yx: place(&[(&(&sys.B * F * K), 0, 0)], nz, p), xi: place(&[(&(&sys.B * F), 0, n)], nz, nz), lower: 0.0, upper: s.output + s.spread + T, law: true },
+        // (any delay up to the bound in the fast-varying class; the sampled class's sawtooth
+        // starts at the output delay)
+        Term { yx: place(&[(&(&sys.B * F * K), 0, 0)], nz, p), xi: place(&[(&(&sys.B * F), 0, n)], nz, nz), lower: if s.sampled { s.output } else { 0.0 }, upper: s.output + s.spread + T, law: true },
         // the observer's last sample: yₖ₋₁ and x̄ₖ₋₁ (and the input it is fed, when no older)
         Term { yx: place(&[(&Jy, n, 0)], nz, p), xi: DMatrix::zeros(nz, nz), lower: 0.0, upper: T, law: false },
     ];
@@ -317,7 +345,15 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
     }
     // one delay per term when the measurement is not delayed (the x and ξ parts of one sample
     // share it), two otherwise; the jitter's uncertainty on the measured part
-    let delay_of = |lower: f64, upper: f64, A: DMatrix<f64>| if lower == 0.0 { Delayed::upto(A, upper) } else { Delayed::within(A, lower, upper) };
+    let delay_of = |lower: f64, upper: f64, A: DMatrix<f64>| {
+        if s.sampled {
+            Delayed::sawtooth(A, lower, upper - lower)
+        } else if lower == 0.0 {
+            Delayed::upto(A, upper)
+        } else {
+            Delayed::within(A, lower, upper)
+        }
+    };
     let mut delayed = Vec::new();
     let mut measured = Vec::new(); // (delay index, coefficient of y, of y in u for the law's)
     let mut law = Vec::new(); // (delay index, coefficient of x, of ξ) in u, for ΔB
@@ -387,6 +423,9 @@ fn check_sampling(s: &Sampling) -> Result<()> {
         if !(v.is_finite() && (v > 0.0 || (!pos && v == 0.0))) {
             return Err(Error::invalid(field, if pos { "must be finite and > 0" } else { "must be finite and >= 0" }));
         }
+    }
+    if s.sampled && s.spread != 0.0 {
+        return Err(Error::invalid("spread", "must be 0 in the sampled class (its certificate is for the delays as given: put a longer one in output)"));
     }
     Ok(())
 }

@@ -44,7 +44,7 @@ pub mod classes;
 mod loops;
 
 pub use certify::{certify, certify_order, initial_level, max_delay, max_delay_order, verify, verify_stored, Certificate, Goal, LoopCertificate, Order1Matrices, MAX_ORDER1_DELAYS, RETRY_REGULARIZATION};
-pub use loops::{filtered_loop, gain_loop, observer_loop, sampled_gain_loop, Observer, Sampling};
+pub use loops::{filtered_loop, gain_loop, observer_loop, sampled_class_gain_loop, sampled_gain_loop, Observer, Sampling};
 
 /// The default stated relative margin of an analysis. Lower than a design's
 /// ([`crate::synthesis::DEFAULT_RELATIVE_MARGIN`]): a gain analysed here was designed for another
@@ -62,17 +62,28 @@ pub struct Delayed {
     pub h: f64,
     /// `h̲ⱼ`, seconds (0: the delay may vanish).
     pub lower: f64,
+    /// The sampled class (`docs/loop-analysis.md`, the sawtooth): `T > 0` when the delay is a
+    /// sample-and-hold's, `hⱼ(t) = h̲ⱼ + t − tₖ` on `[tₖ + h̲ⱼ, tₖ₊₁ + h̲ⱼ)` with
+    /// `tₖ₊₁ − tₖ ≤ T` (so `h̄ⱼ = h̲ⱼ + T`), not any function in the interval; 0: any measurable
+    /// `hⱼ(t)` in `[h̲ⱼ, h̄ⱼ]` (the fast-varying class).
+    pub period: f64,
 }
 
 impl Delayed {
     /// `0 ≤ hⱼ(t) ≤ h`.
     pub fn upto(A: DMatrix<f64>, h: f64) -> Self {
-        Delayed { A, h, lower: 0.0 }
+        Delayed { A, h, lower: 0.0, period: 0.0 }
     }
 
     /// `lower ≤ hⱼ(t) ≤ h`.
     pub fn within(A: DMatrix<f64>, lower: f64, h: f64) -> Self {
-        Delayed { A, h, lower }
+        Delayed { A, h, lower, period: 0.0 }
+    }
+
+    /// The sawtooth `hⱼ(t) = lower + t − tₖ` of a sample held for at most `period`, applied
+    /// `lower` after it was taken (`h̄ⱼ = lower + period`).
+    pub fn sawtooth(A: DMatrix<f64>, lower: f64, period: f64) -> Self {
+        Delayed { A, h: lower + period, lower, period }
     }
 }
 
@@ -143,6 +154,10 @@ impl Loop {
             }
             if !(d.lower.is_finite() && d.lower >= 0.0 && d.lower <= d.h) {
                 return Err(Error::invalid(format!("delayed[{j}].lower"), "must be finite, >= 0 and <= h"));
+            }
+            // a sawtooth's rise fits in its interval (to round-off of lower + period)
+            if !(d.period.is_finite() && d.period >= 0.0 && d.period <= (d.h - d.lower) + 1e-12 * d.h.max(1.0)) {
+                return Err(Error::invalid(format!("delayed[{j}].period"), "must be finite, >= 0 and <= h - lower"));
             }
         }
         for (k, u) in self.uncertain.iter().enumerate() {

@@ -10,7 +10,7 @@ use serde_json::json;
 
 use super::args::{arg_bool, arg_f64, arg_items, arg_matrix, arg_str, arg_system, arg_usize, arg_usizes, arg_vector, opt, or};
 use super::interruptible;
-use crate::analysis::{self, certify, certify_order, filtered_loop, observer_loop, max_delay_order, sampled_gain_loop, spectral_check, verify_stored, Disturbance, Goal, LoopCertificate, Sampling, DEFAULT_ANALYSIS_MARGIN};
+use crate::analysis::{self, certify, certify_order, filtered_loop, observer_loop, max_delay_order, sampled_class_gain_loop, sampled_gain_loop, spectral_check, verify_stored, Disturbance, Goal, LoopCertificate, Sampling, DEFAULT_ANALYSIS_MARGIN};
 use crate::error::Error;
 use crate::lmi::SolverSettings;
 use crate::spectrum;
@@ -43,6 +43,40 @@ fn jitter_of(v: &Bound<'_, PyAny>, sys: &crate::system::System) -> PyResult<(Vec
     Ok((positions, bound))
 }
 
+/// The delay class of a loop's certificate (`delay_class`, `period`).
+#[derive(Clone, Copy)]
+enum Class {
+    /// Every delay anything in its interval, varying however fast.
+    Fast,
+    /// Every held signal the sawtooth of its sample; the state loop's period.
+    Sampled(Option<f64>),
+}
+
+impl Class {
+    fn name(self) -> &'static str {
+        match self {
+            Class::Fast => "fast-varying",
+            Class::Sampled(_) => "sampled",
+        }
+    }
+}
+
+/// `delay_class` ("fast-varying", the default, or "sampled") and the state loop's `period`
+/// (seconds, > 0; the sampled class of the state loop only).
+fn class_of(delay_class: Option<&Bound<'_, PyAny>>, period: Option<&Bound<'_, PyAny>>) -> PyResult<Class> {
+    let name = or(delay_class, "fast-varying".to_string(), |v| arg_str(v, "delay_class"))?;
+    let period = opt(period, |v| arg_f64(v, "period"))?;
+    if period.is_some_and(|T| !(T.is_finite() && T > 0.0)) {
+        return Err(Error::invalid("period", "must be finite and > 0").into());
+    }
+    match name.as_str() {
+        "fast-varying" if period.is_some() => Err(Error::invalid("period", "is the sampled class's (delay_class=\"sampled\")").into()),
+        "fast-varying" => Ok(Class::Fast),
+        "sampled" => Ok(Class::Sampled(period)),
+        other => Err(Error::invalid("delay_class", format!("must be \"fast-varying\" or \"sampled\", not {other:?}")).into()),
+    }
+}
+
 /// The loop a margin is certified for.
 enum Through {
     /// The measured positions and the jitter bound (ideal rate sensors).
@@ -59,6 +93,7 @@ fn sampling_of(it: &[Bound<'_, PyAny>], name: &str) -> PyResult<Sampling> {
         output: arg_f64(&it[3], &format!("{name}.output"))?,
         actuation: if it.len() > 4 { arg_f64(&it[4], &format!("{name}.actuation"))? } else { 0.0 },
         spread: 0.0,
+        sampled: false,
     })
 }
 
@@ -66,7 +101,7 @@ fn sampling_of(it: &[Bound<'_, PyAny>], name: &str) -> PyResult<Sampling> {
 /// of the extra output delay `h`, checked at `h = 0` (shapes, signs, the observer's equivalent)
 /// before any solve; and its kind.
 #[allow(clippy::type_complexity)]
-fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, jitter: Option<&Bound<'_, PyAny>>, filtered: Option<&Bound<'_, PyAny>>, observer: Option<&Bound<'_, PyAny>>)
+fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, jitter: Option<&Bound<'_, PyAny>>, filtered: Option<&Bound<'_, PyAny>>, observer: Option<&Bound<'_, PyAny>>, class: Class)
     -> PyResult<(Box<dyn Fn(f64) -> crate::error::Result<analysis::Loop> + Send>, &'static str)> {
     let sys = arg_system(system, "system")?.clone();
     let F = arg_matrix(F, "F")?;
@@ -101,7 +136,33 @@ fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, jitter: Option<&Boun
             (Through::State(positions, bound), "state")
         }
     };
+    let sampled = match (class, &through) {
+        (Class::Fast, _) => None,
+        (Class::Sampled(Some(T)), Through::State(..)) => Some(T),
+        (Class::Sampled(None), Through::State(..)) => {
+            return Err(Error::invalid("period", "the state loop in the sampled class needs the control period").into())
+        }
+        (Class::Sampled(T), Through::Filtered(_, _, s) | Through::Observer(_, s)) => {
+            // (filtered and observer carry their own period: a period given beside must be it)
+            if T.is_some_and(|T| (T - s.period).abs() > 1e-12 * s.period) {
+                return Err(Error::invalid("period", format!("must be the loop's own period {} (filtered and observer carry it), or left out", s.period)).into());
+            }
+            Some(s.period)
+        }
+    };
     let build = move |h: f64| -> crate::error::Result<analysis::Loop> {
+        if let Some(T) = sampled {
+            // the sampled class: h the state loop's latency (its delay the sawtooth from h to
+            // h + T), or the extra output delay of a filtered or observer loop, a constant (its
+            // certificate is for that delay, not every one below it)
+            return match &through {
+                Through::State(positions, j) => sampled_class_gain_loop(&sys, &F, h, T, positions, *j, vec![]),
+                Through::Filtered(positions, bw, s) => {
+                    filtered_loop(&sys, &F, positions, 2.0 * std::f64::consts::PI * bw, Sampling { output: s.output + h, sampled: true, ..*s }, vec![])
+                }
+                Through::Observer(ob, s) => observer_loop(&sys, &F, ob, Sampling { output: s.output + h, actuation: s.actuation + h, sampled: true, ..*s }, vec![]),
+            };
+        }
         match &through {
             Through::State(positions, j) => sampled_gain_loop(&sys, &F, h, positions, *j, vec![]),
             // an extra actuation delay, anything in [0, h] (the certificate at h covers each
@@ -128,8 +189,14 @@ fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, jitter: Option<&Boun
 /// Jensen's inequality on every delay segment (the default); 1, Wirtinger's on the loop delays
 /// from 0 (at most three; the search starts from Jensen's margin, and Jensen's certificate stands
 /// where order 1 adds nothing). The JSON names the order of the certificate found (`order`).
+/// `delay_class` (`docs/loop-analysis.md`, the sampled class): "fast-varying" (the default), or
+/// "sampled", where every held signal's delay is the sawtooth of its sample; then `margin` is
+/// the largest latency of the state loop (its delay from `margin` to `margin + period`, `period`
+/// required) or extra output delay of a filtered or observer loop (its own period) **with a
+/// certificate of its own**: a constant, and the certificate says nothing of a shorter one (the
+/// bisection assumes those certified form an interval only to find its end).
 #[pyfunction]
-#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, upper=None, resolution=None, relative_margin=None, certificate=None, order=None))]
+#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, upper=None, resolution=None, relative_margin=None, certificate=None, order=None, delay_class=None, period=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn loop_margin(
     py: Python<'_>,
@@ -143,12 +210,15 @@ pub fn loop_margin(
     relative_margin: Option<&Bound<'_, PyAny>>,
     certificate: Option<&Bound<'_, PyAny>>,
     order: Option<&Bound<'_, PyAny>>,
+    delay_class: Option<&Bound<'_, PyAny>>,
+    period: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
     let with_cert = or(certificate, false, |v| arg_bool(v, "certificate"))?;
     let upper = or(upper, 0.5, |v| arg_f64(v, "upper"))?;
     let resolution = or(resolution, 1e-4, |v| arg_f64(v, "resolution"))?;
     let rel = rel_of(relative_margin)?;
-    let (build, kind) = loop_of(system, F, jitter, filtered, observer)?;
+    let class = class_of(delay_class, period)?;
+    let (build, kind) = loop_of(system, F, jitter, filtered, observer, class)?;
     let order = order_of(order, kind, &build(0.0)?)?;
     // at order 1 the whole search at the observer loops' settings: its order-1 solves take a third
     // of the time of the default's retries where a solve stops short, Jensen's half; measured on
@@ -158,11 +228,11 @@ pub fn loop_margin(
     interruptible(py, move || {
         let found = max_delay_order(|h| build(h).expect("checked"), upper, resolution, rel, solvers, order)?;
         Ok(match found {
-            None => json!({"kind": kind, "margin": null, "relative_margin": rel, "order": order}).to_string(),
+            None => json!({"kind": kind, "delay_class": class.name(), "margin": null, "relative_margin": rel, "order": order}).to_string(),
             Some((h, c)) => {
                 let abscissa = agreeing_spectrum(&build(h).expect("checked"), h)?;
                 // the certificate's own order: Jensen's stands where order 1 adds nothing above it
-                let mut out = json!({"kind": kind, "margin": h, "relative_margin": rel, "margin_found": c.margin_found, "order": c.order,
+                let mut out = json!({"kind": kind, "delay_class": class.name(), "margin": h, "relative_margin": rel, "margin_found": c.margin_found, "order": c.order,
                        "abscissa": abscissa, "upper": upper, "resolution": resolution, "reached_upper": h >= upper});
                 if with_cert {
                     out["certificate"] = certificate_json(&c)?;
@@ -188,7 +258,7 @@ fn agreeing_spectrum(lp: &analysis::Loop, h: f64) -> crate::error::Result<[f64; 
 /// One solve instead of a search. With `certificate=True` the certificate's matrices too
 /// (`certificate`, what [`loop_verify`] checks); `order` as in [`loop_margin`].
 #[pyfunction]
-#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, h=None, relative_margin=None, certificate=None, order=None))]
+#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, h=None, relative_margin=None, certificate=None, order=None, delay_class=None, period=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn loop_certified(
     py: Python<'_>,
@@ -201,19 +271,22 @@ pub fn loop_certified(
     relative_margin: Option<&Bound<'_, PyAny>>,
     certificate: Option<&Bound<'_, PyAny>>,
     order: Option<&Bound<'_, PyAny>>,
+    delay_class: Option<&Bound<'_, PyAny>>,
+    period: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
     let with_cert = or(certificate, false, |v| arg_bool(v, "certificate"))?;
     let h = h_of(h)?;
     let rel = rel_of(relative_margin)?;
-    let (build, kind) = loop_of(system, F, jitter, filtered, observer)?;
+    let class = class_of(delay_class, period)?;
+    let (build, kind) = loop_of(system, F, jitter, filtered, observer, class)?;
     let lp = build(h)?;
     let order = order_of(order, kind, &lp)?;
     interruptible(py, move || {
         Ok(match certify_order(&lp, 0.0, rel, Goal::Feasible, solver_for(kind), order)? {
-            None => json!({"kind": kind, "h": h, "certified": false, "relative_margin": rel, "order": order}).to_string(),
+            None => json!({"kind": kind, "delay_class": class.name(), "h": h, "certified": false, "relative_margin": rel, "order": order}).to_string(),
             Some(c) => {
                 let abscissa = agreeing_spectrum(&lp, h)?;
-                let mut out = json!({"kind": kind, "h": h, "certified": true, "relative_margin": rel, "margin_found": c.margin_found, "abscissa": abscissa, "order": order});
+                let mut out = json!({"kind": kind, "delay_class": class.name(), "h": h, "certified": true, "relative_margin": rel, "margin_found": c.margin_found, "abscissa": abscissa, "order": order});
                 if with_cert {
                     out["certificate"] = certificate_json(&c)?;
                 }
@@ -271,7 +344,7 @@ fn certificate_json(c: &LoopCertificate) -> crate::error::Result<serde_json::Val
 /// [`loop_envelope`]) also `level`, `V` at the constant history `z ≡ initial`, and `bounds`,
 /// `√(level (P̂⁻¹)ᵢᵢ)` (`P̂ = P` at order 0), both from the matrices.
 #[pyfunction]
-#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, h=None, relative_margin=None, certificate, initial=None))]
+#[pyo3(signature = (system, F, *, jitter=None, filtered=None, observer=None, h=None, relative_margin=None, certificate, initial=None, delay_class=None, period=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn loop_verify(
     py: Python<'_>,
@@ -284,6 +357,8 @@ pub fn loop_verify(
     relative_margin: Option<&Bound<'_, PyAny>>,
     certificate: &Bound<'_, PyAny>,
     initial: Option<&Bound<'_, PyAny>>,
+    delay_class: Option<&Bound<'_, PyAny>>,
+    period: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
     let h = h_of(h)?;
     let initial = opt(initial, |v| arg_vector(v, "initial"))?;
@@ -294,14 +369,15 @@ pub fn loop_verify(
         py.import("json")?.call_method1("dumps", (certificate,)).map_err(|_| Error::invalid("certificate", "must be JSON text or an object json.dumps writes"))?.extract::<String>()?
     };
     let cert: LoopCertificate = serde_json::from_str(&text).map_err(|e| Error::invalid("certificate", format!("is not a loop certificate: {e}")))?;
-    let (build, kind) = loop_of(system, F, jitter, filtered, observer)?;
+    let class = class_of(delay_class, period)?;
+    let (build, kind) = loop_of(system, F, jitter, filtered, observer, class)?;
     let lp = build(h)?;
     if initial.as_ref().is_some_and(|z| z.len() != lp.n() || !z.iter().all(|v| v.is_finite())) {
         return Err(Error::invalid("initial", format!("must be {} finite numbers (the loop's state)", lp.n())).into());
     }
     interruptible(py, move || {
         let found = verify_stored(&lp, &cert, rel)?;
-        let mut out = json!({"kind": kind, "h": h, "relative_margin": rel, "verified": found.is_some(), "margin_found": found, "order": cert.order});
+        let mut out = json!({"kind": kind, "delay_class": class.name(), "h": h, "relative_margin": rel, "verified": found.is_some(), "margin_found": found, "order": cert.order});
         if let Some(z0) = &initial {
             let c = cert.certificate(lp.n())?;
             let level = analysis::initial_level(&lp, &c, z0);
@@ -411,7 +487,7 @@ pub fn loop_ultimate_bound(
 /// solution from that start stays in the region, so a bound `L` verified there holds all along);
 /// with `certificate=True` the matrices (what [`loop_verify`] checks, with `initial`).
 #[pyfunction]
-#[pyo3(signature = (system, F, h, initial, region, *, jitter=None, filtered=None, observer=None, relative_margin=None, certificate=None, order=None))]
+#[pyo3(signature = (system, F, h, initial, region, *, jitter=None, filtered=None, observer=None, relative_margin=None, certificate=None, order=None, delay_class=None, period=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn loop_envelope(
     py: Python<'_>,
@@ -426,6 +502,8 @@ pub fn loop_envelope(
     relative_margin: Option<&Bound<'_, PyAny>>,
     certificate: Option<&Bound<'_, PyAny>>,
     order: Option<&Bound<'_, PyAny>>,
+    delay_class: Option<&Bound<'_, PyAny>>,
+    period: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
     let with_cert = or(certificate, false, |v| arg_bool(v, "certificate"))?;
     // (required: a None is not the default 0 here)
@@ -433,7 +511,8 @@ pub fn loop_envelope(
     let initial = arg_vector(initial, "initial")?;
     let radii = arg_vector(region, "region")?;
     let rel = rel_of(relative_margin)?;
-    let (build, kind) = loop_of(system, F, jitter, filtered, observer)?;
+    let class = class_of(delay_class, period)?;
+    let (build, kind) = loop_of(system, F, jitter, filtered, observer, class)?;
     let lp = build(h)?;
     let order = order_of(order, kind, &lp)?;
     // (the radii and the start are checked by certify, before its solve)
@@ -446,11 +525,11 @@ pub fn loop_envelope(
         // ways, their order-1 solves 4.5 s instead of 7.6 for di)
         let solver = if order == 1 && kind != "observer" { SolverSettings::analysis() } else { SolverSettings::default() };
         Ok(match certify_order(&lp, 0.0, rel, goal, solver, order)? {
-            None => json!({"kind": kind, "certified": false, "h": h, "relative_margin": rel, "order": order}).to_string(),
+            None => json!({"kind": kind, "delay_class": class.name(), "certified": false, "h": h, "relative_margin": rel, "order": order}).to_string(),
             Some(c) => {
                 let abscissa = agreeing_spectrum(&lp, h)?;
                 let ratio = c.bounds.iter().zip(&radii).filter(|(_, r)| r.is_finite()).map(|(b, r)| b / r).fold(0.0, f64::max);
-                let mut out = json!({"kind": kind, "certified": true, "h": h, "relative_margin": rel, "margin_found": c.margin_found, "order": c.order,
+                let mut out = json!({"kind": kind, "delay_class": class.name(), "certified": true, "h": h, "relative_margin": rel, "margin_found": c.margin_found, "order": c.order,
                                      "level": c.level, "bounds": c.bounds, "ratio": ratio, "inside": ratio <= 1.0, "abscissa": abscissa});
                 if with_cert {
                     out["certificate"] = certificate_json(&c)?;
