@@ -189,7 +189,7 @@ def test_api_bad_input_names_the_field(kwargs, field):
     (["--delay-system", "scalar", "--controller", "dd"], "--delay-system and --controller exclude each other"),
     (["--class", "constant"], "--class: a gain's loop is certified in the fast-varying or the sampled class, not constant"),
     (["--order", "1"], "--order: applies to --delay-system only"),
-    (["--scenario", "balance", "--class", "sampled"], "--scenario and --class exclude each other"),
+    (["--scenario", "balance", "--class", "constant"], "--class: a gain's loop is certified in the fast-varying or the sampled class"),
     (["--delay-system", "scalar", "--class", "weekly"], "--class"),
 ])
 def test_cli_bad_input_one_line(riplmi_cli, args, needle):

@@ -269,7 +269,8 @@ def test_default_matrix_passes(riplmi_cli, tmp_path):
     assert m["dd"]["consistent"] and 0 < runnable(m["dd"]["certified_gain_actuation"]) <= m["dd"]["measured_ideal"] + 1e-12
     assert dl["certified_gain"] >= dl["certified"] - 1e-4
     di_gain = m["di"]["certified_gain_actuation"]
-    assert di_gain is None or runnable(max(di_gain, 0.0)) <= m["di"]["measured_ideal"] + 1e-12
+    di_measured = m["di"].get("measured_ideal", m["di"]["measured"])
+    assert di_gain is None or runnable(max(di_gain, 0.0)) <= di_measured + 1e-12
     # the ultimate bounds: the default and the large play for each controller, beside the measured cycle
     assert [u["play"] for u in m["dd"]["ultimate"]] == [0.005, 0.05]
     assert all(u["bound"] is None or u["within"] is not None for r in m.values() for u in r.get("ultimate", []))

@@ -10,7 +10,7 @@ import numpy as np
 
 from riplmi.review.report import jsonable
 from riplmi.design import certificates, envelope, synthesis
-from riplmi.design.certificates import LOOP_CLASS, STATE_LOOP_ORDER, class_label, loop_class
+from riplmi.design.certificates import LOOP_CLASS, SAMPLED_LOOP_CLASS, STATE_LOOP_ORDER, class_label, loop_class
 from riplmi.cli._common import UsageError, refuse_with, system_of
 
 
@@ -59,9 +59,11 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
                          "(the other classes: --delay-system)")
     refuse_with(args, "--scenario", ("--system", "--controller", "--design-loop-delay", "--filtered", "--positions",
                                      "--period", "--latency", "--jitter", "--upper", "--uncertainty-scale",
-                                     "--lipschitz", "--tau", "--class"),
+                                     "--lipschitz", "--tau"),
                 "the scenario sets its own system, gain, estimator and loop")
     if args.scenario is not None:
+        if args.delay_class == "sampled":
+            return _margin_of_scenario_sampled(args, out)
         return _margin_of_scenario(args, out)
     if getattr(args, "rig", None) is not None:
         raise UsageError("--rig: applies to --scenario only (for a gain, give the rig's system: --system rig:NAME)")
@@ -245,6 +247,91 @@ def _margin_of_scenario(args: argparse.Namespace, out) -> int:
                 out.write("  through its kalman estimator from its start (the envelope, the filter starting from "
                           + (f"x^ = x0): this loop covered, {envelope.sector_text(k['sector'])} on |x| <= "
                              f"({', '.join(f'{r:.3g}' for r in k['region'])})\n" if k["covered"] else f"x^ = x0): {k['note']}\n"))
+    return 0 if ok else 1
+
+
+def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
+    """``riplmi margin --scenario NAME --class sampled``: the scenario's own loop in the sampled
+    class (docs/loop-analysis.md): every held signal's delay the sawtooth of its sample, from its
+    constant part (the latency and the measurement and actuation delays), the jitter read as the
+    rollout reads it. With the true state: whether this loop has a certificate, and the largest
+    latency with one of its own; from the scenario's start (the envelope, ``rip-mujoco`` and the
+    rigs); through its Kalman filter, whether this loop has a certificate (and from the start). Exit
+    0 when the loop through its estimator is covered (with the true state, or from the start, for
+    the other estimators), 1 when not."""
+    from riplmi.loop import closed_loop
+    from riplmi.suite import margins
+    from riplmi.rig import scenarios
+    from riplmi.rig.scenarios import loop_delay_bound
+
+    sc = scenarios.get(args.scenario)
+    if getattr(args, "rig", None) is not None:
+        sc = scenarios.on_rig(sc, args.rig)
+    F, *_ = closed_loop.resolve_gain(sc, sc.tau)
+    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    from riplmi.loop import engine
+
+    sys_ = engine.design_of(sc)
+    T = 1.0 / sc.control_rate
+    latency = loop_delay_bound(sc, jitter=False) - T  # the constant part: latency, measurement, actuation
+    jit = (margins.RIP_POSITIONS, float(sc.jitter))
+    cls = SAMPLED_LOOP_CLASS
+    own = certificates.loop_certified(sys_, F, jitter=jit, h=latency, delay_class="sampled", period=T)
+    best = certificates.loop_margin(sys_, F, jitter=jit, delay_class="sampled", period=T)
+    state = {"certified": bool(own["certified"]), "largest_latency": best["margin"],
+             "actuation": None if best["margin"] is None else best["margin"] - latency}
+    rep: dict = {"scenario": sc.name, "rig": sc.rig or "paper", "design_system": sc.design_system, "controller": sc.controller,
+                 "F": F.ravel().tolist(), "estimator": sc.estimator, "delay_class": cls, "period": T, "latency": latency,
+                 "jitter": float(sc.jitter), "state": state}
+    box = None
+    if envelope.applies(sys_):
+        env = envelope.certified_at(sys_, F, list(sc.x0), latency, jitter=jit, delay_class="sampled", period=T)
+        rep["from_start"] = {"covered": env is not None, "x0": list(sc.x0),
+                             **({k: env[k] for k in ("sector", "region", "bounds")} if env is not None else
+                                {"note": f"no envelope certificate of this loop from x0 = {list(sc.x0)}"})}
+        box = None if env is None else env["region"]
+    if sc.estimator == "kalman":
+        if sys.stderr.isatty() and not args.json:
+            print("riplmi margin: certifying the loop through its Kalman filter (an LMI of side about 100, seconds)", file=sys.stderr)
+        obs = margins.observer_of(F, sc)
+        k = certificates.loop_certified(sys_, F, observer=obs, delay_class="sampled")
+        through = {"covered": bool(k["certified"])}
+        if not through["covered"] and box is not None:
+            ke = envelope.certified_at(sys_, F, list(sc.x0), 0.0, observer=obs, box=box, delay_class="sampled")
+            through["from_start"] = {"covered": ke is not None,
+                                     **({k2: ke[k2] for k2 in ("sector", "region", "bounds")} if ke is not None else
+                                        {"note": f"no envelope certificate through the Kalman filter from x0 = {list(sc.x0)}"})}
+        rep["through_estimator"] = through
+        ok = through["covered"] or bool(through.get("from_start", {}).get("covered"))
+    else:
+        ok = state["certified"] or bool(rep.get("from_start", {}).get("covered"))
+        if sc.estimator != "ideal":
+            rep["through_estimator"] = {"covered": None, "note": f"the {sc.estimator} estimator's loop: --class fast-varying"}
+    if args.json:
+        out.write(json.dumps(jsonable(rep), allow_nan=False) + "\n")
+        return 0 if ok else 1
+    fmt = lambda v: "none" if v is None else f"{v * 1e3:.3g} ms"  # noqa: E731
+    yes = lambda c: "covered" if c else "NOT covered"  # noqa: E731
+    out.write(f"scenario {sc.name}, controller {sc.controller}: each sample held {T * 1e3:g} ms and applied "
+              f"{latency * 1e3:.3g} ms after it is taken ({scenarios.chain_text(sc)})\n"
+              f"  class: {cls['label']} ({cls['delays']})\n"
+              f"  with the true state: this loop {yes(state['certified'])}; the largest latency with a certificate of its own "
+              f"{fmt(state['largest_latency'])}\n")
+    e = rep.get("from_start")
+    if e is not None:
+        out.write(f"  from its start x0 = {e['x0']} (the envelope): this loop {yes(e['covered'])}"
+                  + (f", {envelope.sector_text(e['sector'])} on |x| <= ({', '.join(f'{r:.3g}' for r in e['region'])})\n"
+                     if e["covered"] else f" ({e['note']})\n"))
+    t = rep.get("through_estimator")
+    if t is not None:
+        if t["covered"] is None:
+            out.write(f"  through the estimator: {t['note']}\n")
+        else:
+            out.write(f"  through its kalman estimator: this loop {yes(t['covered'])}\n")
+            k = t.get("from_start")
+            if k is not None:
+                out.write(f"  through its kalman estimator from its start (the filter starting from x^ = x0): this loop "
+                          f"{yes(k['covered'])}" + (f", {envelope.sector_text(k['sector'])}\n" if k["covered"] else f" ({k['note']})\n"))
     return 0 if ok else 1
 
 

@@ -24,7 +24,7 @@ import riplmi._native as _native
 from riplmi._util import cache
 
 __all__ = ["loop_margin", "loop_certified", "loop_ultimate_bound", "delay_margin", "class_label", "loop_class", "LOOP_CLASS",
-           "STATE_LOOP_ORDER"]
+           "STATE_LOOP_ORDER", "SAMPLED_LOOP_CLASS"]
 
 def class_label(cls: str, order: int | None = None, rate: float | None = None) -> str:
     """A delay class and its functional, as every output names a certificate's
@@ -37,6 +37,15 @@ def class_label(cls: str, order: int | None = None, rate: float | None = None) -
         return (f"rate-bounded (dh/dt <= {rate:g}), " + ("Wirtinger (order 1)" if order == 1 else "Jensen")
                 + " + reciprocally convex")
     return f"{cls}, lifted discrete-time functional"
+
+
+#: The sampled class of a scenario's loop (``riplmi margin --scenario S --class sampled``): each
+#: held signal's delay the sawtooth of its sample, from its constant part (docs/loop-analysis.md).
+SAMPLED_LOOP_CLASS: dict[str, Any] = {
+    "class": "sampled", "order": 0,
+    "label": "sampled-and-held, Jensen + reciprocally convex + Wirtinger's sawtooth term",
+    "delays": "each held signal's delay the sawtooth from its constant part up by one period; "
+              "each certificate covers its own latency"}
 
 
 def loop_class(order: int = 0) -> dict[str, Any]:
@@ -60,7 +69,7 @@ STATE_LOOP_ORDER = 1
 
 #: The arguments of ``loop_margin`` that choose the loop (the rest, ``upper`` and ``resolution``,
 #: only the search); ``loop_verify`` takes these.
-_LOOP_ARGS = ("jitter", "filtered", "observer", "relative_margin")
+_LOOP_ARGS = ("jitter", "filtered", "observer", "relative_margin", "delay_class", "period")
 
 
 def _system(sys_: Any) -> dict[str, Any]:

@@ -154,10 +154,18 @@ def _need(d: Any, box: list[float], rig: Any) -> float:
     return mujoco_system.sector_ratio(d, box, rig, samples=CHECK_SAMPLES) / mujoco_system.REGION_MARGIN
 
 
-def _loop(jitter: Any, observer: Any) -> dict[str, Any]:
+def _loop(jitter: Any, observer: Any, delay_class: str = "fast-varying", period: Any = None) -> dict[str, Any]:
+    """The loop arguments of the native calls; in the sampled class with the class and the state
+    loop's ``period`` (``h`` then the state loop's latency, or the observer loop's extra output
+    delay, a constant: docs/loop-analysis.md)."""
     if jitter is not None and observer is not None:
         raise _native.RiplmiError("observer: give jitter (the state loop) or observer, not both (the observer carries its own)")
-    return {"observer": observer} if observer is not None else {"jitter": jitter}
+    loop: dict[str, Any] = {"observer": observer} if observer is not None else {"jitter": jitter}
+    if delay_class != "fast-varying" or period is not None:
+        loop["delay_class"] = delay_class
+        if period is not None:
+            loop["period"] = checks.number("period", period, gt=0.0)
+    return loop
 
 
 def sector_text(d: Any) -> str:
@@ -186,7 +194,7 @@ def _args(sys: Any, F: Any, x0: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any = None, observer: Any = None,
-       box: Any = None, order: int = 0) -> dict[str, Any] | None:
+       box: Any = None, order: int = 0, delay_class: str = "fast-varying", period: Any = None) -> dict[str, Any] | None:
     """The envelope certificate of ``u = F x(t − h(t))``, ``0 ≤ h(t) ≤ h``, on ``sys``
     (``rip-mujoco`` or a rig's system; ``ψ`` bounded by its MuJoCo model) started at rest at
     ``x0`` (``observer``: through that observer, the ``observer`` argument of ``loop_margin``, ``h``
@@ -199,10 +207,12 @@ def at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any = None, ob
     (how much the sector would have to widen to hold on :data:`CHECK_SAMPLES` samples of the box,
     at most 1), ``level`` (``V(0)``), ``iterations``, ``order`` and ``certificate`` (the matrices
     :func:`verify` checks). ``order``: the functional, 0 (Jensen) or 1 (Wirtinger: ``V`` carries
-    ``∫_{t−h}^t x``, and the box is that of the augmented ``P̂``)."""
+    ``∫_{t−h}^t x``, and the box is that of the augmented ``P̂``). ``delay_class="sampled"``: the
+    loop as the sample-and-hold runs it (``period``: the state loop's; ``h`` its latency, or the
+    observer loop's extra output delay: the certificate is for that one)."""
     F, x0 = _args(sys, F, x0)
     h = checks.number("h", h, ge=0.0)
-    return _solve(sys, F, x0, h, _loop(jitter, observer), _given(box) + _starts(sys, F, x0), True, _order(order))
+    return _solve(sys, F, x0, h, _loop(jitter, observer, delay_class, period), _given(box) + _starts(sys, F, x0), True, _order(order))
 
 
 def _order(order: Any) -> int:
@@ -211,7 +221,8 @@ def _order(order: Any) -> int:
     return int(order)
 
 
-def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any = None, observer: Any = None) -> bool:
+def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any = None, observer: Any = None,
+           delay_class: str = "fast-varying", period: Any = None) -> bool:
     """Whether ``result`` (of :func:`at`) proves what it claims, from its numbers alone: its
     sector bounds ``ψ`` on its box again (:func:`~riplmi.design.mujoco_system.sector_ratio`, on
     :data:`CHECK_SAMPLES` samples), ``Ψ`` of
@@ -221,7 +232,7 @@ def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any =
     ``P̂``): inside the box, and the ``level``, ``bounds`` and ``ratio`` the result states are
     those (to round-off)."""
     F, x0 = _args(sys, F, result["x0"])
-    loop = _loop(jitter, observer)
+    loop = _loop(jitter, observer, delay_class, period)
     box = [float(r) for r in result["region"]]
     if not (len(box) == len(x0) and box[0] <= mujoco_system.REGION_CAP):
         return False
@@ -247,14 +258,14 @@ def verify(sys: _native.System, F: Any, result: dict[str, Any], *, jitter: Any =
 
 
 def certified_at(sys: _native.System, F: Any, x0: Any, h: float, *, jitter: Any = None,
-                 observer: Any = None, box: Any = None) -> dict[str, Any] | None:
+                 observer: Any = None, box: Any = None, delay_class: str = "fast-varying", period: Any = None) -> dict[str, Any] | None:
     """:func:`at`, cached with its matrices (:mod:`riplmi._util.cache`; read back only when
     :func:`verify` passes) and returned without them: one delay bound, as ``riplmi run`` asks
     whether its own loop is covered (a fraction of a margin search). ``box``: the first box, as in
-    :func:`at` (a part of the cache's key)."""
+    :func:`at` (a part of the cache's key). ``delay_class``, ``period``: as in :func:`at`."""
     F, x0 = _args(sys, F, x0)
     h = checks.number("h", h, ge=0.0)
-    loop = _loop(jitter, observer)
+    loop = _loop(jitter, observer, delay_class, period)
     box = None if box is None else [float(r) for r in box]
     inputs = _inputs(sys, F, x0, loop, h=h, box=box)
     v = cache.cached("envelope_at", inputs, lambda: {"best": _solve(sys, F, x0, h, loop, _given(box) + _starts(sys, F, x0), True)},
