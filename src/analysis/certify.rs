@@ -782,7 +782,8 @@ pub fn verify(lp: &Loop, c: &Certificate, rel: f64) -> Result<Option<f64>> {
 /// `h` and none exists past a point where the loop is unstable.
 ///
 /// The search is a bisection on the grid `k · resolution` (`upper` its last point) between a
-/// certified `lo` and a `hi` known to have no certificate. `hi` comes from the spectrum first:
+/// certified `lo` and a `hi` known to have no certificate (of a loop with sawtooth delays, the
+/// sampled class, `upper`'s next point: the spectrum bounds nothing there). `hi` comes from the spectrum first:
 /// the first point where [`spectral_check`](super::spectral_check) finds a root with `Re ≥ 0`
 /// (the certificate would cover that constant delay, so none exists there nor beyond), by
 /// doubling and bisection on the abscissa alone (milliseconds, against seconds for a solve). Each
@@ -811,9 +812,12 @@ pub fn max_delay_order(build: impl Fn(f64) -> Loop, upper: f64, resolution: f64,
     // the grid: h(k) = k · resolution, the last point `upper` itself
     let last = (upper / resolution).ceil() as u64;
     let at = |k: u64| if k >= last { upper } else { k as f64 * resolution };
+    // (a sawtooth loop, the sampled class, may be stable past the constant delays' edge: the
+    // spectrum bounds nothing there, and the bisection runs up to `upper`)
     let unstable = |k: u64| -> Result<bool> {
         crate::limits::check()?;
-        Ok(super::spectral_check(&build(at(k))).iter().any(|a| !(*a < 0.0)))
+        let lp = build(at(k));
+        Ok(sawtooth_delays(&lp).is_empty() && super::spectral_check(&lp).iter().any(|a| !(*a < 0.0)))
     };
     // hi: the first grid point with an unstable spectrum (last + 1: none up to upper)
     let mut stable = 0;

@@ -247,7 +247,10 @@ pub fn loop_margin(
 /// constant delay within its bounds, so the spectrum must agree; an error (a bug to report) if not.
 fn agreeing_spectrum(lp: &analysis::Loop, h: f64) -> crate::error::Result<[f64; 3]> {
     let abscissa = spectral_check(lp);
-    if abscissa.iter().any(|a| !(*a < 0.0)) {
+    // (the sampled class does not cover the constant delays: a sample-and-hold may be stable where
+    // its longest delay held constant is not, so its abscissae are reported, not required)
+    let sampled = lp.delayed.iter().any(|d| d.period > 0.0);
+    if !sampled && abscissa.iter().any(|a| !(*a < 0.0)) {
         return Err(Error::Solver(format!("the certificate at h = {h} disagrees with the spectrum (abscissa {abscissa:?}): a bug to report")));
     }
     Ok(abscissa)
