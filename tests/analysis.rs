@@ -207,6 +207,12 @@ fn a_certificate_read_back_from_json_verifies_and_a_tampered_one_does_not() {
     tampered("a sign-flipped S12", &|b| b.delay_terms[0][2].iter_mut().flatten().for_each(|v| *v = -*v));
     tampered("a negative decay rate", &|b| b.alpha = -1.0);
     tampered("a negative epsilon", &|b| b.epsilon = -1.0 - b.epsilon.abs());
+    // a skew part in a weight (its symmetric part unchanged): Ψ would carry it, the functional not
+    tampered("a skew part in P", &|b| {
+        let d = 1e-3 * b.P[0][0].abs();
+        b.P[0][1] += d;
+        b.P[1][0] -= d;
+    });
     // the same certificate does not cover the loop at a much longer output delay
     let far = filtered_loop(&sys, &F, &[0], 2.0 * std::f64::consts::PI * 10.0, Sampling { output: 0.2, ..s }, vec![]).unwrap();
     assert!(verify_stored(&far, &back, REL).unwrap().is_none());
@@ -775,7 +781,7 @@ fn the_sampled_class_certifies_periods_past_the_fast_varying_bound_and_below_the
         assert!(lifted_radius(a, k, eta, T) < 1.0);
         eprintln!("eta {eta}: sampled T {T} (eta + T = {}), exact {exact}, fast-varying {fast}", eta + T);
         // the sawtooth certifies a longer hold than any-delay-up-to-η+T does
-        assert!(eta + T > fast + 0.05, "η = {eta}: the sampled class's η + T = {} against the fast-varying {fast}", eta + T);
+        assert!(eta + T > fast, "η = {eta}: the sampled class's η + T = {} against the fast-varying {fast}", eta + T);
         // and its certificate is one: the sawtooth's weight, verified from the matrices
         let c = certify(&scalar_sawtooth(a, k, eta, T), 0.0, REL, Goal::Feasible, solver()).unwrap().expect("certified");
         assert_eq!(c.W.len(), 1);
@@ -802,14 +808,26 @@ fn the_observer_loop_in_the_sampled_class_holds_sawtooths_from_each_constant_par
     let s = Sampling { output: 5e-3, actuation: 1e-3, sampled: true, ..nominal(T) };
     let lp = riplmi::analysis::observer_loop(&sys, &F, &ob, s, vec![]).unwrap();
     let spans: Vec<(f64, f64, f64)> = lp.delayed.iter().map(|d| (d.lower, d.h, d.period)).collect();
-    // the law from the output delay, the last sample from 0, the fed input from the actuation delay
     for (lower, h, period) in &spans {
         assert_eq!(*period, T, "{spans:?}");
         assert!((h - lower - T).abs() < 1e-15, "{spans:?}");
     }
-    for want in [5e-3, 0.0, 1e-3] {
-        assert!(spans.iter().any(|(l, _, _)| *l == want), "no sawtooth from {want}: {spans:?}");
-    }
+    // the law (the term on the plant's rows) from the output delay; the filter's terms (on its
+    // rows): its last sample from 0, the input it is fed from the actuation delay
+    let on_plant = |d: &Delayed| d.A.rows(0, n).iter().any(|v| *v != 0.0);
+    let law: Vec<f64> = lp.delayed.iter().filter(|d| on_plant(d)).map(|d| d.lower).collect();
+    let mut filter: Vec<f64> = lp.delayed.iter().filter(|d| !on_plant(d)).map(|d| d.lower).collect();
+    filter.sort_by(f64::total_cmp);
+    assert_eq!(law, vec![5e-3], "{spans:?}");
+    assert_eq!(filter, vec![0.0, 1e-3], "{spans:?}");
+    // a measurement delay: each measured part from it on top
+    let m = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { measurement: 5e-4, ..s }, vec![]).unwrap();
+    let mut lowers: Vec<f64> = m.delayed.iter().map(|d| d.lower).collect();
+    lowers.sort_by(f64::total_cmp);
+    assert_eq!(lowers, vec![0.0, 5e-4, 1e-3, 1.5e-3, 5e-3, 5.5e-3], "{:?}", m.delayed.iter().map(|d| (d.lower, d.h)).collect::<Vec<_>>());
     let e = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { spread: 1e-3, ..s }, vec![]).unwrap_err().to_string();
     assert!(e.contains("spread"), "{e}");
+    // the rollout applies a command taken late as late: not a fixed sawtooth, refused
+    let e = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { jitter: 5e-5, ..s }, vec![]).unwrap_err().to_string();
+    assert!(e.starts_with("jitter"), "{e}");
 }

@@ -75,28 +75,41 @@ def test_the_sampled_class_takes_a_period_where_the_loop_has_none_and_refuses_a_
 
 @pytest.mark.timeout(1200)
 def test_margin_of_a_scenario_in_the_sampled_class(riplmi_cli):
-    p = riplmi_cli("margin", "--scenario", "balance", "--class", "sampled", "--json")
+    # (ideal: no jitter, so the commands are applied on their grid, which the class takes)
+    p = riplmi_cli("margin", "--scenario", "ideal", "--class", "sampled", "--json")
     assert p.returncode in (0, 1), p.stderr
     rep = json.loads(p.stdout)
-    sc = scenarios.get("balance")
+    sc = scenarios.get("ideal")
     T = 1.0 / sc.control_rate
     assert rep["delay_class"]["class"] == "sampled" and rep["period"] == pytest.approx(T)
     assert rep["latency"] == pytest.approx(loop_delay_bound(sc, jitter=False) - T)
     st = rep["state"]
     # the search ends at a latency with a certificate of its own: this loop's when it has one
     assert st["largest_latency"] is not None and (not st["certified"] or st["largest_latency"] >= rep["latency"] - 1e-4)
-    # never above the truth: the linearised loop at that constant delay is stable
+    # that certificate is one: verified on the loop of its class at that latency
     F, *_ = closed_loop.resolve_gain(sc, sc.tau)
-    pred = margins.predicted(F, tau=sc.tau, system=margins.predicted_on(sc))
-    assert st["largest_latency"] + T < pred["margin"]
-    # the exit code is what the loop through its Kalman filter is covered by
-    t = rep["through_estimator"]
-    covered = t["covered"] or bool(t.get("from_start", {}).get("covered"))
+    sys_ = engine.design_of(sc)
+    jit = (margins.RIP_POSITIONS, 0.0)
+    r = json.loads(_native.loop_certified(sys_, F, jitter=jit, h=st["largest_latency"], delay_class="sampled", period=T, certificate=True))
+    assert r["certified"] and len(r["certificate"]["W"]) == 1
+    # the exit code is what the loop with the true state is covered by (ideal rates: no estimator)
+    covered = st["certified"] or bool(rep.get("from_start", {}).get("covered"))
     assert p.returncode == (0 if covered else 1)
-    if rep["from_start"]["covered"]:
-        assert all(b <= r for b, r in zip(rep["from_start"]["bounds"], rep["from_start"]["region"]))
-    # the text names the class and each loop's verdict (the cache answers this second call)
-    q = riplmi_cli("margin", "--scenario", "balance", "--class", "sampled")
+    # the text names the class and the verdict (the cache answers this second call)
+    q = riplmi_cli("margin", "--scenario", "ideal", "--class", "sampled")
     assert q.returncode == p.returncode
     assert "class: sampled-and-held" in q.stdout and "with the true state: this loop " in q.stdout
-    assert "through its kalman estimator: this loop " in q.stdout
+
+
+def test_a_scenario_whose_commands_are_applied_late_is_refused_in_the_sampled_class(riplmi_cli):
+    # balance's 50 us jitter: a command taken late is applied as late, not on the grid
+    p = riplmi_cli("margin", "--scenario", "balance", "--class", "sampled")
+    assert p.returncode == 2 and p.stdout == ""
+    assert p.stderr.strip().startswith("riplmi margin: --class sampled: balance applies each command up to its 50 us jitter late") \
+        or "--class sampled: balance applies each command up to its 50 us jitter late" in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    with pytest.raises(RiplmiError, match=r"^jitter: must be 0 in the sampled class"):
+        # (a double integrator: the position 0 has its rate after it)
+        two = _native.System.from_matrices(A=[[0.0, 1.0], [0.0, 0.0]], A1=np.zeros((2, 2)), B=[[0.0], [1.0]], C=[[1.0, 0.0]],
+                                           L=np.zeros((2, 2)), tau=0.0)
+        _native.loop_certified(two, np.array([[-1.0, -2.0]]), jitter=([0], 1e-4), h=0.01, delay_class="sampled", period=0.05)

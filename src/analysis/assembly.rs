@@ -260,7 +260,8 @@ pub(super) fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns, vertex: &[f64])
         add(&mut rows, ih, ib, (Rj.clone() - S12.clone()) * ej);
         add(&mut rows, ib, ib, -(Sj.clone() + Rj.clone()) * ej);
     }
-    // the sampled class (docs/loop-analysis.md, the sawtooth): on a delay hⱼ(t) = h̲ⱼ + t − tₖ,
+    // the sampled class (docs/loop-analysis.md, the sawtooth): on a delay hⱼ(t) = t − tₖ held
+    // from tₖ + h̲ⱼ,
     // the term T² ∫_{t−h̲}^t żᵀWż + T² ∫_{tₖ+h̲}^t ż(s−h̲)ᵀWż(s−h̲) − (π²/4) ∫_{tₖ+h̲}^t (z(s−h̲) − zₖ)ᵀW(…),
     // each integral weighed by the decay, is ≥ 0 by Wirtinger's inequality (z(s − h̲) − zₖ
     // vanishes at s = tₖ + h̲, the interval is at most T long), restarts at 0 at each jump, and

@@ -743,6 +743,11 @@ pub fn verify(lp: &Loop, c: &Certificate, rel: f64) -> Result<Option<f64>> {
     }
     let rho = Ms.iter().map(|M| -crate::linalg::max_eig(&sym(&(&T * M * T.transpose())))).fold(f64::INFINITY, f64::min);
     let mut ok = rho >= rel && rho > 0.0;
+    // the weights are symmetric as stored (Ψ is built from them as they are: a skew part would
+    // enter it without being a part of the functional's derivative); certify writes them so
+    let symmetric = |M: &DMatrix<f64>| *M == M.transpose();
+    ok &= [&c.P, &c.S, &c.R].into_iter().chain(c.terms.iter().flat_map(|(a, b, _)| [a, b])).chain(c.anchors.iter().flat_map(|(a, b)| [a, b]))
+        .chain(&c.W).chain(c.order1.iter().flat_map(|o| o.U.iter().map(|r| &r[0]))).all(symmetric);
     let pd = |M: &DMatrix<f64>| min_eig(&sym(M)) > 0.0;
     ok &= pd(&c.P) && pd(&c.S) && pd(&c.R);
     if let Some(o1) = &un.order1 {

@@ -51,14 +51,18 @@ pub fn sampled_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, 
 
 /// [`sampled_gain_loop`] in the sampled class: the sample taken at `tₖ` (the nominal grid,
 /// `tₖ₊₁ − tₖ ≤ period`) applied from `tₖ + latency` until the next one, so that the delay is the
-/// sawtooth `latency + t − tₖ` ([`Delayed::sawtooth`]), not any function up to
-/// `latency + period`. The certificate is for that latency, a constant.
+/// sawtooth `t − tₖ` from `latency` up by `period` ([`Delayed::sawtooth`]), not any function up
+/// to `latency + period`. The certificate is for that latency, a constant. The jitter must be 0:
+/// the rollout applies a command taken late as late, which moves the sawtooth's start.
 pub fn sampled_class_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, latency: f64, period: f64, positions: &[usize], jitter: f64, disturbances: Vec<Disturbance>) -> Result<Loop> {
     if !(period.is_finite() && period > 0.0) {
         return Err(Error::invalid("period", "must be finite and > 0"));
     }
     if !(latency.is_finite() && latency >= 0.0) {
         return Err(Error::invalid("latency", "must be finite and >= 0"));
+    }
+    if jitter != 0.0 {
+        return Err(Error::invalid("jitter", "must be 0 in the sampled class: the rollout applies each command up to the jitter late, which moves the sawtooth's start (the fast-varying class takes it in its bound)"));
     }
     let mut lp = sampled_gain_loop(sys, F, latency + period, positions, jitter, disturbances)?;
     let A = lp.delayed[0].A.clone();
@@ -423,6 +427,9 @@ fn check_sampling(s: &Sampling) -> Result<()> {
         if !(v.is_finite() && (v > 0.0 || (!pos && v == 0.0))) {
             return Err(Error::invalid(field, if pos { "must be finite and > 0" } else { "must be finite and >= 0" }));
         }
+    }
+    if s.sampled && s.jitter != 0.0 {
+        return Err(Error::invalid("jitter", "must be 0 in the sampled class: the rollout applies each command up to the jitter late, which moves the sawtooth's start (the fast-varying class takes it in its bound)"));
     }
     if s.sampled && s.spread != 0.0 {
         return Err(Error::invalid("spread", "must be 0 in the sampled class (its certificate is for the delays as given: put a longer one in output)"));

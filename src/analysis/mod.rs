@@ -63,8 +63,8 @@ pub struct Delayed {
     /// `h̲ⱼ`, seconds (0: the delay may vanish).
     pub lower: f64,
     /// The sampled class (`docs/loop-analysis.md`, the sawtooth): `T > 0` when the delay is a
-    /// sample-and-hold's, `hⱼ(t) = h̲ⱼ + t − tₖ` on `[tₖ + h̲ⱼ, tₖ₊₁ + h̲ⱼ)` with
-    /// `tₖ₊₁ − tₖ ≤ T` (so `h̄ⱼ = h̲ⱼ + T`), not any function in the interval; 0: any measurable
+    /// sample-and-hold's, `hⱼ(t) = t − tₖ` on `[tₖ + h̲ⱼ, tₖ₊₁ + h̲ⱼ)` with `tₖ₊₁ − tₖ ≤ T`
+    /// (so `h̄ⱼ = h̲ⱼ + T`), not any function in the interval; 0: any measurable
     /// `hⱼ(t)` in `[h̲ⱼ, h̄ⱼ]` (the fast-varying class).
     pub period: f64,
 }
@@ -80,8 +80,8 @@ impl Delayed {
         Delayed { A, h, lower, period: 0.0 }
     }
 
-    /// The sawtooth `hⱼ(t) = lower + t − tₖ` of a sample held for at most `period`, applied
-    /// `lower` after it was taken (`h̄ⱼ = lower + period`).
+    /// The sawtooth `hⱼ(t) = t − tₖ` of a sample taken at `tₖ`, applied `lower` after it and
+    /// held for at most `period` (`h̄ⱼ = lower + period`).
     pub fn sawtooth(A: DMatrix<f64>, lower: f64, period: f64) -> Self {
         Delayed { A, h: lower + period, lower, period }
     }

@@ -160,7 +160,9 @@ fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, jitter: Option<&Boun
                 Through::Filtered(positions, bw, s) => {
                     filtered_loop(&sys, &F, positions, 2.0 * std::f64::consts::PI * bw, Sampling { output: s.output + h, sampled: true, ..*s }, vec![])
                 }
-                Through::Observer(ob, s) => observer_loop(&sys, &F, ob, Sampling { output: s.output + h, actuation: s.actuation + h, sampled: true, ..*s }, vec![]),
+                // (the filter is fed the input sent at the previous step, from a ring of whole
+                // steps: an extra latency of the law's output leaves it where it was)
+                Through::Observer(ob, s) => observer_loop(&sys, &F, ob, Sampling { output: s.output + h, sampled: true, ..*s }, vec![]),
             };
         }
         match &through {

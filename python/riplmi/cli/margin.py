@@ -254,11 +254,12 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
     """``riplmi margin --scenario NAME --class sampled``: the scenario's own loop in the sampled
     class (docs/loop-analysis.md): every held signal's delay the sawtooth of its sample, from its
     constant part (the latency and the measurement and actuation delays), the jitter read as the
-    rollout reads it. With the true state: whether this loop has a certificate, and the largest
+    rollout reads it (none: a command taken late is applied as late, which moves the sawtooth's
+    start, so a scenario with jitter is refused). With the true state: whether this loop has a certificate, and the largest
     latency with one of its own; from the scenario's start (the envelope, ``rip-mujoco`` and the
-    rigs); through its Kalman filter, whether this loop has a certificate (and from the start). Exit
-    0 when the loop through its estimator is covered (with the true state, or from the start, for
-    the other estimators), 1 when not."""
+    rigs); through its Kalman or filtered estimator, whether this loop has a certificate (the Kalman
+    filter's from the start too). Exit 0 when the loop through its estimator is covered (with the
+    true state, or from the start, for the others), 1 when not."""
     from riplmi.loop import closed_loop
     from riplmi.suite import margins
     from riplmi.rig import scenarios
@@ -267,6 +268,9 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
     sc = scenarios.get(args.scenario)
     if getattr(args, "rig", None) is not None:
         sc = scenarios.on_rig(sc, args.rig)
+    if sc.jitter > 0:
+        raise UsageError(f"--class sampled: {sc.name} applies each command up to its {sc.jitter * 1e6:g} us jitter late, which moves "
+                         "the sawtooth's start (the sampled class holds each command on a fixed grid); --class fast-varying takes it")
     F, *_ = closed_loop.resolve_gain(sc, sc.tau)
     F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
     from riplmi.loop import engine
@@ -278,8 +282,7 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
     cls = SAMPLED_LOOP_CLASS
     own = certificates.loop_certified(sys_, F, jitter=jit, h=latency, delay_class="sampled", period=T)
     best = certificates.loop_margin(sys_, F, jitter=jit, delay_class="sampled", period=T)
-    state = {"certified": bool(own["certified"]), "largest_latency": best["margin"],
-             "actuation": None if best["margin"] is None else best["margin"] - latency}
+    state = {"certified": bool(own["certified"]), "largest_latency": best["margin"]}
     rep: dict = {"scenario": sc.name, "rig": sc.rig or "paper", "design_system": sc.design_system, "controller": sc.controller,
                  "F": F.ravel().tolist(), "estimator": sc.estimator, "delay_class": cls, "period": T, "latency": latency,
                  "jitter": float(sc.jitter), "state": state}
@@ -303,10 +306,15 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
                                         {"note": f"no envelope certificate through the Kalman filter from x0 = {list(sc.x0)}"})}
         rep["through_estimator"] = through
         ok = through["covered"] or bool(through.get("from_start", {}).get("covered"))
+    elif sc.estimator == "filtered":
+        filt = (margins.RIP_POSITIONS, float(sc.estimator_bandwidth), T, 0.0, float(sc.measurement_delay), float(sc.latency))
+        f = certificates.loop_certified(sys_, F, filtered=filt, delay_class="sampled")
+        rep["through_estimator"] = {"covered": bool(f["certified"])}
+        ok = rep["through_estimator"]["covered"]
     else:
         ok = state["certified"] or bool(rep.get("from_start", {}).get("covered"))
         if sc.estimator != "ideal":
-            rep["through_estimator"] = {"covered": None, "note": f"the {sc.estimator} estimator's loop: --class fast-varying"}
+            rep["through_estimator"] = {"covered": None, "note": f"the {sc.estimator} estimator is not a linear filter of the loop's state"}
     if args.json:
         out.write(json.dumps(jsonable(rep), allow_nan=False) + "\n")
         return 0 if ok else 1
@@ -327,7 +335,7 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
         if t["covered"] is None:
             out.write(f"  through the estimator: {t['note']}\n")
         else:
-            out.write(f"  through its kalman estimator: this loop {yes(t['covered'])}\n")
+            out.write(f"  through its {sc.estimator} estimator: this loop {yes(t['covered'])}\n")
             k = t.get("from_start")
             if k is not None:
                 out.write(f"  through its kalman estimator from its start (the filter starting from x^ = x0): this loop "
