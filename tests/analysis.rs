@@ -831,3 +831,26 @@ fn the_observer_loop_in_the_sampled_class_holds_sawtooths_from_each_constant_par
     let e = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { jitter: 5e-5, ..s }, vec![]).unwrap_err().to_string();
     assert!(e.starts_with("jitter"), "{e}");
 }
+
+#[test]
+fn a_sampled_ultimate_bound_with_a_decay_rate_holds_the_constant_disturbance_response() {
+    // ż = −z − z(tₖ) + w held from tₖ + 0.1, T = 0.2: a constant w̄ settles at z = w̄/2, which an
+    // ultimate bound must hold (α > 0: the sawtooth's term weighed by e^{−2α(η+T)})
+    let lp = Loop {
+        disturbances: vec![Disturbance { B: m1(1.0), bound: 1.0 }],
+        delayed: vec![Delayed::sawtooth(m1(-1.0), 0.1, 0.2)],
+        ..scalar(-1.0, 1.0, 0.3)
+    };
+    let mut best = f64::INFINITY;
+    for alpha in [0.1, 0.3, 0.6] {
+        if let Some(c) = certify(&lp, alpha, REL, Goal::Bound { index: 0 }, solver()).unwrap() {
+            assert_eq!(c.W.len(), 1);
+            // the stored certificate verifies from its matrices, its decay rate among them
+            let back: LoopCertificate = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+            assert!(verify_stored(&lp, &back, REL).unwrap().is_some());
+            best = best.min(c.bounds[0]);
+        }
+    }
+    assert!(best.is_finite(), "no ultimate bound at any rate");
+    assert!(best >= 0.5 * (1.0 - 1e-6), "{best} below the constant response 0.5");
+}
