@@ -77,6 +77,15 @@ impl Layout {
     fn anchor(&self, a: usize) -> usize {
         3 + a
     }
+    /// The block of `z(t − h̲ⱼ)`, where a delay's interval starts: `z`, the plant's `z_τ` or the
+    /// anchor's own block.
+    fn start(&self, anchor: Anchor) -> usize {
+        match anchor {
+            Anchor::Now => 0,
+            Anchor::Tau => 2,
+            Anchor::Own(a) => self.anchor(a),
+        }
+    }
     fn delay(&self, j: usize) -> usize {
         3 + self.own + 2 * j
     }
@@ -210,11 +219,7 @@ pub(super) fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns, vertex: &[f64])
     for ((j, d), anchor) in lp.delayed.iter().enumerate().zip(anchors(lp)) {
         let (Sj, Rj, S12) = &u.terms[j];
         // the segment [t − h̄ⱼ, t − h̲ⱼ], its top z(t − h̲ⱼ) the anchor's block
-        let top = match anchor {
-            Anchor::Now => 0,
-            Anchor::Tau => 2,
-            Anchor::Own(a) => lay.anchor(a),
-        };
+        let top = lay.start(anchor);
         let etop = (-2.0 * alpha * d.lower).exp();
         let ej = (-2.0 * alpha * d.h).exp();
         let width = d.h - d.lower;
@@ -266,13 +271,10 @@ pub(super) fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns, vertex: &[f64])
     // each integral weighed by the decay, is ≥ 0 by Wirtinger's inequality (z(s − h̲) − zₖ
     // vanishes at s = tₖ + h̲, the interval is at most T long), restarts at 0 at each jump, and
     // adds T² żᵀWż − (π²/4) e^{−2α(h̲+T)} (z_h̲ − z_h)ᵀW(z_h̲ − z_h) to V̇ + 2αV
+    let starts = anchors(lp);
     for (s, j) in sawtooth_delays(lp).into_iter().enumerate() {
         let d = &lp.delayed[j];
-        let top = match anchors(lp)[j] {
-            Anchor::Now => 0,
-            Anchor::Tau => 2,
-            Anchor::Own(a) => lay.anchor(a),
-        };
+        let top = lay.start(starts[j]);
         let ih = lay.delay(j);
         let W = &u.W[s];
         let c = std::f64::consts::PI * std::f64::consts::PI / 4.0 * (-2.0 * alpha * (d.lower + d.period)).exp();

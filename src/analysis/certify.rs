@@ -761,10 +761,8 @@ pub fn verify(lp: &Loop, c: &Certificate, rel: f64) -> Result<Option<f64>> {
     for (Sa, Ra) in &c.anchors {
         ok &= pd(Sa) && pd(Ra);
     }
-    for W in &c.W {
-        let W = sym(W);
-        ok &= min_eig(&W) >= -1e-12 * crate::linalg::norm2(&W);
-    }
+    // (symmetric as stored: checked above)
+    ok &= c.W.iter().all(|W| min_eig(W) >= -1e-12 * crate::linalg::norm2(W));
     for (j, (Sj, Rj, S12)) in c.terms.iter().enumerate() {
         ok &= pd(Sj) && pd(Rj);
         if wirt.contains(&j) {
@@ -822,7 +820,7 @@ pub fn max_delay_order(build: impl Fn(f64) -> Loop, upper: f64, resolution: f64,
     let unstable = |k: u64| -> Result<bool> {
         crate::limits::check()?;
         let lp = build(at(k));
-        Ok(sawtooth_delays(&lp).is_empty() && super::spectral_check(&lp).iter().any(|a| !(*a < 0.0)))
+        Ok(!lp.is_sampled() && super::spectral_check(&lp).iter().any(|a| !(*a < 0.0)))
     };
     // hi: the first grid point with an unstable spectrum (last + 1: none up to upper)
     let mut stable = 0;

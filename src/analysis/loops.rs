@@ -62,7 +62,7 @@ pub fn sampled_class_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, la
         return Err(Error::invalid("latency", "must be finite and >= 0"));
     }
     if jitter != 0.0 {
-        return Err(Error::invalid("jitter", "must be 0 in the sampled class: the rollout applies each command up to the jitter late, which moves the sawtooth's start (the fast-varying class takes it in its bound)"));
+        return Err(Error::invalid("jitter", SAMPLED_JITTER));
     }
     let mut lp = sampled_gain_loop(sys, F, latency + period, positions, jitter, disturbances)?;
     let A = lp.delayed[0].A.clone();
@@ -70,6 +70,10 @@ pub fn sampled_class_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, la
     lp.check()?;
     Ok(lp)
 }
+
+/// Why the sampled class takes no jitter: the rollout applies a command whose sample was taken
+/// late as late, so the sawtooth's start moves from sample to sample.
+const SAMPLED_JITTER: &str = "must be 0 in the sampled class: the rollout applies each command up to the jitter late, which moves the sawtooth's start (the fast-varying class takes it in its bound)";
 
 /// `Π_p` (n × p, the positions into the state) and `C_r` (p × n, the positions' rates, each the
 /// next state) of the measured positions.
@@ -429,7 +433,7 @@ fn check_sampling(s: &Sampling) -> Result<()> {
         }
     }
     if s.sampled && s.jitter != 0.0 {
-        return Err(Error::invalid("jitter", "must be 0 in the sampled class: the rollout applies each command up to the jitter late, which moves the sawtooth's start (the fast-varying class takes it in its bound)"));
+        return Err(Error::invalid("jitter", SAMPLED_JITTER));
     }
     if s.sampled && s.spread != 0.0 {
         return Err(Error::invalid("spread", "must be 0 in the sampled class (its certificate is for the delays as given: put a longer one in output)"));

@@ -121,6 +121,12 @@ impl Loop {
         self.A.nrows()
     }
 
+    /// Whether a delay is a sawtooth (the sampled class, [`Delayed::period`] `> 0`): such a loop
+    /// may be stable where its delays held constant are not, so the spectrum bounds nothing.
+    pub fn is_sampled(&self) -> bool {
+        self.delayed.iter().any(|d| d.period > 0.0)
+    }
+
     /// Shapes, finiteness and signs, each error naming its field.
     pub fn check(&self) -> Result<()> {
         let n = self.n();

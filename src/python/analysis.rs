@@ -251,8 +251,7 @@ fn agreeing_spectrum(lp: &analysis::Loop, h: f64) -> crate::error::Result<[f64; 
     let abscissa = spectral_check(lp);
     // (the sampled class does not cover the constant delays: a sample-and-hold may be stable where
     // its longest delay held constant is not, so its abscissae are reported, not required)
-    let sampled = lp.delayed.iter().any(|d| d.period > 0.0);
-    if !sampled && abscissa.iter().any(|a| !(*a < 0.0)) {
+    if !lp.is_sampled() && abscissa.iter().any(|a| !(*a < 0.0)) {
         return Err(Error::Solver(format!("the certificate at h = {h} disagrees with the spectrum (abscissa {abscissa:?}): a bug to report")));
     }
     Ok(abscissa)
