@@ -168,20 +168,42 @@ def _margin_sampled(args: argparse.Namespace, sys_, source: str, F: np.ndarray, 
     return 0 if covered else 1
 
 
+def _scenario_of(args: argparse.Namespace):
+    """The scenario of ``--scenario``, on ``--rig`` when given. (The scenario's modules are
+    imported here and in its callers, not at the top: they load MuJoCo, which ``--delay-system``
+    and a gain's margin do not need.)"""
+    from riplmi.rig import scenarios
+
+    sc = scenarios.get(args.scenario)
+    return sc if getattr(args, "rig", None) is None else scenarios.on_rig(sc, args.rig)
+
+
+def _gain_of(sc) -> np.ndarray:
+    """The scenario's gain (designed or read as the scenario says), a C-contiguous 2-D array."""
+    from riplmi.loop import closed_loop
+
+    F, *_ = closed_loop.resolve_gain(sc, sc.tau)
+    return np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+
+
+def _envelope_cell(got: dict | None, note: str) -> dict:
+    """An envelope certificate of a loop (``envelope.certified_at``) as the sampled class's
+    results report it: ``covered``, with its sector, region and bounds, or a ``note``."""
+    if got is None:
+        return {"covered": False, "note": note}
+    return {"covered": True, **{k: got[k] for k in ("sector", "region", "bounds")}}
+
+
 def _margin_of_scenario(args: argparse.Namespace, out) -> int:
     """``riplmi margin --scenario NAME``: the certificates of a scenario's own sampled loop, with
     the true state and through its estimator; exit 0 when the loop through its estimator is
     covered (with the true state for ``ideal``), 1 when not."""
-    from riplmi.loop import closed_loop
     from riplmi.suite import margins
     from riplmi.rig import scenarios
     from riplmi.rig.scenarios import loop_delay_bound
 
-    sc = scenarios.get(args.scenario)
-    if getattr(args, "rig", None) is not None:
-        sc = scenarios.on_rig(sc, args.rig)
-    F, *_ = closed_loop.resolve_gain(sc, sc.tau)
-    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
+    sc = _scenario_of(args)
+    F = _gain_of(sc)
     own = loop_delay_bound(sc, jitter=True)
     state = margins.certified_gain(F, sc)
     state_class = loop_class(state.get("order", 0))
@@ -260,25 +282,20 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
     rigs); through its Kalman or filtered estimator, whether this loop has a certificate (the Kalman
     filter's from the start too). Exit 0 when the loop through its estimator is covered (with the
     true state, or from the start, for the others), 1 when not."""
-    from riplmi.loop import closed_loop
+    from riplmi.loop import engine
     from riplmi.suite import margins
     from riplmi.rig import scenarios
     from riplmi.rig.scenarios import loop_delay_bound
 
-    sc = scenarios.get(args.scenario)
-    if getattr(args, "rig", None) is not None:
-        sc = scenarios.on_rig(sc, args.rig)
+    sc = _scenario_of(args)
     if sc.jitter > 0:
         raise UsageError(f"--class sampled: {sc.name} applies each command up to its {sc.jitter * 1e6:g} us jitter late, which moves "
                          "the sawtooth's start (the sampled class holds each command on a fixed grid); --class fast-varying takes it")
-    F, *_ = closed_loop.resolve_gain(sc, sc.tau)
-    F = np.ascontiguousarray(np.atleast_2d(F), dtype=float)
-    from riplmi.loop import engine
-
+    F = _gain_of(sc)
     sys_ = engine.design_of(sc)
     T = 1.0 / sc.control_rate
     latency = loop_delay_bound(sc, jitter=False) - T  # the constant part: latency, measurement, actuation
-    jit = (margins.RIP_POSITIONS, float(sc.jitter))
+    jit = (margins.RIP_POSITIONS, 0.0)  # (no jitter: refused above)
     cls = SAMPLED_LOOP_CLASS
     own = certificates.loop_certified(sys_, F, jitter=jit, h=latency, delay_class="sampled", period=T)
     best = certificates.loop_margin(sys_, F, jitter=jit, delay_class="sampled", period=T)
@@ -289,9 +306,7 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
     box = None
     if envelope.applies(sys_):
         env = envelope.certified_at(sys_, F, list(sc.x0), latency, jitter=jit, delay_class="sampled", period=T)
-        rep["from_start"] = {"covered": env is not None, "x0": list(sc.x0),
-                             **({k: env[k] for k in ("sector", "region", "bounds")} if env is not None else
-                                {"note": f"no envelope certificate of this loop from x0 = {list(sc.x0)}"})}
+        rep["from_start"] = {"x0": list(sc.x0), **_envelope_cell(env, f"no envelope certificate of this loop from x0 = {list(sc.x0)}")}
         box = None if env is None else env["region"]
     if sc.estimator == "kalman":
         if sys.stderr.isatty() and not args.json:
@@ -301,14 +316,11 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
         through = {"covered": bool(k["certified"])}
         if not through["covered"] and box is not None:
             ke = envelope.certified_at(sys_, F, list(sc.x0), 0.0, observer=obs, box=box, delay_class="sampled")
-            through["from_start"] = {"covered": ke is not None,
-                                     **({k2: ke[k2] for k2 in ("sector", "region", "bounds")} if ke is not None else
-                                        {"note": f"no envelope certificate through the Kalman filter from x0 = {list(sc.x0)}"})}
+            through["from_start"] = _envelope_cell(ke, f"no envelope certificate through the Kalman filter from x0 = {list(sc.x0)}")
         rep["through_estimator"] = through
         ok = through["covered"] or bool(through.get("from_start", {}).get("covered"))
     elif sc.estimator == "filtered":
-        filt = (margins.RIP_POSITIONS, float(sc.estimator_bandwidth), T, 0.0, float(sc.measurement_delay), float(sc.latency))
-        f = certificates.loop_certified(sys_, F, filtered=filt, delay_class="sampled")
+        f = certificates.loop_certified(sys_, F, filtered=margins.filtered_of(sc), delay_class="sampled")
         rep["through_estimator"] = {"covered": bool(f["certified"])}
         ok = rep["through_estimator"]["covered"]
     else:

@@ -143,6 +143,13 @@ def measured(sc: Scenario, *, h_max: float = 0.2, resolution: float = 0.001) -> 
 KALMAN_RESOLUTION = 1e-3
 
 
+def filtered_of(sc: Scenario, bandwidth: float | None = None) -> tuple:
+    """The ``filtered`` argument of ``_native.loop_margin`` for the scenario's filtered difference
+    at ``bandwidth`` (Hz; default the scenario's): the measured positions and the loop's timing."""
+    bw = float(sc.estimator_bandwidth if bandwidth is None else bandwidth)
+    return (RIP_POSITIONS, bw, 1.0 / sc.control_rate, float(sc.jitter), float(sc.measurement_delay), float(sc.latency))
+
+
 def observer_of(F: np.ndarray, sc: Scenario) -> tuple:
     """The ``observer`` argument of ``_native.loop_margin`` for the scenario's Kalman filter: its
     matrices (designed for gain ``F`` as the loop designs it) and the loop's timing (the output
@@ -185,8 +192,7 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
         # ones that has one (the certificate's reach, reported beside the design's choice)
         bw0 = float(sc.estimator_bandwidth)
         for bw in [bw0] + [b for b in FILTER_BANDWIDTHS if b < bw0]:
-            filt = (RIP_POSITIONS, bw, 1.0 / sc.control_rate, float(sc.jitter), float(sc.measurement_delay), float(sc.latency))
-            r = certificates.loop_margin(sys_, F, filtered=filt)
+            r = certificates.loop_margin(sys_, F, filtered=filtered_of(sc, bw))
             if r["margin"] is not None:
                 break
         if r["margin"] is None:
