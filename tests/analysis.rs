@@ -827,9 +827,144 @@ fn the_observer_loop_in_the_sampled_class_holds_sawtooths_from_each_constant_par
     assert_eq!(lowers, vec![0.0, 5e-4, 1e-3, 1.5e-3, 5e-3, 5.5e-3], "{:?}", m.delayed.iter().map(|d| (d.lower, d.h)).collect::<Vec<_>>());
     let e = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { spread: 1e-3, ..s }, vec![]).unwrap_err().to_string();
     assert!(e.contains("spread"), "{e}");
-    // the rollout applies a command taken late as late: not a fixed sawtooth, refused
-    let e = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { jitter: 5e-5, ..s }, vec![]).unwrap_err().to_string();
+    // with jitter the law's output is applied up to it late (its hold longer by it, an error
+    // block of its own); the filter's held signals stay on the grid
+    let j = 5e-5;
+    let lj = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { jitter: j, ..s }, vec![]).unwrap();
+    for d in &lj.delayed {
+        if on_plant(d) {
+            assert_eq!((d.lower, d.jitter), (5e-3, j));
+            assert!((d.period - (T + j)).abs() < 1e-15 && (d.h - d.lower - T - j).abs() < 1e-15, "{:?}", (d.lower, d.h, d.period));
+        } else {
+            assert_eq!((d.jitter, d.period), (0.0, T));
+        }
+    }
+    let e = riplmi::analysis::observer_loop(&sys, &F, &ob, Sampling { jitter: T, ..s }, vec![]).unwrap_err().to_string();
     assert!(e.starts_with("jitter"), "{e}");
+}
+
+/// `ẋ = A x + B u` under `uₖ = K (I + δₖ E) x(tₖ)` (a sample read `δₖ` late to first order, as
+/// the rollout reads the positions: `E` the rates into the positions) applied from
+/// `tₖ + η + δₖ` until the next one, `η + δₖ < T`: the exact map of `(x(tₖ), uₖ₋₁)` over one
+/// period. Over `[tₖ, tₖ + a)`, `a = η + δₖ`, the last command acts, then `uₖ`:
+/// `x(tₖ₊₁) = e^{AT} xₖ + (G(T) − G(T − a)) uₖ₋₁ + G(T − a) uₖ`, `G(τ) = ∫₀^τ e^{Ar} dr B`.
+fn late_sample_map(A: &DMatrix<f64>, B: &DMatrix<f64>, K: &DMatrix<f64>, E: &DMatrix<f64>, eta: f64, T: f64, delta: f64) -> DMatrix<f64> {
+    let (n, m) = (A.nrows(), B.ncols());
+    let G = |tau: f64| {
+        let mut X = DMatrix::zeros(n + m, n + m);
+        X.view_mut((0, 0), (n, n)).copy_from(&(A * tau));
+        X.view_mut((0, n), (n, m)).copy_from(&(B * tau));
+        let e = riplmi::linalg::expm(&X);
+        (e.view((0, 0), (n, n)).into_owned(), e.view((0, n), (n, m)).into_owned())
+    };
+    let a = eta + delta;
+    assert!(a < T, "the late sample's command must arrive within its period");
+    let (Phi, GT) = G(T);
+    let (_, Gr) = G(T - a);
+    let Kd = K * (DMatrix::identity(n, n) + E * delta);
+    let mut M = DMatrix::zeros(n + m, n + m);
+    M.view_mut((0, 0), (n, n)).copy_from(&(&Phi + &Gr * &Kd));
+    M.view_mut((0, n), (n, m)).copy_from(&(&GT - &Gr));
+    M.view_mut((n, 0), (m, n)).copy_from(&Kd);
+    M
+}
+
+/// The largest spectral radius per period of the lifted map over every periodic sequence of
+/// late samples of length 1 to 4 with each `δₖ` in `{0, j/2, j}`: each such sequence is one the
+/// class holds, so a certified loop must be stable under every one (radius `< 1`).
+fn worst_late_pattern(A: &DMatrix<f64>, B: &DMatrix<f64>, K: &DMatrix<f64>, E: &DMatrix<f64>, eta: f64, T: f64, j: f64) -> f64 {
+    let levels = [0.0, 0.5 * j, j];
+    let maps: Vec<DMatrix<f64>> = levels.iter().map(|&d| late_sample_map(A, B, K, E, eta, T, d)).collect();
+    let mut worst: f64 = 0.0;
+    for len in 1..=4u32 {
+        for code in 0..3usize.pow(len) {
+            let mut P = DMatrix::identity(maps[0].nrows(), maps[0].nrows());
+            let mut c = code;
+            for _ in 0..len {
+                P = &maps[c % 3] * P;
+                c /= 3;
+            }
+            let r = P.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max);
+            worst = worst.max(r.powf(1.0 / len as f64));
+        }
+    }
+    worst
+}
+
+/// The first period past `from` (a scan at `step`) at which a late-sample sequence of
+/// [`worst_late_pattern`] is unstable: an upper bound of the class's exact limit.
+fn late_pattern_limit(A: &DMatrix<f64>, B: &DMatrix<f64>, K: &DMatrix<f64>, E: &DMatrix<f64>, eta: f64, j: f64, from: f64, step: f64) -> f64 {
+    let mut T = from;
+    while worst_late_pattern(A, B, K, E, eta, T, j) < 1.0 {
+        T += step;
+    }
+    T
+}
+
+/// The largest period (on the grid `step`, below `upto`) at which `build(T)` has a certificate.
+fn largest_period(build: impl Fn(f64) -> Loop, step: f64, upto: f64) -> (f64, LoopCertificate) {
+    let (mut lo, mut hi, mut best) = (0usize, (upto / step).floor() as usize, None);
+    while hi - lo > 1 {
+        let mid = (lo + hi) / 2;
+        match certify(&build(mid as f64 * step), 0.0, REL, Goal::Feasible, solver()).unwrap() {
+            Some(c) => (lo, best) = (mid, Some(c)),
+            None => hi = mid,
+        }
+    }
+    (lo as f64 * step, best.expect("certified on the grid"))
+}
+
+#[test]
+fn the_sampled_class_with_jitter_certifies_only_what_every_late_sample_sequence_holds() {
+    // ż = z − 2 z(tₖ) applied from tₖ + η + δₖ, 0 ≤ δₖ ≤ j (the timing alone: the sample exact)
+    let (a, k, eta, j) = (1.0, 2.0, 0.1, 0.05);
+    let late = |T: f64| Loop { delayed: vec![Delayed::late_sawtooth(m1(-k), eta, T, j)], ..scalar(a, k, eta + T + j) };
+    let (T, c) = largest_period(late, 5e-3, 1.0);
+    let worst = worst_late_pattern(&m1(a), &m1(1.0), &m1(-k), &m1(0.0), eta, T, j);
+    assert!(worst < 1.0, "certified T = {T} with jitter {j}: a late-sample sequence has radius {worst}");
+    // the certificate is one, verified from its matrices; a negative sawtooth weight is refused
+    let back: LoopCertificate = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+    assert!(verify_stored(&late(T), &back, REL).unwrap().is_some());
+    let mut bad = back.clone();
+    bad.W[0][0][0] = -1.0;
+    assert!(verify_stored(&late(T), &bad, REL).unwrap().is_none(), "a negative W passed");
+    // every command on time (δₖ = 0, the error block 0) is one of the sequences it covers: the
+    // same matrices certify the loop held on time for the whole T + j
+    let on_time = Loop { delayed: vec![Delayed::sawtooth(m1(-k), eta, T + j)], ..scalar(a, k, eta + T + j) };
+    assert!(verify_stored(&on_time, &back, REL).unwrap().is_some(), "the loop on time is not covered");
+    // what the jitter costs, and what the fast-varying class gives for the same loop (any delay
+    // in [η, η + T + j])
+    let (T0, _) = largest_period(|T| scalar_sawtooth(a, k, eta, T), 5e-3, 1.0);
+    let (Tf, _) = largest_period(|T| Loop { delayed: vec![Delayed::within(m1(-k), eta, eta + T + j)], ..scalar(a, k, eta + T + j) }, 5e-3, 1.0);
+    let limit = late_pattern_limit(&m1(a), &m1(1.0), &m1(-k), &m1(0.0), eta, j, T, 1e-3);
+    eprintln!("η {eta}, jitter {j}: sampled T {T} (worst sequence radius {worst:.4}; a sequence unstable from {limit:.3}), without jitter {T0}, fast-varying {Tf}");
+    assert!(T <= T0, "jitter {j} certified a longer period ({T}) than none ({T0})");
+}
+
+#[test]
+fn the_state_loop_with_jitter_in_the_sampled_class_holds_every_late_sample_sequence() {
+    // the sampled-data benchmark ẋ = [0 1; 0 −0.1] x + [0; 0.1] u, u = −[3.75 11.5] x(tₖ), its
+    // position read δₖ late to first order and the command applied δₖ late, as the rollout does
+    let (mut sys, _) = pendulum();
+    sys.A = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, -0.1]);
+    sys.B = DMatrix::from_row_slice(2, 1, &[0.0, 0.1]);
+    let F = DMatrix::from_row_slice(1, 2, &[-3.75, -11.5]);
+    let E = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]);
+    let (eta, j) = (0.2, 0.1);
+    let build = |T: f64| riplmi::analysis::sampled_class_gain_loop(&sys, &F, eta, T, &[0], j, vec![]).unwrap();
+    let lp = build(1.0);
+    assert_eq!((lp.delayed[0].lower, lp.delayed[0].jitter), (eta, j));
+    assert!((lp.delayed[0].h - (eta + 1.0 + j)).abs() < 1e-12);
+    let (T, c) = largest_period(build, 1e-2, 2.0);
+    let worst = worst_late_pattern(&sys.A, &sys.B, &F, &E, eta, T, j);
+    assert!(worst < 1.0, "certified T = {T} with jitter {j}: a late-sample sequence has radius {worst}");
+    assert_eq!(c.W.len(), 1);
+    let (T0, _) = largest_period(|T| riplmi::analysis::sampled_class_gain_loop(&sys, &F, eta, T, &[0], 0.0, vec![]).unwrap(), 1e-2, 2.0);
+    let limit = late_pattern_limit(&sys.A, &sys.B, &F, &E, eta, j, T, 1e-3);
+    let (Tf, _) = largest_period(|T| riplmi::analysis::sampled_gain_loop(&sys, &F, eta + T + j, &[0], j, vec![]).unwrap(), 1e-2, 2.0);
+    eprintln!("benchmark, η {eta}, jitter {j}: sampled T {T} (worst radius {worst:.4}; a sequence unstable from {limit:.3}), without jitter {T0}, fast-varying (any delay up to η + T + j) {Tf}");
+    // a jitter as long as the period is no sawtooth
+    assert!(riplmi::analysis::sampled_class_gain_loop(&sys, &F, eta, 0.05, &[0], 0.05, vec![]).unwrap_err().to_string().starts_with("jitter"));
 }
 
 #[test]

@@ -101,15 +101,35 @@ def test_margin_of_a_scenario_in_the_sampled_class(riplmi_cli):
     assert "class: sampled-and-held" in q.stdout and "with the true state: this loop " in q.stdout
 
 
-def test_a_scenario_whose_commands_are_applied_late_is_refused_in_the_sampled_class(riplmi_cli):
-    # balance's 50 us jitter: a command taken late is applied as late, not on the grid
-    p = riplmi_cli("margin", "--scenario", "balance", "--class", "sampled")
-    assert p.returncode == 2 and p.stdout == ""
-    assert p.stderr.strip().startswith("riplmi margin: --class sampled: balance applies each command up to its 50 us jitter late") \
-        or "--class sampled: balance applies each command up to its 50 us jitter late" in p.stderr, p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1
-    with pytest.raises(RiplmiError, match=r"^jitter: must be 0 in the sampled class"):
-        # (a double integrator: the position 0 has its rate after it)
-        two = _native.System.from_matrices(A=[[0.0, 1.0], [0.0, 0.0]], A1=np.zeros((2, 2)), B=[[0.0], [1.0]], C=[[1.0, 0.0]],
-                                           L=np.zeros((2, 2)), tau=0.0)
-        _native.loop_certified(two, np.array([[-1.0, -2.0]]), jitter=([0], 1e-4), h=0.01, delay_class="sampled", period=0.05)
+def test_a_scenario_with_jitter_runs_in_the_sampled_class_with_its_commands_applied_late(riplmi_cli):
+    # balance's 50 us jitter: each command applied up to it late, as the rollout applies it
+    p = riplmi_cli("margin", "--scenario", "balance", "--class", "sampled", "--json")
+    assert p.returncode in (0, 1), p.stderr
+    rep = json.loads(p.stdout)
+    sc = scenarios.get("balance")
+    T = 1.0 / sc.control_rate
+    assert rep["jitter"] == pytest.approx(sc.jitter) and sc.jitter > 0
+    assert rep["latency"] == pytest.approx(loop_delay_bound(sc, jitter=False) - T)
+    # the state loop's own certificate is of the loop with the jitter: verified there, and its
+    # largest latency has one of its own with the jitter too
+    F, *_ = closed_loop.resolve_gain(sc, sc.tau)
+    sys_ = engine.design_of(sc)
+    jit = (margins.RIP_POSITIONS, float(sc.jitter))
+    st = rep["state"]
+    if st["largest_latency"] is not None:
+        r = json.loads(_native.loop_certified(sys_, F, jitter=jit, h=st["largest_latency"], delay_class="sampled", period=T,
+                                              certificate=True))
+        assert r["certified"]
+        v = json.loads(_native.loop_verify(sys_, F, jitter=jit, h=st["largest_latency"], delay_class="sampled", period=T,
+                                           certificate=json.dumps(r["certificate"])))
+        assert v["verified"]
+    own = json.loads(_native.loop_certified(sys_, F, jitter=jit, h=rep["latency"], delay_class="sampled", period=T))
+    assert bool(own["certified"]) == st["certified"]
+
+
+def test_a_jitter_as_long_as_the_period_is_refused_in_the_sampled_class():
+    # (a double integrator: the position 0 has its rate after it)
+    two = _native.System.from_matrices(A=[[0.0, 1.0], [0.0, 0.0]], A1=np.zeros((2, 2)), B=[[0.0], [1.0]], C=[[1.0, 0.0]],
+                                       L=np.zeros((2, 2)), tau=0.0)
+    with pytest.raises(RiplmiError, match=r"^jitter: must be below the period in the sampled class"):
+        _native.loop_certified(two, np.array([[-1.0, -2.0]]), jitter=([0], 0.05), h=0.01, delay_class="sampled", period=0.05)

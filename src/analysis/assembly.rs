@@ -46,27 +46,39 @@ pub(super) fn sawtooth_delays(lp: &Loop) -> Vec<usize> {
     lp.delayed.iter().enumerate().filter(|(_, d)| d.period > 0.0).map(|(j, _)| j).collect()
 }
 
-/// The block layout of `ξ`: `[z, ż, z_τ, (z(t − h̲ₐ))ₐ, (z_hⱼ, z_h̄ⱼ)ⱼ]`, then `ψ`, `w`, the
-/// uncertainty's rows.
+/// The sawtooth delays applied late ([`super::Delayed::jitter`] `> 0`), in order: each has an
+/// error block `eₛ` in `ξ`.
+pub(super) fn late_delays(lp: &Loop) -> Vec<usize> {
+    lp.delayed.iter().enumerate().filter(|(_, d)| d.jitter > 0.0).map(|(j, _)| j).collect()
+}
+
+/// The block layout of `ξ`: `[z, ż, z_τ, (z(t − h̲ₐ))ₐ, (z_hⱼ, z_h̄ⱼ)ⱼ, (ν₁, ν₂)_w, (eₛ)ₛ]`, then
+/// `ψ`, `w`, the uncertainty's rows.
 pub(super) struct Layout {
     own: usize,
     delays: usize,
     /// The delays of the order-1 (Wirtinger) terms, in order (empty at order 0).
     pub(super) wirt: Vec<usize>,
+    /// The late sawtooth delays ([`late_delays`]), in order.
+    pub(super) late: Vec<usize>,
 }
 
 /// The delays that take the order-1 (Wirtinger) bound at `order` 1: those that start at 0 (an
-/// interval delay keeps Jensen's on its segment).
+/// interval delay keeps Jensen's on its segment, a late sawtooth its three-part bound).
 pub(super) fn wirtinger_delays(lp: &Loop, order: usize) -> Vec<usize> {
     if order == 0 {
         return Vec::new();
     }
-    anchors(lp).iter().enumerate().filter(|(_, a)| **a == Anchor::Now).map(|(j, _)| j).collect()
+    anchors(lp).iter().enumerate().filter(|&(j, a)| *a == Anchor::Now && lp.delayed[j].jitter == 0.0).map(|(j, _)| j).collect()
 }
 
 impl Layout {
     pub(super) fn of(lp: &Loop, order: usize) -> Self {
-        Layout { own: own_anchors(lp).len(), delays: lp.delayed.len(), wirt: wirtinger_delays(lp, order) }
+        Layout { own: own_anchors(lp).len(), delays: lp.delayed.len(), wirt: wirtinger_delays(lp, order), late: late_delays(lp) }
+    }
+    /// The block of the error `eₛ = z(tₖ) − z(sₖ)` of delay `j`'s late sample (`None`: on time).
+    fn error(&self, j: usize) -> Option<usize> {
+        self.late.iter().position(|&x| x == j).map(|s| 3 + self.own + 2 * self.delays + 2 * self.wirt.len() + s)
     }
     /// The blocks `(ν₁, ν₂)` of the `w`-th order-1 term: the means of `z` over `[t − h, t]` and
     /// `[t − h̄, t − h]`.
@@ -91,7 +103,7 @@ impl Layout {
     }
     /// State-sized blocks.
     pub(super) fn states(&self, lp: &Loop) -> usize {
-        3 + self.own + 2 * lp.delayed.len() + 2 * self.wirt.len()
+        3 + self.own + 2 * lp.delayed.len() + 2 * self.wirt.len() + self.late.len()
     }
 }
 
@@ -191,6 +203,15 @@ pub(super) fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns, vertex: &[f64])
         let (a, b, e) = if a <= b { (a, b, e) } else { (b, a, e.t()) };
         rows[a][b] = Some(match rows[a][b].take() { Some(x) => x + e, None => e });
     };
+    // the quadratic form c · aᵀ M b (a, b linear combinations of blocks of ξ) into Ψ
+    let form = |rows: &mut Vec<Vec<Option<Expr>>>, a: &[(usize, f64)], b: &[(usize, f64)], M: &Expr, c: f64| {
+        for &(i, ci) in a {
+            for &(k, ck) in b {
+                let t = c * ci * ck;
+                if i == k { add(rows, i, i, M.sym2() * (0.5 * t)) } else { add(rows, i, k, M.clone() * (0.5 * t)) }
+            }
+        }
+    };
     let (P, S, R, P2, P3) = (&u.P, &u.S, &u.R, &u.P2, &u.P3);
     let p2t = P2.t();
     let p3t = P3.t();
@@ -226,6 +247,11 @@ pub(super) fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns, vertex: &[f64])
         let (ih, ib) = (lay.delay(j), lay.delay(j) + 1);
         add(&mut rows, 0, ih, p2t.rmul(&d.A));
         add(&mut rows, 1, ih, p3t.rmul(&d.A));
+        if let Some(ie) = lay.error(j) {
+            // a late sample: the term is Aⱼ z(tₖ) = Aⱼ (z_h + e)
+            add(&mut rows, 0, ie, p2t.rmul(&d.A));
+            add(&mut rows, 1, ie, p3t.rmul(&d.A));
+        }
         add(&mut rows, 1, 1, Rj.clone() * (width * width));
         if let (Some(o1), Some(w)) = (&u.order1, lay.wirt.iter().position(|&x| x == j)) {
             // Wirtinger's inequality on both parts of [t − h̄, t] and the reciprocally convex bound:
@@ -256,6 +282,24 @@ pub(super) fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns, vertex: &[f64])
                     }
                 }
             }
+            continue;
+        }
+        if let Some(ie) = lay.error(j) {
+            // a late sample (the sampled class with jitter): [t − h̄, t − h̲] splits at the
+            // sample tₖ = t − h_g (z_g = z_h + e) and at sₖ = t − h into three parts, the middle
+            // [tₖ, sₖ] at most j of the width w = h̄ − h̲ long: Jensen's on it gives
+            // (w/j) eᵀRe, and the reciprocally convex bound the other two,
+            // −w ∫ żᵀRż ≤ −a₁ᵀRa₁ − a₃ᵀRa₃ − 2a₁ᵀS12a₃ − (w/j) eᵀRe,
+            // a₁ = z_h̲ − z_h, a₃ = z_h + e − z_h̄
+            add(&mut rows, top, top, Sj.clone() * etop);
+            add(&mut rows, ib, ib, -Sj.clone() * ej);
+            let a1 = [(top, 1.0), (ih, -1.0)];
+            let a3 = [(ih, 1.0), (ie, 1.0), (ib, -1.0)];
+            let ae = [(ie, 1.0)];
+            form(&mut rows, &a1, &a1, Rj, -ej);
+            form(&mut rows, &a3, &a3, Rj, -ej);
+            form(&mut rows, &a1, &a3, S12, -2.0 * ej);
+            form(&mut rows, &ae, &ae, Rj, -ej * width / d.jitter);
             continue;
         }
         add(&mut rows, top, top, Sj.clone() * etop - Rj.clone() * ej);
@@ -318,8 +362,13 @@ pub(super) fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns, vertex: &[f64])
     // uncertainty: ν Eᵀ E on the ξ blocks it acts on, the Schur row [Dᵀ P2, Dᵀ P3, 0, …] with −ν I
     for (c, un) in lp.uncertain.iter().enumerate() {
         let r = un.D.ncols();
+        // (on a late sample's delay, E acts on z(tₖ) = z_h + e: on both blocks)
         let blocks: Vec<(usize, &DMatrix<f64>)> = un.E.iter().enumerate()
-            .filter_map(|(j, E)| E.as_ref().map(|E| (if j == 0 { 0 } else { lay.delay(j - 1) }, E)))
+            .filter_map(|(j, E)| E.as_ref().map(|E| (j, E)))
+            .flat_map(|(j, E)| {
+                let at = if j == 0 { vec![0] } else { std::iter::once(lay.delay(j - 1)).chain(lay.error(j - 1)).collect() };
+                at.into_iter().map(move |b| (b, E))
+            })
             .collect();
         for &(a, Ea) in &blocks {
             for &(b, Eb) in &blocks {

@@ -52,8 +52,9 @@ pub fn sampled_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, 
 /// [`sampled_gain_loop`] in the sampled class: the sample taken at `tₖ` (the nominal grid,
 /// `tₖ₊₁ − tₖ ≤ period`) applied from `tₖ + latency` until the next one, so that the delay is the
 /// sawtooth `t − tₖ` from `latency` up by `period` ([`Delayed::sawtooth`]), not any function up
-/// to `latency + period`. The certificate is for that latency, a constant. The jitter must be 0:
-/// the rollout applies a command taken late as late, which moves the sawtooth's start.
+/// to `latency + period`. The certificate is for that latency, a constant. With jitter the
+/// positions are read as in [`sampled_gain_loop`] and the command is applied up to `jitter` late
+/// as well, as the rollout applies it ([`Delayed::late_sawtooth`]).
 pub fn sampled_class_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, latency: f64, period: f64, positions: &[usize], jitter: f64, disturbances: Vec<Disturbance>) -> Result<Loop> {
     if !(period.is_finite() && period > 0.0) {
         return Err(Error::invalid("period", "must be finite and > 0"));
@@ -61,19 +62,15 @@ pub fn sampled_class_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, la
     if !(latency.is_finite() && latency >= 0.0) {
         return Err(Error::invalid("latency", "must be finite and >= 0"));
     }
-    if jitter != 0.0 {
-        return Err(Error::invalid("jitter", SAMPLED_JITTER));
-    }
     let mut lp = sampled_gain_loop(sys, F, latency + period, positions, jitter, disturbances)?;
+    if jitter >= period {
+        return Err(Error::invalid("jitter", "must be below the period in the sampled class"));
+    }
     let A = lp.delayed[0].A.clone();
-    lp.delayed[0] = Delayed::sawtooth(A, latency, period);
+    lp.delayed[0] = Delayed::late_sawtooth(A, latency, period, jitter);
     lp.check()?;
     Ok(lp)
 }
-
-/// Why the sampled class takes no jitter: the rollout applies a command whose sample was taken
-/// late as late, so the sawtooth's start moves from sample to sample.
-const SAMPLED_JITTER: &str = "must be 0 in the sampled class: the rollout applies each command up to the jitter late, which moves the sawtooth's start (the fast-varying class takes it in its bound)";
 
 /// `Π_p` (n × p, the positions into the state) and `C_r` (p × n, the positions' rates, each the
 /// next state) of the measured positions.
@@ -201,15 +198,18 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
     // each held signal: any delay up to its bound, or in the sampled class the sawtooth from its
     // constant part
     let held = |A: DMatrix<f64>, constant: f64| if s.sampled { Delayed::sawtooth(A, constant, full) } else { Delayed::upto(A, constant + full) };
+    // the law's output, applied up to the jitter late in the sampled class (the filter's input
+    // stays on the grid)
+    let applied = |A: DMatrix<f64>, constant: f64| if s.sampled { Delayed::late_sawtooth(A, constant, full, s.jitter) } else { held(A, constant) };
     let input = held(top(&(&Cm * omega), nz, nz, n, 0), s.measurement);
     // the law's two terms come from one sample: one delay on z when the measurement is not
     // delayed, the x-part delayed by d_m more otherwise
     let shared = s.measurement == 0.0;
     let output = s.output + s.spread;
     let delayed = if shared {
-        vec![held(&out_x + &out_xi, output), input]
+        vec![applied(&out_x + &out_xi, output), input]
     } else {
-        vec![held(out_x, s.measurement + output), held(out_xi, output), input]
+        vec![applied(out_x, s.measurement + output), applied(out_xi, output), input]
     };
     let u = &sys.uncertainty;
     let mut uncertain = Vec::new();
@@ -353,8 +353,12 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
     }
     // one delay per term when the measurement is not delayed (the x and ξ parts of one sample
     // share it), two otherwise; the jitter's uncertainty on the measured part
-    let delay_of = |lower: f64, upper: f64, A: DMatrix<f64>| {
-        if s.sampled {
+    // (in the sampled class the law's output is applied up to the jitter late; the observer's own
+    // held signals stay on the grid)
+    let delay_of = |lower: f64, upper: f64, A: DMatrix<f64>, late: bool| {
+        if s.sampled && late {
+            Delayed::late_sawtooth(A, lower, upper - lower, s.jitter)
+        } else if s.sampled {
             Delayed::sawtooth(A, lower, upper - lower)
         } else if lower == 0.0 {
             Delayed::upto(A, upper)
@@ -372,16 +376,16 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
         let ax = place(&[(&(&t.yx * &Cm), 0, 0)], nz, nz);
         if dm == 0.0 {
             let j = delayed.len();
-            delayed.push(delay_of(t.lower, t.upper, &ax + &t.xi));
+            delayed.push(delay_of(t.lower, t.upper, &ax + &t.xi, t.law));
             measured.push((j, t.yx.clone(), t.law));
             if t.law {
                 law.push((j, ux.clone(), uxi.clone()));
             }
         } else {
             let j = delayed.len();
-            delayed.push(delay_of(t.lower + dm, t.upper + dm, ax));
+            delayed.push(delay_of(t.lower + dm, t.upper + dm, ax, t.law));
             measured.push((j, t.yx.clone(), t.law));
-            delayed.push(delay_of(t.lower, t.upper, t.xi));
+            delayed.push(delay_of(t.lower, t.upper, t.xi, t.law));
             if t.law {
                 law.push((j, ux.clone(), DMatrix::zeros(m, n)));
                 law.push((j + 1, DMatrix::zeros(m, n), uxi.clone()));
@@ -432,8 +436,8 @@ fn check_sampling(s: &Sampling) -> Result<()> {
             return Err(Error::invalid(field, if pos { "must be finite and > 0" } else { "must be finite and >= 0" }));
         }
     }
-    if s.sampled && s.jitter != 0.0 {
-        return Err(Error::invalid("jitter", SAMPLED_JITTER));
+    if s.sampled && s.jitter >= s.period {
+        return Err(Error::invalid("jitter", "must be below the period in the sampled class"));
     }
     if s.sampled && s.spread != 0.0 {
         return Err(Error::invalid("spread", "must be 0 in the sampled class (its certificate is for the delays as given: put a longer one in output)"));

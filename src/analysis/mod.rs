@@ -65,25 +65,39 @@ pub struct Delayed {
     /// The sampled class (`docs/loop-analysis.md`, the sawtooth): `T > 0` when the delay is a
     /// sample-and-hold's, `hⱼ(t) = t − tₖ` on `[tₖ + h̲ⱼ, tₖ₊₁ + h̲ⱼ)` with `tₖ₊₁ − tₖ ≤ T`
     /// (so `h̄ⱼ = h̲ⱼ + T`), not any function in the interval; 0: any measurable
-    /// `hⱼ(t)` in `[h̲ⱼ, h̄ⱼ]` (the fast-varying class).
+    /// `hⱼ(t)` in `[h̲ⱼ, h̄ⱼ]` (the fast-varying class). With a [`Delayed::jitter`] it is the
+    /// longest hold, the period and the jitter together.
     pub period: f64,
+    /// A sawtooth applied late: the sample taken at `tₖ` (on the grid) is applied from
+    /// `tₖ + h̲ⱼ + δₖ` on, `0 ≤ δₖ ≤ jitter`, until the next one is (how the rollout applies a
+    /// command whose sample was taken late). Read from `sₖ = tₖ + δₖ`, the delay is again a
+    /// sawtooth from `h̲ⱼ`, its hold at most `T + jitter`, and the sample carries the error
+    /// `eₖ = z(tₖ) − z(sₖ)`, bounded in the LMI by its own weight (`docs/loop-analysis.md`,
+    /// the sampled class with jitter). 0: applied on time.
+    pub jitter: f64,
 }
 
 impl Delayed {
     /// `0 ≤ hⱼ(t) ≤ h`.
     pub fn upto(A: DMatrix<f64>, h: f64) -> Self {
-        Delayed { A, h, lower: 0.0, period: 0.0 }
+        Delayed { A, h, lower: 0.0, period: 0.0, jitter: 0.0 }
     }
 
     /// `lower ≤ hⱼ(t) ≤ h`.
     pub fn within(A: DMatrix<f64>, lower: f64, h: f64) -> Self {
-        Delayed { A, h, lower, period: 0.0 }
+        Delayed { A, h, lower, period: 0.0, jitter: 0.0 }
     }
 
     /// The sawtooth `hⱼ(t) = t − tₖ` of a sample taken at `tₖ`, applied `lower` after it and
     /// held for at most `period` (`h̄ⱼ = lower + period`).
     pub fn sawtooth(A: DMatrix<f64>, lower: f64, period: f64) -> Self {
-        Delayed { A, h: lower + period, lower, period }
+        Delayed { A, h: lower + period, lower, period, jitter: 0.0 }
+    }
+
+    /// [`Delayed::sawtooth`] applied up to `jitter` late ([`Delayed::jitter`]): the hold at most
+    /// `period + jitter` (`h̄ⱼ = lower + period + jitter`).
+    pub fn late_sawtooth(A: DMatrix<f64>, lower: f64, period: f64, jitter: f64) -> Self {
+        Delayed { A, h: lower + period + jitter, lower, period: period + jitter, jitter }
     }
 }
 
@@ -164,6 +178,9 @@ impl Loop {
             // a sawtooth's rise fits in its interval (to round-off of lower + period)
             if !(d.period.is_finite() && d.period >= 0.0 && d.period <= (d.h - d.lower) + 1e-12 * d.h.max(1.0)) {
                 return Err(Error::invalid(format!("delayed[{j}].period"), "must be finite, >= 0 and <= h - lower"));
+            }
+            if !(d.jitter.is_finite() && d.jitter >= 0.0 && (d.jitter == 0.0 || d.jitter < d.period)) {
+                return Err(Error::invalid(format!("delayed[{j}].jitter"), "must be finite, >= 0 and, when > 0, below the period of a sawtooth"));
             }
         }
         for (k, u) in self.uncertain.iter().enumerate() {

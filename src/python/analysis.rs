@@ -192,9 +192,10 @@ fn loop_of(system: &Bound<'_, PyAny>, F: &Bound<'_, PyAny>, jitter: Option<&Boun
 /// from 0 (at most three; the search starts from Jensen's margin, and Jensen's certificate stands
 /// where order 1 adds nothing). The JSON names the order of the certificate found (`order`).
 /// `delay_class` (`docs/loop-analysis.md`, the sampled class): "fast-varying" (the default), or
-/// "sampled", where every held signal's delay is the sawtooth of its sample; then `margin` is
-/// the largest latency of the state loop (its delay from `margin` to `margin + period`, `period`
-/// required) or extra output delay of a filtered or observer loop (its own period) **with a
+/// "sampled", where every held signal's delay is the sawtooth of its sample (the law's output,
+/// with jitter, applied up to it late as the rollout applies it: its hold longer by the jitter);
+/// then `margin` is the largest latency of the state loop (its delay from `margin` to
+/// `margin + period` (+ the jitter), `period` required) or extra output delay of a filtered or observer loop (its own period) **with a
 /// certificate of its own**: a constant, and the certificate says nothing of a shorter one (the
 /// bisection assumes those certified form an interval only to find its end).
 #[pyfunction]

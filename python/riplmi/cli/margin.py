@@ -276,8 +276,8 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
     """``riplmi margin --scenario NAME --class sampled``: the scenario's own loop in the sampled
     class (docs/loop-analysis.md): every held signal's delay the sawtooth of its sample, from its
     constant part (the latency and the measurement and actuation delays), the jitter read as the
-    rollout reads it (none: a command taken late is applied as late, which moves the sawtooth's
-    start, so a scenario with jitter is refused). With the true state: whether this loop has a certificate, and the largest
+    rollout reads it (the positions read late, and the command applied as late: each command's
+    hold longer by up to the jitter). With the true state: whether this loop has a certificate, and the largest
     latency with one of its own; from the scenario's start (the envelope, ``rip-mujoco`` and the
     rigs); through its Kalman or filtered estimator, whether this loop has a certificate (the Kalman
     filter's from the start too). Exit 0 when the loop through its estimator is covered (with the
@@ -288,14 +288,11 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
     from riplmi.rig.scenarios import loop_delay_bound
 
     sc = _scenario_of(args)
-    if sc.jitter > 0:
-        raise UsageError(f"--class sampled: {sc.name} applies each command up to its {sc.jitter * 1e6:g} us jitter late, which moves "
-                         "the sawtooth's start (the sampled class holds each command on a fixed grid); --class fast-varying takes it")
     F = _gain_of(sc)
     sys_ = engine.design_of(sc)
     T = 1.0 / sc.control_rate
     latency = loop_delay_bound(sc, jitter=False) - T  # the constant part: latency, measurement, actuation
-    jit = (margins.RIP_POSITIONS, 0.0)  # (no jitter: refused above)
+    jit = (margins.RIP_POSITIONS, float(sc.jitter))
     cls = SAMPLED_LOOP_CLASS
     own = certificates.loop_certified(sys_, F, jitter=jit, h=latency, delay_class="sampled", period=T)
     best = certificates.loop_margin(sys_, F, jitter=jit, delay_class="sampled", period=T)
@@ -332,8 +329,9 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
         return 0 if ok else 1
     fmt = lambda v: "none" if v is None else f"{v * 1e3:.3g} ms"  # noqa: E731
     yes = lambda c: "covered" if c else "NOT covered"  # noqa: E731
+    late = f", up to {sc.jitter * 1e6:g} us later with its jitter" if sc.jitter > 0 else ""
     out.write(f"scenario {sc.name}, controller {sc.controller}: each sample held {T * 1e3:g} ms and applied "
-              f"{latency * 1e3:.3g} ms after it is taken ({scenarios.chain_text(sc)})\n"
+              f"{latency * 1e3:.3g} ms after it is taken{late} ({scenarios.chain_text(sc)})\n"
               f"  class: {cls['label']} ({cls['delays']})\n"
               f"  with the true state: this loop {yes(state['certified'])}; the largest latency with a certificate of its own "
               f"{fmt(state['largest_latency'])}\n")

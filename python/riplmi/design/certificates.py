@@ -44,8 +44,8 @@ def class_label(cls: str, order: int | None = None, rate: float | None = None) -
 SAMPLED_LOOP_CLASS: dict[str, Any] = {
     "class": "sampled", "order": 0,
     "label": "sampled-and-held, Jensen + reciprocally convex + Wirtinger's sawtooth term",
-    "delays": "each held signal's delay the sawtooth from its constant part up by one period; "
-              "each certificate covers its own latency"}
+    "delays": "each held signal's delay the sawtooth from its constant part up by one period "
+              "(a command applied late by the jitter held longer by it); each certificate covers its own latency"}
 
 
 def loop_class(order: int = 0) -> dict[str, Any]:
