@@ -558,8 +558,13 @@ fn the_sampling_jitter_is_an_uncertainty_on_each_measured_term() {
         assert_eq!(E[(0, 1)], 1.0);
         assert!(u.D.norm() > 0.0 && u.D.norm() <= 1e-3 * d.A.norm() * 10.0);
     }
-    // the same delays as without jitter: the samples stay on the grid
-    assert!(lp.delayed.iter().zip(&lp0.delayed).all(|(a, b)| a.h == b.h && a.lower == b.lower));
+    // the samples stay on the grid: the same delays as without jitter, except the law's output,
+    // applied up to the jitter late as the rollout applies it (its bound longer by it)
+    for (a, b) in lp.delayed.iter().zip(&lp0.delayed) {
+        let on_plant = a.A.rows(0, sys.nstates()).iter().any(|v| *v != 0.0);
+        assert_eq!(a.lower, b.lower);
+        assert!((a.h - b.h - if on_plant { 1e-3 } else { 0.0 }).abs() < 1e-15, "{} against {} (law: {on_plant})", a.h, b.h);
+    }
     assert!(certify(&lp, 0.0, REL, Goal::Feasible, solver()).unwrap().is_some());
 }
 
@@ -718,6 +723,11 @@ fn the_filtered_loops_law_term_with_jitter_and_an_uncertain_input_gain_is_the_ro
         let got = modelled_input(&lf, 0, &z, n, &DB, j, dB, delta);
         assert!((&got - &want).norm() <= 1e-12 * want.norm(), "filtered loop: {got} against {want}");
     }
+    // the command applied up to the jitter late, as the rollout applies it: the law's bound is
+    // longer by it, the filter's input stays on the grid
+    let l0 = filtered_loop(&sys, &F, &[0], w, Sampling { output: 1e-3, ..nominal(T) }, vec![]).unwrap();
+    assert!((lf.delayed[0].h - (1e-3 + T + j)).abs() < 1e-15 && (l0.delayed[0].h - (1e-3 + T)).abs() < 1e-15);
+    assert_eq!(lf.delayed[1].h, l0.delayed[1].h);
 }
 
 /// `ż = a z + u` under `u = −k z(tₖ)` held from `tₖ + η` to `tₖ₊₁ + η` (a constant period
@@ -988,4 +998,133 @@ fn a_sampled_ultimate_bound_with_a_decay_rate_holds_the_constant_disturbance_res
     }
     assert!(best.is_finite(), "no ultimate bound at any rate");
     assert!(best >= 0.5 * (1.0 - 1e-6), "{best} below the constant response 0.5");
+}
+
+/// `ż = a z + uₖ`, `uₖ = −k z(tₖ)` applied from `aₖ = tₖ + η + δₖ` until `aₖ₊₁` (`tₖ = kT`),
+/// `z ≡ 1` before 0 (its command `−k` held from the sample at `−T`, on time): the exact solution,
+/// one exponential per hold.
+struct LateRun {
+    a: f64,
+    /// The switch instants `aₖ` (from the one at `−T + η`) and the command from each.
+    switch: Vec<f64>,
+    u: Vec<f64>,
+    /// `z` at each switch instant.
+    z0: Vec<f64>,
+    /// `sₖ = tₖ + δₖ` of the sample applied from each switch.
+    s: Vec<f64>,
+}
+
+impl LateRun {
+    fn new(a: f64, k: f64, eta: f64, T: f64, delays: &[f64]) -> Self {
+        let mut run = LateRun { a, switch: vec![-T + eta], u: vec![-k], z0: vec![1.0], s: vec![-T] };
+        for (i, &d) in delays.iter().enumerate() {
+            let tk = i as f64 * T;
+            let zk = run.z(tk);
+            let at = tk + eta + d;
+            run.z0.push(run.z(at));
+            run.switch.push(at);
+            run.u.push(-k * zk);
+            run.s.push(tk + d);
+        }
+        run
+    }
+    /// The hold containing `t` (the last switch at or before it).
+    fn hold(&self, t: f64) -> usize {
+        self.switch.partition_point(|&x| x <= t).saturating_sub(1)
+    }
+    fn z(&self, t: f64) -> f64 {
+        if t <= 0.0 {
+            return 1.0;
+        }
+        let i = self.hold(t);
+        // the hold's start, or 0 for the first (the history ends there)
+        let (t0, z0) = if self.switch[i] < 0.0 { (0.0, 1.0) } else { (self.switch[i], self.z0[i]) };
+        let c = -self.u[i] / self.a;
+        (z0 - c) * (self.a * (t - t0)).exp() + c
+    }
+    fn zdot(&self, t: f64) -> f64 {
+        if t <= 0.0 { 0.0 } else { self.a * self.z(t) + self.u[self.hold(t)] }
+    }
+    /// `∫_lo^hi g`, Gauss–Legendre (8 points) on pieces that split at every switch (and the
+    /// switch `+ η`, for integrands shifted by `η`) and 0, at most 0.01 long: exact to round-off
+    /// for these exponentials.
+    fn integral(&self, g: impl Fn(f64) -> f64, lo: f64, hi: f64, eta: f64) -> f64 {
+        const X: [f64; 4] = [0.1834346424956498, 0.525532409916329, 0.7966664774136267, 0.9602898564975363];
+        const W: [f64; 4] = [0.362683783378362, 0.3137066458778873, 0.2223810344533745, 0.1012285362903763];
+        let mut cuts: Vec<f64> = self.switch.iter().flat_map(|&x| [x, x + eta]).chain([0.0, eta]).filter(|&x| x > lo && x < hi).collect();
+        cuts.push(lo);
+        cuts.push(hi);
+        cuts.sort_by(f64::total_cmp);
+        let mut sum = 0.0;
+        for w in cuts.windows(2) {
+            let m = ((w[1] - w[0]) / 0.01).ceil().max(1.0) as usize;
+            let h = (w[1] - w[0]) / m as f64;
+            for p in 0..m {
+                let (c, r) = (w[0] + (p as f64 + 0.5) * h, 0.5 * h);
+                for (x, wt) in X.iter().zip(W) {
+                    sum += wt * r * (g(c - r * x) + g(c + r * x));
+                }
+            }
+        }
+        sum
+    }
+}
+
+#[test]
+fn the_late_sawtooth_functional_never_grows_along_exact_late_sample_runs() {
+    // the certificate's functional (docs/loop-analysis.md: the constant segment [t − η, t], the
+    // delay's segment [t − h̄, t − η], Liu and Fridman's term read from sₖ, with h̄ = η + T + j),
+    // evaluated on exact runs of the loop with the commands late, must never grow: that is what
+    // the LMI claims with its error block and its three-part bound
+    let (a, k, eta, j) = (1.0, 2.0, 0.1, 0.05);
+    let late = |T: f64| Loop { delayed: vec![Delayed::late_sawtooth(m1(-k), eta, T, j)], ..scalar(a, k, eta + T + j) };
+    let (T, lc) = largest_period(late, 5e-3, 1.0);
+    let c = lc.certificate(1).unwrap();
+    assert_eq!((c.terms.len(), c.anchors.len(), c.W.len()), (1, 1, 1));
+    let v = |M: &DMatrix<f64>| M[(0, 0)];
+    let (P, (Sa, Ra), (Sj, Rj, _), W) = (v(&c.P), (v(&c.anchors[0].0), v(&c.anchors[0].1)), (v(&c.terms[0].0), v(&c.terms[0].1), 0.0), v(&c.W[0]));
+    let (hb, hold) = (eta + T + j, T + j);
+    let w = hb - eta;
+    let V = |run: &LateRun, t: f64| {
+        let i = run.hold(t);
+        let sk = run.s[i];
+        let zk = run.z(sk);
+        let z2 = |s: f64| run.z(s).powi(2);
+        let d2 = |s: f64| run.zdot(s).powi(2);
+        let int = |g: &dyn Fn(f64) -> f64, lo: f64, hi: f64| run.integral(g, lo, hi, eta);
+        P * run.z(t).powi(2)
+            + Sa * int(&z2, t - eta, t) + eta * Ra * int(&|s| (s - t + eta) * d2(s), t - eta, t)
+            + Sj * int(&z2, t - hb, t - eta)
+            + w * Rj * (int(&|s| (s - t + hb) * d2(s), t - hb, t - eta) + w * int(&d2, t - eta, t))
+            + hold * hold * W * int(&d2, t - eta, t)
+            + hold * hold * W * int(&|s| d2(s - eta), sk + eta, t)
+            - std::f64::consts::PI.powi(2) / 4.0 * W * int(&|s| (run.z(s - eta) - zk).powi(2), sk + eta, t)
+    };
+    // late-sample sequences: always late, never, alternating, and seeded draws in [0, j]
+    let mut seed = 0x2545f4914f6cdd1du64;
+    let mut draw = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let periods = 10;
+    let mut sequences: Vec<Vec<f64>> = vec![vec![j; periods], vec![0.0; periods], (0..periods).map(|i| if i % 2 == 0 { 0.0 } else { j }).collect()];
+    for _ in 0..6 {
+        sequences.push((0..periods).map(|_| j * draw()).collect());
+    }
+    for delays in &sequences {
+        let run = LateRun::new(a, k, eta, T, delays);
+        let end = (periods - 1) as f64 * T;
+        let mut last = V(&run, 0.0);
+        let mut t = 0.0;
+        while t < end {
+            t += 1e-3;
+            let now = V(&run, t);
+            // (the quadrature is exact to round-off: the tolerance is of that order)
+            assert!(now <= last * (1.0 + 1e-9), "V grew from {last} to {now} at t = {t} on the late samples {delays:?}");
+            last = now;
+        }
+        assert!(last < V(&run, 0.0), "V did not decrease at all");
+    }
 }

@@ -263,13 +263,14 @@ def test_default_matrix_passes(riplmi_cli, tmp_path):
     assert dl["certified"] < dl["predicted"]
     assert m["di"]["certified"] is None
     # the analysis LMI certifies every gain's loop: dd's within what the ideal plant measures, and
-    # at least the dd-loop design's own bound; di's about its own sampled loop (2.9 and 3.0 ms on
-    # two machines against its 3 ms: the bisection's last step at 0.1 ms decides, and the gain is the
-    # solver's to its accuracy), so its sign is not asserted, only that it stays within the measured
+    # at least the dd-loop design's own bound; di's just short of its own sampled loop (2.9 and
+    # 3.0 ms on two machines, the gain the solver's to its accuracy, against its 3.05 ms with the
+    # late edge of the jitter, where no certificate verifies), and within the measured
     assert m["dd"]["consistent"] and 0 < runnable(m["dd"]["certified_gain_actuation"]) <= m["dd"]["measured_ideal"] + 1e-12
     assert dl["certified_gain"] >= dl["certified"] - 1e-4
     di_gain = m["di"]["certified_gain_actuation"]
     di_measured = m["di"].get("measured_ideal", m["di"]["measured"])
+    assert di_gain is None or di_gain < 0
     assert di_gain is None or runnable(max(di_gain, 0.0)) <= di_measured + 1e-12
     # the ultimate bounds: the default and the large play for each controller, beside the measured cycle
     assert [u["play"] for u in m["dd"]["ultimate"]] == [0.005, 0.05]

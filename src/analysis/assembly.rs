@@ -182,7 +182,7 @@ fn quarter(X: &Expr, n: usize, a: usize, b: usize) -> Expr {
     X.lmul(&sel(a).transpose()).rmul(&sel(b))
 }
 
-/// `Ψ` of `docs/loop-analysis.md` on `ξ = [z, ż, z_τ, (z(t − h̲ₐ))ₐ, (z_hⱼ, z_h̄ⱼ)ⱼ, ψ, (wᵢ)ᵢ]`
+/// `Ψ` of `docs/loop-analysis.md` on `ξ = [z, ż, z_τ, (z(t − h̲ₐ))ₐ, (z_hⱼ, z_h̄ⱼ)ⱼ, (ν₁, ν₂)_w, (eₛ)ₛ, ψ, (wᵢ)ᵢ]`
 /// followed by the Schur rows of the uncertainty, plus `rel · D` (`D = diag(P, …, P, εI, γᵢI)` on
 /// the blocks before the Schur rows). With the order-1 terms, `ξ` also holds `(ν₁, ν₂)` of each
 /// delay from 0 (after the delays' blocks) and `vertex` gives the delay `h_w ∈ {0, h̄_w}` of each
@@ -314,7 +314,8 @@ pub(super) fn psi(lp: &Loop, alpha: f64, rel: f64, u: &Unknowns, vertex: &[f64])
     // the term T² ∫_{t−h̲}^t żᵀWż + T² ∫_{tₖ+h̲}^t ż(s−h̲)ᵀWż(s−h̲) − (π²/4) ∫_{tₖ+h̲}^t (z(s−h̲) − zₖ)ᵀW(…),
     // each integral weighed by the decay, is ≥ 0 by Wirtinger's inequality (z(s − h̲) − zₖ
     // vanishes at s = tₖ + h̲, the interval is at most T long), restarts at 0 at each jump, and
-    // adds T² żᵀWż − (π²/4) e^{−2α(h̲+T)} (z_h̲ − z_h)ᵀW(z_h̲ − z_h) to V̇ + 2αV
+    // adds T² żᵀWż − (π²/4) e^{−2α(h̲+T)} (z_h̲ − z_h)ᵀW(z_h̲ − z_h) to V̇ + 2αV (T the longest
+    // hold, the period field: T + j for a late sawtooth, read from sₖ = tₖ + δₖ, zₖ = z(sₖ) = z_h)
     let starts = anchors(lp);
     for (s, j) in sawtooth_delays(lp).into_iter().enumerate() {
         let d = &lp.delayed[j];

@@ -17,7 +17,7 @@ pub fn gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, disturba
 /// [`gain_loop`] with the sampling jitter as the rollout makes it for ideal rate sensors: the
 /// positions (state indices `positions`, each rate the next index) read at `tₖ + δₖ`,
 /// `0 ≤ δₖ ≤ j`, to first order `x + δₖ Π_p C_r x` with the rates exact, the samples on the
-/// nominal grid (`h̄` without the jitter): centred on `j/2` (see [`jitter_terms`]), the law is
+/// nominal grid (the command applied as late: `h̄` includes the jitter): centred on `j/2` (see [`jitter_terms`]), the law is
 /// `B F (I + (j/2) Π_p C_r) x(t − h)` and the norm-bounded `(j/2 · B F Π_p) Δ (C_r x(t − h))`.
 pub fn sampled_gain_loop(sys: &crate::system::System, F: &DMatrix<f64>, h: f64, positions: &[usize], jitter: f64, disturbances: Vec<Disturbance>) -> Result<Loop> {
     check_gain(sys, F)?;
@@ -156,7 +156,7 @@ pub struct Sampling {
 /// ```text
 /// ẋ = A x + A1 x_τ + B K_y C_p x(t − h₁) − B K_ξ ξ(t − h₂) + G ψ,    ξ̇ = −ω ξ + ω C_p x(t − h₃),
 /// K_y = F Π_p + κ F Π_v,  K_ξ = κ F Π_v,
-/// h₁ ≤ d_m + ℓ + d_a + s + T,   h₂ ≤ ℓ + d_a + s + T,   h₃ ≤ d_m + T,
+/// h₁ ≤ d_m + ℓ + d_a + s + T + j,   h₂ ≤ ℓ + d_a + s + T + j,   h₃ ≤ d_m + T,
 /// ```
 /// (samples on the nominal grid; the jitter as in [`observer_loop`], `C_p + (j/2) C_r` in place
 /// of `C_p` and a norm-bounded error `εₖ C_r x`, `|εₖ| ≤ j/2`, of each measured angle, and its
@@ -198,9 +198,10 @@ pub fn filtered_loop(sys: &crate::system::System, F: &DMatrix<f64>, positions: &
     // each held signal: any delay up to its bound, or in the sampled class the sawtooth from its
     // constant part
     let held = |A: DMatrix<f64>, constant: f64| if s.sampled { Delayed::sawtooth(A, constant, full) } else { Delayed::upto(A, constant + full) };
-    // the law's output, applied up to the jitter late in the sampled class (the filter's input
-    // stays on the grid)
-    let applied = |A: DMatrix<f64>, constant: f64| if s.sampled { Delayed::late_sawtooth(A, constant, full, s.jitter) } else { held(A, constant) };
+    // the law's output, applied up to the jitter late as the rollout applies it (the filter's
+    // input stays on the grid): in the sampled class the late sawtooth, in the fast-varying class
+    // a bound longer by the jitter
+    let applied = |A: DMatrix<f64>, constant: f64| if s.sampled { Delayed::late_sawtooth(A, constant, full, s.jitter) } else { held(A, constant + s.jitter) };
     let input = held(top(&(&Cm * omega), nz, nz, n, 0), s.measurement);
     // the law's two terms come from one sample: one delay on z when the measurement is not
     // delayed, the x-part delayed by d_m more otherwise
@@ -263,7 +264,7 @@ pub struct Observer {
 /// `tₖ = kT`; the held signals are delays: the last sample `≤ T` back (`+ d_m` for the measured
 /// part), the input the observer is fed (the one *sent* at the previous step, `d_a` older than the
 /// law's) in `[d_a, d_a + s + T]` (`s` the sampling's `spread`), the observer's delayed term in
-/// `[dT, dT + T]` (interval delays), the law's output `≤ ℓ + d_a + s + T`. The sampling jitter is what the rollout makes of it: each
+/// `[dT, dT + T]` (interval delays), the law's output `≤ ℓ + d_a + s + T + j` (applied up to the jitter `j` late, as the rollout applies it). The sampling jitter is what the rollout makes of it: each
 /// measured angle read as at `tₖ + δₖ`, `0 ≤ δₖ ≤ j`, to first order `yₖ = (C + δₖ C_r) x(tₖ)`
 /// (`C_r` the rates of the measured positions, each position's rate the next state), centred:
 /// `C + (j/2) C_r` in the loop's matrices and a norm-bounded uncertainty of radius `j/2` on every
@@ -335,7 +336,10 @@ pub fn observer_loop(sys: &crate::system::System, F: &DMatrix<f64>, ob: &Observe
         // the law u = F ξ(tₖ) + F K yₖ, held from tₖ + ℓ + d_a
         // (any delay up to the bound in the fast-varying class; the sampled class's sawtooth
         // starts at the output delay)
-        Term { yx: place(&[(&(&sys.B * F * K), 0, 0)], nz, p), xi: place(&[(&(&sys.B * F), 0, n)], nz, nz), lower: if s.sampled { s.output } else { 0.0 }, upper: s.output + s.spread + T, law: true },
+        // (applied up to the jitter late, as the rollout applies it: in the sampled class the late
+        // sawtooth adds it, in the fast-varying class the bound)
+        Term { yx: place(&[(&(&sys.B * F * K), 0, 0)], nz, p), xi: place(&[(&(&sys.B * F), 0, n)], nz, nz), lower: if s.sampled { s.output } else { 0.0 },
+               upper: s.output + s.spread + T + if s.sampled { 0.0 } else { s.jitter }, law: true },
         // the observer's last sample: yₖ₋₁ and x̄ₖ₋₁ (and the input it is fed, when no older)
         Term { yx: place(&[(&Jy, n, 0)], nz, p), xi: DMatrix::zeros(nz, nz), lower: 0.0, upper: T, law: false },
     ];

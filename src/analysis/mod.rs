@@ -69,11 +69,13 @@ pub struct Delayed {
     /// longest hold, the period and the jitter together.
     pub period: f64,
     /// A sawtooth applied late: the sample taken at `tₖ` (on the grid) is applied from
-    /// `tₖ + h̲ⱼ + δₖ` on, `0 ≤ δₖ ≤ jitter`, until the next one is (how the rollout applies a
-    /// command whose sample was taken late). Read from `sₖ = tₖ + δₖ`, the delay is again a
-    /// sawtooth from `h̲ⱼ`, its hold at most `T + jitter`, and the sample carries the error
-    /// `eₖ = z(tₖ) − z(sₖ)`, bounded in the LMI by its own weight (`docs/loop-analysis.md`,
-    /// the sampled class with jitter). 0: applied on time.
+    /// `tₖ + h̲ⱼ + δₖ` on, `0 ≤ δₖ ≤ jitter < T`, until the next one is (how the rollout applies a
+    /// command whose sample was taken late; the samples in order, `sₖ < sₖ₊₁`). Read from
+    /// `sₖ = tₖ + δₖ`, the delay is again a sawtooth from `h̲ⱼ`, its hold at most `T + jitter`,
+    /// and the sample carries the error `eₖ = z(tₖ) − z(sₖ)`, a block of its own in the LMI,
+    /// bounded through the delay's `Rⱼ` by Jensen's inequality on the part of its segment at most
+    /// `jitter` long (`docs/loop-analysis.md`, "A command applied late: the late sawtooth").
+    /// 0: applied on time.
     pub jitter: f64,
 }
 
@@ -179,8 +181,9 @@ impl Loop {
             if !(d.period.is_finite() && d.period >= 0.0 && d.period <= (d.h - d.lower) + 1e-12 * d.h.max(1.0)) {
                 return Err(Error::invalid(format!("delayed[{j}].period"), "must be finite, >= 0 and <= h - lower"));
             }
-            if !(d.jitter.is_finite() && d.jitter >= 0.0 && (d.jitter == 0.0 || d.jitter < d.period)) {
-                return Err(Error::invalid(format!("delayed[{j}].jitter"), "must be finite, >= 0 and, when > 0, below the period of a sawtooth"));
+            // (a late sawtooth's period is its longest hold, T + jitter: the jitter below T)
+            if !(d.jitter.is_finite() && d.jitter >= 0.0 && (d.jitter == 0.0 || d.jitter < d.period - d.jitter)) {
+                return Err(Error::invalid(format!("delayed[{j}].jitter"), "must be finite, >= 0 and, when > 0, below the sawtooth's period"));
             }
         }
         for (k, u) in self.uncertain.iter().enumerate() {

@@ -99,8 +99,10 @@ def margin(args: argparse.Namespace, out=sys.stdout) -> int:
     res = certificates.loop_margin(sys_, F, jitter=jitter, filtered=filt, upper=args.upper,
                                    **({} if filt is not None else {"order": STATE_LOOP_ORDER}))
     cls = loop_class(res.get("order", 0))
-    # without positions to read late, the jitter is a delay of the whole sample
-    own = args.period + args.latency + (0.0 if jitter is not None else args.jitter)
+    # the command is applied up to the jitter late (as the rollout applies it), so the held sample
+    # is that much older whatever reads the positions; without positions to read late, the
+    # jitter is a delay of the whole sample, which is the same bound
+    own = args.period + args.latency + args.jitter
     spectral = None
     if filt is None:
         # the spectral edge of the same linear loop (constant delays), in steps of upper / 200
@@ -317,7 +319,8 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
         rep["through_estimator"] = through
         ok = through["covered"] or bool(through.get("from_start", {}).get("covered"))
     elif sc.estimator == "filtered":
-        f = certificates.loop_certified(sys_, F, filtered=margins.filtered_of(sc), delay_class="sampled")
+        # (the filtered loop's output delay is the latency: the actuation delay is the extra h)
+        f = certificates.loop_certified(sys_, F, filtered=margins.filtered_of(sc), h=float(sc.actuation_delay), delay_class="sampled")
         rep["through_estimator"] = {"covered": bool(f["certified"])}
         ok = rep["through_estimator"]["covered"]
     else:

@@ -424,11 +424,13 @@ def get(name: str) -> Scenario:
 def loop_delay_bound(sc: Scenario, *, jitter: bool = True) -> float:
     """The bound ``h̄`` on the loop delay of ``sc`` in the input-delay model ``u(t) = F x(t − h(t))``:
     the age of the held sample (one control period), the computation latency, the measurement and
-    actuation delays, and with ``jitter`` the largest sampling jitter, read as a delay of the whole
-    sample (what a design for ``h̄`` assumes). The analysis margins read the jitter as the rollout
-    does instead, the angles up to ``jitter`` late to first order with the samples on the grid
-    (``jitter=False`` here, the jitter a separate uncertainty). The velocity estimator's own lag is
-    not in it (the certificate treats the estimate as the state)."""
+    actuation delays, and with ``jitter`` the largest sampling jitter: the rollout applies a command
+    whose sample was taken late as late, so the held sample is up to that much older (a design
+    for ``h̄`` reads it as a delay of the whole sample; the analysis margins read the angles' own
+    error as an uncertainty, the samples on the grid, and the late command in this bound).
+    ``jitter=False``: the loop's constant part and one period (less the period, the constant
+    part the sampled class's late sawtooth starts from). The velocity estimator's own lag is not in it (the certificate treats
+    the estimate as the state)."""
     return 1.0 / sc.control_rate + sc.latency + (sc.jitter if jitter else 0.0) + sc.measurement_delay + sc.actuation_delay
 
 

@@ -5,9 +5,9 @@ gain's closed loop has a verified Lyapunov–Krasovskii certificate (every time-
 ``h(t) ∈ [0, h̄]``; the analysis LMI of docs/loop-analysis.md, for any gain: ``di``, ``dd``,
 ``dd-loop`` or printed), with the angles read up to the jitter late as the rollout reads them
 (to first order, rates exact: a norm-bounded uncertainty, the samples on the grid). As an
-actuation-delay margin it is ``h̄`` minus the loop's own bound (one control period, the latency
-and the measurement delay, :func:`riplmi.rig.scenarios.loop_delay_bound` without the jitter), so it
-compares with the measured one. A ``dd-loop`` design also has the bound it was designed for (its
+actuation-delay margin it is ``h̄`` minus the loop's own bound (one control period, the latency,
+the jitter and the measurement delay, :func:`riplmi.rig.scenarios.loop_delay_bound`: the rollout
+applies a command whose sample was taken late as late), so it compares with the measured one. A ``dd-loop`` design also has the bound it was designed for (its
 own certificate, which reads the jitter as a delay of the whole sample). ``certified_filtered``:
 the same through the filtered-difference estimator, augmented into the loop's state.
 Ultimate bound: the Coulomb friction (a torque ``|w| ≤ G_p`` plus the stiction on the arm, and
@@ -185,8 +185,10 @@ def certified_gain(F: np.ndarray, sc: Scenario, *, estimator: str = "state") -> 
 
     F, sc, sys_ = _args(F, sc)
     estimator = checks.string("estimator", estimator, choices=("state", "filtered", "kalman"))
-    # the samples on the grid: the jitter is the angles' first-order error, in each loop below
-    own = loop_delay_bound(sc.with_(actuation_delay=0.0), jitter=False)
+    # the samples on the grid: the jitter is the angles' first-order error, in each loop below, and
+    # the command applied as late: the loop's own bound has it (the estimators' loops add it to
+    # the law's output themselves)
+    own = loop_delay_bound(sc.with_(actuation_delay=0.0))
     if estimator == "filtered":
         # the scenario's bandwidth, and when that has no certificate the fastest of a few lower
         # ones that has one (the certificate's reach, reported beside the design's choice)
@@ -248,7 +250,7 @@ def certified_envelope(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
     ``bounds`` (the box the solution never leaves), ``x0``; searched up to the spectral edge of the
     linearised loop. The jitter as in :func:`certified_gain`."""
     F, sc, sys_ = _args(F, sc)
-    own = loop_delay_bound(sc.with_(actuation_delay=0.0), jitter=False)
+    own = loop_delay_bound(sc.with_(actuation_delay=0.0))
     if not envelope.applies(sys_):
         return {"loop": None, "actuation": None, "own_loop": own,
                 "note": f"an envelope needs a MuJoCo design system (rip-mujoco or a rig's), not {sys_.name}"}
@@ -290,7 +292,7 @@ def ultimate_bound(F: np.ndarray, sc: Scenario) -> dict[str, Any]:
         dist.append((np.ascontiguousarray(mujoco_system.torque_channel("pendulum")), pivot))
     if play > 0:
         dist.append((np.ascontiguousarray(sys_.B @ F[:, [2]]), play))
-    h = loop_delay_bound(sc, jitter=False)
+    h = loop_delay_bound(sc)
     out = {"h": h, "jitter": float(sc.jitter), "friction": friction, "pivot_friction": pivot, "play": play}
     if not dist:
         return {**out, "bound": None, "note": "no friction and no play"}

@@ -871,7 +871,7 @@ def _margin_row(matrix: Matrix, ctrl: str) -> dict[str, Any]:
         ea = env["actuation"]
         if ea is not None and ea > 0:
             sce = ideal.with_(controller=ctrl, x0=tuple(sc.x0), **extra)
-            own_e = margins.loop_delay_bound(sce.with_(actuation_delay=0.0), jitter=False)
+            own_e = margins.loop_delay_bound(sce.with_(actuation_delay=0.0))
             cert_e = env["loop"] - own_e
             meas_e = margins.measured(sce, h_max=h_max)
             me = meas_e["margin"]
