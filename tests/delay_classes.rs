@@ -6,7 +6,7 @@
 #![allow(non_snake_case)]
 
 use nalgebra::DMatrix;
-use riplmi::analysis::classes::{constant, multi, rate, sampled, wirtinger, DelayClass, DelaySystem, DelayTerm, MultiDelaySystem, DEFAULT_CLASS_MARGIN};
+use riplmi::analysis::classes::{constant, legendre, multi, rate, sampled, wirtinger, DelayClass, DelaySystem, DelayTerm, MultiDelaySystem, DEFAULT_CLASS_MARGIN};
 use riplmi::analysis::{max_delay, DEFAULT_ANALYSIS_MARGIN};
 use riplmi::lmi::SolverSettings;
 
@@ -482,4 +482,48 @@ fn bad_multi_delay_input_names_the_field() {
     let mixed = MultiDelaySystem::new(one(0.0), vec![DelayTerm::scaled(one(-1.0), 1.0), DelayTerm::fixed(one(-0.5), 0.2)]).unwrap();
     let e = multi::max_window(&mixed, 1, 2.0, RES, REL, SolverSettings::default()).unwrap_err().to_string();
     assert!(e.starts_with("delayed[1].delay:"), "{e}");
+}
+
+#[test]
+fn the_fast_varying_class_at_orders_two_and_three_is_monotone_below_the_truth_and_verified() {
+    // the Bessel–Legendre functional of the fast-varying class (orders 2 and 3, the polynomial
+    // condition on α = h/h̄ by a sum of squares): on every benchmark of one delayed term stable
+    // without delay, never past the constant-delay limit (constant delays are members), at least
+    // the order below it (a certificate of order N is one of order N + 1) to one step of the
+    // searches; Φ(α) negative on a fine grid of α from the matrices alone (no sum of squares);
+    // a tampered certificate refused
+    // (order 3 on the scalar system only: on the others its solve takes seconds, 20 times order 2's)
+    for (s, upper, orders) in [(two_state(), 10.0, vec![2]), (scalar(), 3.0, vec![2, 3]), (sampled_2x2(), 3.0, vec![2])] {
+        let t = std::time::Instant::now();
+        let (exact, c1) = wirtinger::max_delay(&s, upper, RES, REL, SolverSettings::default()).unwrap();
+        let hi = exact.unwrap().1;
+        let mut prev = c1.unwrap().upper;
+        let mut line = format!("order 1 {prev:.4}");
+        for N in orders {
+            let (_, c) = legendre::max_delay(&s, N, upper, RES, REL, SolverSettings::default()).unwrap();
+            let c = c.expect("certified");
+            assert_eq!(c.order, N);
+            assert!(c.upper < hi, "order {N}: {} past the exact {hi}", c.upper);
+            assert!(c.upper >= prev - RES * hi, "order {N}: {} below the order below's {prev}", c.upper);
+            let found = legendre::verify(&s, &c).unwrap().expect("verified");
+            assert!(found >= REL && (found - c.margin_found).abs() <= 1e-12 * found.max(1.0));
+            for i in 0..=400 {
+                let a = i as f64 / 400.0;
+                let top = legendre::phi_max_eig(&s, &c, a).unwrap();
+                assert!(top < 0.0, "order {N}: Φ({a}) has eigenvalue {top}");
+            }
+            // tampered: a larger bound on the same matrices, a negative Q₀, the coupling broken
+            assert!(legendre::verify(&s, &legendre::LegendreCertificate { upper: c.upper * 1.2, ..c.clone() }).unwrap().is_none());
+            let mut bad = c.clone();
+            bad.Q0[0][0] = -1.0;
+            assert!(legendre::verify(&s, &bad).unwrap().is_none());
+            let mut bad = c.clone();
+            bad.X[0][0] += 10.0 * bad.R[0][0];
+            assert!(legendre::verify(&s, &bad).unwrap().is_none());
+            line += &format!(", order {N} {:.4}", c.upper);
+            prev = c.upper;
+        }
+        println!("{line}, exact {hi:.4} ({:.1} s)", t.elapsed().as_secs_f64());
+    }
+    assert!(legendre::certify(&scalar(), 1.0, 1, REL, SolverSettings::default()).unwrap_err().to_string().starts_with("order:"));
 }

@@ -182,7 +182,8 @@ def test_api_bad_input_names_the_field(kwargs, field):
 @pytest.mark.parametrize("args, needle", [
     (["--delay-system", "nope"], "delay_system: unknown delay system"),
     (["--delay-system", "scalar", "--class", "sampled", "--order", "1"], "--order"),
-    (["--delay-system", "scalar", "--class", "fast-varying", "--order", "2"], "--order"),
+    (["--delay-system", "scalar", "--class", "fast-varying", "--order", "4"], "--order: the fast-varying class has orders 0"),
+    (["--delay-system", "scalar", "--class", "fast-varying", "--order", "2", "--lower", "0.1"], "--order 2 and --lower"),
     (["--delay-system", "two-state", "--class", "rate-bounded", "--rate", "0.5", "--order", "2"],
      "--order: the rate-bounded class has orders 0 (Jensen) and 1 (Wirtinger)"),
     (["--delay-system", "scalar", "--class", "fast-varying", "--order", "1", "--lower", "0.1"], "--order 1 and --lower"),
@@ -555,3 +556,24 @@ def test_api_multi_delay_bad_input_names_the_field(delayed, kwargs, field):
     with pytest.raises(RiplmiError, match=rf"^{field}") as e:
         _native.multi_delay_margin(np.zeros((1, 1)), delayed, **kwargs)
     assert isinstance(e.value, ValueError) and "\n" not in str(e.value)
+
+
+def test_the_fast_varying_class_at_order_two_through_the_cli_and_its_verification(riplmi_cli):
+    # the Bessel-Legendre order 2 of the fast-varying class (a sum of squares in h(t)): at least
+    # order 1's window, below the exact constant-delay limit, named in the output, and its
+    # certificate verified from its matrices (refused once tampered)
+    runs = {}
+    for order in ("1", "2"):
+        p = riplmi_cli("margin", "--delay-system", "scalar", "--class", "fast-varying", "--order", order, "--json")
+        assert p.returncode == 0, p.stderr
+        runs[order] = json.loads(p.stdout)
+    two = runs["2"]
+    assert two["order"] == 2 and two["label"].startswith("fast-varying, Bessel-Legendre order 2")
+    assert runs["1"]["certified"][1] - 1e-4 * two["exact"][1] <= two["certified"][1] < two["exact"][1]
+    A, Ad = np.array([[0.0]]), np.array([[-1.0]])
+    r = json.loads(_native.delay_margin(A, Ad, delay_class="fast-varying", order=2, upper=3.0, certificate=True))
+    cert = r["certificate"]
+    assert cert["order"] == 2 and len(cert["Q0"]) == 2 * 7
+    assert json.loads(_native.delay_verify(A, Ad, json.dumps(cert), delay_class="fast-varying"))["verified"]
+    cert["Q1"][0][0] = -1.0
+    assert not json.loads(_native.delay_verify(A, Ad, json.dumps(cert), delay_class="fast-varying"))["verified"]

@@ -8,7 +8,7 @@ use serde_json::{json, Value};
 
 use super::args::{arg_f64, arg_matrix, arg_str, arg_usize, or};
 use super::interruptible;
-use crate::analysis::classes::{self, constant, multi, rate, sampled, wirtinger, DelayClass, DelaySystem, DelayTerm, MultiDelaySystem, DEFAULT_CLASS_MARGIN};
+use crate::analysis::classes::{self, constant, legendre, multi, rate, sampled, wirtinger, DelayClass, DelaySystem, DelayTerm, MultiDelaySystem, DEFAULT_CLASS_MARGIN};
 use crate::analysis::{max_delay, DEFAULT_ANALYSIS_MARGIN};
 use crate::error::Error;
 use crate::lmi::SolverSettings;
@@ -128,6 +128,18 @@ pub fn delay_margin(
                     out["certificate"] = to_json(c)?;
                 }
             }
+            DelayClass::FastVarying if order >= 2 => {
+                if lower > 0.0 {
+                    return Err(Error::invalid("lower", "the fast-varying class at orders 1 and up takes delays from 0 (an interval delay: order 0)"));
+                }
+                let (exact, c) = legendre::max_delay(&sys, order, upper, resolution, rel, solver)?;
+                out["exact"] = json!(exact.map(|(a, b)| [a, b]));
+                out["certified"] = json!(c.as_ref().map(|c| [0.0, c.upper]));
+                out["margin_found"] = json!(c.as_ref().map(|c| c.margin_found));
+                if let (true, Some(c)) = (with_cert, &c) {
+                    out["certificate"] = to_json(c)?;
+                }
+            }
             DelayClass::FastVarying if order == 1 => {
                 if lower > 0.0 {
                     return Err(Error::invalid("lower", "the fast-varying class at order 1 takes delays from 0 (an interval delay: order 0)"));
@@ -220,6 +232,10 @@ pub fn delay_verify(py: Python<'_>, A: &Bound<'_, PyAny>, Ad: &Bound<'_, PyAny>,
                     return Err(Error::invalid("certificate.aperiodic", format!("does not match the class {name}")));
                 }
                 (sampled::verify(&sys, &c)?, [c.lower, c.upper])
+            }
+            "fast-varying" if text.contains("\"Q0\"") => {
+                let c: legendre::LegendreCertificate = serde_json::from_str(&text).map_err(bad)?;
+                (legendre::verify(&sys, &c)?, [0.0, c.upper])
             }
             "fast-varying" if !text.contains("\"loop\"") => {
                 let c: wirtinger::WirtingerCertificate = serde_json::from_str(&text).map_err(bad)?;

@@ -606,8 +606,8 @@ def _sampled_designs(repeat: int, out: TextIO) -> list[tuple[str, bool]]:
 def certificates(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
     """``riplmi bench certificates``: for every built-in delay system (the literature's
     benchmarks, ``riplmi margin --delay-system``), each of its delay classes and, for the
-    constant class, the Bessel–Legendre orders 0 to 3 (for the fast-varying and rate-bounded
-    classes, orders 0 and 1; the rate-bounded one at three rates): the exact limit (independent
+    constant class, the Bessel–Legendre orders 0 to 3 (for the fast-varying class orders 0 to 2,
+    for the rate-bounded class orders 0 and 1 at three rates): the exact limit (independent
     of any LMI), the certified window, their ratio, the solve time (median of ``repeat`` cold
     solves, no cache) and the figures the literature reports; then the goals checked on the
     table."""
@@ -627,11 +627,12 @@ def certificates(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
     for name in delay_systems.names():
         ds = delay_systems.get(name)
         rate0: dict[float, float] = {}
+        fast1: float | None = None
         for cls in ds.classes:
             variants = ([(o, None) for o in range(4)] if cls == "constant" else
                         [(o, mu) for mu in (0.1, 0.5, 0.9) for o in (0, 1)] if cls == "rate-bounded" else
                         [(0, None)] if cls == "fast-varying" and ds.several else
-                        [(0, None), (1, None)] if cls == "fast-varying" else [(0, None)])
+                        [(0, None), (1, None), (2, None)] if cls == "fast-varying" else [(0, None)])
             for order, rate in variants:
                 def solve() -> dict:
                     kw = {} if rate is None else {"rate": rate}
@@ -664,6 +665,10 @@ def certificates(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
                         goals.append((f"{name}, constant, N=3: window within 2% at both ends", lo_ok and hi_ok))
                     if cls == "sampled":
                         goals.append((f"{name}, sampled (periodic): >= 0.97 of the exact period", ratio >= 0.97))
+                    if cls == "fast-varying" and not ds.several and order == 1:
+                        fast1 = c[1]
+                    if cls == "fast-varying" and not ds.several and order == 2 and fast1 is not None:
+                        goals.append((f"{name}, fast-varying: Bessel-Legendre order 2 >= order 1", c[1] >= fast1 - 1e-4 * e[1]))
                     if cls == "rate-bounded" and order == 0:
                         rate0[rate] = c[1]
                     if cls == "rate-bounded" and order == 1 and rate in rate0:

@@ -32,6 +32,8 @@ def class_label(cls: str, order: int | None = None, rate: float | None = None) -
     if cls == "constant":
         return f"constant, Bessel-Legendre order {order}" + (" (Jensen)" if order == 0 else "")
     if cls == "fast-varying":
+        if order is not None and order >= 2:
+            return f"fast-varying, Bessel-Legendre order {order} + reciprocally convex (a sum of squares in h(t))"
         return "fast-varying, " + ("Wirtinger (order 1)" if order == 1 else "Jensen") + " + reciprocally convex"
     if cls == "rate-bounded":
         return (f"rate-bounded (dh/dt <= {rate:g}), " + ("Wirtinger (order 1)" if order == 1 else "Jensen")

@@ -6,7 +6,8 @@
 //!   system stable only on a delay window is certified there).
 //! - [`DelayClass::FastVarying`]: every measurable `h(t) ∈ [0, h̄]`, varying however fast: at
 //!   order 0 the loop analysis of [`super::certify`] (Jensen's inequality and the reciprocally
-//!   convex bound), at order 1 the Wirtinger-based functional ([`wirtinger`]).
+//!   convex bound), at order 1 the Wirtinger-based functional ([`wirtinger`]), at orders 2 and 3
+//!   the Bessel–Legendre functional with a sum-of-squares condition on the delay ([`legendre`]).
 //! - [`DelayClass::RateBounded`]: `h(t) ∈ [0, h̄]` with `ḣ ≤ μ < 1`: at order 0 Jensen's
 //!   inequality and the reciprocally convex bound, at order 1 the Wirtinger-based functional with
 //!   a rate-weighted term ([`rate`]).
@@ -34,6 +35,7 @@ use crate::error::{Error, Result};
 use crate::linalg::all_finite;
 
 pub mod constant;
+pub mod legendre;
 pub mod multi;
 pub mod rate;
 pub mod sampled;
@@ -107,7 +109,10 @@ impl DelayClass {
                 return Err(Error::Unknown { field: "delay_class".into(), what: "delay class".into(), name: name.into(), known: "constant, fast-varying, rate-bounded, sampled, aperiodic".into() });
             }
         };
-        if matches!(c, DelayClass::FastVarying | DelayClass::RateBounded) && order > 1 {
+        if c == DelayClass::FastVarying && order > legendre::MAX_ORDER {
+            return Err(Error::invalid("order", format!("of the fast-varying class must be 0 (Jensen), 1 (Wirtinger) or a Bessel-Legendre order up to {}", legendre::MAX_ORDER)));
+        }
+        if c == DelayClass::RateBounded && order > 1 {
             return Err(Error::invalid("order", format!("of the {name} class must be 0 (Jensen) or 1 (Wirtinger)")));
         }
         if order > 0 && !matches!(c, DelayClass::Constant { .. } | DelayClass::FastVarying | DelayClass::RateBounded) {

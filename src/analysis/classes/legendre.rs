@@ -1,0 +1,391 @@
+//! The fast-varying class at a Bessel–Legendre order `N ≥ 2`: `ẋ = A x + A_d x(t − h(t))` for
+//! every measurable `0 ≤ h(t) ≤ h̄`, varying however fast, by the functional
+//! ```text
+//! V = ζᵀPζ + ∫_{t−h̄}^t xᵀSx + h̄ ∫_{−h̄}^0 ∫_{t+θ}^t ẋᵀRẋ,
+//! ζ = (x, y₀, …, y_{N−1}),   y_k = ∫_{t−h̄}^t L_k((s − t + h̄)/h̄) x(s) ds,
+//! ```
+//! `L_k` the Legendre polynomials shifted to `[0, 1]` (`L_k(1) = 1`), derived in
+//! `docs/delay-classes.md` ("The fast-varying class at order N"). Order 1 is [`super::wirtinger`].
+//!
+//! The moments `y_k` are over the fixed window `[t − h̄, t]`, so `V` does not depend on `h(t)`
+//! and its derivative holds whatever `ḣ`: `ẏ_k = x − (−1)ᵏ x(t − h̄) − (1/h̄) Σ_{i<k} (2i + 1)
+//! (1 − (−1)^{k+i}) y_i`. The window splits at `t − h(t)` into `[t − h, t]` and `[t − h̄, t − h]`;
+//! with `ξ = (x, x_h, x_{h̄}, Ω¹₀, …, Ω¹_{N−1}, Ω²₀, …, Ω²_{N−1})` (`Ωᵖ_i` the normalised Legendre
+//! moments of `x` over part `p`), the Bessel–Legendre inequality of order `N` on each part and
+//! the reciprocally convex bound give `V̇ ≤ ξᵀΦ(α)ξ`, `α = h/h̄`,
+//! ```text
+//! Φ(α) = He(Z(α)ᵀPŻ(α)) + E₀ᵀSE₀ − E₂ᵀSE₂ + h̄² F₀ᵀRF₀ − Gᵀ [R̃ X; Xᵀ R̃] G,   R̃ = diag((2k + 1)R)_{k ≤ N},
+//! ```
+//! `ζ = Z(α)ξ` (each `y_k` the two parts' moments with coefficients polynomial in `α`, of degree
+//! up to `k + 1`), `ζ̇ = Ż(α)ξ`, `G` the rows `χᵖ_k` of the inequality. Beyond order 1, `Φ` is a
+//! matrix polynomial in `α` of degree `2N − 1`, no longer affine: its two vertices do not cover
+//! the delays between. It is negative on `[0, 1]` when, with `Z_d = (I, αI, …, α^d I)`,
+//! `d = N − 1`,
+//! ```text
+//! −Φ(α) − ρ D = α Z_dᵀ Q₀ Z_d + (1 − α) Z_dᵀ Q₁ Z_d,   Q₀, Q₁ ⪰ 0
+//! ```
+//! (the two sides' coefficients of each power of `α` equal; `D = diag(P₁₁, …)`, `ρ` the stated
+//! decay): the right side is positive semidefinite for every `α ∈ [0, 1]`, a sum-of-squares
+//! certificate in the form of Lukács's theorem for polynomials non-negative on an interval. A
+//! certificate of order `N` is one of order `N + 1` (`P`, `X`, `Q₀`, `Q₁` padded with zeros: the
+//! inequality of higher order bounds the integral at least as tightly), so the hierarchy is
+//! monotone in `N`. [`verify`] rebuilds the coefficients of `Φ` from `P, S, R, X` (interpolating
+//! its values at `2N` points, exact for a polynomial of that degree), takes the stored `Q₀, Q₁`,
+//! and bounds the identity's residual: `Φ(α) ⪯ −(ρ − Σ_e ‖Res_e‖) D` on `[0, 1]`.
+#![allow(non_snake_case)]
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use super::wirtinger::sel;
+use super::{check_rel, from_rows, rows, DelaySystem};
+use crate::error::{Error, Result};
+use crate::linalg::{max_eig, min_eig, norm2, sym};
+use crate::lmi::{Expr, Model, SolverSettings};
+
+/// The highest order of this class (the polynomial's degree `2N − 1` and the LMI's side grow
+/// with it; order 3 already meets the published figures to the digits printed).
+pub const MAX_ORDER: usize = 3;
+
+/// A certificate of the fast-varying class at order `N ≥ 2`: `0 ≤ h(t) ≤ upper`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LegendreCertificate {
+    pub upper: f64,
+    pub order: usize,
+    /// `P` of side `(N + 1) n`.
+    pub P: Vec<Vec<f64>>,
+    pub S: Vec<Vec<f64>>,
+    pub R: Vec<Vec<f64>>,
+    /// `X` of side `(N + 1) n` (the reciprocally convex coupling of `R̃`).
+    pub X: Vec<Vec<f64>>,
+    /// The sum-of-squares matrices `Q₀`, `Q₁` of side `N (3 + 2N) n`.
+    pub Q0: Vec<Vec<f64>>,
+    pub Q1: Vec<Vec<f64>>,
+    /// The decay `ρ` of the identity (what the solve imposed).
+    pub rho: f64,
+    pub relative_margin: f64,
+    /// The decay the verification proves, `ρ` less the identity's residual, in the coordinates
+    /// where `P₁₁ = I`.
+    pub margin_found: f64,
+}
+
+/// `L_k(u)`, the Legendre polynomial of degree `k` shifted to `[0, 1]` (`L_k(1) = 1`).
+fn legendre(k: usize, u: f64) -> f64 {
+    let x = 2.0 * u - 1.0;
+    let (mut p0, mut p1) = (1.0, x);
+    if k == 0 {
+        return 1.0;
+    }
+    for j in 1..k {
+        let p2 = ((2 * j + 1) as f64 * x * p1 - j as f64 * p0) / (j + 1) as f64;
+        p0 = p1;
+        p1 = p2;
+    }
+    p1
+}
+
+/// `∫₀¹ f`, Gauss–Legendre with 8 points: exact for polynomials of degree up to 15.
+fn gauss(f: impl Fn(f64) -> f64) -> f64 {
+    const X: [f64; 4] = [0.1834346424956498, 0.525532409916329, 0.7966664774136267, 0.9602898564975363];
+    const W: [f64; 4] = [0.362683783378362, 0.3137066458778873, 0.2223810344533745, 0.1012285362903763];
+    X.iter().zip(W).map(|(x, w)| 0.5 * w * (f(0.5 - 0.5 * x) + f(0.5 + 0.5 * x))).sum()
+}
+
+/// `(2i + 1)(1 − (−1)^{k+i})`: `L_k' = Σ_{i<k} c(k, i) L_i`.
+fn dcoef(k: usize, i: usize) -> f64 {
+    if (k + i) % 2 == 1 { 2.0 * (2 * i + 1) as f64 } else { 0.0 }
+}
+
+/// The blocks of `ξ`: `x, x_h, x_{h̄}`, the `N` moments of each part.
+fn blocks(N: usize) -> usize {
+    3 + 2 * N
+}
+
+/// `Z(α)` and `Ż(α)` (each `(N + 1) n × (3 + 2N) n`): `ζ = Zξ`, `ζ̇ = Żξ`.
+fn z_matrices(sys: &DelaySystem, hbar: f64, N: usize, alpha: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = sys.n();
+    let m = blocks(N);
+    let E = |b: usize| sel(n, b, m);
+    let om = |p: usize, i: usize| E(3 + (p - 1) * N + i);
+    let F0 = &sys.A * E(0) + &sys.Ad * E(1);
+    // y_k = h̄ [α Σ_i c¹_{ki} Ω¹_i + (1 − α) Σ_i c²_{ki} Ω²_i], c^p_{ki} = (2i + 1) ∫₀¹ L_k(u(v)) L_i(v) dv,
+    // u = (1 − α) + α v on [t − h, t], u = (1 − α) v on [t − h̄, t − h]
+    let y: Vec<DMatrix<f64>> = (0..N)
+        .map(|k| {
+            let mut Y = DMatrix::zeros(n, m * n);
+            for i in 0..=k {
+                let c1 = (2 * i + 1) as f64 * gauss(|v| legendre(k, 1.0 - alpha + alpha * v) * legendre(i, v));
+                let c2 = (2 * i + 1) as f64 * gauss(|v| legendre(k, (1.0 - alpha) * v) * legendre(i, v));
+                Y += om(1, i) * (hbar * alpha * c1) + om(2, i) * (hbar * (1.0 - alpha) * c2);
+            }
+            Y
+        })
+        .collect();
+    let mut Z = DMatrix::zeros((N + 1) * n, m * n);
+    let mut Zd = DMatrix::zeros((N + 1) * n, m * n);
+    Z.view_mut((0, 0), (n, m * n)).copy_from(&E(0));
+    Zd.view_mut((0, 0), (n, m * n)).copy_from(&F0);
+    for k in 0..N {
+        Z.view_mut(((k + 1) * n, 0), (n, m * n)).copy_from(&y[k]);
+        let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let mut d = E(0) - E(2) * sign;
+        for (i, yi) in y.iter().enumerate().take(k) {
+            d -= yi * (dcoef(k, i) / hbar);
+        }
+        Zd.view_mut(((k + 1) * n, 0), (n, m * n)).copy_from(&d);
+    }
+    (Z, Zd)
+}
+
+/// The rows `χᵖ_k` (`k = 0..=N`, part 1 then part 2) of the Bessel–Legendre inequality:
+/// `χ_k = x(b) − (−1)ᵏ x(a) − Σ_{i<k} (2i + 1)(1 − (−1)^{k+i}) Ω_i` on each part `[a, b]`.
+fn g_matrix(n: usize, N: usize) -> DMatrix<f64> {
+    let m = blocks(N);
+    let E = |b: usize| sel(n, b, m);
+    let mut G = DMatrix::zeros(2 * (N + 1) * n, m * n);
+    for p in 0..2 {
+        let (b, a) = if p == 0 { (0, 1) } else { (1, 2) };
+        for k in 0..=N {
+            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+            let mut row = E(b) - E(a) * sign;
+            for i in 0..k {
+                row -= E(3 + p * N + i) * dcoef(k, i);
+            }
+            G.view_mut(((p * (N + 1) + k) * n, 0), (n, m * n)).copy_from(&row);
+        }
+    }
+    G
+}
+
+/// `[R̃ X; Xᵀ R̃]`, `R̃ = diag((2k + 1) R)_{k ≤ N}`: the reciprocally convex coupling.
+fn coupling(R: &Expr, X: &Expr, n: usize, N: usize) -> Expr {
+    let side = (N + 1) * n;
+    let mut Rt = Expr::zeros(side, side);
+    for k in 0..=N {
+        let L = sel(n, k, N + 1).transpose();
+        Rt = Rt + R.lmul(&L).rmul(&L.transpose()) * (2 * k + 1) as f64;
+    }
+    Expr::sym_blocks(&[vec![Some(Rt.clone()), Some(X.clone())], vec![None, Some(Rt)]])
+}
+
+/// `Φ(α)` of the module doc, for expressions (or constants).
+#[allow(clippy::too_many_arguments)]
+fn phi(sys: &DelaySystem, hbar: f64, N: usize, alpha: f64, P: &Expr, S: &Expr, R: &Expr, X: &Expr) -> Expr {
+    let n = sys.n();
+    let m = blocks(N);
+    let (Z, Zd) = z_matrices(sys, hbar, N, alpha);
+    let E0 = sel(n, 0, m);
+    let E2 = sel(n, 2, m);
+    let F0 = &sys.A * &E0 + &sys.Ad * sel(n, 1, m);
+    let q = |Y: &Expr, L: &DMatrix<f64>| Y.lmul(&L.transpose()).rmul(L);
+    P.lmul(&Z.transpose()).rmul(&Zd).sym2() + q(S, &E0) - q(S, &E2) + q(R, &F0) * (hbar * hbar) - q(&coupling(R, X, n, N), &g_matrix(n, N))
+}
+
+/// The coefficients `Φ_e` (`e = 0..=2N − 1`) of `Φ(α) = Σ αᵉ Φ_e`, by interpolation at `2N`
+/// Chebyshev points of `[0, 1]` (exact for a polynomial of that degree, to round-off).
+#[allow(clippy::too_many_arguments)]
+fn phi_coefficients(sys: &DelaySystem, hbar: f64, N: usize, P: &Expr, S: &Expr, R: &Expr, X: &Expr) -> Vec<Expr> {
+    let deg = 2 * N - 1;
+    let pts: Vec<f64> = (0..=deg).map(|i| 0.5 * (1.0 - (std::f64::consts::PI * (i as f64 + 0.5) / (deg + 1) as f64).cos())).collect();
+    let V = DMatrix::from_fn(deg + 1, deg + 1, |i, e| pts[i].powi(e as i32));
+    let Vi = V.try_inverse().expect("distinct interpolation points");
+    let vals: Vec<Expr> = pts.iter().map(|&a| phi(sys, hbar, N, a, P, S, R, X)).collect();
+    (0..=deg)
+        .map(|e| {
+            let mut acc = vals[0].clone() * Vi[(e, 0)];
+            for (i, v) in vals.iter().enumerate().skip(1) {
+                acc = acc + v.clone() * Vi[(e, i)];
+            }
+            acc
+        })
+        .collect()
+}
+
+/// The coefficient of `αᵉ` in `α Z_dᵀQ₀Z_d + (1 − α) Z_dᵀQ₁Z_d` (`Z_d` of `d + 1` blocks of side `M`).
+fn sos_coefficient(Q0: &Expr, Q1: &Expr, M: usize, d: usize, e: usize) -> Expr {
+    let block = |Q: &Expr, i: usize, j: usize| Q.lmul(&sel(M, i, d + 1)).rmul(&sel(M, j, d + 1).transpose());
+    let mut acc = Expr::zeros(M, M);
+    for i in 0..=d {
+        for j in 0..=d {
+            if i + j + 1 == e {
+                acc = acc + block(Q0, i, j) - block(Q1, i, j);
+            }
+            if i + j == e {
+                acc = acc + block(Q1, i, j);
+            }
+        }
+    }
+    acc
+}
+
+/// `diag(P₁₁, …, P₁₁)` of side `(3 + 2N) n` (the scale of the stated margin).
+fn scale(P: &Expr, n: usize, N: usize) -> Expr {
+    let m = blocks(N);
+    let L = sel(n, 0, N + 1).transpose();
+    let P11 = P.lmul(&L.transpose()).rmul(&L);
+    let mut D = Expr::zeros(m * n, m * n);
+    for b in 0..m {
+        let Lb = sel(n, b, m).transpose();
+        D = D + P11.lmul(&Lb).rmul(&Lb.transpose());
+    }
+    D
+}
+
+fn check_order(N: usize, field: &str) -> Result<()> {
+    if !(2..=MAX_ORDER).contains(&N) {
+        return Err(Error::invalid(field, format!("must be 2 to {MAX_ORDER} here (orders 0 and 1 have functionals of their own)")));
+    }
+    Ok(())
+}
+
+/// Solve for a certificate of order `N` at the bound `h̄ = upper`; `None` when the solver finds
+/// none or it fails [`verify`].
+pub fn certify(sys: &DelaySystem, upper: f64, N: usize, rel: f64, solver: SolverSettings) -> Result<Option<LegendreCertificate>> {
+    if !(upper.is_finite() && upper > 0.0) {
+        return Err(Error::invalid("upper", "must be finite and > 0"));
+    }
+    check_order(N, "order")?;
+    check_rel(rel)?;
+    crate::limits::check()?;
+    let n = sys.n();
+    let side = (N + 1) * n;
+    let M = blocks(N) * n;
+    let d = N - 1;
+    let mut md = Model::new();
+    let P = md.symmetric("P", side).expr();
+    let S = md.symmetric("S", n).expr();
+    let R = md.symmetric("R", n).expr();
+    let X = md.full("X", side, side).expr();
+    let Q0 = md.symmetric("Q0", M * (d + 1)).expr();
+    let Q1 = md.symmetric("Q1", M * (d + 1)).expr();
+    let L = sel(n, 0, N + 1).transpose();
+    md.pos_def(P.lmul(&L.transpose()).rmul(&L), 1.0);
+    md.pos_def(P.clone(), 1e-9);
+    md.pos_def(S.clone(), 1e-9);
+    md.pos_def(R.clone(), 1e-9);
+    md.psd(coupling(&R, &X, n, N));
+    md.psd(Q0.clone());
+    md.psd(Q1.clone());
+    // the identity −Φ(α) − ρ D = α Z_dᵀQ₀Z_d + (1 − α) Z_dᵀQ₁Z_d, coefficient by coefficient
+    // (ρ with room above the stated margin, for the verification's residual)
+    let rho = 2.0 * rel + 1e-9;
+    let coef = phi_coefficients(sys, upper, N, &P, &S, &R, &X);
+    let D = scale(&P, n, N);
+    for (e, Pe) in coef.iter().enumerate() {
+        let mut lhs = -Pe.clone();
+        if e == 0 {
+            lhs = lhs - D.clone() * rho;
+        }
+        let diff = lhs - sos_coefficient(&Q0, &Q1, M, d, e);
+        for i in 0..M {
+            for j in i..M {
+                md.equal(diff.entry(i, j), 0.0);
+            }
+        }
+    }
+    let sol = md.solve(solver)?;
+    if !sol.status.is_solved() {
+        return Ok(None);
+    }
+    let mut c = LegendreCertificate {
+        upper, order: N,
+        P: rows(&sym(&sol.eval(&P))), S: rows(&sym(&sol.eval(&S))), R: rows(&sym(&sol.eval(&R))), X: rows(&sol.eval(&X)),
+        Q0: rows(&sym(&sol.eval(&Q0))), Q1: rows(&sym(&sol.eval(&Q1))),
+        rho, relative_margin: rel, margin_found: 0.0,
+    };
+    Ok(verify(sys, &c)?.map(|found| {
+        c.margin_found = found;
+        c
+    }))
+}
+
+/// Rebuild the coefficients of `Φ` from the certificate's `P, S, R, X` and check, in the
+/// coordinates where `P₁₁ = I`: `Q₀, Q₁ ⪰ 0`, `P ≻ 0`, `S, R ⪰ 0`, the coupling `⪰ 0`, and the
+/// identity's residual `Res_e = −Φ_e − ρ D [e = 0] − (Q's coefficient)`: then for every
+/// `α ∈ [0, 1]`, `Φ(α) ⪯ −(ρ − Σ_e ‖Res_e‖) D`, and that decay must reach the stated margin.
+pub fn verify(sys: &DelaySystem, c: &LegendreCertificate) -> Result<Option<f64>> {
+    if !(c.upper.is_finite() && c.upper > 0.0) {
+        return Err(Error::invalid("certificate.upper", "must be finite and > 0"));
+    }
+    check_order(c.order, "certificate.order")?;
+    check_rel(c.relative_margin)?;
+    if !(c.rho.is_finite() && c.rho > 0.0) {
+        return Err(Error::invalid("certificate.rho", "must be finite and > 0"));
+    }
+    let (n, N) = (sys.n(), c.order);
+    let side = (N + 1) * n;
+    let M = blocks(N) * n;
+    let d = N - 1;
+    let P = sym(&from_rows("P", &c.P, side, side)?);
+    let S = sym(&from_rows("S", &c.S, n, n)?);
+    let R = sym(&from_rows("R", &c.R, n, n)?);
+    let X = from_rows("X", &c.X, side, side)?;
+    let Q0 = sym(&from_rows("Q0", &c.Q0, M * (d + 1), M * (d + 1))?);
+    let Q1 = sym(&from_rows("Q1", &c.Q1, M * (d + 1), M * (d + 1))?);
+    let k = Expr::constant;
+    let C = sym(&coupling(&k(&R), &k(&X), n, N).value(&[]));
+    let psd = |A: &DMatrix<f64>| min_eig(A) >= -1e-12 * norm2(A).max(1e-300);
+    if !(min_eig(&P) > 0.0 && min_eig(&S) >= 0.0 && min_eig(&R) >= 0.0 && psd(&C)) {
+        return Ok(None);
+    }
+    // the coordinates where P₁₁ = I: T = diag(L⁻¹, …), P₁₁ = L Lᵀ; Q's blocks scaled alike
+    let P11 = P.view((0, 0), (n, n)).into_owned();
+    let Some(Li) = P11.cholesky().and_then(|ch| ch.l().try_inverse()) else { return Ok(None) };
+    let mut T = DMatrix::zeros(M, M);
+    for b in 0..blocks(N) {
+        T.view_mut((b * n, b * n), (n, n)).copy_from(&Li);
+    }
+    let mut Tq = DMatrix::zeros(M * (d + 1), M * (d + 1));
+    for b in 0..=d {
+        Tq.view_mut((b * M, b * M), (M, M)).copy_from(&T);
+    }
+    let (q0, q1) = (sym(&(&Tq * &Q0 * Tq.transpose())), sym(&(&Tq * &Q1 * Tq.transpose())));
+    if !(psd(&q0) && psd(&q1)) {
+        return Ok(None);
+    }
+    let coef = phi_coefficients(sys, c.upper, N, &k(&P), &k(&S), &k(&R), &k(&X));
+    let D = scale(&k(&P), n, N).value(&[]);
+    let mut residual = 0.0;
+    for (e, Pe) in coef.iter().enumerate() {
+        let mut lhs = -Pe.value(&[]);
+        if e == 0 {
+            lhs -= &D * c.rho;
+        }
+        let r = &T * (lhs - sos_coefficient(&k(&Q0), &k(&Q1), M, d, e).value(&[])) * T.transpose();
+        residual += norm2(&sym(&r));
+    }
+    let found = c.rho - residual;
+    if !(found.is_finite() && found >= c.relative_margin && found > 0.0) {
+        return Ok(None);
+    }
+    Ok(Some(found))
+}
+
+/// The largest eigenvalue of `Φ(α)` in the coordinates where `P₁₁ = I`, from the certificate's
+/// `P, S, R, X` alone (no sum of squares): the check a test makes on a grid of `α`.
+pub fn phi_max_eig(sys: &DelaySystem, c: &LegendreCertificate, alpha: f64) -> Result<f64> {
+    let (n, N) = (sys.n(), c.order);
+    check_order(N, "certificate.order")?;
+    let side = (N + 1) * n;
+    let k = Expr::constant;
+    let P = sym(&from_rows("P", &c.P, side, side)?);
+    let Phi = phi(sys, c.upper, N, alpha, &k(&P), &k(&sym(&from_rows("S", &c.S, n, n)?)), &k(&sym(&from_rows("R", &c.R, n, n)?)), &k(&from_rows("X", &c.X, side, side)?)).value(&[]);
+    let P11 = P.view((0, 0), (n, n)).into_owned();
+    let Li = P11.cholesky().and_then(|ch| ch.l().try_inverse()).ok_or_else(|| Error::invalid("certificate.P", "is not positive definite"))?;
+    let M = blocks(N) * n;
+    let mut T = DMatrix::zeros(M, M);
+    for b in 0..blocks(N) {
+        T.view_mut((b * n, b * n), (n, n)).copy_from(&Li);
+    }
+    Ok(max_eig(&sym(&(&T * Phi * T.transpose()))))
+}
+
+/// The largest certified `h̄` at order `N`, bisected to `resolution · hi` below the exact
+/// constant-delay window's top `hi` (constant delays are members of the class); `None` when
+/// `h = 0` is unstable or nothing is certified.
+pub fn max_delay(sys: &DelaySystem, N: usize, upper: f64, resolution: f64, rel: f64, solver: SolverSettings) -> Result<(Option<(f64, f64)>, Option<LegendreCertificate>)> {
+    check_order(N, "order")?;
+    let (exact, tol) = super::from_zero_window(sys, upper, resolution)?;
+    let (Some((_, hi)), Some(tol)) = (exact, tol) else { return Ok((exact, None)) };
+    Ok((exact, super::bisect(0.0, hi, 0.5 * hi, tol, |h| certify(sys, h, N, rel, solver))?))
+}
