@@ -504,6 +504,10 @@ fn the_fast_varying_class_at_orders_two_and_three_is_monotone_below_the_truth_an
             let c = c.expect("certified");
             assert_eq!(c.order, N);
             assert!(c.upper < hi, "order {N}: {} past the exact {hi}", c.upper);
+            if s.n() == 1 {
+                // ż = −z(t − h(t)): the class's exact limit is 3/2 (Myshkis and Yorke), below π/2
+                assert!(c.upper < 1.5, "order {N}: {} past the fast-varying limit 3/2", c.upper);
+            }
             assert!(c.upper >= prev - RES * hi, "order {N}: {} below the order below's {prev}", c.upper);
             let found = legendre::verify(&s, &c).unwrap().expect("verified");
             assert!(found >= REL && (found - c.margin_found).abs() <= 1e-12 * found.max(1.0));

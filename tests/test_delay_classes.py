@@ -549,6 +549,8 @@ def test_cli_classes_of_one_delay_refused_for_several(riplmi_cli, args, needle):
     ([{"Ad": [[-1.0]], "ratio": 1.0}, {"Ad": [[-1.0]], "delay": 0.5}], {"delay_class": "constant"}, r"delayed\[1\]\.delay"),
     ([{"Ad": [[-1.0]], "ratio": 1.0}], {"delay_class": "sampled"}, "delay_class"),
     ([{"Ad": [[-1.0]], "ratio": 1.0}], {"delay_class": "fast-varying", "order": 1}, "order"),
+    # (orders 2 and 3 are of one delayed term: refused, not run at order 0 under their name)
+    ([{"Ad": [[-1.0]], "ratio": 1.0}], {"delay_class": "fast-varying", "order": 2}, "order"),
     ([{"Ad": [[-1.0]], "ratio": 1.0}], {"upper": -1.0}, "upper"),
     ("x", {}, "delayed"),
 ])

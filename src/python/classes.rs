@@ -309,7 +309,7 @@ pub fn multi_delay_margin(
     let class = DelayClass::parse(&name, order)?;
     match class {
         DelayClass::Constant { .. } => multi::require_ratios(&sys)?,
-        DelayClass::FastVarying if order == 1 => {
+        DelayClass::FastVarying if order >= 1 => {
             return Err(Error::invalid("order", "the fast-varying class of several delayed terms is certified at order 0 (Jensen) only").into());
         }
         DelayClass::FastVarying => {}

@@ -5,7 +5,7 @@
 //! ζ = (x, y₀, …, y_{N−1}),   y_k = ∫_{t−h̄}^t L_k((s − t + h̄)/h̄) x(s) ds,
 //! ```
 //! `L_k` the Legendre polynomials shifted to `[0, 1]` (`L_k(1) = 1`), derived in
-//! `docs/delay-classes.md` ("The fast-varying class at order N"). Order 1 is [`super::wirtinger`].
+//! `docs/delay-classes.md` ("Fast-varying delays", orders 2 and 3). Order 1 is [`super::wirtinger`].
 //!
 //! The moments `y_k` are over the fixed window `[t − h̄, t]`, so `V` does not depend on `h(t)`
 //! and its derivative holds whatever `ḣ`: `ẏ_k = x − (−1)ᵏ x(t − h̄) − (1/h̄) Σ_{i<k} (2i + 1)
@@ -26,12 +26,14 @@
 //! ```
 //! (the two sides' coefficients of each power of `α` equal; `D = diag(P₁₁, …)`, `ρ` the stated
 //! decay): the right side is positive semidefinite for every `α ∈ [0, 1]`, a sum-of-squares
-//! certificate in the form of Lukács's theorem for polynomials non-negative on an interval. A
-//! certificate of order `N` is one of order `N + 1` (`P`, `X`, `Q₀`, `Q₁` padded with zeros: the
-//! inequality of higher order bounds the integral at least as tightly), so the hierarchy is
-//! monotone in `N`. [`verify`] rebuilds the coefficients of `Φ` from `P, S, R, X` (interpolating
+//! certificate in the form of Lukács's theorem for polynomials non-negative on an interval. The
+//! hierarchy is monotone in `N` up to the margin: the inequality of order `N + 1` bounds the
+//! integral at least as tightly, so from a certificate of order `N` one of order `N + 1` follows at
+//! a smaller decay (its new moments' blocks need room of their own), not at the same one.
+//! [`verify`] rebuilds the coefficients of `Φ` from `P, S, R, X` (interpolating
 //! its values at `2N` points, exact for a polynomial of that degree), takes the stored `Q₀, Q₁`,
-//! and bounds the identity's residual: `Φ(α) ⪯ −(ρ − Σ_e ‖Res_e‖) D` on `[0, 1]`.
+//! and bounds the identity's residual and any negative eigenvalue of the `Q`'s (round-off):
+//! `Φ(α) ⪯ −(ρ − Σ_e ‖Res_e‖ − N max(0, −λ_min(Q₀), −λ_min(Q₁))) D` on `[0, 1]`.
 #![allow(non_snake_case)]
 
 use nalgebra::DMatrix;
@@ -43,8 +45,8 @@ use crate::error::{Error, Result};
 use crate::linalg::{max_eig, min_eig, norm2, sym};
 use crate::lmi::{Expr, Model, SolverSettings};
 
-/// The highest order of this class (the polynomial's degree `2N − 1` and the LMI's side grow
-/// with it; order 3 already meets the published figures to the digits printed).
+/// The highest order of this class (the polynomial's degree `2N − 1` and the sum of squares'
+/// side `N (3 + 2N) n` grow with it: order 3 takes about 10 s a solve on two states).
 pub const MAX_ORDER: usize = 3;
 
 /// A certificate of the fast-varying class at order `N ≥ 2`: `0 ≤ h(t) ≤ upper`.
@@ -300,9 +302,10 @@ pub fn certify(sys: &DelaySystem, upper: f64, N: usize, rel: f64, solver: Solver
 }
 
 /// Rebuild the coefficients of `Φ` from the certificate's `P, S, R, X` and check, in the
-/// coordinates where `P₁₁ = I`: `Q₀, Q₁ ⪰ 0`, `P ≻ 0`, `S, R ⪰ 0`, the coupling `⪰ 0`, and the
-/// identity's residual `Res_e = −Φ_e − ρ D [e = 0] − (Q's coefficient)`: then for every
-/// `α ∈ [0, 1]`, `Φ(α) ⪯ −(ρ − Σ_e ‖Res_e‖) D`, and that decay must reach the stated margin.
+/// coordinates where `P₁₁ = I`: `P ≻ 0`, `S, R ⪰ 0`, the coupling `⪰ 0`, and the identity's
+/// residual `Res_e = −Φ_e − ρ D [e = 0] − (Q's coefficient)`: then for every `α ∈ [0, 1]`,
+/// `Φ(α) ⪯ −(ρ − Σ_e ‖Res_e‖ − N max(0, −λ_min(Q₀), −λ_min(Q₁))) D`, and that decay must reach the
+/// stated margin (so a `Q` that is not positive semidefinite costs the decay its eigenvalue).
 pub fn verify(sys: &DelaySystem, c: &LegendreCertificate) -> Result<Option<f64>> {
     if !(c.upper.is_finite() && c.upper > 0.0) {
         return Err(Error::invalid("certificate.upper", "must be finite and > 0"));
@@ -340,9 +343,8 @@ pub fn verify(sys: &DelaySystem, c: &LegendreCertificate) -> Result<Option<f64>>
         Tq.view_mut((b * M, b * M), (M, M)).copy_from(&T);
     }
     let (q0, q1) = (sym(&(&Tq * &Q0 * Tq.transpose())), sym(&(&Tq * &Q1 * Tq.transpose())));
-    if !(psd(&q0) && psd(&q1)) {
-        return Ok(None);
-    }
+    // a negative eigenvalue of the Q's (round-off) costs its size times ‖Z_d ξ‖² ≤ (d + 1)|ξ|²
+    let q_slack = (d + 1) as f64 * [min_eig(&q0), min_eig(&q1)].into_iter().fold(0.0f64, |a, l| a.max(-l));
     let coef = phi_coefficients(sys, c.upper, N, &k(&P), &k(&S), &k(&R), &k(&X));
     let D = scale(&k(&P), n, N).value(&[]);
     let mut residual = 0.0;
@@ -354,7 +356,7 @@ pub fn verify(sys: &DelaySystem, c: &LegendreCertificate) -> Result<Option<f64>>
         let r = &T * (lhs - sos_coefficient(&k(&Q0), &k(&Q1), M, d, e).value(&[])) * T.transpose();
         residual += norm2(&sym(&r));
     }
-    let found = c.rho - residual;
+    let found = c.rho - residual - q_slack;
     if !(found.is_finite() && found >= c.relative_margin && found > 0.0) {
         return Ok(None);
     }
@@ -388,4 +390,52 @@ pub fn max_delay(sys: &DelaySystem, N: usize, upper: f64, resolution: f64, rel: 
     let (exact, tol) = super::from_zero_window(sys, upper, resolution)?;
     let (Some((_, hi)), Some(tol)) = (exact, tol) else { return Ok((exact, None)) };
     Ok((exact, super::bisect(0.0, hi, 0.5 * hi, tol, |h| certify(sys, h, N, rel, solver))?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `∫_a^b f`, 64 pieces of 8-point Gauss–Legendre (to round-off for the smooth `f` below).
+    fn integral(f: impl Fn(f64) -> f64, a: f64, b: f64) -> f64 {
+        let h = (b - a) / 64.0;
+        (0..64).map(|p| h * gauss(|v| f(a + h * (p as f64 + v)))).sum()
+    }
+
+    #[test]
+    fn the_moments_split_move_and_bound_as_derived() {
+        // on a smooth trajectory x(s) (window [t − h̄, t] at t = 0, split at −h = −α h̄): the
+        // rows of Z(α)ξ are the fixed window's moments, those of Ż(α)ξ their time derivatives
+        // (central differences), those of G ξ the parts' integrals ∫ ẋ L_k((s − a)/(b − a))
+        let x = |s: f64| 1.0 + 0.7 * s - 0.4 * s * s + (0.9 * s).sin();
+        let dx = |s: f64| 0.7 - 0.8 * s + 0.9 * (0.9 * s).cos();
+        let sys = DelaySystem::new(DMatrix::from_element(1, 1, -1.0), DMatrix::from_element(1, 1, 0.5)).unwrap();
+        let N = 3;
+        let hbar = 1.3;
+        for alpha in [0.0, 0.37, 1.0] {
+            let h = alpha * hbar;
+            // (an empty part's moments are their limits: x there for the mean, 0 above it)
+            let moment = |a: f64, b: f64, i: usize| if b > a { integral(|s| legendre(i, (s - a) / (b - a)) * x(s), a, b) / (b - a) } else if i == 0 { x(a) } else { 0.0 };
+            let mut xi = vec![x(0.0), x(-h), x(-hbar)];
+            xi.extend((0..N).map(|i| moment(-h, 0.0, i)));
+            xi.extend((0..N).map(|i| moment(-hbar, -h, i)));
+            let xi = nalgebra::DVector::from_vec(xi);
+            let (Z, Zd) = z_matrices(&sys, hbar, N, alpha);
+            let (z, zd) = (&Z * &xi, &Zd * &xi);
+            let y = |t: f64, k: usize| integral(|s| legendre(k, (s - t + hbar) / hbar) * x(s), t - hbar, t);
+            let eps = 1e-4;
+            for k in 0..N {
+                assert!((z[k + 1] - y(0.0, k)).abs() < 1e-12, "α {alpha}: y_{k} {} against {}", z[k + 1], y(0.0, k));
+                let d = (y(eps, k) - y(-eps, k)) / (2.0 * eps);
+                assert!((zd[k + 1] - d).abs() < 1e-7, "α {alpha}: ẏ_{k} {} against {d}", zd[k + 1]);
+            }
+            let g = g_matrix(1, N) * &xi;
+            for (p, (a, b)) in [(-h, 0.0), (-hbar, -h)].into_iter().enumerate() {
+                for k in 0..=N {
+                    let want = if b > a { integral(|s| dx(s) * legendre(k, (s - a) / (b - a)), a, b) } else { 0.0 };
+                    assert!((g[p * (N + 1) + k] - want).abs() < 1e-12, "α {alpha}: χ^{p}_{k} {} against {want}", g[p * (N + 1) + k]);
+                }
+            }
+        }
+    }
 }
