@@ -232,8 +232,10 @@ fn bad_input_names_the_field() {
     assert!(DelayClass::parse("sampled", 2).unwrap_err().to_string().starts_with("order:"));
     assert!(DelayClass::parse("sampled", 1).unwrap_err().to_string().starts_with("order:"));
     assert_eq!(DelayClass::parse("rate-bounded", 1).unwrap(), DelayClass::RateBounded);
-    let e = DelayClass::parse("rate-bounded", 2).unwrap_err().to_string();
+    assert_eq!(DelayClass::parse("rate-bounded", 2).unwrap(), DelayClass::RateBounded);
+    let e = DelayClass::parse("rate-bounded", 4).unwrap_err().to_string();
     assert!(e.starts_with("order:") && e.contains("rate-bounded"), "{e}");
+    assert!(DelayClass::parse("fast-varying", 4).unwrap_err().to_string().starts_with("order:"));
     assert!(DelayClass::parse("constant", 99).unwrap_err().to_string().starts_with("order:"));
     let e = constant::max_window(&scalar(), 1, f64::INFINITY, RES, REL, SolverSettings::default()).unwrap_err().to_string();
     assert!(e.starts_with("upper:"), "{e}");
@@ -530,4 +532,40 @@ fn the_fast_varying_class_at_orders_two_and_three_is_monotone_below_the_truth_an
         println!("{line}, exact {hi:.4} ({:.1} s)", t.elapsed().as_secs_f64());
     }
     assert!(legendre::certify(&scalar(), 1.0, 1, REL, SolverSettings::default()).unwrap_err().to_string().starts_with("order:"));
+}
+
+#[test]
+fn the_rate_bounded_class_at_order_two_is_at_least_order_one_and_the_fast_varying_below_the_truth() {
+    // the rate-weighted term on the Bessel–Legendre functional of order 2: never past the
+    // constant-delay limit, at least the rate-bounded order 1 and the fast-varying order 2 (Q = 0)
+    // to one step of the searches, verified, refused with a rate it was not solved for (a faster
+    // delay) or read as a fast-varying certificate
+    let s = scalar();
+    let (_, fast) = legendre::max_delay(&s, 2, 3.0, RES, REL, SolverSettings::default()).unwrap();
+    let fast = fast.unwrap().upper;
+    for mu in [0.1, 0.5] {
+        let (exact, c) = legendre::max_delay_rate(&s, 2, mu, 3.0, RES, REL, SolverSettings::default()).unwrap();
+        let (_, c1) = rate::max_delay_wirtinger(&s, mu, 3.0, RES, REL, SolverSettings::default()).unwrap();
+        let hi = exact.unwrap().1;
+        let (c, c1) = (c.unwrap(), c1.unwrap());
+        assert!(c.upper < hi, "mu = {mu}: {} past the exact {hi}", c.upper);
+        assert!(c.upper >= c1.upper - RES * hi, "mu = {mu}: order 2 {} below order 1 {}", c.upper, c1.upper);
+        assert!(c.upper >= fast - RES * hi, "mu = {mu}: {} below the fast-varying order 2 {fast}", c.upper);
+        assert_eq!(c.rate, Some(mu));
+        assert!(legendre::verify(&s, &c).unwrap().is_some());
+        for i in 0..=200 {
+            let top = legendre::phi_max_eig(&s, &c, i as f64 / 200.0).unwrap();
+            assert!(top < 0.0, "mu = {mu}: Φ has eigenvalue {top}");
+        }
+        // the same matrices for a faster delay: the rate term's −(1 − μ) weakens, refused; a
+        // negative rate weight refused; the weight without its rate an error
+        if c.upper > fast + 10.0 * RES * hi {
+            assert!(legendre::verify(&s, &legendre::LegendreCertificate { rate: Some(0.95), ..c.clone() }).unwrap().is_none());
+        }
+        let mut bad = c.clone();
+        bad.Q.as_mut().unwrap()[0][0] = -1.0;
+        assert!(legendre::verify(&s, &bad).unwrap().is_none());
+        assert!(legendre::verify(&s, &legendre::LegendreCertificate { rate: None, ..c.clone() }).unwrap_err().to_string().starts_with("certificate.Q"));
+        println!("rate {mu}: order 2 {} (order 1 {}, fast-varying order 2 {fast}), exact {hi}", c.upper, c1.upper);
+    }
 }

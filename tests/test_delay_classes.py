@@ -171,7 +171,8 @@ def test_api_verify_refuses_a_tampered_certificate():
     ({"upper": 1.0, "lower": 2.0}, "lower"),
     ({"lower": 0.5}, "lower"),
     ({"resolution": 0.9}, "resolution"),
-    ({"delay_class": "rate-bounded", "rate": 0.5, "order": 2}, "order"),
+    ({"delay_class": "rate-bounded", "rate": 0.5, "order": 4}, "order"),
+    ({"delay_class": "fast-varying", "order": 4}, "order"),
 ])
 def test_api_bad_input_names_the_field(kwargs, field):
     with pytest.raises(RiplmiError, match=rf"^{field}") as e:
@@ -184,8 +185,8 @@ def test_api_bad_input_names_the_field(kwargs, field):
     (["--delay-system", "scalar", "--class", "sampled", "--order", "1"], "--order"),
     (["--delay-system", "scalar", "--class", "fast-varying", "--order", "4"], "--order: the fast-varying class has orders 0"),
     (["--delay-system", "scalar", "--class", "fast-varying", "--order", "2", "--lower", "0.1"], "--order 2 and --lower"),
-    (["--delay-system", "two-state", "--class", "rate-bounded", "--rate", "0.5", "--order", "2"],
-     "--order: the rate-bounded class has orders 0 (Jensen) and 1 (Wirtinger)"),
+    (["--delay-system", "two-state", "--class", "rate-bounded", "--rate", "0.5", "--order", "4"],
+     "--order: the rate-bounded class has orders 0 (Jensen), 1 (Wirtinger) and Bessel-Legendre orders up to 3"),
     (["--delay-system", "scalar", "--class", "fast-varying", "--order", "1", "--lower", "0.1"], "--order 1 and --lower"),
     (["--delay-system", "scalar", "--controller", "dd"], "--delay-system and --controller exclude each other"),
     (["--class", "constant"], "--class: a gain's loop is certified in the fast-varying or the sampled class, not constant"),
@@ -579,3 +580,14 @@ def test_the_fast_varying_class_at_order_two_through_the_cli_and_its_verificatio
     assert json.loads(_native.delay_verify(A, Ad, json.dumps(cert), delay_class="fast-varying"))["verified"]
     cert["Q1"][0][0] = -1.0
     assert not json.loads(_native.delay_verify(A, Ad, json.dumps(cert), delay_class="fast-varying"))["verified"]
+    # the rate-bounded class at order 2: its rate with the certificate, verified in its class only
+    p = riplmi_cli("margin", "--delay-system", "scalar", "--class", "rate-bounded", "--rate", "0.1", "--order", "2", "--json")
+    assert p.returncode == 0, p.stderr
+    rb = json.loads(p.stdout)
+    assert rb["label"].startswith("rate-bounded (dh/dt <= 0.1), Bessel-Legendre order 2")
+    assert two["certified"][1] - 1e-4 * rb["exact"][1] <= rb["certified"][1] < rb["exact"][1]
+    r = json.loads(_native.delay_margin(A, Ad, delay_class="rate-bounded", rate=0.1, order=2, upper=3.0, certificate=True))
+    assert r["certificate"]["rate"] == 0.1
+    assert json.loads(_native.delay_verify(A, Ad, json.dumps(r["certificate"]), delay_class="rate-bounded"))["verified"]
+    with pytest.raises(RiplmiError, match=r"^certificate\.rate"):
+        _native.delay_verify(A, Ad, json.dumps(r["certificate"]), delay_class="fast-varying")

@@ -169,7 +169,10 @@ pub fn delay_margin(
                 // the search of the order: (bound, margin found, the certificate as JSON when asked)
                 let mu = rate.unwrap_or(0.0);
                 let found = |upper: f64, margin: f64, c: crate::error::Result<Value>| c.map(|c| (upper, margin, c));
-                let (exact, c) = if order == 1 {
+                let (exact, c) = if order >= 2 {
+                    let (e, c) = legendre::max_delay_rate(&sys, order, mu, upper, resolution, rel, solver)?;
+                    (e, c.map(|c| found(c.upper, c.margin_found, if with_cert { to_json(&c) } else { Ok(Value::Null) })).transpose()?)
+                } else if order == 1 {
                     let (e, c) = rate::max_delay_wirtinger(&sys, mu, upper, resolution, rel, solver)?;
                     (e, c.map(|c| found(c.upper, c.margin_found, if with_cert { to_json(&c) } else { Ok(Value::Null) })).transpose()?)
                 } else {
@@ -218,6 +221,13 @@ pub fn delay_verify(py: Python<'_>, A: &Bound<'_, PyAny>, Ad: &Bound<'_, PyAny>,
                 let c: constant::ConstantCertificate = serde_json::from_str(&text).map_err(bad)?;
                 (constant::verify(&sys, &c)?, [c.lower, c.upper])
             }
+            "rate-bounded" if text.contains("\"Q0\"") => {
+                let c: legendre::LegendreCertificate = serde_json::from_str(&text).map_err(bad)?;
+                if c.rate.is_none() {
+                    return Err(Error::invalid("certificate.rate", "is missing: a rate-bounded certificate carries its rate"));
+                }
+                (legendre::verify(&sys, &c)?, [0.0, c.upper])
+            }
             "rate-bounded" if certificate_order(&text) != Some(0) => {
                 let c: rate::RateWirtingerCertificate = serde_json::from_str(&text).map_err(bad)?;
                 (rate::verify_wirtinger(&sys, &c)?, [0.0, c.upper])
@@ -235,6 +245,9 @@ pub fn delay_verify(py: Python<'_>, A: &Bound<'_, PyAny>, Ad: &Bound<'_, PyAny>,
             }
             "fast-varying" if text.contains("\"Q0\"") => {
                 let c: legendre::LegendreCertificate = serde_json::from_str(&text).map_err(bad)?;
+                if c.rate.is_some() {
+                    return Err(Error::invalid("certificate.rate", "a rate-bounded certificate is not one of the fast-varying class"));
+                }
                 (legendre::verify(&sys, &c)?, [0.0, c.upper])
             }
             "fast-varying" if !text.contains("\"loop\"") => {

@@ -607,7 +607,7 @@ def certificates(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
     """``riplmi bench certificates``: for every built-in delay system (the literature's
     benchmarks, ``riplmi margin --delay-system``), each of its delay classes and, for the
     constant class, the Bessel–Legendre orders 0 to 3 (for the fast-varying class orders 0 to 2,
-    for the rate-bounded class orders 0 and 1 at three rates): the exact limit (independent
+    for the rate-bounded class orders 0 to 2 at three rates): the exact limit (independent
     of any LMI), the certified window, their ratio, the solve time (median of ``repeat`` cold
     solves, no cache) and the figures the literature reports; then the goals checked on the
     table."""
@@ -628,9 +628,10 @@ def certificates(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
         ds = delay_systems.get(name)
         rate0: dict[float, float] = {}
         fast1: float | None = None
+        rate1: dict[float, float] = {}
         for cls in ds.classes:
             variants = ([(o, None) for o in range(4)] if cls == "constant" else
-                        [(o, mu) for mu in (0.1, 0.5, 0.9) for o in (0, 1)] if cls == "rate-bounded" else
+                        [(o, mu) for mu in (0.1, 0.5, 0.9) for o in (0, 1, 2)] if cls == "rate-bounded" else
                         [(0, None)] if cls == "fast-varying" and ds.several else
                         [(0, None), (1, None), (2, None)] if cls == "fast-varying" else [(0, None)])
             for order, rate in variants:
@@ -675,6 +676,10 @@ def certificates(*, repeat: int = 1, out: TextIO = sys.stdout) -> int:
                         # each bisection stops within 1e-4 of the exact top (the default resolution)
                         goals.append((f"{name}, rate-bounded (dh/dt <= {rate:g}): order 1 >= order 0",
                                       c[1] >= rate0[rate] - 1e-4 * e[1]))
+                        rate1[rate] = c[1]
+                    if cls == "rate-bounded" and order == 2 and rate in rate1:
+                        goals.append((f"{name}, rate-bounded (dh/dt <= {rate:g}): Bessel-Legendre order 2 >= order 1",
+                                      c[1] >= rate1[rate] - 1e-4 * e[1]))
         if ds.published:
             pub = ", ".join(f"{k} {v:g}" for k, v in ds.published.items())
             out.write(f"| {name} | published [{len(refs) + 1}] | | {pub} | | |\n")

@@ -356,8 +356,9 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
     return 0 if ok else 1
 
 
-#: The highest order of the fast-varying class (``src/analysis/classes/legendre.rs``: above
-#: order 1 a polynomial condition on the delay, whose sum of squares grows with the order).
+#: The highest order of the fast-varying and rate-bounded classes
+#: (``src/analysis/classes/legendre.rs``: above order 1 a polynomial condition on the delay, whose
+#: sum of squares grows with the order).
 FAST_VARYING_MAX_ORDER = 3
 
 #: What each class's window means, for the text output.
@@ -404,10 +405,8 @@ def _margin_of_delay_system(args: argparse.Namespace, out) -> int:
     if args.order is not None and cls not in ("constant", "fast-varying", "rate-bounded"):
         raise UsageError(f"--order: applies to --class constant, fast-varying and rate-bounded only "
                          f"(the {cls} class has one functional)")
-    if args.order is not None and cls == "rate-bounded" and args.order > 1:
-        raise UsageError(f"--order: the {cls} class has orders 0 (Jensen) and 1 (Wirtinger)")
-    if args.order is not None and cls == "fast-varying" and args.order > FAST_VARYING_MAX_ORDER:
-        raise UsageError(f"--order: the fast-varying class has orders 0 (Jensen), 1 (Wirtinger) and Bessel-Legendre "
+    if args.order is not None and cls in ("fast-varying", "rate-bounded") and args.order > FAST_VARYING_MAX_ORDER:
+        raise UsageError(f"--order: the {cls} class has orders 0 (Jensen), 1 (Wirtinger) and Bessel-Legendre "
                          f"orders up to {FAST_VARYING_MAX_ORDER}")
     if args.order is not None and args.order >= 1 and cls == "fast-varying" and args.lower is not None:
         raise UsageError(f"--order {args.order} and --lower exclude each other (an interval delay is certified at order 0)")
@@ -424,8 +423,8 @@ def _margin_of_delay_system(args: argparse.Namespace, out) -> int:
                          "(the constant class finds its window's lower end)")
     upper = args.upper if "--upper" in given else ds.upper
     extra = {k: v for k, v in (("cells", args.cells), ("rate", args.rate), ("lower", args.lower)) if v is not None}
-    if cls == "fast-varying" and order >= 3 and sys.stderr.isatty() and not args.json:
-        print(f"riplmi margin: the fast-varying class at order {order} solves a sum of squares of side "
+    if cls in ("fast-varying", "rate-bounded") and order >= 3 and sys.stderr.isatty() and not args.json:
+        print(f"riplmi margin: the {cls} class at order {order} solves a sum of squares of side "
               f"{order * (3 + 2 * order) * ds.A.shape[0]} per probe (minutes on two states)", file=sys.stderr)
     res = certificates.delay_margin(ds, delay_class=cls, order=order, upper=upper, **extra)
     rep = {"delay_system": ds.name, "description": ds.description, "class": cls, "order": order,

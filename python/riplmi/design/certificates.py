@@ -36,6 +36,8 @@ def class_label(cls: str, order: int | None = None, rate: float | None = None) -
             return f"fast-varying, Bessel-Legendre order {order} + reciprocally convex (a sum of squares in h(t))"
         return "fast-varying, " + ("Wirtinger (order 1)" if order == 1 else "Jensen") + " + reciprocally convex"
     if cls == "rate-bounded":
+        if order is not None and order >= 2:
+            return f"rate-bounded (dh/dt <= {rate:g}), Bessel-Legendre order {order} + reciprocally convex (a sum of squares in h(t))"
         return (f"rate-bounded (dh/dt <= {rate:g}), " + ("Wirtinger (order 1)" if order == 1 else "Jensen")
                 + " + reciprocally convex")
     return f"{cls}, lifted discrete-time functional"

@@ -30,6 +30,12 @@
 //! hierarchy is monotone in `N` up to the margin: the inequality of order `N + 1` bounds the
 //! integral at least as tightly, so from a certificate of order `N` one of order `N + 1` follows at
 //! a smaller decay (its new moments' blocks need room of their own), not at the same one.
+//!
+//! **The rate-bounded class** (`ḣ ≤ μ < 1`) at the same orders adds, as at order 1
+//! ([`super::rate`]), `∫_{t−h(t)}^t (x(t); x(s))ᵀ Q (x(t); x(s)) ds`, `Q ⪰ 0`: it adds
+//! `W₀ᵀQW₀ − (1 − μ) W_hᵀQW_h + α h̄ He(F̂ᵀQW_ν)` to `Φ(α)` (`W₀ = (x; x)`, `W_h = (x; x_h)`,
+//! `W_ν = (x; Ω¹₀)`, `F̂ = (ẋ; 0)`; `ḣ` enters through `−(1 − ḣ)(x; x_h)ᵀQ(x; x_h)` only, of one
+//! sign), of degree 1 in `α`: the same sum of squares covers it.
 //! [`verify`] rebuilds the coefficients of `Φ` from `P, S, R, X` (interpolating
 //! its values at `2N` points, exact for a polynomial of that degree), takes the stored `Q₀, Q₁`,
 //! and bounds the identity's residual and any negative eigenvalue of the `Q`'s (round-off):
@@ -65,6 +71,12 @@ pub struct LegendreCertificate {
     pub Q1: Vec<Vec<f64>>,
     /// The decay `ρ` of the identity (what the solve imposed).
     pub rho: f64,
+    /// The rate-bounded class: the bound `μ` on `ḣ` and the weight `Q` (side `2n`) of its term;
+    /// both absent in the fast-varying class.
+    #[serde(default)]
+    pub rate: Option<f64>,
+    #[serde(default)]
+    pub Q: Option<Vec<Vec<f64>>>,
     pub relative_margin: f64,
     /// The decay the verification proves, `ρ` less the identity's residual, in the coordinates
     /// where `P₁₁ = I`.
@@ -170,9 +182,17 @@ fn coupling(R: &Expr, X: &Expr, n: usize, N: usize) -> Expr {
     Expr::sym_blocks(&[vec![Some(Rt.clone()), Some(X.clone())], vec![None, Some(Rt)]])
 }
 
+/// The unknowns of `Φ`: `P, S, R, X`, and in the rate-bounded class `(μ, Q)`.
+struct Weights<'a> {
+    P: &'a Expr,
+    S: &'a Expr,
+    R: &'a Expr,
+    X: &'a Expr,
+    rate: Option<(f64, &'a Expr)>,
+}
+
 /// `Φ(α)` of the module doc, for expressions (or constants).
-#[allow(clippy::too_many_arguments)]
-fn phi(sys: &DelaySystem, hbar: f64, N: usize, alpha: f64, P: &Expr, S: &Expr, R: &Expr, X: &Expr) -> Expr {
+fn phi(sys: &DelaySystem, hbar: f64, N: usize, alpha: f64, w: &Weights) -> Expr {
     let n = sys.n();
     let m = blocks(N);
     let (Z, Zd) = z_matrices(sys, hbar, N, alpha);
@@ -180,18 +200,29 @@ fn phi(sys: &DelaySystem, hbar: f64, N: usize, alpha: f64, P: &Expr, S: &Expr, R
     let E2 = sel(n, 2, m);
     let F0 = &sys.A * &E0 + &sys.Ad * sel(n, 1, m);
     let q = |Y: &Expr, L: &DMatrix<f64>| Y.lmul(&L.transpose()).rmul(L);
-    P.lmul(&Z.transpose()).rmul(&Zd).sym2() + q(S, &E0) - q(S, &E2) + q(R, &F0) * (hbar * hbar) - q(&coupling(R, X, n, N), &g_matrix(n, N))
+    let mut out = w.P.lmul(&Z.transpose()).rmul(&Zd).sym2() + q(w.S, &E0) - q(w.S, &E2) + q(w.R, &F0) * (hbar * hbar)
+        - q(&coupling(w.R, w.X, n, N), &g_matrix(n, N));
+    if let Some((mu, Q)) = w.rate {
+        let stack = |a: &DMatrix<f64>, b: &DMatrix<f64>| {
+            let mut W = DMatrix::zeros(2 * n, m * n);
+            W.view_mut((0, 0), (n, m * n)).copy_from(a);
+            W.view_mut((n, 0), (n, m * n)).copy_from(b);
+            W
+        };
+        let (W0, Wh, Wnu, Fh) = (stack(&E0, &E0), stack(&E0, &sel(n, 1, m)), stack(&E0, &sel(n, 3, m)), stack(&F0, &DMatrix::zeros(n, m * n)));
+        out = out + q(Q, &W0) - q(Q, &Wh) * (1.0 - mu) + Q.lmul(&Fh.transpose()).rmul(&Wnu).sym2() * (alpha * hbar);
+    }
+    out
 }
 
 /// The coefficients `Φ_e` (`e = 0..=2N − 1`) of `Φ(α) = Σ αᵉ Φ_e`, by interpolation at `2N`
 /// Chebyshev points of `[0, 1]` (exact for a polynomial of that degree, to round-off).
-#[allow(clippy::too_many_arguments)]
-fn phi_coefficients(sys: &DelaySystem, hbar: f64, N: usize, P: &Expr, S: &Expr, R: &Expr, X: &Expr) -> Vec<Expr> {
+fn phi_coefficients(sys: &DelaySystem, hbar: f64, N: usize, w: &Weights) -> Vec<Expr> {
     let deg = 2 * N - 1;
     let pts: Vec<f64> = (0..=deg).map(|i| 0.5 * (1.0 - (std::f64::consts::PI * (i as f64 + 0.5) / (deg + 1) as f64).cos())).collect();
     let V = DMatrix::from_fn(deg + 1, deg + 1, |i, e| pts[i].powi(e as i32));
     let Vi = V.try_inverse().expect("distinct interpolation points");
-    let vals: Vec<Expr> = pts.iter().map(|&a| phi(sys, hbar, N, a, P, S, R, X)).collect();
+    let vals: Vec<Expr> = pts.iter().map(|&a| phi(sys, hbar, N, a, w)).collect();
     (0..=deg)
         .map(|e| {
             let mut acc = vals[0].clone() * Vi[(e, 0)];
@@ -243,6 +274,23 @@ fn check_order(N: usize, field: &str) -> Result<()> {
 /// Solve for a certificate of order `N` at the bound `h̄ = upper`; `None` when the solver finds
 /// none or it fails [`verify`].
 pub fn certify(sys: &DelaySystem, upper: f64, N: usize, rel: f64, solver: SolverSettings) -> Result<Option<LegendreCertificate>> {
+    certify_class(sys, upper, N, None, rel, solver)
+}
+
+/// [`certify`] in the rate-bounded class, `ḣ ≤ rate < 1`.
+pub fn certify_rate(sys: &DelaySystem, upper: f64, N: usize, rate: f64, rel: f64, solver: SolverSettings) -> Result<Option<LegendreCertificate>> {
+    check_rate(rate, "rate")?;
+    certify_class(sys, upper, N, Some(rate), rel, solver)
+}
+
+fn check_rate(rate: f64, field: &str) -> Result<()> {
+    if !(rate.is_finite() && (0.0..1.0).contains(&rate)) {
+        return Err(Error::invalid(field, "must be in [0, 1) (a rate of 1 or more is the fast-varying class)"));
+    }
+    Ok(())
+}
+
+fn certify_class(sys: &DelaySystem, upper: f64, N: usize, rate: Option<f64>, rel: f64, solver: SolverSettings) -> Result<Option<LegendreCertificate>> {
     if !(upper.is_finite() && upper > 0.0) {
         return Err(Error::invalid("upper", "must be finite and > 0"));
     }
@@ -268,10 +316,16 @@ pub fn certify(sys: &DelaySystem, upper: f64, N: usize, rel: f64, solver: Solver
     md.psd(coupling(&R, &X, n, N));
     md.psd(Q0.clone());
     md.psd(Q1.clone());
+    let Qr = rate.map(|_| md.symmetric("Q", 2 * n).expr());
+    if let Some(Qr) = &Qr {
+        // (strictly: with no lower bound on ḣ, −(1 − ḣ)(x; x_h)ᵀQ(x; x_h) ≤ −(1 − μ)(…) needs Q ⪰ 0 exactly)
+        md.pos_def(Qr.clone(), 1e-9);
+    }
     // the identity −Φ(α) − ρ D = α Z_dᵀQ₀Z_d + (1 − α) Z_dᵀQ₁Z_d, coefficient by coefficient
     // (ρ with room above the stated margin, for the verification's residual)
     let rho = 2.0 * rel + 1e-9;
-    let coef = phi_coefficients(sys, upper, N, &P, &S, &R, &X);
+    let w = Weights { P: &P, S: &S, R: &R, X: &X, rate: rate.zip(Qr.as_ref()) };
+    let coef = phi_coefficients(sys, upper, N, &w);
     let D = scale(&P, n, N);
     for (e, Pe) in coef.iter().enumerate() {
         let mut lhs = -Pe.clone();
@@ -293,7 +347,7 @@ pub fn certify(sys: &DelaySystem, upper: f64, N: usize, rel: f64, solver: Solver
         upper, order: N,
         P: rows(&sym(&sol.eval(&P))), S: rows(&sym(&sol.eval(&S))), R: rows(&sym(&sol.eval(&R))), X: rows(&sol.eval(&X)),
         Q0: rows(&sym(&sol.eval(&Q0))), Q1: rows(&sym(&sol.eval(&Q1))),
-        rho, relative_margin: rel, margin_found: 0.0,
+        rho, rate, Q: Qr.as_ref().map(|Q| rows(&sym(&sol.eval(Q)))), relative_margin: rel, margin_found: 0.0,
     };
     Ok(verify(sys, &c)?.map(|found| {
         c.margin_found = found;
@@ -325,6 +379,17 @@ pub fn verify(sys: &DelaySystem, c: &LegendreCertificate) -> Result<Option<f64>>
     let X = from_rows("X", &c.X, side, side)?;
     let Q0 = sym(&from_rows("Q0", &c.Q0, M * (d + 1), M * (d + 1))?);
     let Q1 = sym(&from_rows("Q1", &c.Q1, M * (d + 1), M * (d + 1))?);
+    let Qr = match (c.rate, &c.Q) {
+        (None, None) => None,
+        (Some(mu), Some(q)) => {
+            check_rate(mu, "certificate.rate")?;
+            Some(sym(&from_rows("Q", q, 2 * n, 2 * n)?))
+        }
+        _ => return Err(Error::invalid("certificate.Q", "comes with the rate (the rate-bounded class) and only with it")),
+    };
+    if Qr.as_ref().is_some_and(|Q| min_eig(Q) < 0.0) {
+        return Ok(None);
+    }
     let k = Expr::constant;
     let C = sym(&coupling(&k(&R), &k(&X), n, N).value(&[]));
     let psd = |A: &DMatrix<f64>| min_eig(A) >= -1e-12 * norm2(A).max(1e-300);
@@ -345,7 +410,9 @@ pub fn verify(sys: &DelaySystem, c: &LegendreCertificate) -> Result<Option<f64>>
     let (q0, q1) = (sym(&(&Tq * &Q0 * Tq.transpose())), sym(&(&Tq * &Q1 * Tq.transpose())));
     // a negative eigenvalue of the Q's (round-off) costs its size times ‖Z_d ξ‖² ≤ (d + 1)|ξ|²
     let q_slack = (d + 1) as f64 * [min_eig(&q0), min_eig(&q1)].into_iter().fold(0.0f64, |a, l| a.max(-l));
-    let coef = phi_coefficients(sys, c.upper, N, &k(&P), &k(&S), &k(&R), &k(&X));
+    let (kP, kS, kR, kX, kQ) = (k(&P), k(&S), k(&R), k(&X), Qr.as_ref().map(k));
+    let w = Weights { P: &kP, S: &kS, R: &kR, X: &kX, rate: c.rate.zip(kQ.as_ref()) };
+    let coef = phi_coefficients(sys, c.upper, N, &w);
     let D = scale(&k(&P), n, N).value(&[]);
     let mut residual = 0.0;
     for (e, Pe) in coef.iter().enumerate() {
@@ -371,7 +438,9 @@ pub fn phi_max_eig(sys: &DelaySystem, c: &LegendreCertificate, alpha: f64) -> Re
     let side = (N + 1) * n;
     let k = Expr::constant;
     let P = sym(&from_rows("P", &c.P, side, side)?);
-    let Phi = phi(sys, c.upper, N, alpha, &k(&P), &k(&sym(&from_rows("S", &c.S, n, n)?)), &k(&sym(&from_rows("R", &c.R, n, n)?)), &k(&from_rows("X", &c.X, side, side)?)).value(&[]);
+    let (kP, kS, kR, kX) = (k(&P), k(&sym(&from_rows("S", &c.S, n, n)?)), k(&sym(&from_rows("R", &c.R, n, n)?)), k(&from_rows("X", &c.X, side, side)?));
+    let kQ = c.Q.as_ref().map(|q| from_rows("Q", q, 2 * n, 2 * n).map(|Q| k(&sym(&Q)))).transpose()?;
+    let Phi = phi(sys, c.upper, N, alpha, &Weights { P: &kP, S: &kS, R: &kR, X: &kX, rate: c.rate.zip(kQ.as_ref()) }).value(&[]);
     let P11 = P.view((0, 0), (n, n)).into_owned();
     let Li = P11.cholesky().and_then(|ch| ch.l().try_inverse()).ok_or_else(|| Error::invalid("certificate.P", "is not positive definite"))?;
     let M = blocks(N) * n;
@@ -390,6 +459,15 @@ pub fn max_delay(sys: &DelaySystem, N: usize, upper: f64, resolution: f64, rel: 
     let (exact, tol) = super::from_zero_window(sys, upper, resolution)?;
     let (Some((_, hi)), Some(tol)) = (exact, tol) else { return Ok((exact, None)) };
     Ok((exact, super::bisect(0.0, hi, 0.5 * hi, tol, |h| certify(sys, h, N, rel, solver))?))
+}
+
+/// [`max_delay`] in the rate-bounded class, `ḣ ≤ rate < 1`.
+pub fn max_delay_rate(sys: &DelaySystem, N: usize, rate: f64, upper: f64, resolution: f64, rel: f64, solver: SolverSettings) -> Result<(Option<(f64, f64)>, Option<LegendreCertificate>)> {
+    check_order(N, "order")?;
+    check_rate(rate, "rate")?;
+    let (exact, tol) = super::from_zero_window(sys, upper, resolution)?;
+    let (Some((_, hi)), Some(tol)) = (exact, tol) else { return Ok((exact, None)) };
+    Ok((exact, super::bisect(0.0, hi, 0.5 * hi, tol, |h| certify_rate(sys, h, N, rate, rel, solver))?))
 }
 
 #[cfg(test)]

@@ -10,7 +10,8 @@
 //!   the Bessel–Legendre functional with a sum-of-squares condition on the delay ([`legendre`]).
 //! - [`DelayClass::RateBounded`]: `h(t) ∈ [0, h̄]` with `ḣ ≤ μ < 1`: at order 0 Jensen's
 //!   inequality and the reciprocally convex bound, at order 1 the Wirtinger-based functional with
-//!   a rate-weighted term ([`rate`]).
+//!   a rate-weighted term ([`rate`]), at orders 2 and 3 the fast-varying class's Bessel–Legendre
+//!   functional with that term ([`legendre`]).
 //! - [`DelayClass::Sampled`] and [`DelayClass::Aperiodic`]: `h(t) = t − t_k`, the sawtooth of a
 //!   sample-and-hold `ẋ = A x + A_d x(t_k)`: every constant period up to `T̄` (each with a
 //!   certificate of its own), or every sequence of periods `t_{k+1} − t_k ∈ [T̲, T̄]` (one
@@ -109,11 +110,8 @@ impl DelayClass {
                 return Err(Error::Unknown { field: "delay_class".into(), what: "delay class".into(), name: name.into(), known: "constant, fast-varying, rate-bounded, sampled, aperiodic".into() });
             }
         };
-        if c == DelayClass::FastVarying && order > legendre::MAX_ORDER {
-            return Err(Error::invalid("order", format!("of the fast-varying class must be 0 (Jensen), 1 (Wirtinger) or a Bessel-Legendre order up to {}", legendre::MAX_ORDER)));
-        }
-        if c == DelayClass::RateBounded && order > 1 {
-            return Err(Error::invalid("order", format!("of the {name} class must be 0 (Jensen) or 1 (Wirtinger)")));
+        if matches!(c, DelayClass::FastVarying | DelayClass::RateBounded) && order > legendre::MAX_ORDER {
+            return Err(Error::invalid("order", format!("of the {name} class must be 0 (Jensen), 1 (Wirtinger) or a Bessel-Legendre order up to {}", legendre::MAX_ORDER)));
         }
         if order > 0 && !matches!(c, DelayClass::Constant { .. } | DelayClass::FastVarying | DelayClass::RateBounded) {
             return Err(Error::invalid("order", format!("applies to the constant, fast-varying and rate-bounded classes only (the {name} class has one functional)")));
