@@ -73,23 +73,29 @@ def test_the_sampled_class_takes_a_period_where_the_loop_has_none_and_refuses_a_
         _native.loop_certified(sys_, F, filtered=filt, delay_class="sampled", period=0.02)
 
 
-@pytest.mark.timeout(1200)
-def test_margin_of_a_scenario_in_the_sampled_class(riplmi_cli):
-    # (ideal: no jitter, so the commands are applied on their grid, which the class takes)
-    p = riplmi_cli("margin", "--scenario", "ideal", "--class", "sampled", "--json")
+def _sampled_margin(riplmi_cli, name: str):
+    """``riplmi margin --scenario NAME --class sampled --json``: the process, its report (its
+    class, period and latency checked against the scenario), the scenario, its period, gain,
+    design system and the state loop's jitter as the rollout reads it."""
+    p = riplmi_cli("margin", "--scenario", name, "--class", "sampled", "--json")
     assert p.returncode in (0, 1), p.stderr
     rep = json.loads(p.stdout)
-    sc = scenarios.get("ideal")
+    sc = scenarios.get(name)
     T = 1.0 / sc.control_rate
     assert rep["delay_class"]["class"] == "sampled" and rep["period"] == pytest.approx(T)
     assert rep["latency"] == pytest.approx(loop_delay_bound(sc, jitter=False) - T)
+    F, *_ = closed_loop.resolve_gain(sc, sc.tau)
+    return p, rep, sc, T, F, engine.design_of(sc), (margins.RIP_POSITIONS, float(sc.jitter))
+
+
+@pytest.mark.timeout(1200)
+def test_margin_of_a_scenario_in_the_sampled_class(riplmi_cli):
+    # (ideal: no jitter, the commands applied on their grid)
+    p, rep, sc, T, F, sys_, jit = _sampled_margin(riplmi_cli, "ideal")
     st = rep["state"]
     # the search ends at a latency with a certificate of its own: this loop's when it has one
     assert st["largest_latency"] is not None and (not st["certified"] or st["largest_latency"] >= rep["latency"] - 1e-4)
     # that certificate is one: verified on the loop of its class at that latency
-    F, *_ = closed_loop.resolve_gain(sc, sc.tau)
-    sys_ = engine.design_of(sc)
-    jit = (margins.RIP_POSITIONS, 0.0)
     r = json.loads(_native.loop_certified(sys_, F, jitter=jit, h=st["largest_latency"], delay_class="sampled", period=T, certificate=True))
     assert r["certified"] and len(r["certificate"]["W"]) == 1
     # the exit code is what the loop with the true state is covered by (ideal rates: no estimator)
@@ -103,18 +109,10 @@ def test_margin_of_a_scenario_in_the_sampled_class(riplmi_cli):
 
 def test_a_scenario_with_jitter_runs_in_the_sampled_class_with_its_commands_applied_late(riplmi_cli):
     # balance's 50 us jitter: each command applied up to it late, as the rollout applies it
-    p = riplmi_cli("margin", "--scenario", "balance", "--class", "sampled", "--json")
-    assert p.returncode in (0, 1), p.stderr
-    rep = json.loads(p.stdout)
-    sc = scenarios.get("balance")
-    T = 1.0 / sc.control_rate
+    p, rep, sc, T, F, sys_, jit = _sampled_margin(riplmi_cli, "balance")
     assert rep["jitter"] == pytest.approx(sc.jitter) and sc.jitter > 0
-    assert rep["latency"] == pytest.approx(loop_delay_bound(sc, jitter=False) - T)
     # the state loop's own certificate is of the loop with the jitter: verified there, and its
     # largest latency has one of its own with the jitter too
-    F, *_ = closed_loop.resolve_gain(sc, sc.tau)
-    sys_ = engine.design_of(sc)
-    jit = (margins.RIP_POSITIONS, float(sc.jitter))
     st = rep["state"]
     if st["largest_latency"] is not None:
         r = json.loads(_native.loop_certified(sys_, F, jitter=jit, h=st["largest_latency"], delay_class="sampled", period=T,

@@ -72,18 +72,7 @@ fn rows_of(sys: &DelaySystem, N: usize) -> (Vec<DMatrix<f64>>, Vec<DMatrix<f64>>
             M
         })
         .collect();
-    let Gamma: Vec<DMatrix<f64>> = (0..=N)
-        .map(|k| {
-            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
-            let mut G = &E[0] - &E[1] * sign;
-            for j in 0..k {
-                if (k - j) % 2 == 1 {
-                    G -= &E[2 + j] * (2.0 * (2 * j + 1) as f64);
-                }
-            }
-            G
-        })
-        .collect();
+    let Gamma: Vec<DMatrix<f64>> = (0..=N).map(|k| super::legendre_row(&E[0], &E[1], &E[2..], k)).collect();
     let F0 = &sys.A * &E[0] + &sys.Ad * &E[1];
     (E, Gamma, F0)
 }
@@ -114,18 +103,6 @@ fn phi(sys: &DelaySystem, N: usize, h: f64, P: &Expr, S: &Expr, R: &Expr) -> Exp
         M = M - R.lmul(&G.transpose()).rmul(G) * ((2 * k + 1) as f64);
     }
     M
-}
-
-/// `diag(P₁₁, …, P₁₁)` of side `(N + 2) n` (the scale of the stated margin).
-fn scale_of(P11: &Expr, N: usize, n: usize) -> Expr {
-    let m = (N + 2) * n;
-    let mut out = Expr::zeros(m, m);
-    for b in 0..N + 2 {
-        let mut L = DMatrix::zeros(m, n);
-        L.view_mut((b * n, 0), (n, n)).fill_with_identity();
-        out = out + P11.lmul(&L).rmul(&L.transpose());
-    }
-    out
 }
 
 /// The positivity matrix `P + h⁻¹ diag(0, S, 3S, …, (2N−1)S)` at `h`.
@@ -173,7 +150,7 @@ pub fn certify(sys: &DelaySystem, N: usize, lower: f64, upper: f64, rel: f64, so
     md.pos_def(Sv.clone(), 1e-9);
     md.pos_def(Rv.clone(), 1e-9);
     md.pos_def(positivity(&Pv, &Sv, N, n, upper), 1e-9);
-    let D = scale_of(&P11, N, n);
+    let D = super::repeated(&P11, n, N + 2);
     let ends: &[f64] = if lower == upper { &[upper] } else { &[lower, upper] };
     for &h in ends {
         // Φ(h) ⪯ −(rel + a hair) D: the hair keeps the verified margin at rel after round-off

@@ -105,11 +105,6 @@ fn gauss(f: impl Fn(f64) -> f64) -> f64 {
     X.iter().zip(W).map(|(x, w)| 0.5 * w * (f(0.5 - 0.5 * x) + f(0.5 + 0.5 * x))).sum()
 }
 
-/// `(2i + 1)(1 − (−1)^{k+i})`: `L_k' = Σ_{i<k} c(k, i) L_i`.
-fn dcoef(k: usize, i: usize) -> f64 {
-    if (k + i) % 2 == 1 { 2.0 * (2 * i + 1) as f64 } else { 0.0 }
-}
-
 /// The blocks of `ξ`: `x, x_h, x_{h̄}`, the `N` moments of each part.
 fn blocks(N: usize) -> usize {
     3 + 2 * N
@@ -139,14 +134,11 @@ fn z_matrices(sys: &DelaySystem, hbar: f64, N: usize, alpha: f64) -> (DMatrix<f6
     let mut Zd = DMatrix::zeros((N + 1) * n, m * n);
     Z.view_mut((0, 0), (n, m * n)).copy_from(&E(0));
     Zd.view_mut((0, 0), (n, m * n)).copy_from(&F0);
+    // ẏ_k: the Bessel–Legendre row of the window [t − h̄, t] with its moments y_i / h̄
+    let means: Vec<DMatrix<f64>> = y.iter().map(|yi| yi / hbar).collect();
     for k in 0..N {
         Z.view_mut(((k + 1) * n, 0), (n, m * n)).copy_from(&y[k]);
-        let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
-        let mut d = E(0) - E(2) * sign;
-        for (i, yi) in y.iter().enumerate().take(k) {
-            d -= yi * (dcoef(k, i) / hbar);
-        }
-        Zd.view_mut(((k + 1) * n, 0), (n, m * n)).copy_from(&d);
+        Zd.view_mut(((k + 1) * n, 0), (n, m * n)).copy_from(&super::legendre_row(&E(0), &E(2), &means, k));
     }
     (Z, Zd)
 }
@@ -159,13 +151,9 @@ fn g_matrix(n: usize, N: usize) -> DMatrix<f64> {
     let mut G = DMatrix::zeros(2 * (N + 1) * n, m * n);
     for p in 0..2 {
         let (b, a) = if p == 0 { (0, 1) } else { (1, 2) };
+        let moments: Vec<DMatrix<f64>> = (0..N).map(|i| E(3 + p * N + i)).collect();
         for k in 0..=N {
-            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
-            let mut row = E(b) - E(a) * sign;
-            for i in 0..k {
-                row -= E(3 + p * N + i) * dcoef(k, i);
-            }
-            G.view_mut(((p * (N + 1) + k) * n, 0), (n, m * n)).copy_from(&row);
+            G.view_mut(((p * (N + 1) + k) * n, 0), (n, m * n)).copy_from(&super::legendre_row(&E(b), &E(a), &moments, k));
         }
     }
     G
@@ -253,15 +241,8 @@ fn sos_coefficient(Q0: &Expr, Q1: &Expr, M: usize, d: usize, e: usize) -> Expr {
 
 /// `diag(P₁₁, …, P₁₁)` of side `(3 + 2N) n` (the scale of the stated margin).
 fn scale(P: &Expr, n: usize, N: usize) -> Expr {
-    let m = blocks(N);
     let L = sel(n, 0, N + 1).transpose();
-    let P11 = P.lmul(&L.transpose()).rmul(&L);
-    let mut D = Expr::zeros(m * n, m * n);
-    for b in 0..m {
-        let Lb = sel(n, b, m).transpose();
-        D = D + P11.lmul(&Lb).rmul(&Lb.transpose());
-    }
-    D
+    super::repeated(&P.lmul(&L.transpose()).rmul(&L), n, blocks(N))
 }
 
 fn check_order(N: usize, field: &str) -> Result<()> {

@@ -138,6 +138,34 @@ pub(crate) fn negative_with_room(M: &DMatrix<f64>) -> bool {
     all_finite(&s) && crate::linalg::max_eig(&s) < -crate::certificate::VERIFY_RTOL * crate::linalg::norm2(&s).max(1.0)
 }
 
+/// `diag(P₁₁, …, P₁₁)`, `blocks` copies of the `n × n` block `P₁₁`: the scale of a stated
+/// margin on `ξ`'s state-sized blocks.
+pub(crate) fn repeated(P11: &crate::lmi::Expr, n: usize, blocks: usize) -> crate::lmi::Expr {
+    let mut out = crate::lmi::Expr::zeros(blocks * n, blocks * n);
+    for b in 0..blocks {
+        let mut L = DMatrix::zeros(blocks * n, n);
+        L.view_mut((b * n, 0), (n, n)).fill_with_identity();
+        out = out + P11.lmul(&L).rmul(&L.transpose());
+    }
+    out
+}
+
+/// The row `χ_k = x(b) − (−1)ᵏ x(a) − Σ_{i<k} (2i + 1)(1 − (−1)^{k+i}) Ωᵢ` of the Bessel–Legendre
+/// inequality on a segment `[a, b]` (`∫ ẋ L_k` over it, `L_k` shifted to the segment with
+/// `L_k(b) = 1`), from the rows selecting `x(b)`, `x(a)` and the normalised moments `Ωᵢ` (at
+/// least `k` of them). With the moments of a moving window scaled by `1/h̄` it is the time
+/// derivative of that window's `k`-th moment as well (`L_k' = Σ_{i<k} (2i + 1)(1 − (−1)^{k+i}) L_i`).
+pub(crate) fn legendre_row(b: &DMatrix<f64>, a: &DMatrix<f64>, moments: &[DMatrix<f64>], k: usize) -> DMatrix<f64> {
+    let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+    let mut row = b - a * sign;
+    for (j, om) in moments.iter().enumerate().take(k) {
+        if (k - j) % 2 == 1 {
+            row -= om * (2.0 * (2 * j + 1) as f64);
+        }
+    }
+    row
+}
+
 /// Rows of a matrix (the JSON form of the certificates).
 pub(crate) fn rows(M: &DMatrix<f64>) -> Vec<Vec<f64>> {
     crate::linalg::to_rows(M)

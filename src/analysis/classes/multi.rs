@@ -298,14 +298,7 @@ impl Layout {
 
     /// `diag(P₁₁, …, P₁₁)` of `ξ`'s side.
     fn scale(&self, P11: &Expr) -> Expr {
-        let (n, b) = (self.n, self.blocks());
-        let mut out = Expr::zeros(b * n, b * n);
-        for i in 0..b {
-            let mut L = DMatrix::zeros(b * n, n);
-            L.view_mut((i * n, 0), (n, n)).fill_with_identity();
-            out = out + P11.lmul(&L).rmul(&L.transpose());
-        }
-        out
+        super::repeated(P11, self.n, self.blocks())
     }
 
     /// `P + Σ_k Σ_{j<N} (2j+1)/(ρ_k h) L_{k,j} S_k L_{k,j}ᵀ` at `h > 0`.

@@ -80,13 +80,7 @@ pub(crate) fn phi(sys: &DelaySystem, hbar: f64, h: f64, P: &Expr, S: &Expr, R: &
 pub(crate) fn scale(P: &Expr, n: usize) -> Expr {
     let mut L = DMatrix::zeros(2 * n, n);
     L.view_mut((0, 0), (n, n)).fill_with_identity();
-    let P11 = P.lmul(&L.transpose()).rmul(&L);
-    let mut D = Expr::zeros(5 * n, 5 * n);
-    for b in 0..5 {
-        let Lb = sel(n, b, 5).transpose();
-        D = D + P11.lmul(&Lb).rmul(&Lb.transpose());
-    }
-    D
+    super::repeated(&P.lmul(&L.transpose()).rmul(&L), n, 5)
 }
 
 /// The model every order-1 functional starts from: its variables `[P, S, R, X]` (`P` of side
