@@ -14,6 +14,8 @@ import numpy.typing as npt
 _M = npt.ArrayLike  # a matrix (2-D) or vector (1-D) of real numbers
 
 __version__: str
+#: The highest Bessel–Legendre order of the fast-varying and rate-bounded delay classes.
+MAX_LEGENDRE_ORDER: int
 
 class RiplmiError(ValueError): ...
 

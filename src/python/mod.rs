@@ -166,5 +166,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(design::parse_gain, m)?)?;
     m.add_function(wrap_pyfunction!(limit, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // the highest Bessel–Legendre order of the fast-varying and rate-bounded classes
+    m.add("MAX_LEGENDRE_ORDER", crate::analysis::classes::legendre::MAX_ORDER)?;
     Ok(())
 }

@@ -356,11 +356,6 @@ def _margin_of_scenario_sampled(args: argparse.Namespace, out) -> int:
     return 0 if ok else 1
 
 
-#: The highest order of the fast-varying and rate-bounded classes
-#: (``src/analysis/classes/legendre.rs``: above order 1 a polynomial condition on the delay, whose
-#: sum of squares grows with the order).
-FAST_VARYING_MAX_ORDER = 3
-
 #: What each class's window means, for the text output.
 _CLASS_TEXT = {
     "constant": "every constant delay h",
@@ -395,8 +390,12 @@ def _check_several(ds, cls: str, args: argparse.Namespace) -> None:
 def _margin_of_delay_system(args: argparse.Namespace, out) -> int:
     """``riplmi margin --delay-system``: the certified window of a given delay system for a delay
     class, beside the exact limit; exit 0 when a window is certified, 1 when none is."""
+    import riplmi._native as _native
     from riplmi.design import delay_systems
 
+    # the highest order of the time-varying classes (above order 1 a sum-of-squares condition on
+    # the delay, which grows with the order)
+    top = _native.MAX_LEGENDRE_ORDER
     given = getattr(args, "given_flags", frozenset())
     ds = delay_systems.resolve(args.delay_system)
     cls = args.delay_class or ds.classes[0]
@@ -405,9 +404,9 @@ def _margin_of_delay_system(args: argparse.Namespace, out) -> int:
     if args.order is not None and cls not in ("constant", "fast-varying", "rate-bounded"):
         raise UsageError(f"--order: applies to --class constant, fast-varying and rate-bounded only "
                          f"(the {cls} class has one functional)")
-    if args.order is not None and cls in ("fast-varying", "rate-bounded") and args.order > FAST_VARYING_MAX_ORDER:
+    if args.order is not None and cls in ("fast-varying", "rate-bounded") and args.order > top:
         raise UsageError(f"--order: the {cls} class has orders 0 (Jensen), 1 (Wirtinger) and Bessel-Legendre "
-                         f"orders up to {FAST_VARYING_MAX_ORDER}")
+                         f"orders up to {top}")
     if args.order is not None and args.order >= 1 and cls == "fast-varying" and args.lower is not None:
         raise UsageError(f"--order {args.order} and --lower exclude each other (an interval delay is certified at order 0)")
     default = (2 if cls == "constant" else (0 if args.lower is not None or ds.several else 1) if cls == "fast-varying"
